@@ -22,13 +22,14 @@ import math
 
 import numpy as np
 
-GRAVITY = 9.81
+from hopperfem.constants import STANDARD_GRAVITY
+
 EXPONENTS = {"circular": 2.5, "plane": 1.5}
 
 
 def beverloo_rate(
     outlet_size, C: float, k: float, particle_diameter: float, bulk_density: float,
-    exponent: float = 2.5, gravity: float = GRAVITY,
+    exponent: float = 2.5, gravity: float = STANDARD_GRAVITY,
 ):
     """Beverloo discharge rate ``C rho_b sqrt(g) (D - k d)^n``; 0 where ``D <= k d``.
 
@@ -77,7 +78,7 @@ class BeverlooFit:
 
 def fit_beverloo(
     outlet_size, rate, particle_diameter: float, bulk_density: float, outlet: str = "circular",
-    free_exponent: bool = False, confidence: float = 0.95, gravity: float = GRAVITY,
+    free_exponent: bool = False, confidence: float = 0.95, gravity: float = STANDARD_GRAVITY,
 ) -> BeverlooFit:
     """Fit C and k (and the exponent if ``free_exponent``) to measured discharge rates.
 

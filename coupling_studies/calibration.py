@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from coupling_studies.mapping import MuIConstants
+from hopperfem.material import mu_of_I
 
 
 def _req(name, value, ok, allowed):
@@ -102,12 +103,6 @@ class InclinedLayerOptions:
 
 # ----------------------------------------------------------------------------- the law and its fit
 
-def mu_of_I(I, mu_s, mu_2, I_0):
-    """μ(I) = μ_s + (μ_2 − μ_s) I / (I_0 + I)."""
-    I = np.asarray(I, dtype=float)
-    return mu_s + (mu_2 - mu_s) * I / (I_0 + I)
-
-
 @dataclass(frozen=True)
 class MuIFit:
     """A fitted μ(I) law: constants (with one-sigma errors), covariance of (μ_s, μ_2, I_0), data used."""
@@ -144,7 +139,7 @@ def fit_mu_I(I, mu, mu_err=None, source: str = "fit") -> MuIFit:
     sig = None if sig is None else sig[ok]
 
     def model(i, mu_s, delta, log_i0):
-        return mu_s + delta * i / (np.exp(log_i0) + i)
+        return mu_of_I(i, mu_s, mu_s + delta, np.exp(log_i0))
 
     p0 = (max(float(mu.min()) - 0.02, 1e-3), max(float(np.ptp(mu)) * 2, 0.1), math.log(0.3))
     try:

@@ -30,6 +30,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from hopperfem.drucker_prager import drucker_prager_constants
+from hopperfem.material import GLASS_BEADS, MuIConstants  # noqa: F401  (the one mu(I) constants class)
 
 
 def _require(name: str, value: float, ok: bool, allowed: str) -> None:
@@ -42,46 +43,6 @@ def _finite(value) -> bool:
         return math.isfinite(float(value))
     except (TypeError, ValueError):
         return False
-
-
-@dataclass(frozen=True)
-class MuIConstants:
-    """Constants of the μ(I) law  mu(I) = mu_s + (mu_2 - mu_s) / (I_0 / I + 1).
-
-    mu_s : float [-]  static friction coefficient, > 0
-    mu_2 : float [-]  limiting friction at large I, > mu_s
-    I_0 : float [-]  > 0
-    *_err : float [-]  one-sigma uncertainties of the fit (0 where not fitted)
-    source : str  where the numbers come from (a fit, a paper)
-    """
-
-    mu_s: float
-    mu_2: float
-    I_0: float
-    mu_s_err: float = 0.0
-    mu_2_err: float = 0.0
-    I_0_err: float = 0.0
-    source: str = ""
-
-    def __post_init__(self):
-        _require("mu_s", self.mu_s, _finite(self.mu_s) and self.mu_s > 0.0, "(0, inf)")
-        _require("mu_2", self.mu_2, _finite(self.mu_2) and self.mu_2 > self.mu_s,
-                 f"(mu_s = {self.mu_s}, inf)")
-        _require("I_0", self.I_0, _finite(self.I_0) and self.I_0 > 0.0, "(0, inf)")
-        for name in ("mu_s_err", "mu_2_err", "I_0_err"):
-            v = getattr(self, name)
-            _require(name, v, _finite(v) and v >= 0.0, "[0, inf)")
-
-    def mu(self, inertial_number):
-        """mu(I) for scalar or array ``inertial_number`` >= 0 (Jop, Forterre & Pouliquen 2006)."""
-        import numpy as np
-
-        i = np.asarray(inertial_number, dtype=float)
-        return self.mu_s + (self.mu_2 - self.mu_s) * i / (self.I_0 + i)
-
-
-#: Glass beads, Jop, Forterre & Pouliquen (Nature 2006), as quoted in DESIGN.md section 3.
-GLASS_BEADS = MuIConstants(mu_s=0.38, mu_2=0.64, I_0=0.279, source="Jop et al. 2006, glass beads")
 
 
 @dataclass(frozen=True)

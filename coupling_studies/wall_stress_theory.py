@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-G = 9.81
+from hopperfem.constants import STANDARD_GRAVITY
 
 
 def _check_angle(name: str, value: float, lo: float, hi: float, closed_lo: bool = False) -> None:
@@ -73,7 +73,7 @@ def slice_exponent(stress_ratio: float, wall_friction: float, half_angle: float,
 
 
 def hopper_vertical_stress(y, y_top: float, n: float, bulk_density: float, top_stress: float = 0.0,
-                           g: float = G):
+                           g: float = STANDARD_GRAVITY):
     """Mean vertical stress sigma_v(y) [Pa] in the hopper section, y [m] above the virtual apex.
 
     Solves ``y sigma' = n sigma - rho g y`` with ``sigma(y_top) = top_stress``; smooth through n = 1.
@@ -92,7 +92,7 @@ def hopper_vertical_stress(y, y_top: float, n: float, bulk_density: float, top_s
 
 
 def janssen_vertical_stress(depth, hydraulic_radius: float, bulk_density: float, wall_friction: float,
-                            stress_ratio: float, surcharge: float = 0.0, g: float = G):
+                            stress_ratio: float, surcharge: float = 0.0, g: float = STANDARD_GRAVITY):
     """Janssen's mean vertical stress [Pa] at ``depth`` [m] below the free surface of a bin."""
     h = np.asarray(depth, dtype=float)
     if np.any(h < 0):
@@ -121,7 +121,7 @@ class WallStressProfile:
 def hopper_wall_stress(z, *, half_angle: float, outlet_width: float, bin_width: float, fill_height: float,
                        bulk_density: float, wall_friction: float, friction_angle: float,
                        axisymmetric: bool = False, bin_stress_ratio: float | None = None,
-                       g: float = G) -> WallStressProfile:
+                       g: float = STANDARD_GRAVITY) -> WallStressProfile:
     """Walker/Motzkus wall stresses in the hopper, Janssen in the bin, for mass flow.
 
     half_angle [rad] from the vertical; outlet_width, bin_width [m] (full width or diameter);

@@ -21,6 +21,8 @@ from typing import Sequence
 
 import numpy as np
 
+from hopperfem.constants import STANDARD_GRAVITY
+
 # --------------------------------------------------------------------------------------------
 # Registries: names at the boundary, small integers inside numba code.
 # --------------------------------------------------------------------------------------------
@@ -251,7 +253,7 @@ class SimulationParams:
     dt: float
     box_lo: tuple = (-1.0, -1.0, -1.0)
     box_hi: tuple = (1.0, 1.0, 1.0)
-    gravity: tuple = (0.0, 0.0, -9.81)
+    gravity: tuple = (0.0, 0.0, -STANDARD_GRAVITY)
     periodic: tuple = (False, False, False)
     contact_model: str = "hertz_mindlin"
     rolling_model: str = "off"

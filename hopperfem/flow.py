@@ -52,6 +52,7 @@ from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis, 
 
 from hopperfem import forms
 from hopperfem.boundaries import AXIS, OUTLET, TOP, WALL
+from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.material import Material, Regularization
 
 # ------------------------------------------------------------------ boundary conditions
@@ -186,7 +187,7 @@ class SolverOptions:
     """
 
     axisymmetric: bool = False
-    gravity: tuple[float, float] = (0.0, -9.81)
+    gravity: tuple[float, float] = (0.0, -STANDARD_GRAVITY)
     inertia: bool = True
     epsilon: float | None = None
     epsilon_start: float | None = None
@@ -665,7 +666,7 @@ class FlowProblem:
 
 
 def _regularization(material, options):
-    default = material.default_regularization(abs(options.gravity[1]) or 9.81)
+    default = material.default_regularization(abs(options.gravity[1]) or STANDARD_GRAVITY)
     return Regularization(
         epsilon=options.epsilon if options.epsilon is not None else default.epsilon,
         eta_min=options.eta_min if options.eta_min is not None else default.eta_min,
@@ -825,7 +826,7 @@ class _Driver:
         self.solve_time = 0.0
         self.r_ref = None
         height = np.ptp(problem.mesh.p[1]) + np.ptp(problem.mesh.p[0])
-        g = math.hypot(*options.gravity) or 9.81
+        g = math.hypot(*options.gravity) or STANDARD_GRAVITY
         self.dtau0 = options.pseudo_time_step or 1e-2 * math.sqrt(height / g)
         self.dtau_last = self.dtau0
         self._build_reduction()

@@ -35,10 +35,8 @@ from typing import Protocol
 
 import numpy as np
 
+from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.drucker_prager import MATCHINGS, drucker_prager_constants
-
-STANDARD_GRAVITY = 9.81
-"""[m/s^2] the gravity magnitude used for the default regularization scales."""
 
 FLOOR_FACTOR = 1e-2
 """Default floor ``eta_min = FLOOR_FACTOR rho_b sqrt(g) d^{3/2}`` of the granular laws."""
@@ -259,20 +257,93 @@ class DruckerPrager:
 
 
 def mu_of_I(inertial_number: np.ndarray, mu_s: float, mu_2: float, I_0: float) -> np.ndarray:
-    """The mu(I) friction law ``mu_s + (mu_2 - mu_s) / (I_0 / I + 1)`` (Jop et al. 2006)."""
-    inertial_number = np.asarray(inertial_number, dtype=float)
-    return mu_s + (mu_2 - mu_s) * inertial_number / (I_0 + inertial_number)
+    """The mu(I) friction law ``mu_s + (mu_2 - mu_s) I / (I_0 + I)`` (Jop, Forterre & Pouliquen 2006).
+
+    inertial_number : array [-] >= 0; ``inf`` (the value :func:`inertial_number` gives where
+    ``p <= 0``) gives ``mu_2``, 0 gives ``mu_s``.
+    """
+    return mu_s + (mu_2 - mu_s) * _mu_fraction(inertial_number, I_0)
+
+
+def mu_of_I_slope(inertial_number: np.ndarray, mu_s: float, mu_2: float, I_0: float) -> np.ndarray:
+    """``d mu / d ln I = (mu_2 - mu_s) I_0 I / (I_0 + I)^2`` [-] (0 at ``I = 0`` and ``I = inf``)."""
+    f = _mu_fraction(inertial_number, I_0)
+    return (mu_2 - mu_s) * f * (1.0 - f)
+
+
+def _mu_fraction(inertial_number, I_0):
+    """``f = I / (I_0 + I)`` in [0, 1], with ``f = 1`` at ``I = inf``."""
+    i = np.asarray(inertial_number, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isinf(i), 1.0, i / (I_0 + i))
 
 
 def inertial_number(
     shear_rate: np.ndarray, pressure: np.ndarray, grain_diameter: float, particle_density: float
 ) -> np.ndarray:
-    """``I = |gamma_dot| d / sqrt(p / rho_s)``; ``inf`` where ``p <= 0`` and the rate is nonzero."""
+    """``I = |gamma_dot| d / sqrt(p / rho_s)`` [-].
+
+    Convention at ``p <= 0`` (no confinement: free surface, free-fall jet): ``I = inf`` where the
+    shear rate is nonzero (the limit ``p -> 0+``, so :func:`mu_of_I` gives ``mu_2``) and
+    ``I = 0`` where it is zero.
+    shear_rate : [1/s] >= 0; pressure : [Pa] (compression positive); grain_diameter : d [m];
+    particle_density : rho_s [kg/m^3] (the grain material, not the bulk).
+    """
     shear_rate = np.asarray(shear_rate, dtype=float)
     p_plus = np.maximum(np.asarray(pressure, dtype=float), 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         value = shear_rate * grain_diameter * math.sqrt(particle_density) / np.sqrt(p_plus)
     return np.where(shear_rate == 0, 0.0, value)
+
+
+@dataclass(frozen=True)
+class MuIConstants:
+    """Constants of the mu(I) law :func:`mu_of_I` (the one dataclass that holds them).
+
+    mu_s : float [-] > 0        static friction coefficient
+    mu_2 : float [-] > mu_s     limiting friction at large I
+    I_0 : float [-] > 0         inertial-number scale
+    mu_s_err, mu_2_err, I_0_err : float [-] >= 0  one-sigma uncertainties of a fit (0: not fitted)
+    source : str                where the numbers come from (a fit, a paper)
+    """
+
+    mu_s: float
+    mu_2: float
+    I_0: float
+    mu_s_err: float = 0.0
+    mu_2_err: float = 0.0
+    I_0_err: float = 0.0
+    source: str = ""
+
+    def __post_init__(self):
+        _require(_finite(self.mu_s) and self.mu_s > 0, "mu_s", self.mu_s, "(0, inf)")
+        _require(_finite(self.mu_2) and self.mu_2 > self.mu_s, "mu_2", self.mu_2,
+                 f"(mu_s = {self.mu_s}, inf)")
+        _require(_finite(self.I_0) and self.I_0 > 0, "I_0", self.I_0, "(0, inf)")
+        for name in ("mu_s_err", "mu_2_err", "I_0_err"):
+            v = getattr(self, name)
+            _require(_finite(v) and v >= 0.0, name, v, "[0, inf)")
+
+    def mu(self, inertial_number_value):
+        """mu(I) [-] for scalar or array ``I >= 0`` (:func:`mu_of_I`)."""
+        return mu_of_I(inertial_number_value, self.mu_s, self.mu_2, self.I_0)
+
+
+def _finite(value) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+GLASS_BEADS = MuIConstants(mu_s=0.38, mu_2=0.64, I_0=0.279, source="Jop et al. 2006, glass beads")
+"""Glass beads, Jop, Forterre & Pouliquen (Nature 2006), as quoted in DESIGN.md section 3."""
+
+GLASS_BEAD_PARTICLE_DENSITY = 2500.0
+"""[kg/m^3] glass."""
+
+GLASS_BEAD_SOLID_FRACTION = 0.6
+"""[-] solid fraction of a flowing glass-bead bed (bulk density 1500 kg/m^3)."""
 
 
 @dataclass(frozen=True)
@@ -286,8 +357,8 @@ class MuI:
     particle_density : float [kg/m^3] > 0  rho_s (the grain material)
     solid_fraction : float [-] in (0, 1)   phi; bulk density ``rho_b = phi rho_s``
 
-    The law is written as ``mu(I) = mu_s + (mu_2 - mu_s) a g / (I_0 sqrt(p+) + a g)`` with
-    ``a = d sqrt(rho_s)``, which stays finite (``-> mu_2``) as ``p -> 0``.
+    ``mu(I)`` is :func:`mu_of_I` of :func:`inertial_number`, which gives ``I = inf`` and so
+    ``mu = mu_2`` at ``p <= 0``. ``bulk_density`` (also ``density``) is ``phi rho_s``.
     """
 
     mu_s: float
@@ -305,6 +376,18 @@ class MuI:
         _require(self.particle_density > 0, "particle_density", self.particle_density, "> 0 [kg/m^3]")
         _require(0 < self.solid_fraction < 1, "solid_fraction", self.solid_fraction, "in (0, 1)")
 
+    @classmethod
+    def from_constants(cls, constants: MuIConstants, grain_diameter: float,
+                       particle_density: float, solid_fraction: float) -> "MuI":
+        """The law of :class:`MuIConstants` for grains of diameter [m], density [kg/m^3]."""
+        return cls(constants.mu_s, constants.mu_2, constants.I_0, grain_diameter,
+                   particle_density, solid_fraction)
+
+    @property
+    def constants(self) -> MuIConstants:
+        """The mu(I) constants of this law."""
+        return MuIConstants(self.mu_s, self.mu_2, self.I_0)
+
     @property
     def density(self) -> float:
         """Bulk density ``phi rho_s`` [kg/m^3]."""
@@ -317,19 +400,13 @@ class MuI:
     def viscosity(self, gamma_sq, pressure, reg):
         g = _rate(gamma_sq, reg)
         p_plus = np.maximum(pressure, 0.0)
-        s = np.sqrt(p_plus)
-        a = self.grain_diameter * math.sqrt(self.particle_density)
-        delta = self.mu_2 - self.mu_s
-        den = self.I_0 * s + a * g
-        f = a * g / den  # I / (I_0 + I)
-        mu = self.mu_s + delta * f
+        I = inertial_number(g, p_plus, self.grain_diameter, self.particle_density)  # inf at p = 0
+        mu = mu_of_I(I, self.mu_s, self.mu_2, self.I_0)
+        slope = mu_of_I_slope(I, self.mu_s, self.mu_2, self.I_0)  # d mu / d ln I
         eta = mu * p_plus / g
-        # d f / d g = a I_0 s / den^2 ;  p d f / d p = -a g I_0 s / (2 den^2)
-        df_dg = a * self.I_0 * s / den**2
-        d_eta_dg = p_plus * (delta * df_dg * g - mu) / g**2
-        d_g = d_eta_dg / (2.0 * g)
-        p_df_dp = -a * g * self.I_0 * s / (2.0 * den**2)
-        d_p = np.where(pressure > 0, (mu + delta * p_df_dp) / g, 0.0)
+        # ln I = ln g - ln(p) / 2 + const:  d mu / d g = slope / g,  p d mu / d p = -slope / 2
+        d_g = p_plus * (slope - mu) / g**2 / (2.0 * g)
+        d_p = np.where(pressure > 0, (mu - 0.5 * slope) / g, 0.0)
         return bound_viscosity(Viscosity(eta, d_g, d_p), reg)
 
     def default_regularization(self, gravity=STANDARD_GRAVITY):
@@ -355,8 +432,8 @@ class MuI:
 
 def glass_beads(grain_diameter: float = 3e-3) -> MuI:
     """Glass beads (Jop, Forterre & Pouliquen 2006): mu_s 0.38, mu_2 0.64, I_0 0.279, rho_s 2500, phi 0.6."""
-    return MuI(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=grain_diameter,
-               particle_density=2500.0, solid_fraction=0.6)
+    return MuI.from_constants(GLASS_BEADS, grain_diameter, GLASS_BEAD_PARTICLE_DENSITY,
+                              GLASS_BEAD_SOLID_FRACTION)
 
 
 GLASS_BEADS_3MM = glass_beads(3e-3)

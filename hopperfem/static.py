@@ -52,6 +52,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from hopperfem.boundaries import AXIS, OUTLET, WALL
+from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.elastoplastic import (
     APEX,
     ElastoPlasticMaterial,
@@ -88,7 +89,7 @@ class FillOptions:
     """
 
     wall_friction_angle_deg: float = 20.0
-    gravity: float = 9.81
+    gravity: float = STANDARD_GRAVITY
     n_layers: int = 0
     n_load_steps: int = 2
     element_order: int = 2

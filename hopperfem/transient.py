@@ -87,6 +87,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from hopperfem.boundaries import AXIS, OUTLET, WALL
+from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.elastoplastic import (
     APEX,
     ElastoPlasticMaterial,
@@ -229,7 +230,7 @@ class TransientProblem:
         by its L2 projection onto the continuous P1 space (module docstring)
     """
 
-    def __init__(self, mesh, material, viscous=None, *, axisymmetric=False, gravity=9.81,
+    def __init__(self, mesh, material, viscous=None, *, axisymmetric=False, gravity=STANDARD_GRAVITY,
                  wall_friction=0.0, wall_stiffness=None, unilateral_contact=True, intorder=None,
                  continuous_pressure=True):
         from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis, MeshTri
@@ -356,7 +357,7 @@ class TransientProblem:
         if self.viscous is None:
             return np.zeros(D.shape[1:])
         gamma_sq = 2.0 * np.einsum("a,aeq->eq", _SHEAR_WEIGHT, D * D)
-        reg = dataclasses.replace(self.viscous.default_regularization(self.gravity or 9.81),
+        reg = dataclasses.replace(self.viscous.default_regularization(self.gravity or STANDARD_GRAVITY),
                                   eta_max=math.inf)
         eta = self.viscous.viscosity(gamma_sq, p, reg).eta
         rate = np.sqrt(gamma_sq + reg.epsilon**2)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hopperfem.drucker_prager import drucker_prager_constants
-from hopperfem.material import (GLASS_BEADS_3MM, Bingham, DruckerPrager, MuI, Newtonian,
+from hopperfem.material import (GLASS_BEADS, GLASS_BEADS_3MM, Bingham, mu_of_I, DruckerPrager, MuI, Newtonian,
                                 FLOOR_FACTOR, Regularization, inertial_number, material_from_dict,
                                 viscosity_floor)
 
@@ -30,6 +30,28 @@ def test_mu_of_i_stress_ratio_tends_to_mu_s_when_slow_and_mu_2_when_fast():
 
 def test_inertial_number_definition():
     assert inertial_number(2.0, 2500.0 * 4.0, 1e-3, 2500.0) == pytest.approx(2.0 * 1e-3 / 2.0)
+
+
+def test_inertial_number_is_infinite_without_confinement_and_mu_of_i_then_gives_mu_2():
+    I = inertial_number(np.array([1.0, 1.0, 0.0, 0.0]), np.array([0.0, -5.0, 0.0, -5.0]),
+                        1e-3, 2500.0)
+    assert np.isinf(I[0]) and np.isinf(I[1])  # sheared, p <= 0: the limit p -> 0+
+    assert I[2] == 0.0 and I[3] == 0.0  # at rest: I = 0
+    np.testing.assert_allclose(GLASS_BEADS.mu(I), [0.64, 0.64, 0.38, 0.38])
+    assert mu_of_I(np.inf, 0.38, 0.64, 0.279) == 0.64
+
+
+def test_the_flow_law_has_the_friction_of_the_shared_mu_of_i_at_every_pressure():
+    """eta |gamma_dot| / p of MuI equals mu_of_I(inertial_number) (the one law), p = 0 included."""
+    m = GLASS_BEADS_3MM
+    rate = np.array([0.5, 3.0, 40.0, 7.0])
+    p = np.array([2000.0, 50.0, 1.0, 0.0])
+    reg = Regularization(epsilon=1e-12)
+    eta = m.viscosity(rate**2, p, reg).eta
+    mu = mu_of_I(inertial_number(rate, p, m.grain_diameter, m.particle_density), 0.38, 0.64, 0.279)
+    np.testing.assert_allclose(eta[:3] * rate[:3] / p[:3], mu[:3], rtol=1e-10)
+    assert mu[3] == pytest.approx(0.64) and eta[3] == 0.0
+    assert m.constants == GLASS_BEADS.__class__(0.38, 0.64, 0.279)
 
 
 @pytest.mark.parametrize("material", [
