@@ -196,9 +196,9 @@ def test_bad_hopper_input_raises_naming_the_field(make, field):
 
 @pytest.mark.slow
 def test_silo_discharge_follows_beverloo_with_published_constants():
-    from dem.hopper import beverloo_study
+    from coupling_studies.studies.dem_beverloo import silo_beverloo_study
 
-    results, fit = beverloo_study(n_threads=2)
+    results, fit = silo_beverloo_study(n_threads=2)
     for r in results:
         assert r.n_escaped == 0
         assert r.rate_se < 0.1 * r.rate  # a steady rate

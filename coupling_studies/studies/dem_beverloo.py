@@ -20,7 +20,13 @@ from typing import ClassVar
 import numpy as np
 
 from coupling_studies.beverloo import fit_beverloo
-from coupling_studies.studies.common import as_tuple, ok_values, register, write_csv
+from coupling_studies.studies.common import (
+    as_tuple,
+    beverloo_fit_row,
+    ok_values,
+    register,
+    write_csv,
+)
 
 
 @register
@@ -124,9 +130,7 @@ class DemBeverlooStudy:
         else:
             entry["error"] = f"only {len(data)} successful cases; a fit needs at least 3"
         fits = [entry] + self._fem_fits()
-        from coupling_studies.studies.beverloo_sweep import _fit_row
-
-        write_csv(out / "beverloo_fits.csv", [_fit_row(f) for f in fits])
+        write_csv(out / "beverloo_fits.csv", [beverloo_fit_row(f) for f in fits])
         self.plot(fits, out / "figures" / "dem_beverloo.png")
         return {"fits": fits, "figures": ["figures/dem_beverloo.png"]}
 
@@ -172,3 +176,53 @@ class DemBeverlooStudy:
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)
+
+
+def silo_beverloo_study(outlet_diameters=(0.020, 0.024, 0.028, 0.032), *, radius: float = 0.002,
+                        bin_diameter: float = 0.08, bin_height: float = 0.07, n_particles: int = 5000,
+                        dt: float = 3e-5, transient: float = 0.1, window: float = 0.3, seed: int = 0,
+                        n_threads: int = 1, progress: bool = False):
+    """Steady discharge rates of a flat-bottomed cylindrical silo (the classic Beverloo setting)
+    for several outlet diameters [m], and the Beverloo fit W = C rho_b sqrt(g) (D - k d)^(5/2)
+    (`coupling_studies.beverloo.fit_beverloo`, rho_b measured in the settled bed).
+
+    Material: the benchmark glass (E 5 MPa, nu 0.3, e 0.5, mu 0.5, rho 2500), hertz_mindlin,
+    no rolling friction; each outlet runs `dem.hopper.measure_discharge`. Returns
+    (list of `dem.hopper.DischargeResult`, BeverlooFit)."""
+    from dem.hopper import measure_discharge
+    from dem.params import Material
+    from hopperfem.geometry import ConicalHopper
+
+    glass = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0, restitution=0.5, friction=0.5)
+    results = []
+    for k, D in enumerate(outlet_diameters):
+        geom = ConicalHopper.flat_silo(D, bin_diameter, bin_height)
+        results.append(measure_discharge(geom, glass, radius, n_particles, dt, transient=transient,
+                                         window=window, seed=seed + k, progress=progress,
+                                         n_threads=n_threads))
+    rho_b = float(np.mean([r.bulk_density for r in results]))
+    fit = fit_beverloo([r.outlet_size for r in results], [r.rate for r in results], 2 * radius, rho_b,
+                       outlet="circular")
+    return results, fit
+
+
+def main(argv=None) -> int:
+    """``python -m coupling_studies.studies.dem_beverloo [out.json]``: run `silo_beverloo_study`
+    (default output ``benchmarks/results/dem_bed_beverloo.json``) and print its fit."""
+    import sys
+    import time
+
+    argv = sys.argv[1:] if argv is None else argv
+    out = Path(argv[0]) if argv else Path("benchmarks/results/dem_bed_beverloo.json")
+    t0 = time.perf_counter()
+    results, fit = silo_beverloo_study(progress=True)
+    report = {"study": "flat-bottomed silo discharge, Beverloo fit", "seconds": time.perf_counter() - t0,
+              "results": [dataclasses.asdict(r) for r in results], "fit": fit.to_dict()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=1, default=float))
+    print(json.dumps(report["fit"], indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
