@@ -18,6 +18,8 @@ COMMANDS = {
     "discharge": "hopperfem.commands.discharge",
     "compare": "coupling_studies.commands.compare",
     "sweep": "coupling_studies.commands.sweep",
+    "export-liggghts": "hopperfem.commands.export_liggghts",
+    "import-liggghts": "hopperfem.commands.import_liggghts",
 }
 
 
