@@ -23,7 +23,6 @@ height, if smaller) above the floor instead, which finds the dead zones in the c
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 
 import numpy as np
@@ -89,13 +88,11 @@ def sample_points(geometry, criterion: FlowPatternCriterion = FlowPatternCriteri
     """
     lo, hi = criterion.level_range
     fractions = np.linspace(lo, hi, criterion.n_levels)
-    a = 0.5 * geometry.outlet_size
     if geometry.is_flat:
         z = fractions * min(0.5 * geometry.bin_size, geometry.top_height)
-        x_wall = np.full_like(z, 0.5 * geometry.bin_size)
     else:
         z = fractions * geometry.transition_height
-        x_wall = a + z * math.tan(math.radians(geometry.half_angle_deg))
+    x_wall = geometry.wall_half_width(z)
     x_near = (1.0 - criterion.wall_offset) * x_wall
     axis = np.vstack([np.zeros_like(z), z])
     walls = [np.vstack([x_near, z])]

@@ -168,32 +168,7 @@ def wall_frames(geometry, points):
     points (n, 2) (x|r, z). Returns s (n,), n_out (n, 2), t_up (n, 2), distance (n,) [m].
     The plane hopper's left wall is the mirror of the right one (sign of x).
     """
-    p = np.atleast_2d(np.asarray(points, float))
-    side = np.where(p[:, 0] < 0, -1.0, 1.0)
-    q = p.copy()
-    q[:, 0] = np.abs(q[:, 0])
-    corners = geometry.wall_polyline()
-    best = np.full(len(p), np.inf)
-    s = np.zeros(len(p))
-    n_out = np.zeros((len(p), 2))
-    t_up = np.zeros((len(p), 2))
-    start = 0.0
-    for p0, p1 in zip(corners[:-1], corners[1:]):
-        tan = p1 - p0
-        length = float(np.hypot(*tan))
-        tu = tan / length
-        no = np.array([tu[1], -tu[0]])  # right-hand wall: outward = rotate tangent clockwise
-        t = np.clip((q - p0) @ tan / length**2, 0.0, 1.0)
-        dist = np.hypot(*(p0 + t[:, None] * tan - q).T)
-        closer = dist < best
-        best[closer] = dist[closer]
-        s[closer] = start + t[closer] * length
-        n_out[closer] = no
-        t_up[closer] = tu
-        start += length
-    n_out[:, 0] *= side
-    t_up[:, 0] *= side
-    return s, n_out, t_up, best
+    return geometry.wall_frames(points)
 
 
 def wall_stations(geometry, spacing: float):
@@ -207,12 +182,7 @@ def wall_stations(geometry, spacing: float):
 
 
 def _wall_point_at(geometry, s):
-    corners = geometry.wall_polyline()
-    seg = np.hypot(*np.diff(corners, axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    x = np.interp(s, cum, corners[:, 0])
-    z = np.interp(s, cum, corners[:, 1])
-    return np.column_stack([x, z])
+    return geometry.wall_point(s)
 
 
 # ============================================================================ DEM hopper
@@ -495,7 +465,7 @@ def fem_vertex_fields(result) -> dict:
     shear rate, μ = τ̄/p and I projected onto P1 (lumped L2 projection)."""
     from skfem import ElementTriP1, LinearForm, asm
 
-    from hopperfem import forms
+    from hopperfem import kinematics
 
     ub = result.velocity_basis
     axi = result.axisymmetric
@@ -504,21 +474,22 @@ def fem_vertex_fields(result) -> dict:
     pq = p1.interpolate(result.pressure)
     x = np.asarray(ub.global_coordinates())
     grad, val = np.asarray(uq.grad), np.asarray(uq)
-    D = forms.strain_rate(grad, val, x, axi)
-    gsq = forms.shear_rate_squared(grad, val, x, axi)
+    D = kinematics.strain(grad, val, x, axi)
+    gsq = kinematics.shear_rate_squared(D)
     p = np.asarray(pq)
     eta = result.material.viscosity(gsq, p, result.regularization).eta
-    quad = {"sigma_xx": -p + 2 * eta * D[0], "sigma_zz": -p + 2 * eta * D[1], "sigma_xz": 2 * eta * D[2],
-            "shear_rate": np.sqrt(gsq)}
+    sigma = kinematics.stress(D, p, eta)
+    quad = {"sigma_xx": sigma[kinematics.XX], "sigma_zz": sigma[kinematics.ZZ],
+            "sigma_xz": sigma[kinematics.XZ], "shear_rate": np.sqrt(gsq)}
     quad["shear_stress"] = eta * np.sqrt(gsq)
 
     @LinearForm
     def proj(v, w):
-        return w["f"] * v * forms.weight(w.x, axi)
+        return w["f"] * v * kinematics.weight(w.x, axi)
 
     @LinearForm
     def ones(v, w):
-        return v * forms.weight(w.x, axi)
+        return v * kinematics.weight(w.x, axi)
 
     mass = asm(ones, p1)
     out = {name: asm(proj, p1, f=q) / mass for name, q in quad.items()}
@@ -833,11 +804,10 @@ def _metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangl
                ("mid-bin", zt + 0.5 * (z_surface - zt))]
     profiles = []
     for label, z in heights:
+        half = float(geometry.wall_half_width(z))
         if geometry.axisymmetric:
-            half = 0.5 * D + z * math.tan(geometry.half_angle) if z <= zt else 0.5 * geometry.bin_size
             line = compare.horizontal_line(z, 0.0, 0.98 * half, 31)
         else:
-            half = 0.5 * D + z * math.tan(geometry.half_angle) if z <= zt else 0.5 * geometry.bin_size
             line = compare.horizontal_line(z, -0.98 * half, 0.98 * half, 41)
         pc = compare.profile_comparison(points[valid], dem_fields["velocity"][valid, 1],
                                         fem_fields["velocity"][valid, 1], line)

@@ -35,13 +35,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hopperfem.drucker_prager import MATCHINGS, drucker_prager_constants
+from hopperfem.kinematics import IDENTITY, TO_MANDEL
 
 ELASTIC, CONE, APEX = 0, 1, 2
 """Values of ``PlasticState.mode``: how the last update ended at each quadrature point."""
 
 _SQRT2 = math.sqrt(2.0)
-_IDENTITY = np.array([1.0, 1.0, 1.0, 0.0])  # the unit tensor as a 4-vector
-_TO_MANDEL = np.array([1.0, 1.0, 1.0, _SQRT2])  # tensor components -> Mandel components
+_IDENTITY = IDENTITY  # the unit tensor in the hopperfem.kinematics layout (xx, zz, tt, xz)
+_TO_MANDEL = TO_MANDEL  # tensor components -> Mandel components
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis, asm
 
-from hopperfem import forms
+from hopperfem import forms, kinematics
 from hopperfem.boundaries import AXIS, OUTLET, TOP, WALL
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.material import Material, Regularization
@@ -607,7 +607,7 @@ class FlowProblem:
         if constant is not None:
             zero = np.zeros(pressure.shape)
             return np.full(pressure.shape, constant), zero, zero
-        gsq = 2.0 * np.sum(fields[2] ** 2, axis=0)
+        gsq = kinematics.shear_rate_squared(self.assembler.strain_rate(fields))
         visc = self.material.viscosity(gsq, pressure, reg)
         return visc.eta, visc.d_gamma_sq, visc.d_pressure
 
@@ -648,8 +648,8 @@ class FlowProblem:
         """``(R, J)`` at ``x`` with ``J`` the full sparse Jacobian; ``newton=False`` gives the
         Picard (lagged viscosity) matrix."""
         residual, k, c, extras = self.linearize_parts(x, reg, inertia, newton, constant)
-        a = self.assembler._scatter(self.assembler._uu, k)
-        cp = self.assembler._scatter(self.assembler._up, c)
+        a = self.assembler.scatter_velocity_block(k)
+        cp = self.assembler.scatter_coupling_block(c)
         for matrix, _, col in extras:
             if col == 0:
                 a = a + matrix
@@ -780,11 +780,11 @@ def _mean(problem, p):
 
     @Functional
     def integrand(w):
-        return w["p"] * forms.weight(w.x, axi)
+        return w["p"] * kinematics.weight(w.x, axi)
 
     @Functional
     def measure(w):
-        return forms.weight(w.x, axi)
+        return kinematics.weight(w.x, axi)
 
     return asm(integrand, problem.pbasis, p=problem.pbasis.interpolate(p)) / asm(measure, problem.pbasis)
 

@@ -12,7 +12,8 @@ Axisymmetric: ``D`` has the hoop component ``D_tt = u_r / r`` and ``div u = ∂u
 ∂u_z/∂z``; ``|gamma_dot|^2 = 2 D:D`` includes it. No swirl. The Coulomb wall friction uses the
 pressure as the compressive normal stress (``sigma_n ≈ -p``, exact where ``D_nn = 0``).
 
-Strain-rate tensors are tuples ``(D_xx, D_yy, D_xy, D_tt)``; ``D_tt = 0`` in plane strain.
+Strain rates are 4-vectors in the one layout of :mod:`hopperfem.kinematics` (``xx, zz, tt,
+xz``; ``tt`` the hoop component, 0 in plane strain); ``D:E`` is ``kinematics.ddot``.
 Per-iteration fields (previous velocity, viscosity and its derivatives at the quadrature points)
 go in as keyword arguments of ``skfem.asm``; the forms close only over the geometry flag.
 """
@@ -23,33 +24,19 @@ import numpy as np
 import scipy.sparse as sp
 from skfem import BilinearForm, LinearForm
 
+from hopperfem import kinematics
+from hopperfem.kinematics import ddot, weight
+from hopperfem.wall_contact import slip_direction
+
 
 def strain_rate(grad_u, u_value, x, axisymmetric: bool):
-    """``(D_xx, D_yy, D_xy, D_tt)`` from ``grad_u[i, j] = ∂u_i/∂x_j``, values and coordinates."""
-    d_tt = u_value[0] / x[0] if axisymmetric else 0.0 * u_value[0]
-    return (grad_u[0, 0], grad_u[1, 1], 0.5 * (grad_u[0, 1] + grad_u[1, 0]), d_tt)
-
-
-def ddot(d, e):
-    """``D:E`` of two symmetric strain-rate tuples."""
-    return d[0] * e[0] + d[1] * e[1] + 2.0 * d[2] * e[2] + d[3] * e[3]
+    """``D`` (4, ...) in the layout of :mod:`hopperfem.kinematics` (hoop term when axisymmetric)."""
+    return kinematics.strain(grad_u, u_value, x, axisymmetric)
 
 
 def divergence(grad_u, u_value, x, axisymmetric: bool):
     """``div u`` (with ``u_r / r`` when axisymmetric)."""
-    div = grad_u[0, 0] + grad_u[1, 1]
-    return div + u_value[0] / x[0] if axisymmetric else div
-
-
-def shear_rate_squared(grad_u, u_value, x, axisymmetric: bool):
-    """``|gamma_dot|^2 = 2 D:D`` [1/s^2]."""
-    d = strain_rate(grad_u, u_value, x, axisymmetric)
-    return 2.0 * ddot(d, d)
-
-
-def weight(x, axisymmetric: bool):
-    """Integration weight: ``r`` when axisymmetric, else 1."""
-    return x[0] if axisymmetric else 1.0 + 0.0 * x[0]
+    return kinematics.trace(kinematics.strain(grad_u, u_value, x, axisymmetric))
 
 
 def _convection(a_value, grad_b):
@@ -167,12 +154,6 @@ def _tangent(n):
     return np.array([-n[1], n[0]])
 
 
-def slip_function(u_t, eps_u):
-    """``u_t / sqrt(u_t^2 + eps_u^2)`` and its derivative (regularized sign of the slip)."""
-    root = np.sqrt(u_t**2 + eps_u**2)
-    return u_t / root, eps_u**2 / root**3
-
-
 def friction_residual(axisymmetric: bool) -> LinearForm:
     """``∫ mu_w p+ phi(u_t) v_t w ds``. Keywords ``uk``, ``pk`` (on the facet basis), ``mu_w``, ``eps_u``."""
 
@@ -180,7 +161,7 @@ def friction_residual(axisymmetric: bool) -> LinearForm:
     def form(v, w):
         t = _tangent(w.n)
         u_t = _dot(w["uk"], t)
-        phi, _ = slip_function(u_t, w["eps_u"])
+        phi, _ = slip_direction(u_t, w["eps_u"])
         p_plus = np.maximum(w["pk"], 0.0)
         return w["mu_w"] * p_plus * phi * _dot(v, t) * weight(w.x, axisymmetric)
 
@@ -194,7 +175,7 @@ def friction_velocity_jacobian(axisymmetric: bool) -> BilinearForm:
     def form(du, v, w):
         t = _tangent(w.n)
         u_t = _dot(w["uk"], t)
-        _, dphi = slip_function(u_t, w["eps_u"])
+        _, dphi = slip_direction(u_t, w["eps_u"])
         p_plus = np.maximum(w["pk"], 0.0)
         return w["mu_w"] * p_plus * dphi * _dot(du, t) * _dot(v, t) * weight(
             w.x, axisymmetric)
@@ -209,7 +190,7 @@ def friction_pressure_jacobian(axisymmetric: bool) -> BilinearForm:
     def form(dp, v, w):
         t = _tangent(w.n)
         u_t = _dot(w["uk"], t)
-        phi, _ = slip_function(u_t, w["eps_u"])
+        phi, _ = slip_direction(u_t, w["eps_u"])
         active = (w["pk"] > 0).astype(float)
         return w["mu_w"] * active * dp * phi * _dot(v, t) * weight(w.x, axisymmetric)
 
@@ -250,7 +231,7 @@ class VectorizedAssembler:
         phi = np.stack([np.asarray(ubasis.basis[i][0]) for i in range(nb)])  # (nb, 2, ne, nq)
         grads = np.stack([ubasis.basis[i][0].grad for i in range(nb)])  # (nb, 2, 2, ne, nq)
         strain = self._strain_components(grads, phi)  # (nb, 4, ne, nq)
-        div = grads[:, 0, 0] + grads[:, 1, 1] + (phi[:, 0] / x[0] if axisymmetric else 0.0)
+        div = strain[:, kinematics.XX] + strain[:, kinematics.ZZ] + strain[:, kinematics.TT]
         psi = np.stack([np.asarray(pbasis.basis[k][0]) for k in range(pbasis.Nbfun)])  # (3, ne, nq)
         # element-major copies: (ne, nb, components..., nq)
         self.phi = np.ascontiguousarray(phi.transpose(2, 0, 1, 3))
@@ -291,10 +272,11 @@ class VectorizedAssembler:
         return sp.csr_matrix((values.ravel(), (rows.ravel(), cols.ravel())), shape=(ne * nq, n))
 
     def _strain_components(self, grad, value):
-        """Strain rate as a 4-vector ``(D_xx, D_yy, sqrt2 D_xy, D_tt)`` so ``D:E`` is a dot product."""
-        d_tt = value[..., 0, :, :] / self.x[0] if self.axisymmetric else 0.0 * value[..., 0, :, :]
-        return np.stack([grad[..., 0, 0, :, :], grad[..., 1, 1, :, :],
-                         np.sqrt(0.5) * (grad[..., 0, 1, :, :] + grad[..., 1, 0, :, :]), d_tt], axis=-3)
+        """Strain rates of the basis functions (nb, 4, ne, nq) in orthonormal (Mandel)
+        components of the :mod:`hopperfem.kinematics` layout, so that ``D:E`` is a dot product."""
+        d = kinematics.strain(np.moveaxis(grad, (1, 2), (0, 1)), np.moveaxis(value, 1, 0), self.x,
+                              self.axisymmetric)  # (4, nb, ne, nq)
+        return np.moveaxis(d * kinematics.TO_MANDEL[:, None, None, None], 0, 1)
 
     @staticmethod
     def _pattern(row_dofs, col_dofs, n_rows, n_cols):
@@ -326,7 +308,8 @@ class VectorizedAssembler:
         return {"uu": uu, "up": up, "pu": pu}
 
     def fields(self, u, p):
-        """``(value (2, ne, nq), grad (2, 2, ne, nq), strain 4-vector (4, ne, nq), pressure (ne, nq))``."""
+        """``(value (2, ne, nq), grad (2, 2, ne, nq), strain (4, ne, nq), pressure (ne, nq))``;
+        the strain rate in orthonormal components (:meth:`strain_rate` gives the tensor ones)."""
         shape = (self.ne, self.nq)
         iu = self._interp_u
         value = np.stack([(m @ u).reshape(shape) for m in iu["value"]])
@@ -334,6 +317,20 @@ class VectorizedAssembler:
         strain = np.stack([(m @ u).reshape(shape) for m in iu["strain"]])
         pressure = (self._interp_p @ p).reshape(shape)
         return value, grad, strain, pressure
+
+    @staticmethod
+    def strain_rate(fields):
+        """The strain rate ``D`` (4, ne, nq) [1/s] (:mod:`hopperfem.kinematics` tensor components)
+        of :meth:`fields`."""
+        return fields[2] / kinematics.TO_MANDEL[:, None, None]
+
+    def scatter_velocity_block(self, element_matrices):
+        """Sparse ``(n_u, n_u)`` matrix of element blocks (ne, nb, nb) (e.g. of :meth:`element_matrices`)."""
+        return self._scatter(self._uu, element_matrices)
+
+    def scatter_coupling_block(self, element_matrices):
+        """Sparse ``(n_u, n_p)`` matrix of element blocks (ne, nb, 3)."""
+        return self._scatter(self._up, element_matrices)
 
     def residual(self, u, p, eta, rho, inertia, gravity, fields=None):
         """Cell part of the momentum residual (without loads)."""
@@ -386,4 +383,4 @@ class VectorizedAssembler:
     def jacobian(self, u, p, eta, eta_g, eta_p, rho, inertia, newton: bool, fields=None):
         """``(A, C)``: ``∂R_u/∂u`` and ``∂R_u/∂p`` as sparse matrices (fixed patterns)."""
         k, c = self.element_matrices(u, p, eta, eta_g, eta_p, rho, inertia, newton, fields)
-        return self._scatter(self._uu, k), self._scatter(self._up, c)
+        return self.scatter_velocity_block(k), self.scatter_coupling_block(c)

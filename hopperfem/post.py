@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from skfem import ElementTriP1, ElementTriP2, FacetBasis, Functional, asm
 
-from hopperfem import forms
+from hopperfem import kinematics
 from hopperfem.boundaries import OUTLET, WALL
 
 
@@ -31,7 +31,7 @@ def discharge_rate(result, boundary: str = OUTLET) -> float:
 
     @Functional
     def flux(w):
-        return (w["u"][0] * w.n[0] + w["u"][1] * w.n[1]) * forms.weight(w.x, axi)
+        return (w["u"][0] * w.n[0] + w["u"][1] * w.n[1]) * kinematics.weight(w.x, axi)
 
     value = asm(flux, fb, u=fb.interpolate(result.velocity)) * result.material.density
     return float(2.0 * math.pi * value if axi else value)
@@ -50,19 +50,17 @@ def quadrature_fields(result) -> dict:
     ``stress_xx/yy/xy/tt`` (tension positive) [Pa], ``tau_bar`` [Pa], ``inertial_number`` (mu(I)
     materials), ``x``, ``z`` [m].
     """
-    from hopperfem.flow import FlowProblem
-
     problem = _problem(result)
     f = problem.fields(np.concatenate([result.velocity, result.pressure]))
     eta, _, _ = problem.viscosity(f, result.regularization)
-    strain, pressure = f[2], f[3]
-    gamma = np.sqrt(2.0 * np.sum(strain**2, axis=0))
-    d_xy = strain[2] / math.sqrt(2.0)
+    d, pressure = problem.assembler.strain_rate(f), f[3]
+    gamma = np.sqrt(kinematics.shear_rate_squared(d))
+    s = kinematics.stress(d, pressure, eta)
     out = {
-        "x": problem.assembler.x[0], "z": problem.assembler.x[1],
+        "x": problem.x_quad[0], "z": problem.x_quad[1],
         "shear_rate": gamma, "pressure": pressure, "viscosity": eta,
-        "stress_xx": -pressure + 2 * eta * strain[0], "stress_yy": -pressure + 2 * eta * strain[1],
-        "stress_xy": 2 * eta * d_xy, "stress_tt": -pressure + 2 * eta * strain[3],
+        "stress_xx": s[kinematics.XX], "stress_yy": s[kinematics.ZZ],
+        "stress_xy": s[kinematics.XZ], "stress_tt": s[kinematics.TT],
         "tau_bar": eta * gamma,
     }
     material = result.material
@@ -71,7 +69,6 @@ def quadrature_fields(result) -> dict:
 
         out["inertial_number"] = inertial_number(gamma, pressure, material.grain_diameter,
                                                  material.particle_density)
-    del FlowProblem
     return out
 
 
@@ -127,14 +124,12 @@ def wall_stresses(result, boundary: str = WALL) -> dict:
     x = np.asarray(fb.global_coordinates())
     grad = u.grad
     axi = result.axisymmetric
-    d = forms.strain_rate(grad, np.asarray(u), x, axi)
-    gsq = 2.0 * forms.ddot(d, d)
-    eta = result.material.viscosity(gsq, p, result.regularization).eta
+    d = kinematics.strain(grad, np.asarray(u), x, axi)
+    eta = result.material.viscosity(kinematics.shear_rate_squared(d), p, result.regularization).eta
     n = fb.normals
-    s_xx, s_yy, s_xy = -p + 2 * eta * d[0], -p + 2 * eta * d[1], 2 * eta * d[2]
-    tx, ty = s_xx * n[0] + s_xy * n[1], s_xy * n[0] + s_yy * n[1]
-    normal = -(tx * n[0] + ty * n[1])
-    shear = tx * -n[1] + ty * n[0]
+    t_x, t_z = kinematics.traction(kinematics.stress(d, p, eta), n)
+    normal = -(t_x * n[0] + t_z * n[1])
+    shear = t_x * -n[1] + t_z * n[0]
     xs, zs = x[0].ravel(), x[1].ravel()
     order = np.lexsort((zs, xs >= 0))
     normal, shear = normal.ravel()[order], shear.ravel()[order]

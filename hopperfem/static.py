@@ -51,6 +51,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from hopperfem import kinematics, wall_contact
 from hopperfem.boundaries import AXIS, OUTLET, WALL
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.elastoplastic import (
@@ -63,7 +64,7 @@ from hopperfem.elastoplastic import (
     tau_bar,
 )
 
-_SHEAR_WEIGHT = np.array([1.0, 1.0, 1.0, 2.0])  # sigma:eps = sum(w_a sigma_a eps_a)
+_SHEAR_WEIGHT = kinematics.CONTRACTION_WEIGHT  # sigma:eps = sum(w_a sigma_a eps_a)
 
 
 @dataclass(frozen=True)
@@ -441,16 +442,9 @@ class Discretization:
         radius = x[0] if axisymmetric else None
         self.weights = basis.dx * (2.0 * np.pi * radius if axisymmetric else 1.0)
         nb = basis.Nbfun
-        self.B = np.zeros((4, nb) + basis.dx.shape)
-        self.values = np.zeros((2, nb) + basis.dx.shape)
-        for i in range(nb):
-            v, g = np.asarray(basis.basis[i][0]), basis.basis[i][0].grad
-            self.values[:, i] = v
-            self.B[0, i] = g[0, 0]
-            self.B[1, i] = g[1, 1]
-            self.B[3, i] = 0.5 * (g[0, 1] + g[1, 0])
-            if axisymmetric:
-                self.B[2, i] = v[0] / radius
+        self.values = np.stack([np.asarray(basis.basis[i][0]) for i in range(nb)], axis=1)
+        grads = np.stack([np.asarray(basis.basis[i][0].grad) for i in range(nb)], axis=2)
+        self.B = kinematics.strain(grads, self.values, x, axisymmetric)  # (4, nb, ne, nq)
         self.top_z = mesh.p[1, mesh.t].max(axis=0)
 
         fb = FacetBasis(mesh, element, facets=mesh.boundaries[WALL], intorder=self.intorder)
@@ -501,14 +495,9 @@ class Discretization:
         d = self.wall_displacement(u) - u_ref
         gap = np.einsum("afq,afq->fq", d, self.normal)
         slip = np.einsum("afq,afq->fq", d, self.up)
-        if self.options.unilateral_contact:
-            in_contact = (gap >= 0.0) & wall_active[:, None]
-        else:
-            in_contact = np.broadcast_to(wall_active[:, None], gap.shape)
-        t_n = np.where(in_contact, self.kappa * gap, 0.0)
-        root = np.sqrt(slip**2 + self.eps_u**2)
-        phi = slip / root
-        dphi = self.eps_u**2 / root**3
+        t_n, in_contact = wall_contact.penalty_pressure(gap, self.kappa, self.options.unilateral_contact,
+                                                        wall_active[:, None])
+        phi, dphi = wall_contact.slip_direction(slip, self.eps_u)
         return gap, slip, t_n, in_contact, phi, dphi
 
     # --- assembly ----------------------------------------------------------------------------

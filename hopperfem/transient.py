@@ -86,6 +86,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from hopperfem import kinematics, wall_contact
 from hopperfem.boundaries import AXIS, OUTLET, WALL
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.elastoplastic import (
@@ -97,8 +98,8 @@ from hopperfem.elastoplastic import (
     tau_bar,
 )
 
-_SHEAR_WEIGHT = np.array([1.0, 1.0, 1.0, 2.0])  # a:b = sum(w_k a_k b_k) for (xx, zz, tt, xz)
-_IDENTITY = np.array([1.0, 1.0, 1.0, 0.0])
+_SHEAR_WEIGHT = kinematics.CONTRACTION_WEIGHT  # a:b = sum(w_k a_k b_k) for (xx, zz, tt, xz)
+_IDENTITY = kinematics.IDENTITY
 
 
 # ------------------------------------------------------------------------------ parameters
@@ -273,17 +274,9 @@ class TransientProblem:
         r = x[0] if axisymmetric else None
         self.weights = ub.dx * (2.0 * np.pi * r if axisymmetric else 1.0)
         nb = ub.Nbfun
-        shape = ub.dx.shape
-        self.values = np.zeros((2, nb) + shape)
-        self.grads = np.zeros((2, 2, nb) + shape)
-        self.B = np.zeros((4, nb) + shape)
-        for i in range(nb):
-            v, g = np.asarray(ub.basis[i][0]), np.asarray(ub.basis[i][0].grad)
-            self.values[:, i], self.grads[:, :, i] = v, g
-            self.B[0, i], self.B[1, i] = g[0, 0], g[1, 1]
-            self.B[3, i] = 0.5 * (g[0, 1] + g[1, 0])
-            if axisymmetric:
-                self.B[2, i] = v[0] / r
+        self.values = np.stack([np.asarray(ub.basis[k][0]) for k in range(nb)], axis=1)  # (2, nb, ne, nq)
+        self.grads = np.stack([np.asarray(ub.basis[k][0].grad) for k in range(nb)], axis=2)
+        self.B = kinematics.strain(self.grads, self.values, x, axisymmetric)  # (4, nb, ne, nq)
         self.divB = self.B[0] + self.B[1] + self.B[2]
         self.Bdev = self.B - self.divB[None] / 3.0 * _IDENTITY[:, None, None, None]
         self.psi = np.array([np.asarray(pb.basis[k][0]) for k in range(pb.Nbfun)])
@@ -464,10 +457,8 @@ class TransientProblem:
             t_n = trial_n
         dn = np.where(on, k, 0.0)  # d t_n / d u_n
         trial_t = wall_t - k * ut
-        cap = self.mu_w * np.abs(t_n)  # bilateral (as the static solver): the bound in tension too
-        slip = np.abs(trial_t) > cap
-        sign = np.sign(trial_t)
-        tau = np.where(slip, sign * cap, trial_t)
+        # bound mu_w |t_n| (bilateral, as the static solver: the bound in tension too)
+        tau, slip, sign = wall_contact.coulomb_return(trial_t, t_n, self.mu_w)
         dt_t = np.where(slip, 0.0, -k)  # d tau / d u_t
         dn_t = np.where(slip, sign * np.sign(t_n) * self.mu_w * dn, 0.0)  # d tau / d u_n
         return t_n, tau, dn, dt_t, dn_t

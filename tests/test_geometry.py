@@ -171,3 +171,24 @@ def test_wall_coordinate_is_arc_length_from_the_outlet_edge():
     )
     silo = flat_silo(0.2, 1.0, 0.5, depth=0.1)
     np.testing.assert_allclose(silo.wall_coordinate([[0.3, 0.0], [0.5, 0.1]]), [0.2, 0.5], rtol=1e-14)
+
+
+def test_wall_half_width_follows_the_hand_computed_45_degree_profile():
+    g = WedgeHopper(**WEDGE45)  # x_w = 0.1 + z below z_t = 0.4, 0.5 above
+    np.testing.assert_allclose(g.wall_half_width([0.0, 0.2, 0.4, 0.6, 0.9]),
+                               [0.1, 0.3, 0.5, 0.5, 0.5], rtol=1e-14)
+    assert np.all(flat_silo(0.2, 1.0, 0.5, depth=0.1).wall_half_width([0.0, 0.3]) == 0.5)
+
+
+def test_wall_frames_give_outward_normals_and_upward_tangents_on_both_walls():
+    g = WedgeHopper(**WEDGE45)
+    s, n, t, d = g.wall_frames(np.array([[0.3, 0.2], [-0.3, 0.2], [0.5, 0.7], [-0.5, 0.7]]))
+    h = math.sqrt(0.5)
+    np.testing.assert_allclose(n, [[h, -h], [-h, -h], [1, 0], [-1, 0]], atol=1e-14)
+    np.testing.assert_allclose(t, [[h, h], [-h, h], [0, 1], [0, 1]], atol=1e-14)
+    np.testing.assert_allclose(d, 0.0, atol=1e-14)
+    # a step along the outward normal leaves the domain, one inward stays inside
+    p = np.array([[0.3, 0.2], [-0.3, 0.2], [0.5, 0.7], [-0.5, 0.7]])
+    assert not g.contains(p + 1e-3 * n).any() and g.contains(p - 1e-3 * n).all()
+    np.testing.assert_allclose(g.wall_point(s), np.abs(p) * [1, 1], atol=1e-14)
+    assert list(g.in_hopper(s)) == [True, True, False, False]

@@ -135,27 +135,67 @@ class _Hopper:
         zt = self.transition_height
         return np.array([[a, 0.0], [b, zt], [b, self.top_height]])
 
-    def wall_coordinate(self, points: np.ndarray) -> np.ndarray:
-        """Arc length [m] along the wall profile from the outlet edge, for 2D points ``(n, 2)``
-        (x|r, z) on or near the wall (each projected onto the nearest wall piece; the plane
-        hopper's two walls share the coordinate via ``|x|``).  0 at the outlet edge,
-        ``hopper_wall_length`` at the transition, ``wall_length`` at the top of the bin."""
-        p = np.atleast_2d(np.asarray(points, dtype=float)).copy()
-        p[:, 0] = np.abs(p[:, 0])
+    def wall_half_width(self, z) -> np.ndarray:
+        """``x_w(z)``: the wall's distance from the axis (plane: half width; conical: radius) [m]
+        at heights ``z`` [m] in ``[0, top_height]``: ``outlet/2 + z tan(alpha)`` up to the
+        transition, ``bin/2`` above it (and everywhere in a flat silo)."""
+        z = np.asarray(z, dtype=float)
+        b = 0.5 * self.bin_size
+        if self.is_flat:
+            return np.full_like(z, b)
+        return np.where(z <= self.transition_height, 0.5 * self.outlet_size + z * math.tan(self.half_angle), b)
+
+    def wall_frames(self, points: np.ndarray):
+        """The wall piece nearest each 2D point ``(n, 2)`` (x|r, z) [m] and its frame.
+
+        Returns ``(s, normal, tangent, distance)``: ``s`` (n,) the arc length along the wall
+        profile from the outlet edge [m] (0 at the outlet edge, ``hopper_wall_length`` at the
+        transition, ``wall_length`` at the top of the bin), ``normal`` (n, 2) the outward unit
+        normal, ``tangent`` (n, 2) the unit tangent pointing away from the outlet (up the wall;
+        outward on a flat bottom) and ``distance`` (n,) [m] to the wall. The plane hopper's
+        left wall (x < 0) is the mirror of the right one: same ``s``, mirrored frame."""
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        side = np.where(p[:, 0] < 0, -1.0, 1.0)
+        q = p.copy()
+        q[:, 0] = np.abs(q[:, 0])
         corners = self.wall_polyline()
-        best_distance = np.full(len(p), np.inf)
-        coordinate = np.zeros(len(p))
+        best = np.full(len(p), np.inf)
+        s = np.zeros(len(p))
+        normal, tangent = np.zeros((len(p), 2)), np.zeros((len(p), 2))
         start = 0.0
         for p0, p1 in zip(corners[:-1], corners[1:]):
-            tangent = p1 - p0
-            length = float(np.hypot(*tangent))
-            t = np.clip((p - p0) @ tangent / length**2, 0.0, 1.0)
-            distance = np.hypot(*(p0 + t[:, None] * tangent - p).T)
-            closer = distance < best_distance
-            best_distance[closer] = distance[closer]
-            coordinate[closer] = start + t[closer] * length
+            piece = p1 - p0
+            length = float(np.hypot(*piece))
+            unit = piece / length
+            t = np.clip((q - p0) @ piece / length**2, 0.0, 1.0)
+            distance = np.hypot(*(p0 + t[:, None] * piece - q).T)
+            closer = distance < best
+            best[closer] = distance[closer]
+            s[closer] = start + t[closer] * length
+            normal[closer] = np.array([unit[1], -unit[0]])  # right-hand wall: tangent turned clockwise
+            tangent[closer] = unit
             start += length
-        return coordinate
+        normal[:, 0] *= side
+        tangent[:, 0] *= side
+        return s, normal, tangent, best
+
+    def wall_coordinate(self, points: np.ndarray) -> np.ndarray:
+        """Arc length [m] along the wall profile from the outlet edge of the nearest wall piece,
+        for 2D points ``(n, 2)`` (x|r, z) on or near the wall (:meth:`wall_frames`)."""
+        return self.wall_frames(points)[0]
+
+    def wall_point(self, s) -> np.ndarray:
+        """Points ``(n, 2)`` (x|r, z) [m] of the right-hand wall at arc lengths ``s`` (n,) [m]."""
+        corners = self.wall_polyline()
+        cumulative = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(corners, axis=0).T))])
+        s = np.asarray(s, dtype=float)
+        return np.column_stack([np.interp(s, cumulative, corners[:, 0]),
+                                np.interp(s, cumulative, corners[:, 1])])
+
+    def in_hopper(self, s) -> np.ndarray:
+        """Whether arc lengths ``s`` [m] lie on the inclined hopper wall (below the transition),
+        not on the vertical bin wall."""
+        return np.asarray(s, dtype=float) < self.hopper_wall_length
 
     # -- the 2D domain ----------------------------------------------------------------------
     def boundary_segments(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
