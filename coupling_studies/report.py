@@ -115,6 +115,17 @@ def _plt():
     return plt
 
 
+def _label(ax, xlabel, ylabel):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=8)
+
+
+def _save(plt, fig, path):
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _no_data(ax, text):
     ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, wrap=True)
     ax.set_axis_off()
@@ -160,8 +171,7 @@ def _field_maps(results, name, label, path):
     except (KeyError, TypeError, ValueError) as exc:
         for ax in axes:
             _no_data(ax, f"no {name} field data ({exc})")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def _profiles_figure(results, path):
@@ -181,11 +191,8 @@ def _profiles_figure(results, path):
         ax.plot(x, dem, "o-", ms=3, color="C0", label="DEM")
         ax.plot(x, np.asarray(pr["fem"], float), "-", color="C1", label="FEM")
         ax.set_title(pr.get("label", ""))
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel(pr.get("quantity", ""))
-        ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        _label(ax, "x [m]", pr.get("quantity", ""))
+    _save(plt, fig, path)
 
 
 def _wall_figure(results, path):
@@ -205,11 +212,8 @@ def _wall_figure(results, path):
                     ax.plot(np.asarray(d[key], float), z, st, color=col, ms=3, label=lab)
             if "z_transition" in wall:
                 ax.axhline(wall["z_transition"], color="grey", lw=0.8, ls=":")
-            ax.set_xlabel(f"wall {comp} stress [Pa]")
-            ax.set_ylabel("z [m]")
-            ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+            _label(ax, f"wall {comp} stress [Pa]", "z [m]")
+    _save(plt, fig, path)
 
 
 def _discharge_figure(results, path):
@@ -240,8 +244,7 @@ def _discharge_figure(results, path):
         axes[1].legend(fontsize=8)
     else:
         _no_data(axes[1], "no DEM discharge history")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def _mu_I_figure(results, path):
@@ -271,8 +274,7 @@ def _mu_I_figure(results, path):
         ax.legend(fontsize=7)
     else:
         _no_data(ax, "no μ(I) data")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 # ----------------------------------------------------------------------------- ParaView

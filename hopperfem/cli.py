@@ -3,6 +3,9 @@
 Every command module exposes ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> int``. Command modules import only the standard library at module level, so
 ``hopperfem --help`` is instant; the heavy imports happen inside ``run``.
+
+:func:`run_commands` is the one dispatcher: ``hopperfem`` and ``python -m coupling_studies``
+both call it with their own table of commands.
 """
 
 from __future__ import annotations
@@ -22,28 +25,49 @@ COMMANDS = {
     "import-liggghts": "hopperfem.commands.import_liggghts",
 }
 
+PROJECT_PACKAGES = ("hopperfem", "dem", "coupling_studies")
+"""Top-level packages of this project: a failed import inside them is a bug, never hidden."""
 
-def build_parser() -> argparse.ArgumentParser:
+
+def build_parser(prog: str = "hopperfem", commands: dict[str, str] | None = None,
+                 description: str | None = None) -> argparse.ArgumentParser:
+    """An argument parser with one subparser per entry of ``commands`` (name -> module name)."""
     parser = argparse.ArgumentParser(
-        prog="hopperfem",
-        description="Granular hopper flow: continuum FEM solver, DEM reference and their comparison.",
+        prog=prog,
+        description=description or "Granular hopper flow: continuum FEM solver, DEM reference "
+                                   "and their comparison.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, module_name in COMMANDS.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name and module_name.startswith(exc.name):
-                continue  # that command has not landed yet
-            raise
+    for name, module_name in (COMMANDS if commands is None else commands).items():
+        module = importlib.import_module(module_name)
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def missing_dependency_message(exc: ModuleNotFoundError) -> str | None:
+    """A one-line message naming the missing third-party package, or None for a project module.
+
+    A module of this project that fails to import is a bug and must surface as a traceback; a
+    missing third-party package is an installation problem and gets a plain message.
+    """
+    name = exc.name or ""
+    top = name.split(".")[0]
+    if not top or top in PROJECT_PACKAGES:
+        return None
+    return (f"the package {top!r} is not installed (import of {name!r} failed); "
+            f"install it, e.g. `pip install {top}`, or reinstall hopperfem with `pip install -e .`")
+
+
+def run_commands(argv: list[str] | None, prog: str = "hopperfem",
+                 commands: dict[str, str] | None = None, description: str | None = None) -> int:
+    """Parse ``argv``, run the chosen command and return its exit status.
+
+    A ``ValueError`` (validated bad input) and a missing third-party package print one line on
+    stderr and return 2; every other exception propagates with its traceback.
+    """
+    parser = build_parser(prog, commands, description)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
@@ -51,8 +75,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except ValueError as exc:  # validated bad input: a clear message, no traceback
-        print(f"hopperfem {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prog} {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except ModuleNotFoundError as exc:
+        message = missing_dependency_message(exc)
+        if message is None:
+            raise
+        print(f"{prog} {args.command}: error: {message}", file=sys.stderr)
+        return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``hopperfem`` script."""
+    return run_commands(argv)
 
 
 if __name__ == "__main__":

@@ -17,14 +17,22 @@ import numpy as np
 
 from coupling_studies.beverloo import fit_beverloo
 from coupling_studies.studies.cases import GEOMETRIES
-from coupling_studies.studies.common import as_tuple, ok_values, register, write_csv
+from coupling_studies.studies.common import (
+    HopperStudyFields,
+    as_subset,
+    as_tuple,
+    beverloo_fit_row,
+    ok_values,
+    register,
+    write_csv,
+)
 
 LABELS = ("wedge", "cone", "flat")
 
 
 @register
 @dataclasses.dataclass(frozen=True)
-class BeverlooStudy:
+class BeverlooStudy(HopperStudyFields):
     """Discharge rate against outlet size.
 
     geometries : subset of ("wedge", "cone", "flat") · outlet_sizes : ≥ 5 widths/diameters [m]
@@ -39,20 +47,11 @@ class BeverlooStudy:
     outlet_sizes: tuple = (0.012, 0.016, 0.020, 0.024, 0.028)
     half_angle_deg: float = 30.0
     flat_silo_kind: str = "cone"
-    bin_size: float = 0.08
     bin_height: float = 0.03
-    depth: float = 0.012
     wall_friction_deg: float = 15.0
-    mesh_size: float = 0.005
-    outlet_mesh_size: float = 0.002
-    material: dict = dataclasses.field(default_factory=lambda: {"law": "glass_beads"})
-    solver: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
-        labels = as_tuple("geometries", self.geometries, str)
-        if not set(labels) <= set(LABELS):
-            raise ValueError(f"geometries = {labels!r} must be a subset of {LABELS}")
-        object.__setattr__(self, "geometries", labels)
+        object.__setattr__(self, "geometries", as_subset("geometries", self.geometries, LABELS))
         sizes = as_tuple("outlet_sizes", self.outlet_sizes, float, minimum=5)
         if not all(0 < s < self.bin_size for s in sizes):
             raise ValueError(f"outlet_sizes = {sizes!r} must lie in (0, bin_size = {self.bin_size})")
@@ -74,12 +73,8 @@ class BeverlooStudy:
         for label in self.geometries:
             kind, angle = self._shape(label)
             for size in self.outlet_sizes:
-                out.append(dict(geometry=kind, half_angle_deg=angle, outlet_size=size,
-                                bin_size=self.bin_size, bin_height=self.bin_height,
-                                wall_friction_deg=self.wall_friction_deg,
-                                material=dict(self.material), mesh_size=self.mesh_size,
-                                outlet_mesh_size=self.outlet_mesh_size, solver=dict(self.solver),
-                                depth=self.depth))
+                out.append(self.case(geometry=kind, half_angle_deg=angle, outlet_size=size,
+                                     wall_friction_deg=self.wall_friction_deg))
         return out
 
     def analyse(self, sweep, out: Path) -> dict:
@@ -108,7 +103,7 @@ class BeverlooStudy:
                 entry["error"] = f"only {len(data)} successful cases; a fit needs at least 3"
             fits.append(entry)
         write_csv(out / "beverloo_cases.csv", rows)
-        write_csv(out / "beverloo_fits.csv", [_fit_row(f) for f in fits])
+        write_csv(out / "beverloo_fits.csv", [beverloo_fit_row(f) for f in fits])
         self.plot(fits, out / "figures" / "beverloo.png")
         return {"fits": fits, "figures": ["figures/beverloo.png"]}
 
@@ -144,15 +139,3 @@ class BeverlooStudy:
         fig.savefig(path, dpi=120)
         plt.close(fig)
 
-
-def _fit_row(entry: dict) -> dict:
-    row = {"geometry": entry["geometry"], "outlet": entry["outlet"], "n_points": entry["n_points"]}
-    for key in ("fixed_exponent", "free_exponent"):
-        fit = entry.get(key, {})
-        for name in ("C", "k", "exponent"):
-            row[f"{key}.{name}"] = fit.get(name)
-            ci = fit.get(f"{name}_ci")
-            row[f"{key}.{name}_ci_low"] = ci[0] if ci else None
-            row[f"{key}.{name}_ci_high"] = ci[1] if ci else None
-        row[f"{key}.error"] = fit.get("error", "")
-    return row

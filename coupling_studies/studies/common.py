@@ -49,6 +49,45 @@ def study_from_dict(table: dict[str, Any]):
     return cls(**kwargs)
 
 
+@dataclasses.dataclass(frozen=True)
+class HopperStudyFields:
+    """Fields every FEM hopper study shares; :meth:`case` turns them into one case's keywords.
+
+    bin_size, bin_height, depth : bin width/diameter, bin height, slab depth (plane) [m]
+    mesh_size, outlet_mesh_size : element sizes in the bulk and at the outlet [m]
+    material : material table (:func:`hopperfem.material.material_from_dict`)
+    solver : SolverOptions keywords
+    """
+
+    bin_size: float = 0.08
+    bin_height: float = 0.02
+    depth: float = 0.012
+    mesh_size: float = 0.005
+    outlet_mesh_size: float = 0.002
+    material: dict = dataclasses.field(default_factory=lambda: {"law": "glass_beads"})
+    solver: dict = dataclasses.field(default_factory=dict)
+
+    def case(self, **varied) -> dict:
+        """Keywords of one :func:`~coupling_studies.studies.cases.hopper_flow_case` call."""
+        return dict(bin_size=self.bin_size, bin_height=self.bin_height, depth=self.depth,
+                    material=dict(self.material), mesh_size=self.mesh_size,
+                    outlet_mesh_size=self.outlet_mesh_size, solver=dict(self.solver), **varied)
+
+
+def beverloo_fit_row(entry: dict) -> dict:
+    """One CSV row of a Beverloo fit entry (fixed and free exponent, values and 95 % bounds)."""
+    row = {"geometry": entry["geometry"], "outlet": entry["outlet"], "n_points": entry["n_points"]}
+    for key in ("fixed_exponent", "free_exponent"):
+        fit = entry.get(key, {})
+        for name in ("C", "k", "exponent"):
+            row[f"{key}.{name}"] = fit.get(name)
+            ci = fit.get(f"{name}_ci")
+            row[f"{key}.{name}_ci_low"] = ci[0] if ci else None
+            row[f"{key}.{name}_ci_high"] = ci[1] if ci else None
+        row[f"{key}.error"] = fit.get("error", "")
+    return row
+
+
 def as_tuple(name: str, values, kind=float, minimum: int = 1) -> tuple:
     """Validate a list field of a study: at least ``minimum`` values of type ``kind``."""
     try:
@@ -57,6 +96,14 @@ def as_tuple(name: str, values, kind=float, minimum: int = 1) -> tuple:
         raise ValueError(f"{name} = {values!r} must be a list of {kind.__name__}") from None
     if len(out) < minimum:
         raise ValueError(f"{name} = {values!r} needs at least {minimum} values")
+    return out
+
+
+def as_subset(name: str, values, allowed: tuple[str, ...]) -> tuple[str, ...]:
+    """Validate a list field of names: at least one, each one of ``allowed``."""
+    out = as_tuple(name, values, str)
+    if not set(out) <= set(allowed):
+        raise ValueError(f"{name} = {out!r} must be a subset of {allowed}")
     return out
 
 

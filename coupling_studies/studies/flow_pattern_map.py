@@ -28,7 +28,14 @@ import numpy as np
 from coupling_studies.flow_pattern import MASS_FLOW, boundary_half_angle
 from coupling_studies.jenike import conical_mass_flow_limit, wedge_mass_flow_limit
 from coupling_studies.studies.cases import GEOMETRIES
-from coupling_studies.studies.common import as_tuple, ok_values, register, write_csv
+from coupling_studies.studies.common import (
+    HopperStudyFields,
+    as_subset,
+    as_tuple,
+    ok_values,
+    register,
+    write_csv,
+)
 
 
 def delta_from_mu(mu: float, geometry: str) -> float:
@@ -69,7 +76,7 @@ def jenike_limit(geometry: str, delta_deg: float, wall_friction_deg: float):
 
 @register
 @dataclasses.dataclass(frozen=True)
-class FlowPatternMapStudy:
+class FlowPatternMapStudy(HopperStudyFields):
     """Half-angle × wall-friction map of the flow pattern for wedge and cone.
 
     geometries : subset of ("wedge", "cone") · half_angles_deg, wall_friction_deg : swept [deg]
@@ -84,20 +91,10 @@ class FlowPatternMapStudy:
     half_angles_deg: tuple = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0)
     wall_friction_deg: tuple = (5.0, 10.0, 15.0, 20.0)
     outlet_size: float = 0.02
-    bin_size: float = 0.08
-    bin_height: float = 0.02
-    depth: float = 0.012
-    mesh_size: float = 0.005
-    outlet_mesh_size: float = 0.002
-    material: dict = dataclasses.field(default_factory=lambda: {"law": "glass_beads"})
-    solver: dict = dataclasses.field(default_factory=dict)
     stagnant_ratio: float = 0.1
 
     def __post_init__(self):
-        geoms = as_tuple("geometries", self.geometries, str)
-        if not set(geoms) <= set(GEOMETRIES):
-            raise ValueError(f"geometries = {geoms!r} must be a subset of {GEOMETRIES}")
-        object.__setattr__(self, "geometries", geoms)
+        object.__setattr__(self, "geometries", as_subset("geometries", self.geometries, GEOMETRIES))
         angles = as_tuple("half_angles_deg", self.half_angles_deg, float, minimum=2)
         if not all(0 < a < 90 for a in angles):
             raise ValueError(f"half_angles_deg = {angles!r} must lie in (0, 90)")
@@ -118,11 +115,8 @@ class FlowPatternMapStudy:
 
     def cases(self) -> list[dict]:
         return [
-            dict(geometry=g, half_angle_deg=a, outlet_size=self.outlet_size,
-                 bin_size=self.bin_size, bin_height=self.bin_height, wall_friction_deg=w,
-                 material=dict(self.material), mesh_size=self.mesh_size,
-                 outlet_mesh_size=self.outlet_mesh_size, solver=dict(self.solver),
-                 criterion={"stagnant_ratio": self.stagnant_ratio}, depth=self.depth)
+            self.case(geometry=g, half_angle_deg=a, outlet_size=self.outlet_size,
+                      wall_friction_deg=w, criterion={"stagnant_ratio": self.stagnant_ratio})
             for g in self.geometries for w in self.wall_friction_deg for a in self.half_angles_deg
         ]
 
