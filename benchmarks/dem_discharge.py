@@ -45,14 +45,14 @@ N_GRAINS = 5000
 
 
 def filled_cone(outlet: float, threads: int, seed: int):
-    from dem.hopper import dem_hopper, fill_hopper
+    from dem.hopper import dem_hopper, pour_in_layers
     from dem.params import Material
     from hopperfem.geometry import ConicalHopper
 
     glass = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0, restitution=0.5, friction=0.5)
     geom = ConicalHopper(half_angle_deg=30, outlet_diameter=outlet, bin_diameter=0.08, bin_height=0.07)
     hop = dem_hopper(geom, 2 * RADIUS)
-    sim = fill_hopper(hop, glass, DT, np.full(N_GRAINS, RADIUS), seed=seed, discharge="recycle",
+    sim = pour_in_layers(hop, glass, DT, np.full(N_GRAINS, RADIUS), seed=seed, discharge="recycle",
                       n_threads=threads)
     return sim
 

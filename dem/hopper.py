@@ -19,14 +19,26 @@ Walls (``walls="analytic"``, exact and fast, the default):
 ``walls="mesh"`` uses the geometry's triangulated `wall_surface()` instead (the same surface the
 continuum mesh is cut from; two-sided sheet) and the same analytic plug.
 
-Outlet: a particle whose centre falls below ``outlet_z`` (default -2 d, d the largest diameter)
-is discharged, i.e. removed (mass recorded against time) or recycled onto the top of the bed.
+Outlet: a particle whose centre falls below ``outlet_z`` (default -`OUTLET_DEPTH` d = -2 d, d the
+largest diameter) is discharged, i.e. removed (mass recorded against time) or recycled onto the
+top of the bed.
+
+The discharge run (one protocol for the sweeps and the DEM-vs-FEM comparison):
+
+1. `dem_hopper`: walls, plug, box, outlet of the geometry;
+2. pour on the closed plug: `pour_in_layers` (layer by layer, each settled) or `pour_column`
+   (one loose random column; `hopper_capacity`, `column_height` size it);
+3. `run_discharge` with a `DischargeProtocol`: settle until the rms speed is below
+   `SETTLE_SPEED`, open the plug, discharge with removal or recycling, record a light time
+   series (grains above the outlet, mass discharged vs time) and optional snapshots, stop at
+   the end time or below a number of grains left, and measure the rate once (`discharge_rate`).
+   `measure_discharge` is the sweeps' one-call form.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -36,6 +48,16 @@ from hopperfem.boundaries import WALL
 
 PLUG = "plug"
 WALL_KINDS = ("analytic", "mesh")
+
+#: Outlet depth [particle diameters]: a particle whose centre falls below z = -OUTLET_DEPTH d has
+#: left through the outlet. At 2 d its top is 1.5 d below the outlet plane, out of reach of every
+#: grain above the plane (a contact needs centres closer than d), so the flow above does not see
+#: it; a deeper outlet only keeps free-falling grains longer in the domain.
+OUTLET_DEPTH = 2.0
+
+#: Rest threshold of settling [m/s]: the bed counts as settled when its rms speed is below it
+#: (about 5 % of sqrt(g d) for d = 3-4 mm, the free-fall speed over one grain diameter).
+SETTLE_SPEED = 0.01
 
 
 def _is_conical(geometry) -> bool:
@@ -163,8 +185,8 @@ def dem_hopper(geometry, particle_diameter: float, walls: str = "analytic", mesh
     """Build the DEM description of ``geometry`` for particles of (largest) diameter
     ``particle_diameter`` [m]. ``headroom`` [m] above the bin top stays inside the domain for
     pouring and recycling (default max(0.5 H, 20 d)). ``outlet_z`` [m] is the height below which
-    a particle centre has left through the outlet (default -2 d; at most -d/2, so the whole
-    particle is below the outlet plane z = 0); the box floor is 4 d lower."""
+    a particle centre has left through the outlet (default -`OUTLET_DEPTH` d; at most -d/2, so the
+    whole particle is below the outlet plane z = 0); the box floor is 4 d lower."""
     d = float(particle_diameter)
     if not (math.isfinite(d) and d > 0):
         raise ValueError(f"particle_diameter = {particle_diameter!r} must be finite and > 0")
@@ -176,7 +198,7 @@ def dem_hopper(geometry, particle_diameter: float, walls: str = "analytic", mesh
     if not head > 0:
         raise ValueError(f"headroom = {headroom!r} must be > 0")
     b = 0.5 * geometry.bin_size
-    outlet_z = -2.0 * d if outlet_z is None else float(outlet_z)
+    outlet_z = -OUTLET_DEPTH * d if outlet_z is None else float(outlet_z)
     if not (math.isfinite(outlet_z) and outlet_z <= -0.5 * d):
         raise ValueError(f"outlet_z = {outlet_z!r} m must be finite and <= -d/2 = {-0.5 * d:g} m "
                          "(the whole particle below the outlet plane z = 0)")
@@ -192,48 +214,52 @@ def dem_hopper(geometry, particle_diameter: float, walls: str = "analytic", mesh
     return DemHopper(geometry, ws, d, lo, hi, periodic, outlet_z)
 
 
-# ------------------------------------------------------------------------------ fill and settle
-def settle(sim, max_time: float, rms_speed: float = 0.01, chunk_time: float = 0.02,
+# ------------------------------------------------------------------------------ pour and settle
+def settle(sim, max_time: float, rms_speed: float = SETTLE_SPEED, chunk_time: float = 0.02,
            progress: bool = False) -> float:
-    """Run until the rms particle speed drops below ``rms_speed`` [m/s] or ``max_time`` [s] of
-    simulated time have passed; returns the final rms speed."""
+    """Run in chunks of ``chunk_time`` [s] until the rms particle speed is below ``rms_speed``
+    [m/s] or ``max_time`` [s] of simulated time have passed; returns the final rms speed.
+    The speed is checked after each chunk (at least one chunk runs when ``max_time`` > 0)."""
     dt = sim.params.dt
     chunk = max(1, int(round(chunk_time / dt)))
     t_end = sim.time + max_time
-    rms = math.inf
+    rms = rms_velocity(sim)
     while sim.time < t_end:
         sim.run(chunk, progress=progress)
-        mass = float(np.sum(sim.state.mass))
-        rms = math.sqrt(2.0 * sim.kinetic_energy() / mass) if mass > 0 else 0.0
+        rms = rms_velocity(sim)
         if rms < rms_speed:
             break
     return rms
 
 
-def fill_hopper(hopper: DemHopper, materials, dt: float, radii, *, seed: int = 0, fraction: float = 0.3,
-                discharge: str = "remove", settle_time: float = 0.5, rms_speed: float = 0.01,
-                progress: bool = False, info: dict | None = None, **sim_kw):
-    """Pour particles of the given radii into the closed hopper and let them settle.
+def rms_velocity(sim) -> float:
+    """Root-mean-square particle speed sqrt(2 E_kin / M) [m/s] (0 without particles)."""
+    mass = float(np.sum(sim.state.mass))
+    return math.sqrt(2.0 * sim.kinetic_energy() / mass) if mass > 0 else 0.0
 
-    Poured in layers: each layer takes as many particles as fit at random (overlap-free,
-    ``fraction`` of the free volume) in the hopper interior above the settled bed, then settles
-    (at most ``settle_time`` [s] or until the rms speed is below ``rms_speed``); ``info["batches"]``
-    receives the layer sizes. Returns the `dem.simulation.Simulation`
-    (plug closed; open it with ``sim.open_plug()``). ``sim_kw`` go to SimulationParams
-    (contact_model, n_threads, rayleigh_fraction, ...).
+
+def _materials_list(materials):
+    return list(materials) if isinstance(materials, (list, tuple)) else [materials]
+
+
+def pour_in_layers(hopper: DemHopper, materials, dt: float, radii, *, seed: int = 0, fraction: float = 0.3,
+                   discharge: str = "remove", settle_time: float = 0.5, rms_speed: float = SETTLE_SPEED,
+                   pairs=(), progress: bool = False, info: dict | None = None, **sim_kw):
+    """Pour particles of the given radii [m] into the closed hopper in layers, settling each.
+
+    Each layer takes as many particles as fit at random (overlap-free, ``fraction`` of the free
+    volume) in the hopper interior above the settled bed, then settles (`settle`: at most
+    ``settle_time`` [s] or until the rms speed is below ``rms_speed`` [m/s]); ``info["batches"]``
+    receives the layer sizes. Particles are of material 0 (``materials[0]``'s particle density).
+    Returns the `dem.simulation.Simulation` (plug closed; `run_discharge` opens it). ``sim_kw``
+    go to SimulationParams (contact_model, n_threads, rayleigh_fraction, ...).
     """
     from dem.simulation import Simulation
     from dem.state import ParticleState
 
-    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
-    if radii.size and 2 * radii.max() > hopper.particle_diameter * (1 + 1e-12):
-        raise ValueError(f"radii: largest diameter {2 * radii.max()} m exceeds the hopper's "
-                         f"particle_diameter {hopper.particle_diameter} m")
-    if isinstance(materials, (list, tuple)):
-        density = materials[0].density
-    else:
-        density = materials.density
-        materials = [materials]
+    radii = _check_radii(hopper, radii)
+    materials = _materials_list(materials)
+    density = materials[0].particle_density
     params = hopper.simulation_params(dt, **sim_kw)
     per = np.asarray(hopper.periodic)
     fraction = min(float(fraction), RSA_MAX_FRACTION)
@@ -267,10 +293,12 @@ def fill_hopper(hopper: DemHopper, materials, dt: float, radii, *, seed: int = 0
         v_all = np.vstack([v_all, np.zeros_like(x_new)])
         w_all = np.vstack([w_all, np.zeros_like(x_new)])
         state = ParticleState.polydisperse(x_all, radii[: len(x_all)], density, v=v_all, omega=w_all)
-        sim = Simulation(state, materials, params, walls=hopper.walls, discharge=hopper.discharge(discharge, seed))
+        sim = Simulation(state, materials, params, walls=hopper.walls, discharge=hopper.discharge(discharge, seed),
+                         pairs=pairs)
         settle(sim, settle_time, rms_speed=rms_speed, progress=progress)
         if sim.state.n_particles != len(x_all) or sim.n_escaped:
-            raise RuntimeError(f"fill_hopper: {sim.n_escaped} particles escaped while settling layer {len(batches)}")
+            raise RuntimeError(f"pour_in_layers: {sim.n_escaped} particles escaped while settling layer "
+                               f"{len(batches)}")
         order = np.argsort(sim.state.ids)
         x_all = sim.state.x[order].copy()
         v_all = sim.state.v[order].copy()
@@ -278,6 +306,59 @@ def fill_hopper(hopper: DemHopper, materials, dt: float, radii, *, seed: int = 0
     if info is not None:
         info["batches"] = batches
     return sim
+
+
+def pour_column(hopper: DemHopper, materials, dt: float, radii, z_top: float, *, seed: int = 0,
+                discharge: str = "recycle", wall_clearance: float | None = None, pairs=(),
+                velocity=(0.0, 0.0, 0.0), **sim_kw):
+    """Place all particles at once, at random and overlap-free, in the hopper interior continued
+    up to ``z_top`` [m] (a loose column; `column_height` gives the height for a solid fraction),
+    with the initial ``velocity`` [m/s]. Returns the `dem.simulation.Simulation`, unsettled,
+    plug closed (`run_discharge` settles and opens it). Particles are of material 0."""
+    from dem.simulation import Simulation
+    from dem.state import ParticleState
+
+    radii = _check_radii(hopper, radii)
+    materials = _materials_list(materials)
+    x = random_packing(hopper.interior(z_top), radii, seed=seed, walls=hopper.walls,
+                       periodic=hopper.periodic, period=hopper.period)
+    v = np.tile(np.asarray(velocity, dtype=np.float64).reshape(3), (len(x), 1))
+    state = ParticleState.polydisperse(x, radii, materials[0].particle_density, v=v)
+    params = hopper.simulation_params(dt, **sim_kw)
+    return Simulation(state, materials, params, walls=hopper.walls,
+                      discharge=hopper.discharge(discharge, seed=seed, wall_clearance=wall_clearance),
+                      pairs=pairs)
+
+
+def _check_radii(hopper: DemHopper, radii) -> np.ndarray:
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    if radii.size and 2 * radii.max() > hopper.particle_diameter * (1 + 1e-12):
+        raise ValueError(f"radii: largest diameter {2 * radii.max()} m exceeds the hopper's "
+                         f"particle_diameter {hopper.particle_diameter} m")
+    return radii
+
+
+def hopper_capacity(geometry, particle_diameter: float, solid_fraction: float = 0.6) -> int:
+    """Number of spheres of diameter ``particle_diameter`` [m] that fill the hopper up to the top
+    of the bin at ``solid_fraction`` (a plane hopper: its slab of thickness ``depth``)."""
+    if not 0 < solid_fraction < 1:
+        raise ValueError(f"solid_fraction = {solid_fraction!r} must be in (0, 1)")
+    v_particle = math.pi / 6 * particle_diameter**3
+    return int(round(solid_fraction * _volume(geometry) / v_particle))
+
+
+def column_height(geometry, n_particles: int, particle_diameter: float, solid_fraction: float) -> float:
+    """Height [m] of the hopper interior (continued above the bin) that holds ``n_particles``
+    spheres at ``solid_fraction``; at least the top of the bin."""
+    v_particle = math.pi / 6 * particle_diameter**3
+    B, zt = geometry.bin_size, geometry.transition_height
+    section = math.pi * B**2 / 4 if _is_conical(geometry) else B * float(geometry.depth)
+    hopper_volume = _volume(geometry) - section * geometry.bin_height
+    return zt + max(geometry.bin_height, (n_particles * v_particle / solid_fraction - hopper_volume) / section)
+
+
+def _volume(geometry) -> float:
+    return geometry.volume if _is_conical(geometry) else geometry.area * float(geometry.depth)
 
 
 def _region_above(hopper: DemHopper, z_lo: float, z_hi: float):
@@ -296,21 +377,36 @@ def _region_above(hopper: DemHopper, z_lo: float, z_hi: float):
 
 
 # ------------------------------------------------------------------------------- discharge rate
-def steady_rate(record, t_start: float, t_end: float) -> tuple[float, float]:
-    """Discharge rate [kg/s] as the least-squares slope of cumulative mass vs time over
-    [t_start, t_end], and its standard error. ``record`` is `Simulation.discharge_record()`
-    ((k, 3): time, cumulative mass, count)."""
+def discharge_rate(record, t_start: float, t_end: float, n_batches: int = 4) -> tuple[float, float]:
+    """Discharge rate [kg/s] over [t_start, t_end] and its standard error.
+
+    The rate is the least-squares slope of the cumulative discharged mass against time of the
+    discharge events in the window; the error is the batch-means error: the standard deviation
+    of the slopes of ``n_batches`` equal sub-windows over sqrt(n_batches) (the cumulative mass is
+    correlated in time, so the residuals of one fit underestimate the error). NaN when fewer than
+    two sub-windows hold 3 events. ``record`` is `Simulation.discharge_record()` ((k, 3): time,
+    cumulative mass, count). ValueError with fewer than 3 events in the window."""
     rec = np.asarray(record, dtype=float).reshape(-1, 3)
-    sel = (rec[:, 0] >= t_start) & (rec[:, 0] <= t_end)
+    t, m = rec[:, 0], rec[:, 1]
+    sel = (t >= t_start) & (t <= t_end)
     if sel.sum() < 3:
         raise ValueError(f"record has {int(sel.sum())} discharge events in [{t_start}, {t_end}] s; "
                          "need at least 3 (run longer or widen the window)")
-    t, m = rec[sel, 0], rec[sel, 1]
-    A = np.column_stack([t - t.mean(), np.ones_like(t)])
-    coef, res, *_ = np.linalg.lstsq(A, m, rcond=None)
-    resid = m - A @ coef
-    se = math.sqrt(float(resid @ resid) / max(len(t) - 2, 1) / float(np.sum((t - t.mean()) ** 2)))
-    return float(coef[0]), se
+    if int(n_batches) != n_batches or n_batches < 2:
+        raise ValueError(f"n_batches = {n_batches!r} must be an integer >= 2")
+    edges = np.linspace(t_start, t_end, int(n_batches) + 1)
+    parts = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        s = (t >= a) & (t <= b)
+        if s.sum() >= 3:
+            parts.append(_slope(t[s], m[s]))
+    se = float(np.std(parts, ddof=1) / math.sqrt(len(parts))) if len(parts) > 1 else float("nan")
+    return _slope(t[sel], m[sel]), se
+
+
+def _slope(t, m) -> float:
+    tc = t - t.mean()
+    return float(tc @ (m - m.mean()) / (tc @ tc))
 
 
 def bulk_density(sim, z_lo: float, z_hi: float, radius_or_half_width: float) -> float:
@@ -325,6 +421,156 @@ def bulk_density(sim, z_lo: float, z_hi: float, radius_or_half_width: float) -> 
         sel &= np.hypot(s.x[:, 0], s.x[:, 1]) < radius_or_half_width
         volume = math.pi * radius_or_half_width**2 * (z_hi - z_lo)
     return float(s.mass[sel].sum()) / volume
+
+
+# ------------------------------------------------------------------------------- the discharge run
+@dataclass(frozen=True)
+class DischargeProtocol:
+    """How a poured hopper is discharged (SI units).
+
+    settle_time [s] - settling run before the stop-at-rest check (>= 0)
+    max_settle_time [s] - then `settle` until the rms speed is below ``settle_speed``, at most this
+        long (>= 0; 0 = no check)
+    settle_speed [m/s] - rest threshold (> 0), default `SETTLE_SPEED`
+    transient [s] - after the plug opens, before the measurement window (>= 0)
+    window [s] - measurement window (> 0); the run ends at open + transient + window at the latest
+    n_snapshots - snapshots (with contacts) spread over the window (0 = none)
+    record_interval [s] - time step of the light time series (> 0)
+    min_grains - stop early once fewer grains remain in the domain (0 = never; removal mode)
+    n_batches - sub-windows of the rate error (`discharge_rate`)
+    """
+
+    settle_time: float = 0.0
+    max_settle_time: float = 0.0
+    settle_speed: float = SETTLE_SPEED
+    transient: float = 0.1
+    window: float = 0.3
+    n_snapshots: int = 0
+    record_interval: float = 0.01
+    min_grains: int = 0
+    n_batches: int = 4
+
+    def __post_init__(self):
+        c = "DischargeProtocol"
+        for name in ("settle_time", "max_settle_time", "transient"):
+            v = getattr(self, name)
+            _require(c, name, v, math.isfinite(v) and v >= 0, "[0, inf) s")
+        for name, unit in (("settle_speed", "m/s"), ("window", "s"), ("record_interval", "s")):
+            v = getattr(self, name)
+            _require(c, name, v, math.isfinite(v) and v > 0, f"(0, inf) {unit}")
+        for name, lo in (("n_snapshots", 0), ("min_grains", 0), ("n_batches", 2)):
+            v = getattr(self, name)
+            _require(c, name, v, int(v) == v and v >= lo, f"integer >= {lo}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _require(cls, name, value, ok, allowed):
+    if not ok:
+        raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
+
+
+@dataclass
+class DischargeRun:
+    """One hopper discharge (`run_discharge`).
+
+    rate, rate_se : [kg/s] over ``window`` (`discharge_rate`; NaN with fewer than 3 events)
+    window : (t_start, t_end) [s] · t_open : plug opening time [s] · stopped : "time" | "grains"
+    record : (k, 3) discharge events (time [s], cumulative mass [kg], count)
+    series : light time series, arrays of equal length: "time" [s], "n_particles",
+        "n_above_outlet" (centres above the outlet plane z = 0), "discharged_mass" [kg]
+    snapshots : `dem.snapshot.Snapshot` list of the window · settled_rms_speed [m/s]
+    """
+
+    rate: float
+    rate_se: float
+    window: tuple
+    t_open: float
+    stopped: str
+    record: np.ndarray
+    series: dict
+    snapshots: list
+    settled_rms_speed: float
+
+    def series_table(self) -> np.ndarray:
+        """The time series as a (k, 4) array, columns as `SERIES_COLUMNS`."""
+        return np.column_stack([np.asarray(self.series[c], dtype=float) for c in SERIES_COLUMNS])
+
+
+SERIES_COLUMNS = ("time", "n_particles", "n_above_outlet", "discharged_mass")
+
+
+def series_row(sim) -> tuple:
+    """One row of the light time series of ``sim`` (`SERIES_COLUMNS`)."""
+    return (float(sim.time), int(sim.state.n_particles), int(np.count_nonzero(sim.state.x[:, 2] > 0.0)),
+            float(sim.discharged_mass))
+
+
+def run_discharge(sim, protocol: DischargeProtocol = DischargeProtocol(), *, plug: str = PLUG,
+                  progress: bool = False) -> DischargeRun:
+    """Settle the poured hopper, open the plug, discharge, measure the rate.
+
+    1. settle: ``protocol.settle_time``, then `settle` until the rms speed is below
+       ``settle_speed`` (at most ``max_settle_time``);
+    2. open the wall ``plug``; discharge (removal or recycling as ``sim.discharge`` says) for
+       ``transient`` + ``window``, recording the light time series every ``record_interval``
+       and ``n_snapshots`` snapshots over the window; stop early once fewer than ``min_grains``
+       grains remain;
+    3. the discharge rate over the window (or over what of it ran) by `discharge_rate`.
+    """
+    p = protocol
+    dt = sim.params.dt
+    if p.settle_time > 0:
+        sim.run(int(round(p.settle_time / dt)), progress=progress)
+    rms = rms_velocity(sim)
+    if p.max_settle_time > 0 and rms >= p.settle_speed:
+        rms = settle(sim, p.max_settle_time, rms_speed=p.settle_speed, chunk_time=0.05, progress=progress)
+    sim.open_plug(plug)
+    t_open, step_open = sim.time, sim.step_count
+    n_transient = int(round(p.transient / dt))
+    n_window = int(round(p.window / dt))
+    n_end = n_transient + n_window
+    every_series = max(1, int(round(p.record_interval / dt)))
+    every_snap = max(1, n_window // p.n_snapshots) if p.n_snapshots else 0
+    series = [series_row(sim)]
+    snapshots = []
+    stopped = "time"
+    t_window = None
+    done = 0
+    while done < n_end:
+        marks = [n_end, (done // every_series + 1) * every_series]
+        if done < n_transient:
+            marks.append(n_transient)
+        elif every_snap:
+            marks.append(n_transient + ((done - n_transient) // every_snap + 1) * every_snap)
+        target = min(m for m in marks if m > done)
+        sim.run(target - done, progress=progress)
+        done = sim.step_count - step_open
+        if done == n_transient:
+            t_window = sim.time
+        if done % every_series == 0 or done == n_end:
+            series.append(series_row(sim))
+        if every_snap and done > n_transient and (done - n_transient) % every_snap == 0 \
+                and len(snapshots) < p.n_snapshots:
+            snapshots.append(sim.snapshot())
+        if p.min_grains and sim.state.n_particles < p.min_grains:
+            stopped = "grains"
+            if series[-1][0] != sim.time:
+                series.append(series_row(sim))
+            break
+    if t_window is None:
+        t_window = t_open + n_transient * dt if n_transient else t_open
+    window = (float(t_window), float(sim.time))
+    record = sim.discharge_record()
+    try:
+        rate, se = discharge_rate(record, *window, n_batches=p.n_batches)
+    except ValueError:
+        rate, se = float("nan"), float("nan")
+    table = np.array(series, dtype=float).reshape(-1, len(SERIES_COLUMNS))
+    return DischargeRun(rate=rate, rate_se=se, window=window, t_open=float(t_open), stopped=stopped,
+                        record=record, series={c: table[:, k] for k, c in enumerate(SERIES_COLUMNS)},
+                        snapshots=snapshots, settled_rms_speed=float(rms))
 
 
 @dataclass
@@ -345,20 +591,18 @@ class DischargeResult:
 def measure_discharge(geometry, material, radius: float, n_particles: int, dt: float, *,
                       transient: float = 0.15, window: float = 0.3, walls: str = "analytic",
                       seed: int = 0, progress: bool = False, **sim_kw) -> DischargeResult:
-    """Fill the hopper with ``n_particles`` spheres, settle, open the plug and measure the
-    steady discharge rate with recycling (constant fill level) over ``window`` seconds after a
-    ``transient``."""
+    """Pour ``n_particles`` spheres of ``radius`` [m] in layers (`pour_in_layers`, each layer
+    settled), then `run_discharge` with recycling (constant fill level): the rate over
+    ``window`` [s] after a ``transient`` [s]; the bulk density [kg/m^3] of the settled bed."""
     hop = dem_hopper(geometry, 2 * radius, walls=walls)
-    sim = fill_hopper(hop, material, dt, np.full(n_particles, radius), seed=seed, discharge="recycle",
-                      progress=progress, **sim_kw)
+    sim = pour_in_layers(hop, material, dt, np.full(n_particles, radius), seed=seed, discharge="recycle",
+                         progress=progress, **sim_kw)
     b = 0.5 * geometry.bin_size
     zt = geometry.transition_height
     bed_top = float(np.percentile(sim.state.x[:, 2], 95))
     rho_b = bulk_density(sim, zt + 2 * radius * 2, max(bed_top - 4 * radius, zt + 8 * radius), b - 4 * radius)
-    sim.open_plug(PLUG)
-    t0 = sim.time
-    sim.run(int(round((transient + window) / dt)), progress=progress)
-    rate, se = steady_rate(sim.discharge_record(), t0 + transient, sim.time)
-    return DischargeResult(geometry.outlet_size, rate, se, rho_b, n_particles, int(sim.n_discharged),
-                           int(sim.n_escaped), (t0 + transient, sim.time),
-                           {"dt": dt, "bed_top": bed_top, "walls": walls})
+    run = run_discharge(sim, DischargeProtocol(transient=transient, window=window), progress=progress)
+    if not math.isfinite(run.rate):
+        raise ValueError(f"measure_discharge: fewer than 3 discharge events in the window {run.window} s")
+    return DischargeResult(geometry.outlet_size, run.rate, run.rate_se, rho_b, n_particles, int(sim.n_discharged),
+                           int(sim.n_escaped), run.window, {"dt": dt, "bed_top": bed_top, "walls": walls})

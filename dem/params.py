@@ -16,7 +16,7 @@ Symbols documented here and used in the rest of ``dem``:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, asdict
+from dataclasses import asdict, dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -67,7 +67,8 @@ class Material:
     ----------
     youngs_modulus (float) - E [Pa], > 0
     poisson_ratio (float) - nu [-], in [0, 0.5)
-    density (float) - [kg/m^3], > 0
+    particle_density (float) - density of the solid grain material rho_s [kg/m^3], > 0 (not a
+        bulk density). ``density=`` is accepted as an alias keyword and ``.density`` reads it.
     restitution (float) - e [-], in (0, 1]; sets the ``hertz_mindlin`` normal/tangential damping
     friction (float) - mu, sliding (Coulomb) coefficient [-], >= 0
     rolling_friction (float) - mu_r >= 0: dimensionless for ``cdt``/``epsd`` (torque
@@ -80,7 +81,7 @@ class Material:
 
     youngs_modulus: float
     poisson_ratio: float
-    density: float
+    particle_density: float | None = None
     restitution: float = 0.5
     friction: float = 0.5
     rolling_friction: float = 0.0
@@ -91,9 +92,12 @@ class Material:
 
     def __post_init__(self):
         c = "Material"
+        if self.particle_density is None:
+            raise ValueError("Material.particle_density is required (the grain density [kg/m^3])")
         _check(c, "youngs_modulus", self.youngs_modulus, self.youngs_modulus > 0 and math.isfinite(self.youngs_modulus), "(0, inf) Pa")
         _check(c, "poisson_ratio", self.poisson_ratio, 0.0 <= self.poisson_ratio < 0.5, "[0, 0.5)")
-        _check(c, "density", self.density, self.density > 0 and math.isfinite(self.density), "(0, inf) kg/m^3")
+        _check(c, "particle_density", self.particle_density,
+               self.particle_density > 0 and math.isfinite(self.particle_density), "(0, inf) kg/m^3")
         _check(c, "restitution", self.restitution, 0.0 < self.restitution <= 1.0, "(0, 1]")
         _check(c, "friction", self.friction, self.friction >= 0 and math.isfinite(self.friction), "[0, inf)")
         _check(c, "rolling_friction", self.rolling_friction, self.rolling_friction >= 0 and math.isfinite(self.rolling_friction), "[0, inf)")
@@ -109,7 +113,25 @@ class Material:
 
     def rayleigh_time(self, radius: float) -> float:
         """Rayleigh-wave time t_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) [s]."""
-        return math.pi * radius * math.sqrt(self.density / self.shear_modulus) / (0.1631 * self.poisson_ratio + 0.8766)
+        return math.pi * radius * math.sqrt(self.particle_density / self.shear_modulus) / (0.1631 * self.poisson_ratio + 0.8766)
+
+
+# ``density``: the documented alias of ``particle_density``, as a constructor keyword and a
+# read-only attribute (kept beside the dataclass fields, so asdict/replace see particle_density only).
+_material_init = Material.__init__
+
+
+def _material_init_with_alias(self, *args, density=None, **kw):
+    if density is not None:
+        if len(args) >= 3 or kw.get("particle_density") is not None:
+            raise ValueError(f"Material: give particle_density or its alias density (= {density!r}), not both")
+        kw["particle_density"] = density
+    _material_init(self, *args, **kw)
+
+
+_material_init_with_alias.__doc__ = _material_init.__doc__
+Material.__init__ = _material_init_with_alias
+Material.density = property(lambda self: self.particle_density, doc="Alias of ``particle_density`` [kg/m^3].")
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from dem.hopper import PLUG, dem_hopper, hopper_interior, hopper_walls, steady_rate
+from dem.hopper import PLUG, dem_hopper, discharge_rate, hopper_interior, hopper_walls
 from dem.insertion import random_packing
 from dem.params import Material
 from dem.simulation import Simulation
@@ -157,11 +157,11 @@ def test_recycling_conserves_the_particle_count():
 
 
 def test_fill_pours_in_layers_above_the_settled_bed():
-    from dem.hopper import fill_hopper
+    from dem.hopper import pour_in_layers
 
     hop = dem_hopper(CONE, 0.004)
     info = {}
-    sim = fill_hopper(hop, GLASS, 4e-5, np.full(160, 0.002), seed=3, fraction=0.02, settle_time=0.25,
+    sim = pour_in_layers(hop, GLASS, 4e-5, np.full(160, 0.002), seed=3, fraction=0.02, settle_time=0.25,
                       rms_speed=0.05, info=info)
     assert len(info["batches"]) >= 2 and sum(info["batches"]) == 160
     assert sim.state.n_particles == 160 and sim.n_escaped == 0
@@ -170,14 +170,14 @@ def test_fill_pours_in_layers_above_the_settled_bed():
     assert np.all(sim.state.x[:, 2] > 0)
 
 
-def test_steady_rate_recovers_a_known_slope():
+def test_discharge_rate_recovers_a_known_slope():
     t = np.linspace(0.1, 0.5, 40)
     record = np.column_stack([t, 0.3 * t + 0.01, np.arange(40)])
-    rate, se = steady_rate(record, 0.2, 0.5)
+    rate, se = discharge_rate(record, 0.2, 0.5)
     assert rate == pytest.approx(0.3, rel=1e-12)
     assert se < 1e-10
     with pytest.raises(ValueError, match="discharge events"):
-        steady_rate(record, 0.6, 0.7)
+        discharge_rate(record, 0.6, 0.7)
 
 
 @pytest.mark.parametrize("make, field", [
@@ -214,12 +214,12 @@ CONE30_OUTLETS = (0.020, 0.024, 0.028, 0.032, 0.036, 0.040)  # D/d = 5 ... 10 fo
 def _cone30_discharge(outlet, seed, transient=0.15, window=0.5):
     """Steady discharge of a 30° cone (bin 80 mm, 5000 grains, recycling): the rate over the
     window after the transient, the rates of the window's two halves, the settled bulk density."""
-    from dem.hopper import bulk_density, fill_hopper
+    from dem.hopper import bulk_density, pour_in_layers
 
     geom = ConicalHopper(half_angle_deg=30, outlet_diameter=outlet, bin_diameter=0.08, bin_height=0.07)
     r, dt = 0.002, 3e-5
     hop = dem_hopper(geom, 2 * r)
-    sim = fill_hopper(hop, GLASS, dt, np.full(5000, r), seed=seed, discharge="recycle", n_threads=1)
+    sim = pour_in_layers(hop, GLASS, dt, np.full(5000, r), seed=seed, discharge="recycle", n_threads=1)
     zt, b = geom.transition_height, 0.5 * geom.bin_size
     bed_top = float(np.percentile(sim.state.x[:, 2], 95))
     assert bed_top > zt + 12 * r  # the bed reaches into the bin, well above the outlet
@@ -229,8 +229,8 @@ def _cone30_discharge(outlet, seed, transient=0.15, window=0.5):
     sim.run(int(round((transient + window) / dt)))
     record = sim.discharge_record()
     t_mid = t0 + 0.5 * window
-    halves = steady_rate(record, t0, t_mid)[0], steady_rate(record, t_mid, sim.time)[0]
-    return steady_rate(record, t0, sim.time)[0], halves, rho_b, sim.n_escaped
+    halves = discharge_rate(record, t0, t_mid)[0], discharge_rate(record, t_mid, sim.time)[0]
+    return discharge_rate(record, t0, sim.time)[0], halves, rho_b, sim.n_escaped
 
 
 @pytest.mark.slow
@@ -263,3 +263,64 @@ def test_cone_hopper_discharge_is_steady_and_follows_beverloo_with_published_con
     # in every design tried, see docs/dem.md): the check is that its 95 % interval reaches [1, 3]
     # and the estimate is not clearly below it
     assert fit.k_ci[1] >= 1.0 and fit.k_ci[0] <= 3.0 and fit.k >= 0.85, fit
+
+
+def test_discharge_run_with_removal_stops_below_the_grain_count_and_its_series_adds_up():
+    from dem.hopper import DischargeProtocol, pour_column, run_discharge
+
+    hop = dem_hopper(CONE, 0.004)
+    sim = pour_column(hop, GLASS, 4e-5, np.full(150, 0.002), 0.05, seed=2, discharge="remove",
+                      velocity=(0.0, 0.0, -1.0))
+    assert np.all(sim.state.v[:, 2] == -1.0)  # the inserted grains' initial velocity
+    protocol = DischargeProtocol(settle_time=0.02, transient=0.02, window=1.0, record_interval=0.004,
+                                 min_grains=100)
+    run = run_discharge(sim, protocol)
+    assert run.stopped == "grains"
+    assert sim.state.n_particles < 100 and sim.time < run.t_open + 1.02  # stopped before the end time
+    s = run.series
+    n0 = s["n_particles"][0]
+    assert n0 == 150
+    # every grain is in the domain or discharged, at every row of the series
+    logged = np.searchsorted(run.record[:, 0], s["time"], side="right")  # events up to each row
+    assert np.all(np.diff(s["discharged_mass"]) >= 0)
+    assert s["discharged_mass"][-1] == pytest.approx(run.record[-1, 1], rel=1e-12)
+    assert s["n_particles"][-1] + run.record[-1, 2] == n0
+    assert np.all(s["n_above_outlet"] <= s["n_particles"])
+    np.testing.assert_array_equal(logged, n0 - s["n_particles"])  # logged at their crossing times
+    assert run.series_table().shape == (len(s["time"]), 4)
+    assert np.isfinite(run.rate) and run.rate > 0
+
+
+def test_discharge_run_takes_its_snapshots_inside_the_window():
+    from dem.hopper import DischargeProtocol, pour_column, run_discharge
+
+    hop = dem_hopper(CONE, 0.004)
+    sim = pour_column(hop, GLASS, 4e-5, np.full(120, 0.002), 0.05, seed=4, discharge="recycle")
+    run = run_discharge(sim, DischargeProtocol(transient=0.04, window=0.08, n_snapshots=4))
+    assert run.stopped == "time" and len(run.snapshots) == 4
+    times = [snap.time for snap in run.snapshots]
+    assert run.window[0] < times[0] and times[-1] == pytest.approx(run.window[1], abs=1e-9)
+    assert run.window[1] - run.window[0] == pytest.approx(0.08, abs=4e-5)
+    assert all(snap.n_particles == 120 for snap in run.snapshots)  # recycling keeps the count
+
+
+@pytest.mark.parametrize("kw, field", [({"window": 0.0}, "window"), ({"settle_speed": -1.0}, "settle_speed"),
+                                       ({"n_snapshots": 1.5}, "n_snapshots"), ({"min_grains": -1}, "min_grains"),
+                                       ({"transient": float("nan")}, "transient")])
+def test_discharge_protocol_refuses_bad_settings_naming_the_field(kw, field):
+    from dem.hopper import DischargeProtocol
+
+    with pytest.raises(ValueError, match=f"DischargeProtocol.{field}"):
+        DischargeProtocol(**kw)
+
+
+def test_discharge_rate_error_is_the_batch_means_error():
+    # a staircase with a known rate: the batch slopes differ only by the discreteness
+    rng = np.random.default_rng(0)
+    t = np.sort(rng.uniform(0.0, 1.0, 400))
+    m = 0.5 * t + rng.normal(0, 1e-3, t.size)
+    rate, se = discharge_rate(np.column_stack([t, m, np.arange(t.size)]), 0.0, 1.0, n_batches=4)
+    parts = [np.polyfit(t[(t >= a) & (t <= a + 0.25)], m[(t >= a) & (t <= a + 0.25)], 1)[0]
+             for a in (0.0, 0.25, 0.5, 0.75)]
+    assert rate == pytest.approx(np.polyfit(t, m, 1)[0], rel=1e-10)
+    assert se == pytest.approx(np.std(parts, ddof=1) / 2.0, rel=1e-8)

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from dem.averaging.liggghts import write_dump_atoms
-from dem.liggghts import (DeckOptions, dem_side_arrays, discharge_rate, n_particles_for, processor_grid,
-                          project_time_step, read_run, write_deck)
+from dem.hopper import OUTLET_DEPTH, DischargeRun, hopper_capacity
+from dem.liggghts import (DeckOptions, dem_side_arrays, discharge_run, processor_grid, project_time_step, read_run,
+                          settled_bulk_density, write_deck)
 from dem.liggghts.deck import DISCHARGE_DECK, FILL_DECK, LOCAL_COLUMNS
 from dem.params import Material, PairProperties, SimulationParams
 from dem.snapshot import Snapshot
@@ -113,7 +114,7 @@ def test_deck_material_and_geometry_are_in_si_units(decks):
     assert float(tmpl[tmpl.index("radius") + 2]) == pytest.approx(1.5e-3)  # m
     assert float(tmpl[tmpl.index("density") + 2]) == 2500.0  # kg/m^3
     box = [float(v) for v in find(fill, "region", "domain", "block")[0][3:9]]
-    assert box[4] == pytest.approx(-3 * 3e-3)  # the floor is outlet_z = -3 d
+    assert box[4] == pytest.approx(-OUTLET_DEPTH * 3e-3)  # the floor is outlet_z of dem.hopper
     assert box[5] > geom.top_height and box[1] > 0.5 * geom.bin_size
     # the STL walls: inside the box, the outlet rim at r = D/2 on z = 0
     pts = np.array([[float(v) for v in ln.split()[1:]] for ln in (deck.directory / "walls.stl").read_text().splitlines()
@@ -140,7 +141,7 @@ def test_deck_time_step_is_the_projects_rayleigh_rule(decks):
 def test_particle_count_fills_the_hopper_at_the_bed_fraction(decks):
     geom = load_case("cone30").geometry
     n = decks["cone30"].n_particles
-    assert n == n_particles_for(geom, 3e-3, 0.6)
+    assert n == hopper_capacity(geom, 3e-3, 0.6)
     assert n * math.pi / 6 * 0.003**3 / geom.volume == pytest.approx(0.6, rel=1e-3)
 
 
@@ -246,7 +247,8 @@ def test_reader_round_trip_on_a_synthetic_run(tmp_path):
     # discharge record: 0.12 kg/s from t_open, sampled every 2 ms, quantised to whole grains
     t = t_open + np.arange(1, 200) * 2e-3
     count = np.floor(0.12 * (t - t_open) / mass)
-    np.savetxt(post / "discharge.txt", np.column_stack([t, count * mass, count]), header="time mass count")
+    np.savetxt(post / "discharge.txt", np.column_stack([t, count * mass, count, 500 - count, 480 - count]),
+               header="time mass count n_particles n_above_outlet")
     # window: two atom frames with one pair contact and one wall contact each
     snaps, pair_frames, wall_frames = [], [], []
     for k, step in enumerate((6000, 6100)):
@@ -264,10 +266,11 @@ def test_reader_round_trip_on_a_synthetic_run(tmp_path):
     run = read_run(deck.directory)
     assert run.t_open == pytest.approx(t_open)
     assert run.window == pytest.approx((6000 * dt, 6100 * dt))
-    rate, err, batches = discharge_rate(run.discharge_record, t_open + 0.05, t[-1])
-    assert rate == pytest.approx(0.12, rel=0.01) and len(batches) == 4 and err < 0.01
-    from dem.liggghts import settled_bulk_density
-
+    result = discharge_run(run, (t_open + 0.05, t[-1]))
+    assert isinstance(result, DischargeRun) and result.snapshots is run.snapshots
+    assert result.rate == pytest.approx(0.12, rel=0.01) and result.rate_se < 0.01 * 0.12
+    assert np.array_equal(result.series["n_above_outlet"], 480 - count)
+    assert np.array_equal(result.series["discharged_mass"], count * mass)
     assert settled_bulk_density(run.settled, geom, d) == pytest.approx(rho_b, rel=1e-12)
     s1 = run.snapshots[1]
     assert np.allclose(s1.force, [[0, 0, -1.2]]) and np.allclose(s1.branch, [[0, 0, -0.0029]])

@@ -31,12 +31,12 @@ def _check_outlet(half_angle_deg: float, outlet_size: float, bin_size: float, pa
 
 
 def _discharge(geom, particle_diameter, n_particles, dt, transient, window, youngs_modulus,
-               poisson_ratio, density, restitution, friction, seed, n_threads):
+               poisson_ratio, particle_density, restitution, friction, seed, n_threads):
     """`dem.hopper.measure_discharge` of Hertz–Mindlin spheres with these material constants."""
     from dem.hopper import measure_discharge
     from dem.params import Material
 
-    glass = Material(youngs_modulus=youngs_modulus, poisson_ratio=poisson_ratio, density=density,
+    glass = Material(youngs_modulus=youngs_modulus, poisson_ratio=poisson_ratio, particle_density=particle_density,
                      restitution=restitution, friction=friction)
     return measure_discharge(geom, glass, 0.5 * particle_diameter, int(n_particles), dt,
                              transient=transient, window=window, seed=int(seed), progress=False,
@@ -55,7 +55,7 @@ def dem_silo_discharge_case(
     window: float = 0.2,
     youngs_modulus: float = 5e6,
     poisson_ratio: float = 0.3,
-    density: float = 2500.0,
+    particle_density: float = 2500.0,
     restitution: float = 0.5,
     friction: float = 0.5,
     seed: int = 0,
@@ -76,7 +76,7 @@ def dem_silo_discharge_case(
         geom = ConicalHopper(half_angle_deg=half_angle_deg, outlet_diameter=outlet_size,
                              bin_diameter=bin_size, bin_height=bin_height)
     res = _discharge(geom, particle_diameter, n_particles, dt, transient, window, youngs_modulus,
-                     poisson_ratio, density, restitution, friction, seed, n_threads)
+                     poisson_ratio, particle_density, restitution, friction, seed, n_threads)
     return {
         "discharge_rate": res.rate, "discharge_rate_se": res.rate_se,
         "discharge_rate_unit": "kg/s", "bulk_density": res.bulk_density,
@@ -99,7 +99,7 @@ def dem_wedge_discharge_case(
     window: float = 0.3,
     youngs_modulus: float = 5e6,
     poisson_ratio: float = 0.3,
-    density: float = 2500.0,
+    particle_density: float = 2500.0,
     restitution: float = 0.5,
     friction: float = 0.5,
     seed: int = 0,
@@ -127,7 +127,7 @@ def dem_wedge_discharge_case(
         geom = WedgeHopper(half_angle_deg=half_angle_deg, outlet_width=outlet_size, bin_width=bin_size,
                            bin_height=bin_height, depth=depth)
     res = _discharge(geom, particle_diameter, n_particles, dt, transient, window, youngs_modulus,
-                     poisson_ratio, density, restitution, friction, seed, n_threads)
+                     poisson_ratio, particle_density, restitution, friction, seed, n_threads)
     return {
         "discharge_rate": res.rate / depth, "discharge_rate_se": res.rate_se / depth,
         "discharge_rate_unit": "kg/(s m)", "discharge_rate_total": res.rate, "depth": depth,

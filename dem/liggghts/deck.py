@@ -23,8 +23,8 @@ What the deck does (SI units throughout, ``units si``):
    through its fixed floor and are deleted (``thermo_modify lost ignore``) - mode ``remove`` - or,
    mode ``recycle``, the run goes in chunks and after each chunk the lost grains are re-inserted
    at random in a slab above the bed (``fix insert/pack ... particles_in_region``);
-7. output (``post/``): ``discharge.txt`` (time, cumulative discharged mass and count, every
-   ``record_every`` steps), ``settled.dump`` (the bed before the plug opens), ``atoms.dump``,
+7. output (``post/``): ``discharge.txt`` (time, cumulative discharged mass and count, grains in
+   the box and above the outlet plane, every ``record_every`` steps), ``settled.dump`` (the bed before the plug opens), ``atoms.dump``,
    ``pairs.dump`` and ``walls.dump`` (``dump custom`` / ``dump local`` of ``compute
    pair/gran/local`` and ``wall/gran/local`` with ``pos vel id force``, every ``dump_every``
    steps of the averaging window) in the format ``dem.averaging.liggghts.read_liggghts`` reads,
@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dem.hopper import OUTLET_DEPTH, dem_hopper, hopper_capacity
 from dem.params import (CONTACT_MODELS, PC_BETA, PC_MU, PC_MU_R, ROLLING_MODELS, Material, PairProperties,
                         SimulationParams, pair_table)
 
@@ -64,6 +65,8 @@ SETTLED_DUMP = "settled.dump"
 ATOMS_DUMP = "atoms.dump"
 PAIRS_DUMP = "pairs.dump"
 WALLS_DUMP = "walls.dump"
+#: Header of discharge.txt: the discharge record (3 columns) and the light series of dem.hopper.
+RECORD_TITLE = "# time [s], cumulative discharged mass [kg], count, n_particles, n_above_outlet"
 #: Keywords of both local computes (the reader's defaults; values written in LIGGGHTS' order).
 LOCAL_KEYWORDS = ("pos", "vel", "id", "force")
 LOCAL_COLUMNS = 18  # pos 6 + vel 6 + id 3 + force 3
@@ -130,7 +133,7 @@ class DeckOptions:
     pairs (tuple of PairProperties) - per-pair overrides, material 0 = grain, 1 = wall
         (e.g. the particle-wall friction)
     n_particles (int | None) - grains; None = the hopper filled to the top of the bin at solid
-        fraction ``bed_fraction``
+        fraction ``bed_fraction`` (`dem.hopper.hopper_capacity`)
     contact_model (str) - ``hertz_mindlin`` (LIGGGHTS ``hertz tangential history``); ``zhu_yu``
         is refused: LIGGGHTS has no such law
     rolling_model (str) - ``off`` or ``cdt`` (rolling_friction of the grain/wall materials)
@@ -144,7 +147,8 @@ class DeckOptions:
     recycle_interval (float) - [s] between re-insertions
     fill_fraction (float) - solid fraction of the random insertion (< 0.35)
     bed_fraction (float) - solid fraction of the settled bed used to size ``n_particles``
-    outlet_depth (float) - [diameters] grains below z = -outlet_depth d have left (outlet_z)
+    outlet_depth (float) - [diameters] grains below z = -outlet_depth d have left (outlet_z);
+        default `dem.hopper.OUTLET_DEPTH`
     seed (int) - random seed (LIGGGHTS: made a prime > 10000)
     n_around (int | None) - facets around a conical wall (None: pi B / (d/2), at least 48)
     """
@@ -167,7 +171,7 @@ class DeckOptions:
     recycle_interval: float = 0.01
     fill_fraction: float = 0.25
     bed_fraction: float = 0.6
-    outlet_depth: float = 3.0
+    outlet_depth: float = OUTLET_DEPTH
     seed: int = 1
     n_around: int | None = None
 
@@ -282,26 +286,17 @@ def _fmt(v: float) -> str:
     return f"{v:.10g}"
 
 
-def n_particles_for(geometry, diameter: float, bed_fraction: float) -> int:
-    """Grains that fill the hopper to the top of the bin at solid fraction ``bed_fraction``
-    (the plane hopper over its slab depth)."""
-    volume = geometry.volume if geometry.axisymmetric else geometry.area * float(geometry.depth)
-    return int(round(bed_fraction * volume / (math.pi / 6.0 * diameter**3)))
-
-
 def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs: int = 1,
                processors: tuple | None = None, case_name: str = "case", case_parameters: dict | None = None) -> Deck:
     """Write the LIGGGHTS deck of ``geometry`` (a `hopperfem.geometry` WedgeHopper or
     ConicalHopper) into ``out_dir``: ``in.hopper``, ``walls.stl``, ``plug.stl``, ``run.sh``,
     ``deck.json`` and an empty ``post/``. ``processors`` (px, py, pz) fixes the MPI grid the
     deck names; None = `processor_grid` of ``n_procs``. Returns a `Deck`."""
-    from dem.hopper import dem_hopper
-
     o = options
     d, r = float(o.diameter), 0.5 * float(o.diameter)
     if not geometry.outlet_size > d:
         raise ValueError(f"diameter = {d} m does not pass the outlet (outlet size {geometry.outlet_size} m)")
-    n = o.n_particles if o.n_particles is not None else n_particles_for(geometry, d, o.bed_fraction)
+    n = o.n_particles if o.n_particles is not None else hopper_capacity(geometry, d, o.bed_fraction)
     materials = o.materials
     table = pair_table(materials, o.pairs)
     dt = project_time_step(o.grain, r, o.rayleigh_fraction)
@@ -486,8 +481,10 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
     w("variable nrec equal 0           # grains re-inserted so far (recycle mode)")
     w("variable ndis equal v_nrec+v_N0-atoms")
     w("variable mdis equal v_nrec*" + _fmt(gm.density * v_p) + "+v_M0-v_mtot")
-    w(f'fix  rec all print ${{nrecord}} "${{t}} ${{mdis}} ${{ndis}}" file {POST}/{DISCHARGE_FILE} screen no &')
-    w('     title "# time [s], cumulative discharged mass [kg], count"')
+    w("region above block INF INF INF INF 0 INF units box   # centres above the outlet plane")
+    w("variable nabove equal count(all,above)")
+    w(f'fix  rec all print ${{nrecord}} "${{t}} ${{mdis}} ${{ndis}} ${{n0}} ${{nabove}}" file {POST}/{DISCHARGE_FILE} &')
+    w(f'     screen no title "{RECORD_TITLE}"')
     cols = " ".join(f"c_cpp[{k}]" for k in range(1, LOCAL_COLUMNS + 1))
     wcols = " ".join(f"c_cpw[{k}]" for k in range(1, LOCAL_COLUMNS + 1))
     mode_loop = o.mode == "recycle"
@@ -524,7 +521,7 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
                    "window": n_window, "record_every": record_every, "recycle_every": recycle_every}
     _write_run_script(out, processors, extent, min_size)
     params = {"case": case_name, "case_parameters": case_parameters, "options": o.to_dict(), "n_particles": n,
-              "dt": dt, "rayleigh_time": o.grain.rayleigh_time(r), "steps": step_counts,
+              "dt": dt, "rayleigh_time": o.grain.rayleigh_time(r), "grain_density": gm.density, "steps": step_counts,
               "box_lo": lo.tolist(), "box_hi": hi.tolist(), "periodic": list(periodic), "outlet_z": outlet_z,
               "processors": list(processors), "n_procs": int(np.prod(processors)),
               "geometry": {"kind": "conical" if geometry.axisymmetric else "wedge", **dataclasses.asdict(geometry)},

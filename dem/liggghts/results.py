@@ -3,15 +3,18 @@
 From ``deck.json`` (what the deck was made with) and ``post/``:
 
 * ``discharge.txt`` -> the discharge record, rows (time [s], cumulative discharged mass [kg],
-  count) as ``Simulation.discharge_record()``; the rate is `dem.hopper.steady_rate` over the
-  window (the measurement the project's DEM uses), with a batch-means error;
+  count) as ``Simulation.discharge_record()``, and the light series of `dem.hopper`
+  (n_particles, n_above_outlet); the rate is `dem.hopper.discharge_rate` over the window (the
+  measurement the project's DEM uses, with its batch-means error);
 * ``settled.dump`` -> the settled bed: bulk density by `dem.hopper.bulk_density` in the slice
   of the bin `dem.hopper.measure_discharge` uses;
 * ``atoms.dump``, ``pairs.dump``, ``walls.dump`` -> `dem.snapshot.Snapshot` list of the averaging
   window with contacts (`dem.averaging.liggghts.read_liggghts`), for `dem.averaging`.
 
-`dem_side_arrays` flattens a run into the ``(arrays, meta)`` pair the hopper comparison's DEM
-stage returns, so that the comparison can take a LIGGGHTS run as its DEM side.
+`discharge_run` gives the run as the project's DEM result, a `dem.hopper.DischargeRun` (rate,
+rate_se, window, t_open, record, series, snapshots); `dem_side_arrays` flattens it into the
+``(arrays, meta)`` pair the hopper comparison's DEM stage caches, so that the comparison can take
+a LIGGGHTS run as its DEM side.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from dem.averaging.liggghts import read_liggghts
-from dem.hopper import bulk_density, steady_rate
+from dem.hopper import SERIES_COLUMNS, DischargeRun, bulk_density, discharge_rate
 from dem.liggghts.deck import (ATOMS_DUMP, DECK_JSON, DISCHARGE_FILE, PAIRS_DUMP, POST, SETTLED_DUMP,
                                WALLS_DUMP)
 
@@ -36,6 +39,7 @@ class LiggghtsRun:
 
     snapshots : list of Snapshot of the averaging window (with pair and wall contacts)
     discharge_record : (k, 3) time [s], cumulative discharged mass [kg], count
+    series : dem.hopper's light series ("time", "n_particles", "n_above_outlet", "discharged_mass")
     window : (t_start, t_end) [s] of the snapshots
     dt : time step [s]; t_open : time the outlet opened [s]
     settled : Snapshot of the bed before opening (None if the dump is absent)
@@ -44,6 +48,7 @@ class LiggghtsRun:
 
     snapshots: list
     discharge_record: np.ndarray
+    series: dict
     window: tuple
     dt: float
     t_open: float
@@ -59,16 +64,18 @@ class LiggghtsRun:
         return tuple(self.parameters["periodic"])
 
 
-def read_discharge_record(path) -> np.ndarray:
-    """(k, 3) rows of ``discharge.txt`` (comment lines skipped)."""
+def read_discharge_table(path) -> np.ndarray:
+    """(k, 5) rows of ``discharge.txt``: time [s], cumulative discharged mass [kg], count,
+    grains in the box, grains above the outlet plane (comment lines skipped)."""
     path = Path(path)
     if not path.exists():
         raise ValueError(f"discharge record {str(path)!r} does not exist (has the deck run?)")
     rows = np.loadtxt(path, comments="#", ndmin=2)
     if rows.size == 0:
-        return np.zeros((0, 3))
-    if rows.shape[1] != 3:
-        raise ValueError(f"{path}: expected 3 columns (time, mass, count), got {rows.shape[1]}")
+        return np.zeros((0, 5))
+    if rows.shape[1] != 5:
+        raise ValueError(f"{path}: expected 5 columns (time, mass, count, n_particles, n_above_outlet), "
+                         f"got {rows.shape[1]}")
     return rows
 
 
@@ -81,9 +88,12 @@ def read_run(directory, *, contacts: bool = True) -> LiggghtsRun:
         raise ValueError(f"directory {str(d)!r} has no {DECK_JSON}: not a deck written by dem.liggghts.deck")
     params = json.loads(meta_path.read_text())
     dt = float(params["dt"])
-    density = float(params["options"]["grain"]["density"])
+    density = float(params["grain_density"])  # [kg/m^3]
     post = d / POST
-    record = read_discharge_record(post / DISCHARGE_FILE)
+    table = read_discharge_table(post / DISCHARGE_FILE)
+    record = table[:, :3].copy()
+    series = {"time": table[:, 0], "n_particles": table[:, 3], "n_above_outlet": table[:, 4],
+              "discharged_mass": table[:, 1]}
     settled = None
     t_open = math.nan
     if (post / SETTLED_DUMP).exists():
@@ -98,23 +108,23 @@ def read_run(directory, *, contacts: bool = True) -> LiggghtsRun:
                   wall_keywords=params["local_keywords"])
     snaps = read_liggghts(atoms, timestep_size=dt, density=density, **kw)
     window = (snaps[0].time, snaps[-1].time)
-    return LiggghtsRun(snaps, record, window, dt, t_open, settled, params)
+    return LiggghtsRun(snaps, record, series, window, dt, t_open, settled, params)
 
 
-def discharge_rate(record, t_start: float, t_end: float, n_batches: int = 4) -> tuple[float, float, list]:
-    """Rate [kg/s] by `dem.hopper.steady_rate` over [t_start, t_end], its batch-means standard
-    error (the spread of the rates of ``n_batches`` equal sub-windows / sqrt(n_batches)) and
-    the batch rates."""
-    rate, _ = steady_rate(record, t_start, t_end)
-    edges = np.linspace(t_start, t_end, n_batches + 1)
-    parts = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        try:
-            parts.append(steady_rate(record, a, b)[0])
-        except ValueError:
-            pass
-    err = float(np.std(parts, ddof=1) / math.sqrt(len(parts))) if len(parts) > 1 else math.nan
-    return rate, err, parts
+def discharge_run(run: LiggghtsRun, window=None, n_batches: int = 4) -> DischargeRun:
+    """The run as a `dem.hopper.DischargeRun`: the rate by `dem.hopper.discharge_rate` over
+    ``window`` (default: the dump window's start to the end of the record) [s]."""
+    rec = run.discharge_record
+    if window is None:
+        window = (run.window[0], float(rec[-1, 0]) if len(rec) else run.window[1])
+    window = (float(window[0]), float(window[1]))
+    try:
+        rate, se = discharge_rate(rec, *window, n_batches=n_batches)
+    except ValueError:
+        rate, se = math.nan, math.nan
+    series = {c: np.asarray(run.series[c], dtype=float) for c in SERIES_COLUMNS}
+    return DischargeRun(rate=rate, rate_se=se, window=window, t_open=run.t_open, stopped="time", record=rec,
+                        series=series, snapshots=run.snapshots, settled_rms_speed=math.nan)
 
 
 def settled_bulk_density(snapshot, geometry, diameter: float, periodic=None) -> float:

@@ -15,7 +15,7 @@ E = 5 MPa, nu = 0.3, e = 0.5, mu = 0.5, particle-wall mu = 0.3, dt = 0.35 x Rayl
     settle_time = 0.4          # s; also discharge_time, window_start, n_dumps, mode, ...
 
 ``hopperfem import-liggghts DIR [--out FILE]`` reads the finished run (`dem.liggghts.results`):
-discharge rate (`dem.hopper.steady_rate` with batch errors), settled bulk density, and the
+discharge rate (`dem.hopper.discharge_rate`, batch-means error), settled bulk density, and the
 coarse-grained fields at the comparison's points (the case mesh vertices up to the DEM free
 surface), and writes ``DIR/results.json`` and ``DIR/fields.npz``.
 """
@@ -139,22 +139,22 @@ def import_results(directory, window=None, kernel_width: float = 1.0, fields: bo
 
     import numpy as np
 
-    from dem.liggghts.results import discharge_rate, read_run, settled_bulk_density
+    from dem.liggghts.results import discharge_run, read_run, settled_bulk_density
     from hopperfem.geometry import MeshOptions
 
     run = read_run(directory, contacts=fields)
     p = run.parameters
     geometry = geometry_from_deck(p)
     d = run.diameter
-    t0, t1 = (run.window[0], float(run.discharge_record[-1, 0])) if window is None else map(float, window)
-    rate, rate_err, batches = discharge_rate(run.discharge_record, t0, t1)
+    result = discharge_run(run, window)
+    rate, rate_err = result.rate, result.rate_se
+    t0, t1 = result.window
     depth = None if geometry.axisymmetric else float(geometry.depth)
     scale = 1.0 / depth if depth else 1.0
     rho_b = settled_bulk_density(run.settled, geometry, d) if run.settled is not None else math.nan
     out = {"engine": "LIGGGHTS", "directory": str(directory), "case": p.get("case"),
            "n_particles": int(p["n_particles"]), "dt": run.dt, "t_open": run.t_open,
            "rate_window": [t0, t1], "discharge_rate": rate * scale, "discharge_rate_error": rate_err * scale,
-           "discharge_rate_batches": [b * scale for b in batches],
            "discharge_rate_units": "kg/s" if depth is None else "kg/(s m)",
            "settled_bulk_density": rho_b, "n_snapshots": len(run.snapshots),
            "snapshot_window": list(run.window), "fields": None}
