@@ -98,9 +98,9 @@ def main(argv=None):
     wall = args.wall if args.wall in ("no_slip", "free_slip") else float(args.wall)
     import os
 
-    from hopperfem.flow import _pardiso
+    from hopperfem.linalg import pardiso_available
 
-    solvers = args.solvers or (["pardiso", "superlu"] if _pardiso() is not None else ["superlu"])
+    solvers = args.solvers or (["pardiso", "superlu"] if pardiso_available() else ["superlu"])
     ctx = mp.get_context("spawn")
     load_before = os.getloadavg()
     rows = []

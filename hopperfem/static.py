@@ -49,11 +49,11 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from hopperfem import kinematics, wall_contact
 from hopperfem.boundaries import AXIS, OUTLET, WALL
 from hopperfem.constants import STANDARD_GRAVITY
+from hopperfem.linalg import superlu_solver
 from hopperfem.elastoplastic import (
     APEX,
     ElastoPlasticMaterial,
@@ -581,18 +581,6 @@ def _check_mesh(mesh, axisymmetric):
         raise ValueError("axisymmetric mesh has points at r < 0; r = x must be >= 0")
 
 
-def _default_linear_solver(matrix, rhs):
-    """SuperLU with a symmetric ordering (the stiffness is structurally symmetric, and nearly
-    symmetric in value: half the fill of the default column ordering); a singular matrix gives
-    NaN, so the load step is cut."""
-    try:
-        lu = spla.splu(matrix.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01,
-                       options={"SymmetricMode": True})
-    except RuntimeError:  # "Factor is exactly singular"
-        return np.full_like(rhs, np.nan)
-    return lu.solve(rhs)
-
-
 def solve_static(
     mesh,
     material: ElastoPlasticMaterial,
@@ -609,7 +597,7 @@ def solve_static(
     material : ElastoPlasticMaterial
     options : FillOptions
     axisymmetric : bool - r = x, forms weighted by 2 pi r, u_r / r in the hoop strain
-    linear_solver : callable(csr_matrix, rhs) -> solution; scipy's sparse direct solver by default
+    linear_solver : callable(csr_matrix, rhs) -> solution; :func:`hopperfem.linalg.superlu_solver` by default
     progress : bool - a tqdm bar over the load stages
 
     Raises ValueError on bad input and StaticSolveError when a load step fails after cuts.
@@ -619,7 +607,7 @@ def solve_static(
     if not isinstance(options, FillOptions):
         raise ValueError(f"options must be FillOptions, got {type(options).__name__}")
     disc = Discretization(mesh, material, options, bool(axisymmetric))
-    solver = linear_solver or _default_linear_solver
+    solver = linear_solver or superlu_solver
     ne, nq = disc.weights.shape
     n_wall_facets, nqf = disc.normal.shape[1:]
 

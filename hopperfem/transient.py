@@ -84,11 +84,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from hopperfem import kinematics, wall_contact
 from hopperfem.boundaries import AXIS, OUTLET, WALL
 from hopperfem.constants import STANDARD_GRAVITY
+from hopperfem.linalg import superlu_solver
 from hopperfem.elastoplastic import (
     APEX,
     ElastoPlasticMaterial,
@@ -709,14 +709,9 @@ def record(problem, state, history, *, step_info=None):
     return row
 
 
-def _direct_solver(matrix, rhs):
-    """Sparse LU (SuperLU, COLAMD ordering)."""
-    return spla.splu(matrix.tocsc(), permc_spec="COLAMD").solve(rhs)
-
-
 def step(problem, state, dt, options: TransientOptions, linear_solver=None):
     """One implicit step of size ``dt``: ``(new_state, info)`` or ``(None, info)`` if Newton failed."""
-    solver = linear_solver or _direct_solver
+    solver = linear_solver or superlu_solver
     t_new = state.time + dt
     outlet_open = t_new > options.outlet_open_time
     fixed = problem.fixed_dofs(outlet_open)

@@ -65,3 +65,23 @@ def test_free_fall_through_a_full_width_outlet_raises_with_history():
         solve_steady(box(), GLASS_BEADS_3MM, bcs, SolverOptions(max_ptc_iterations=60))
     assert info.value.history and info.value.last_step[0] == 0
     assert isinstance(info.value, RuntimeError)
+
+
+def test_linear_solvers_agree_and_superlu_marks_a_singular_matrix_with_nan():
+    import scipy.sparse as sp
+
+    from hopperfem.linalg import LINEAR_SOLVERS, linear_solver_by_name, superlu_solver
+
+    rng = np.random.default_rng(0)
+    a = sp.random(40, 40, density=0.2, random_state=1) + 10.0 * sp.eye(40)
+    x = rng.standard_normal(40)
+    for name in LINEAR_SOLVERS:
+        try:
+            solver = linear_solver_by_name(name)
+        except ValueError:  # pardiso not installed
+            continue
+        np.testing.assert_allclose(solver(a, a @ x), x, rtol=1e-8)
+    singular = sp.csr_matrix(np.diag([1.0, 0.0, 2.0]))
+    assert np.isnan(superlu_solver(singular, np.ones(3))).all()
+    with pytest.raises(ValueError, match="linear solver = 'lu'"):
+        linear_solver_by_name("lu")
