@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -18,7 +19,7 @@ from dem.averaging.liggghts import write_dump_atoms
 from dem.hopper import OUTLET_DEPTH, DischargeRun, hopper_capacity
 from dem.liggghts import (DeckOptions, dem_side_arrays, discharge_run, processor_grid, project_time_step, read_run,
                           settled_bulk_density, write_deck)
-from dem.liggghts.deck import DISCHARGE_DECK, FILL_DECK, LOCAL_COLUMNS
+from dem.liggghts.deck import DISCHARGE_DECK, FILL_DECK, LOCAL_COLUMNS, bed_points
 from dem.params import Material, PairProperties, SimulationParams
 from dem.snapshot import Snapshot
 from hopperfem.cases import STANDARD_NAMES, load_case
@@ -81,8 +82,13 @@ def test_deck_of_each_standard_case_holds_the_required_commands(decks, name):
         assert find(cmds, "pair_style") == [["pair_style", "gran", "model", "hertz", "tangential", "history",
                                              "rolling_friction", "off"]]
         assert find(cmds, "fix", "gravi", "all", "gravity")
-        assert find(cmds, "fix", "wallmesh", "all", "mesh/surface", "file", "walls.stl")
+        assert find(cmds, "fix", "wallmesh", "all", "mesh/surface", "file")
         assert find(cmds, "processors") == [["processors", "${px}", "${py}", "${pz}"]]
+    # the fill deck's walls reach the pour top; the discharge box is shrunk to the bed before the restart
+    assert find(fill, "fix", "wallmesh")[0][5] == "walls_fill.stl" and find(dis, "fix", "wallmesh")[0][5] == "walls.stl"
+    top = deck.parameters["discharge_box_top"]
+    assert find(fill, "change_box", "all", "z", "final")[0][5] == f"{top:.10g}"
+    assert top > geom.top_height and top <= deck.parameters["box_hi"][2]
     # fill: a closed outlet (the plug mesh in the wall fix), the insertion, a restart
     walls = find(fill, "fix", "walls")[0]
     assert walls[walls.index("meshes") + 1:] == ["wallmesh", "plugmesh"]
@@ -147,21 +153,35 @@ def test_particle_count_fills_the_hopper_at_the_bed_fraction(decks):
 
 # ---------------------------------------------------------------------------- processors grid
 def test_processor_grid_minimises_the_subdomain_surface():
-    assert processor_grid(1, (1, 1, 1)) == (1, 1, 1)
-    assert processor_grid(8, (1, 1, 1)) == (2, 2, 2)
-    assert processor_grid(4, (1, 1, 4)) == (1, 1, 4)  # tall column: split along z only
-    assert processor_grid(7, (1, 1, 1)) in {(7, 1, 1), (1, 7, 1), (1, 1, 7)}
+    o = (0, 0, 0)
+    assert processor_grid(1, o, (1, 1, 1)) == (1, 1, 1)
+    assert processor_grid(8, o, (1, 1, 1)) == (2, 2, 2)
+    assert processor_grid(4, o, (1, 1, 4)) == (1, 1, 4)  # tall column: split along z only
+    assert processor_grid(7, o, (1, 1, 1)) in {(7, 1, 1), (1, 7, 1), (1, 1, 7)}
     for n in (2, 6, 12, 30):
-        assert int(np.prod(processor_grid(n, (0.3, 0.2, 0.5)))) == n
+        assert int(np.prod(processor_grid(n, o, (0.3, 0.2, 0.5)))) == n
 
 
 def test_processor_grid_never_splits_a_thin_slab():
-    grid = processor_grid(4, (0.09, 0.012, 0.08), min_size=0.012)
+    grid = processor_grid(4, (0, 0, 0), (0.09, 0.012, 0.08), min_size=0.012)
     assert grid[1] == 1 and grid == (2, 1, 2)
     with pytest.raises(ValueError, match="n_procs = 64"):
-        processor_grid(64, (0.09, 0.012, 0.08), min_size=0.012)
+        processor_grid(64, (0, 0, 0), (0.09, 0.012, 0.08), min_size=0.012)
     with pytest.raises(ValueError, match="n_procs"):
-        processor_grid(0, (1, 1, 1))
+        processor_grid(0, (0, 0, 0), (1, 1, 1))
+
+
+def test_processor_grid_balances_the_grains_of_a_hopper():
+    """A uniform z split of a cone hopper leaves the narrow cone to one process: with the bed as
+    load the grid splits across the axis, where the symmetry shares the grains equally."""
+    geom = load_case("cone30").geometry
+    lo, hi = (-0.031, -0.031, -0.006), (0.031, 0.031, 0.12)
+    pts = bed_points(geom, lo, hi)
+    assert len(pts) == 20000 and np.all(geom.contains(np.column_stack([np.hypot(pts[:, 0], pts[:, 1]), pts[:, 2]])))
+    assert processor_grid(2, lo, hi) == (1, 1, 2)  # by surface alone
+    grid = processor_grid(2, lo, hi, load_points=pts)
+    assert grid in {(2, 1, 1), (1, 2, 1)}
+    assert processor_grid(4, lo, hi, load_points=pts) == (2, 2, 1)
 
 
 def test_deck_names_the_grid_for_n_processes(tmp_path):
@@ -293,12 +313,15 @@ def test_reader_names_a_folder_that_is_not_a_deck(tmp_path):
 
 # ------------------------------------------------------------------- LIGGGHTS runs (installed)
 SHORT = ["-var", "nsettle", "150", "-var", "nbefore", "50", "-var", "ndump", "50", "-var", "nframes", "2",
-         "-var", "nrecord", "10", "-var", "nrecycle", "50"]
+         "-var", "nrecord", "10", "-var", "nrecycle", "50", "-var", "ncheck", "50"]
 
 
 def _run(deck_dir: Path, n_procs: int = 1, timeout: float = 120):
     cmd = [str(deck_dir / "run.sh"), str(n_procs), *SHORT, "-screen", "/dev/null"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    env = dict(os.environ)
+    if hasattr(os, "geteuid") and os.geteuid() == 0:  # Open MPI refuses root unless told
+        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     log = (deck_dir / "log.liggghts").read_text(errors="replace")
     assert proc.returncode == 0 and "ERROR" not in log, (proc.stdout[-2000:], proc.stderr[-2000:], log[-3000:])
     return log
@@ -314,18 +337,27 @@ def test_exported_deck_runs_in_liggghts(tmp_path, name):
     ratios = [float(m.split()[4]) for m in re.findall(r"^\s+\d+\s+600\s+.*$", log, re.M)]
     assert ratios and max(ratios) == pytest.approx(0.999 * options().rayleigh_fraction, rel=1e-3)
     run = read_run(deck.directory)
-    assert run.settled.n_particles == 600 and len(run.snapshots) == 3
-    assert run.snapshots[0].time == pytest.approx(run.t_open + 50 * deck.dt)
+    assert run.settled.n_particles == 600 and len(run.snapshots) == 2  # steps 250, 300
+    assert run.snapshots[0].time == pytest.approx(run.t_open + 99 * deck.dt)  # opened at step 151
     assert run.discharge_record.shape[1] == 3 and np.all(run.discharge_record[:, 1] >= 0)
     assert (deck.directory / "post" / "final.restart").exists()
 
 
 @needs_liggghts
 def test_exported_deck_recycles_in_liggghts(tmp_path):
-    deck = write_deck(load_case("cone30").geometry, tmp_path / "r", options(n_particles=600, mode="recycle"))
-    _run(deck.directory)
+    """Open from the start (1 settling step): grains leave within ~0.1 s and are re-inserted."""
+    deck = write_deck(load_case("cone30").geometry, tmp_path / "r", options(n_particles=300, mode="recycle"))
+    cmd = [str(deck.directory / "run.sh"), "1", "-var", "nsettle", "1", "-var", "nbefore", "3000", "-var", "ndump",
+           "100", "-var", "nframes", "1", "-var", "nrecycle", "200", "-var", "nrecord", "100", "-screen", "/dev/null"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    log = (deck.directory / "log.liggghts").read_text(errors="replace")
+    assert proc.returncode == 0 and "ERROR" not in log, log[-3000:]
+    assert "Particle insertion rins: inserted" in log
     run = read_run(deck.directory, contacts=False)
-    assert all(s.n_particles <= 600 for s in run.snapshots)
+    count, n_now = run.discharge_record[:, 2], run.series["n_particles"]
+    assert count[-1] > 100 and np.all(np.diff(count) >= 0)
+    assert count[-1] > 300 - n_now.min() + 20  # more grains left than are missing: the rest came back
+    assert np.all(n_now <= 300)
 
 
 @needs_liggghts
@@ -335,4 +367,4 @@ def test_exported_deck_runs_under_mpirun_np_2(tmp_path):
     log = _run(deck.directory, n_procs=2, timeout=240)
     assert "on 2 procs" in log
     run = read_run(deck.directory)
-    assert run.settled.n_particles == 600 and len(run.snapshots) == 3
+    assert run.settled.n_particles == 600 and len(run.snapshots) == 2  # steps 250, 300

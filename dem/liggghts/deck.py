@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem.hopper import OUTLET_DEPTH, dem_hopper, hopper_capacity
+from dem.hopper import OUTLET_DEPTH, column_height, dem_hopper, hopper_capacity
 from dem.params import (CONTACT_MODELS, PC_BETA, PC_MU, PC_MU_R, ROLLING_MODELS, Material, PairProperties,
                         SimulationParams, pair_table)
 
@@ -57,6 +57,7 @@ DISCHARGE_DECK = "in.discharge"
 RUN_SCRIPT = "run.sh"
 DECK_JSON = "deck.json"
 WALL_STL = "walls.stl"
+FILL_WALL_STL = "walls_fill.stl"
 PLUG_STL = "plug.stl"
 POST = "post"
 #: Output files in ``post/`` (names the reader looks for).
@@ -93,35 +94,64 @@ def project_time_step(material: Material, radius: float, rayleigh_fraction: floa
     return dt
 
 
-def processor_grid(n_procs: int, extent, min_size: float = 0.0) -> tuple[int, int, int]:
-    """``processors`` grid (px, py, pz) for ``n_procs`` MPI processes on a granular region of
-    ``extent`` (3,) [m]: among the factorisations whose subdomains are at least ``min_size`` [m]
-    wide along every split axis (a slab a few grains deep is not split), the one with the
-    smallest subdomain surface (the communication volume), the rule LAMMPS itself applies to
-    the whole box. ValueError if none fits."""
-    n = int(n_procs)
-    if isinstance(n_procs, bool) or n != n_procs or n < 1:
+def processor_grid(n_procs: int, box_lo, box_hi, min_size: float = 0.0, load_points=None) -> tuple[int, int, int]:
+    """``processors`` grid (px, py, pz) for ``n_procs`` MPI processes on the box [box_lo, box_hi]
+    [m], which LIGGGHTS 3.8 splits uniformly (it has no ``balance`` command).
+
+    Candidates: the factorisations whose subdomains are at least ``min_size`` [m] wide along every
+    split axis (a slab a few grains deep is not split). With ``load_points`` (m, 3) [m], samples
+    of where the grains are, the grid with the smallest busiest subdomain (most points) wins;
+    ties, and every choice without points, go to the smallest subdomain surface (the
+    communication volume, the rule LAMMPS applies). ValueError if no grid fits."""
+    n = int(n_procs) if not isinstance(n_procs, bool) and float(n_procs).is_integer() else 0
+    if n < 1:
         raise ValueError(f"n_procs = {n_procs!r} must be an integer >= 1")
-    L = np.asarray(extent, dtype=float)
-    best, best_area = None, math.inf
+    lo, hi = np.asarray(box_lo, dtype=float), np.asarray(box_hi, dtype=float)
+    L = hi - lo
+    if L.shape != (3,) or not np.all(L > 0):
+        raise ValueError(f"box_lo = {tuple(lo)}, box_hi = {tuple(hi)} must be 3D with hi > lo")
+    pts = None if load_points is None else np.asarray(load_points, dtype=float).reshape(-1, 3)
+    best, best_key = None, None
     for px in range(1, n + 1):
         if n % px:
             continue
         for py in range(1, n // px + 1):
             if (n // px) % py:
                 continue
-            pz = n // px // py
-            grid = np.array([px, py, pz])
-            if np.any((grid > 1) & (L / grid < min_size)) or np.any((L <= 0) & (grid > 1)):
+            grid = np.array([px, py, n // px // py])
+            if np.any((grid > 1) & (L / grid < min_size)):
                 continue
             s = L / grid
             area = s[0] * s[1] + s[1] * s[2] + s[0] * s[2]
-            if best is None or area < best_area * (1 - 1e-12):
-                best, best_area = (px, py, pz), area
+            load = 0.0
+            if pts is not None and len(pts):
+                cell = np.clip(((pts - lo) / s).astype(int), 0, grid - 1)
+                flat = (cell[:, 0] * grid[1] + cell[:, 1]) * grid[2] + cell[:, 2]
+                load = float(np.bincount(flat, minlength=n).max()) / len(pts)
+            key = (round(load, 3), area)
+            if best is None or key < best_key:
+                best, best_key = tuple(int(g) for g in grid), key
     if best is None:
-        raise ValueError(f"n_procs = {n} cannot be split over the extent {tuple(L.tolist())} m into "
-                         f"subdomains at least {min_size:g} m wide; use fewer processes")
+        raise ValueError(f"n_procs = {n} cannot be split over the box {tuple(L.tolist())} m into subdomains "
+                         f"at least {min_size:g} m wide; use fewer processes")
     return best
+
+
+def bed_points(geometry, box_lo, box_hi, n: int = 20000, seed: int = 0) -> np.ndarray:
+    """``n`` random points of the box inside the hopper up to the top of the bin: where the
+    grains of a full hopper are (the load samples of `processor_grid`)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+    kept, total = [], 0
+    for _ in range(1000):
+        p = lo + rng.random((4 * n, 3)) * (hi - lo)
+        h = np.hypot(p[:, 0], p[:, 1]) if geometry.axisymmetric else p[:, 0]
+        p = p[geometry.contains(np.column_stack([h, p[:, 2]]))]
+        kept.append(p)
+        total += len(p)
+        if total >= n:
+            break
+    return np.vstack(kept)[:n]
 
 
 @dataclass(frozen=True)
@@ -307,18 +337,23 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
     z_ins0 = zt + 2 * d
     z_ins1 = z_ins0 + n * v_p / (o.fill_fraction * (section if geometry.axisymmetric else
                                                      (B - d) * float(geometry.depth))) + 2 * d
-    top = max(z_ins1, geometry.top_height) + 10 * d
+    top = max(z_ins1, geometry.top_height) + 12 * d
+    # discharge box top: the settled bed (sized at a loose 0.5 solid fraction) + 14 d of room for
+    # the recycling slab; the fill deck shrinks the box to it before the restart, so that the
+    # processes split the bed, not the empty pour height
+    top_dis = min(top, column_height(geometry, n, d, 0.5) + 14 * d)
     outlet_z = -o.outlet_depth * d
     hop = dem_hopper(geometry, d, walls="analytic", headroom=top - geometry.top_height, outlet_z=outlet_z)
     lo, hi = np.array(hop.box_lo), np.array(hop.box_hi)
     lo[2] = outlet_z  # the box floor is the outlet criterion: a centre below it is lost (deleted)
     periodic = tuple(bool(p) for p in hop.periodic)
-    # the granular region the processes share: the bin section times the filled height
-    extent = hi - lo
-    extent[2] = geometry.top_height - outlet_z
+    # the processes split the discharge box (the fill deck shrinks the box to it) where the bed is
+    dis_hi = hi.copy()
+    dis_hi[2] = top_dis
     min_size = MIN_SUBDOMAIN * d
+    load = bed_points(geometry, lo, dis_hi)
     if processors is None:
-        processors = processor_grid(n_procs, extent, min_size)
+        processors = processor_grid(n_procs, lo, dis_hi, min_size, load)
     else:
         processors = tuple(int(p) for p in processors)
         if len(processors) != 3 or min(processors) < 1:
@@ -330,10 +365,10 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
     n_around = None
     if geometry.axisymmetric:
         n_around = o.n_around if o.n_around is not None else max(48, math.ceil(math.pi * B / r))
-    tall = dataclasses.replace(geometry, bin_height=geometry.bin_height + (hi[2] - d - geometry.top_height))
-    surf = tall.wall_surface(size=d, n_around=n_around) if geometry.axisymmetric else tall.wall_surface(size=d)
-    tri = surf.cells[0].data
-    _stl(out / WALL_STL, np.asarray(surf.points, float), np.asarray(tri), "walls")
+    for name, z_top in ((FILL_WALL_STL, hi[2]), (WALL_STL, top_dis)):
+        tall = dataclasses.replace(geometry, bin_height=geometry.bin_height + (z_top - d - geometry.top_height))
+        surf = tall.wall_surface(size=d, n_around=n_around) if geometry.axisymmetric else tall.wall_surface(size=d)
+        _stl(out / name, np.asarray(surf.points, float), np.asarray(surf.cells[0].data), "walls")
     _stl(out / PLUG_STL, *_plug_surface(geometry, n_around), "plug")
 
     def steps(t):
@@ -387,6 +422,7 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
     h(f"variable nframes    index {o.n_dumps}      # frames in the window")
     h(f"variable nrecord    index {record_every}      # steps between rows of post/{DISCHARGE_FILE}")
     h(f"variable nrecycle   index {recycle_every}      # steps between re-insertions (recycle mode)")
+    h("variable ncheck     index 1000      # steps between LIGGGHTS' time-step checks")
     h(f"variable px index {px}")
     h(f"variable py index {py}")
     h(f"variable pz index {pz}")
@@ -432,7 +468,7 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
             w(f"fix  walls all wall/gran {model} mesh n_meshes 1 meshes wallmesh")
         else:
             w("# ---- walls: the geometry's wall surface (STL) and the plug closing the outlet (STL) ----")
-            w(f"fix  wallmesh all mesh/surface file {WALL_STL} type {WALL_TYPE} curvature 1e-5")
+            w(f"fix  wallmesh all mesh/surface file {FILL_WALL_STL} type {WALL_TYPE} curvature 1e-5")
             w(f"fix  plugmesh all mesh/surface file {PLUG_STL} type {WALL_TYPE} curvature 1e-5")
             w(f"fix  walls all wall/gran {model} mesh n_meshes 2 meshes wallmesh plugmesh")
         w("")
@@ -441,7 +477,8 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
           f"{_fmt(gm.density)} radius constant {_fmt(r)}")
         w(f"fix  pdd1 all particledistribution/discrete {seeds[1]} 1 pts1 1.0")
         w("fix  integr all nve/sphere")
-        w("fix  ts all check/timestep/gran 1000 0.2 0.2    # dt / Rayleigh and Hertz times (thermo f_ts)")
+        w(f"fix  ts all check/timestep/gran ${{ncheck}} {_fmt(o.rayleigh_fraction)} 0.2    "
+          "# LIGGGHTS' check: dt / Rayleigh time, dt / Hertz time (thermo f_ts[1], f_ts[2])")
         w("compute  rke all erotate/sphere")
         w("variable t     equal step*${dt}")
         w("variable mtot  equal mass(all)")
@@ -464,6 +501,13 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
     w("unfix ins")
     w("run ${nsettle}")
     w(f"write_dump all custom {POST}/{SETTLED_DUMP} id type x y z vx vy vz omegax omegay omegaz radius mass")
+    w("")
+    w(f"# ---- the discharge box: the pour height is no longer needed (grains above z = {_fmt(top_dis)} m")
+    w("# would be lost here: the bed is sized at solid fraction 0.5)")
+    w("unfix walls")
+    w("unfix wallmesh")
+    w("unfix plugmesh")
+    w(f"change_box all z final {_fmt(lo[2])} {_fmt(top_dis)} units box")
     w(f"write_restart {POST}/settled.restart")
 
     w = dis.append
@@ -491,9 +535,10 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
     if mode_loop:
         w("")
         w("# recycle: every nrecycle steps the grains lost through the floor are re-inserted at random")
-        w("# in a slab just above the bed (its top over the whole bin).")
-        w("variable zrec0 equal bound(all,zmax)+" + _fmt(2 * d))
-        w("variable zrec1 equal bound(all,zmax)+" + _fmt(12 * d))
+        w("# in a slab over the bin section from 2 d above the settled bed top (fixed, as dem.params.Discharge")
+        w("# fixes its drop height), 8 d thick")
+        w("variable zrec0 equal ${zmax}+" + _fmt(2 * d))
+        w(f"variable zrec1 equal ${{zrec0}}+{_fmt(8 * d)}   # inside the box: its top is 12 d above the pour")
     w("")
     w("# ---- discharge before the averaging window (the outlet is open: no plug in this deck) ----")
     if mode_loop:
@@ -519,10 +564,10 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
 
     step_counts = {"settle": n_settle, "before_window": n_before, "dump_every": dump_every, "n_dumps": o.n_dumps,
                    "window": n_window, "record_every": record_every, "recycle_every": recycle_every}
-    _write_run_script(out, processors, extent, min_size)
+    _write_run_script(out, processors, (lo, dis_hi, min_size, load))
     params = {"case": case_name, "case_parameters": case_parameters, "options": o.to_dict(), "n_particles": n,
               "dt": dt, "rayleigh_time": o.grain.rayleigh_time(r), "grain_density": gm.density, "steps": step_counts,
-              "box_lo": lo.tolist(), "box_hi": hi.tolist(), "periodic": list(periodic), "outlet_z": outlet_z,
+              "box_lo": lo.tolist(), "box_hi": hi.tolist(), "discharge_box_top": top_dis, "periodic": list(periodic), "outlet_z": outlet_z,
               "processors": list(processors), "n_procs": int(np.prod(processors)),
               "geometry": {"kind": "conical" if geometry.axisymmetric else "wedge", **dataclasses.asdict(geometry)},
               "insertion_region_z": [z_ins0, z_ins1], "n_around": n_around,
@@ -538,29 +583,28 @@ def _recycle_loop(w, tag, total, rec_region, seed, d):
     w(f"variable nchunks_{tag} equal ceil({total}/${{nrecycle}})")
     w(f"variable k_{tag} loop ${{nchunks_{tag}}}")
     w(f"label chunk_{tag}")
-    w("run ${nrecycle} pre no post no")
-    w("variable nmiss equal ${N0}-atoms+0*${nrec}")
-    w("variable nm equal ${nmiss}")
+    w("run ${nrecycle} post no   # (a full set-up: the insertion changed the atoms)")
+    w("variable nm equal ${N0}-${n0}   # grains lost through the floor since the last re-insertion")
     w(f'if "${{nm}} > 0" then &')
     w(f'   "{rec_region}" &')
     w(f'   "fix rins all insert/pack seed {seed} distributiontemplate pdd1 maxattempt 1000 insert_every once '
       f'overlapcheck yes all_in yes vel constant 0. 0. -0.5 region recreg particles_in_region ${{nm}}" &')
-    w('   "run 1 pre no post no" &')
+    w('   "run 1 post no" &')
     w('   "unfix rins" &')
-    w('   "region recreg delete"')
-    w("variable nrec equal ${nrec}+${N0}-${n0}")
+    w('   "region recreg delete" &')
+    w('   "variable nrec equal ${nrec}+${n0}-${N0}+${nm}"   # + the grains inserted (may be < nm if no room)')
     w(f"next k_{tag}")
     w(f"jump SELF chunk_{tag}")
 
 
-def _write_run_script(out: Path, processors, extent, min_size):
+def _write_run_script(out: Path, processors, grid_args):
     """run.sh [NP]: serial without argument, ``mpirun -np NP`` otherwise, with a processors grid
     for NP (precomputed for the counts that fit; LIGGGHTS chooses for others)."""
     n_export = int(np.prod(processors))
     cases = []
     for k in sorted({1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 128, 256, n_export}):
         try:
-            g = tuple(processors) if k == n_export else processor_grid(k, extent, min_size)
+            g = tuple(processors) if k == n_export else processor_grid(k, *grid_args)
         except ValueError:
             continue
         cases.append(f"  {k}) GRID=\"{g[0]} {g[1]} {g[2]}\" ;;")
