@@ -16,7 +16,7 @@ Conventions (stated once, used by the DEM writer, the LIGGGHTS readers and the a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -94,16 +94,37 @@ class Snapshot:
     def has_wall_contacts(self) -> bool:
         return self.wall_force is not None and self.wall_i is not None
 
+    def to_arrays(self) -> dict:
+        """The snapshot as ``{field name: array}`` (``time`` a 0-d array; ``None`` fields omitted),
+        the inverse of `from_arrays`."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is not None:
+                out[f.name] = np.asarray(value)
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays) -> "Snapshot":
+        """A snapshot from `to_arrays` output (a mapping of field names to arrays); ValueError
+        naming unknown fields."""
+        names = {f.name for f in fields(cls)}
+        unknown = set(arrays) - names
+        if unknown:
+            raise ValueError(f"Snapshot.from_arrays: unknown field(s) {sorted(unknown)}; allowed: {sorted(names)}")
+        data = {k: np.asarray(v) for k, v in arrays.items()}
+        if "time" not in data:
+            raise ValueError("Snapshot.from_arrays: the field 'time' is missing")
+        data["time"] = float(data["time"])
+        return cls(**data)
+
     def save(self, path: str | Path) -> Path:
         """Write to a compressed ``.npz`` file; ``None`` fields are omitted."""
         path = Path(path)
-        data = {k: v for k, v in self.__dict__.items() if v is not None}
-        np.savez_compressed(path, **data)
+        np.savez_compressed(path, **self.to_arrays())
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> "Snapshot":
         with np.load(path) as f:
-            data = {k: f[k] for k in f.files}
-        data["time"] = float(data["time"])
-        return cls(**data)
+            return cls.from_arrays({k: f[k] for k in f.files})

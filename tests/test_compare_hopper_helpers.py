@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from coupling_studies.hopper_comparison import dem_discharge_rate, dem_wall_stress, wall_frames, wall_stations
+from coupling_studies.dem_side import dem_discharge_rate, dem_wall_stress, wall_stations
 
 geometry_mod = pytest.importorskip("hopperfem.geometry")
 
@@ -19,7 +19,7 @@ def test_wall_frames_are_unit_orthogonal_and_point_out_of_the_material():
     g = wedge()
     a = math.radians(30)
     pts = np.array([[0.015, 0.01], [-0.015, 0.01], [0.04, 0.09], [-0.04, 0.09]])
-    s, n_out, t_up, dist = wall_frames(g, pts)
+    s, n_out, t_up, dist = g.wall_frames(pts)
     np.testing.assert_allclose(np.sum(n_out * t_up, axis=1), 0.0, atol=1e-14)
     np.testing.assert_allclose(np.linalg.norm(n_out, axis=1), 1.0)
     np.testing.assert_allclose(n_out[0], [math.cos(a), -math.sin(a)], atol=1e-12)
@@ -83,7 +83,7 @@ def test_dem_cache_key_holds_the_thread_count_and_not_the_machine_load(monkeypat
     must not share a cache entry; the default thread count must not follow the load."""
     import os
 
-    from coupling_studies.hopper_comparison import DemHopperOptions, dem_hopper_parameters
+    from coupling_studies.dem_side import DemHopperOptions, dem_hopper_parameters
 
     geom = wedge()
     one = dem_hopper_parameters(geom, DemHopperOptions(n_threads=1))

@@ -9,12 +9,12 @@ from dem.params import (Discharge, Material, SimulationParams, effective_shear_m
                         effective_youngs_modulus, hertz_collision, pair_table, PC_BETA, PC_MU,
                         restitution_beta)
 
-GLASS = dict(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0)
+GLASS = dict(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500.0)
 
 
 @pytest.mark.parametrize("field, value", [
     ("youngs_modulus", 0.0), ("youngs_modulus", -1.0), ("poisson_ratio", 0.5), ("poisson_ratio", -0.1),
-    ("restitution", 0.0), ("restitution", 1.2), ("friction", -0.1), ("density", 0.0),
+    ("restitution", 0.0), ("restitution", 1.2), ("friction", -0.1), ("particle_density", 0.0),
     ("rolling_friction", -1e-3), ("normal_damping", -0.1),
 ])
 def test_material_rejects_out_of_range_naming_field_and_value(field, value):
@@ -76,3 +76,15 @@ def test_discharge_recycle_needs_a_region():
         Discharge(mode="recycle")
     with pytest.raises(ValueError, match="mode"):
         Discharge(mode="vanish")
+
+
+def test_material_density_is_an_alias_of_the_particle_density():
+    from dataclasses import asdict, replace
+
+    m = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0)
+    assert m == Material(**GLASS) and m.density == m.particle_density == 2500.0
+    assert "density" not in asdict(m) and replace(m, particle_density=2000.0).density == 2000.0
+    with pytest.raises(ValueError, match="not both"):
+        Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500.0, density=2500.0)
+    with pytest.raises(ValueError, match="particle_density is required"):
+        Material(youngs_modulus=5e6, poisson_ratio=0.3)
