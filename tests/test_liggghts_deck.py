@@ -368,3 +368,25 @@ def test_exported_deck_runs_under_mpirun_np_2(tmp_path):
     assert "on 2 procs" in log
     run = read_run(deck.directory)
     assert run.settled.n_particles == 600 and len(run.snapshots) == 2  # steps 250, 300
+
+
+# --------------------------------------------------------------------- cross-check (slow, installed)
+@needs_liggghts
+@pytest.mark.slow
+def test_cone_crosscheck_project_dem_against_liggghts(tmp_path):
+    """cone30, 4459 grains, the comparison's material, removal: the two engines' discharge rates
+    and settled bulk densities agree within 2 combined batch-means standard errors (the
+    recorded run: benchmarks/results/liggghts_crosscheck.json). ~10-20 min on a busy 2-core box."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "liggghts_crosscheck", Path(__file__).resolve().parent.parent / "benchmarks" / "liggghts_crosscheck.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    from dem.liggghts.crosscheck import cross_check
+
+    case, o = bench.crosscheck_options()
+    res = cross_check(case.geometry, o, tmp_path)
+    for key in ("rate_difference", "bulk_density_difference"):
+        assert res[key]["in_sigmas"] < 2.0, res
+    assert res["project"]["n_escaped"] == 0
