@@ -44,6 +44,7 @@ def _one(case_name, size, wall, solver_name, queue):
 
 
 def _measure(case_name, case, size, wall, solver_name):
+    from hopperfem.conditions import wall_keywords
     from hopperfem.flow import SolverOptions, hopper_conditions, linear_solver_by_name, solve_steady
     from hopperfem.material import GLASS_BEADS_3MM
 
@@ -52,7 +53,7 @@ def _measure(case_name, case, size, wall, solver_name):
     t_mesh = time.perf_counter() - t0
     axi = bool(case.geometry.axisymmetric)
     c0, t1 = time.process_time(), time.perf_counter()
-    result = solve_steady(mesh, GLASS_BEADS_3MM, hopper_conditions(wall, axisymmetric=axi),
+    result = solve_steady(mesh, GLASS_BEADS_3MM, hopper_conditions(**wall_keywords(wall), axisymmetric=axi),
                           SolverOptions(axisymmetric=axi), linear_solver=linear_solver_by_name(solver_name))
     cpu, wall_time = time.process_time() - c0, time.perf_counter() - t1
     hist = result.history

@@ -137,7 +137,7 @@ def fem_velocity_sampler(velocity_basis, velocity_dofs: np.ndarray):
 
 def classify_flow(result, geometry, criterion: FlowPatternCriterion = FlowPatternCriterion()
                   ) -> FlowPattern:
-    """Classify a :class:`hopperfem.flow.FlowResult` on ``geometry`` (its hopper)."""
+    """Classify a :class:`hopperfem.flow.SteadyResult` on ``geometry`` (its hopper)."""
     return classify_velocity(fem_velocity_sampler(result.velocity_basis, result.velocity),
                              geometry, criterion)
 

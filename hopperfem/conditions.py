@@ -108,22 +108,85 @@ NORMAL_LOADED = (TractionFree, Surcharge, Traction, ParallelFlow)
 CONDITIONS = KINEMATIC + (TractionFree, Surcharge, Traction)
 
 
-def hopper_conditions(wall: str | float = "no_slip", surcharge: float = 0.0,
-                      axisymmetric: bool = False, slip_velocity: float = 1e-3) -> dict:
-    """The standard hopper conditions: wall (``"no_slip"``, ``"free_slip"`` or a friction
-    coefficient ``mu_w``), traction-free outlet, free or surcharged top, axis symmetry."""
-    if wall == "no_slip":
-        wall_bc = NoSlip()
-    elif wall == "free_slip":
+def hopper_conditions(wall_friction: float | None = None, *, free_slip: bool = False,
+                      surcharge: float = 0.0, axisymmetric: bool = False,
+                      slip_velocity: float = 1e-3) -> dict:
+    """The standard hopper conditions of the steady flow solver.
+
+    wall_friction : float | None [-] -- Coulomb wall friction coefficient ``mu_w >= 0``
+        (:class:`CoulombFriction`); None: a no-slip wall (unless ``free_slip``)
+    free_slip : bool -- a frictionless wall (:class:`FreeSlip`); not together with ``wall_friction``
+    surcharge : float [Pa] -- compressive normal load on the top (0: traction free)
+    axisymmetric : bool -- add the axis symmetry condition
+    slip_velocity : float [m/s] > 0 -- regularization of the Coulomb slip direction
+    The outlet is traction free.
+    """
+    if free_slip and wall_friction is not None:
+        raise ValueError(f"free_slip = True and wall_friction = {wall_friction!r}: give one of them")
+    if free_slip:
         wall_bc = FreeSlip()
-    elif isinstance(wall, (int, float)) and not isinstance(wall, bool):
-        wall_bc = CoulombFriction(float(wall), slip_velocity)
+    elif wall_friction is None:
+        wall_bc = NoSlip()
     else:
-        raise ValueError(f"wall = {wall!r} must be 'no_slip', 'free_slip' or a friction coefficient >= 0")
+        if isinstance(wall_friction, bool) or not isinstance(wall_friction, (int, float)):
+            raise ValueError(f"wall_friction = {wall_friction!r} must be a number >= 0 or None")
+        wall_bc = CoulombFriction(float(wall_friction), slip_velocity)
     bcs = {WALL: wall_bc, OUTLET: TractionFree(), TOP: Surcharge(surcharge) if surcharge else TractionFree()}
     if axisymmetric:
         bcs[AXIS] = Symmetry()
     return bcs
+
+
+def wall_keywords(spec) -> dict:
+    """Keywords of :func:`hopper_conditions` for a wall given as text or a number (case files,
+    command lines): ``"no_slip"`` -> ``{}``, ``"free_slip"`` -> ``{"free_slip": True}``, a
+    friction coefficient (number or numeric text) -> ``{"wall_friction": mu_w}``."""
+    if spec == "no_slip":
+        return {}
+    if spec == "free_slip":
+        return {"free_slip": True}
+    try:
+        if isinstance(spec, bool):
+            raise ValueError
+        return {"wall_friction": float(spec)}
+    except (TypeError, ValueError):
+        raise ValueError(f"wall = {spec!r} must be 'no_slip', 'free_slip' or a friction "
+                         "coefficient >= 0") from None
+
+
+DEFAULT_WALL_FRICTION = math.tan(math.radians(20.0))
+"""[-] the default wall friction coefficient of the static and transient solvers (tan 20 deg)."""
+
+
+@dataclass(frozen=True)
+class WallContact:
+    """The hopper wall of the static fill and the transient discharge: penalty contact with
+    Coulomb friction (:mod:`hopperfem.wall_contact`); the outlet is a closed plug (static; the
+    transient solver opens it), the top traction free, the axis ``u_r = 0``.
+
+    wall_friction : float [-] >= 0 -- Coulomb coefficient mu_w (tan of the wall friction angle);
+        default tan 20 deg
+    unilateral_contact : bool -- the wall pushes but does not pull (default False: bilateral)
+    """
+
+    wall_friction: float = DEFAULT_WALL_FRICTION
+    unilateral_contact: bool = False
+
+    def __post_init__(self):
+        if isinstance(self.wall_friction, bool) or not (
+                isinstance(self.wall_friction, (int, float)) and math.isfinite(self.wall_friction)
+                and self.wall_friction >= 0):
+            raise ValueError(f"wall_friction = {self.wall_friction!r} is outside the allowed range: >= 0")
+        object.__setattr__(self, "wall_friction", float(self.wall_friction))
+        object.__setattr__(self, "unilateral_contact", bool(self.unilateral_contact))
+
+    @classmethod
+    def from_angle(cls, wall_friction_angle_deg: float, **kwargs) -> "WallContact":
+        """From a wall friction angle [deg] in [0, 90)."""
+        if not (0.0 <= wall_friction_angle_deg < 90.0):
+            raise ValueError(f"wall_friction_angle_deg = {wall_friction_angle_deg!r} deg is outside "
+                             "the allowed range [0, 90)")
+        return cls(math.tan(math.radians(wall_friction_angle_deg)), **kwargs)
 
 
 # ------------------------------------------------------------------ constraints

@@ -1,6 +1,6 @@
 """Steady viscoplastic flow solver: Taylor–Hood P2/P1, pseudo-transient continuation, Newton.
 
-Entry point: :func:`solve_steady` ``(mesh, material, boundary_conditions, options) -> FlowResult``.
+Entry point: :func:`solve_steady` ``(mesh, material, boundary_conditions, options) -> SteadyResult``.
 
 The boundary conditions (``{boundary name: condition}``) are those of :mod:`hopperfem.conditions`,
 imposed strongly (kinematic) or weakly (tractions, Coulomb wall friction of
@@ -32,6 +32,7 @@ from hopperfem.linalg import (  # noqa: F401
 from hopperfem.material import Material, Regularization
 from hopperfem.nonlinear import (  # noqa: F401
     ContinuationDriver, IterationRecord, SolveDivergedError, continuation_steps, regularization_of)
+from hopperfem.profiles import WallProfile, wall_profile
 
 # ------------------------------------------------------------------ options, results, errors
 
@@ -41,7 +42,10 @@ class SolverOptions:
     """Options of :func:`solve_steady` (SI units).
 
     axisymmetric : bool                 (r, z) coordinates, r = x[0] >= 0
-    gravity : (float, float) [m/s^2]    body acceleration
+    gravity : float [m/s^2] >= 0        gravity magnitude, along ``gravity_direction``
+    gravity_direction : (float, float)  unit vector, default (0, -1): along -z (verification
+                                        channels and inclined layers tilt it); the default
+                                        regularization scales use the vertical component
     inertia : bool                      keep rho (u·∇)u
     epsilon : float | None [1/s]        final rate regularization (None: the material default)
     epsilon_start : float | None [1/s]  first continuation value (None: 100 * epsilon)
@@ -68,7 +72,8 @@ class SolverOptions:
     """
 
     axisymmetric: bool = False
-    gravity: tuple[float, float] = (0.0, -STANDARD_GRAVITY)
+    gravity: float = STANDARD_GRAVITY
+    gravity_direction: tuple[float, float] = (0.0, -1.0)
     inertia: bool = True
     epsilon: float | None = None
     epsilon_start: float | None = None
@@ -116,12 +121,23 @@ class SolverOptions:
         for name, value, ok, allowed in checks:
             if not ok:
                 raise ValueError(f"{name} = {value!r} is outside the allowed range: {allowed}")
-        if len(self.gravity) != 2 or not all(math.isfinite(g) for g in self.gravity):
-            raise ValueError(f"gravity = {self.gravity!r} must be two finite numbers [m/s^2]")
+        if isinstance(self.gravity, bool) or not (isinstance(self.gravity, (int, float))
+                                                   and math.isfinite(self.gravity) and self.gravity >= 0):
+            raise ValueError(f"gravity = {self.gravity!r} is outside the allowed range: >= 0 [m/s^2] "
+                             "(a magnitude; the direction is gravity_direction)")
+        d = tuple(self.gravity_direction)
+        if len(d) != 2 or not all(math.isfinite(c) for c in d) or abs(math.hypot(*d) - 1.0) > 1e-12:
+            raise ValueError(f"gravity_direction = {self.gravity_direction!r} must be a unit 2-vector")
+        object.__setattr__(self, "gravity_direction", d)
+
+    @property
+    def gravity_vector(self) -> tuple[float, float]:
+        """``gravity * gravity_direction`` [m/s^2]."""
+        return (self.gravity * self.gravity_direction[0], self.gravity * self.gravity_direction[1])
 
 
 @dataclass
-class FlowResult:
+class SteadyResult:
     """The steady flow. ``velocity`` holds the DOFs of ``velocity_basis`` (vector P2),
     ``pressure`` those of ``pressure_basis`` (P1) [m/s, Pa]."""
 
@@ -139,6 +155,15 @@ class FlowResult:
     timings: dict
     parameters: dict = field(default_factory=dict)
     discharge_rate: float | None = None
+    geometry: object = None  # the hopper of hopperfem.geometry the mesh was made from, if known
+
+    def wall_profile(self) -> WallProfile:
+        """Wall normal and shear stress (``-n·sigma·n``, ``t·sigma·n``) along the right-hand wall
+        (:class:`hopperfem.profiles.WallProfile`)."""
+        from hopperfem.post import wall_stresses
+
+        ws = wall_stresses(self)
+        return wall_profile(ws["x"], ws["z"], ws["normal_stress"], ws["shear_stress"], self.geometry)
 
     @property
     def n_unknowns(self) -> int:
@@ -167,7 +192,7 @@ class FlowProblem:
         self.constraints = build_constraints(mesh, self.ubasis, self.pbasis, self.bcs)
         self.x_quad = np.asarray(self.ubasis.global_coordinates())
         self.rho = material.density
-        self.gravity = tuple(float(g) for g in options.gravity)
+        self.gravity = tuple(float(g) for g in options.gravity_vector)
         self._forms = dict(
             r_u=forms.momentum_residual(axi), r_p=forms.continuity_residual(axi),
             j_newton=forms.velocity_jacobian(axi, True), j_picard=forms.velocity_jacobian(axi, False),
@@ -288,7 +313,9 @@ def solve_steady(
     linear_solver: Callable | None = None,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
     body_force: Callable | None = None,
-) -> FlowResult:
+    *,
+    geometry=None,
+) -> SteadyResult:
     """Solve the steady flow; see the module docstring for the algorithm.
 
     Parameters
@@ -301,6 +328,7 @@ def solve_steady(
     initial : optional ``(velocity, pressure)`` DOF arrays to start from: skips the Stokes start
         and the continuation, Newton first at the final regularization (see
         :func:`transfer_fields` to start from a coarser mesh's result)
+    geometry : the hopper the mesh was made from (kept on the result for its wall profile)
     body_force : optional extra force density ``f(x (2, ne, nq)) -> (2, ne, nq)`` [N/m^3] added to
         ``rho g`` (manufactured solutions)
 
@@ -347,11 +375,11 @@ def solve_steady(
     u, p = problem.split(x)
     if problem.constraints.pressure_pinned:
         p = p - _mean(problem, p)
-    result = FlowResult(
+    result = SteadyResult(
         mesh=mesh, velocity_basis=problem.ubasis, pressure_basis=problem.pbasis,
         velocity=u.copy(), pressure=p.copy(), material=material, regularization=reg_final,
         boundary_conditions=dict(boundary_conditions), options=options, history=driver.history,
-        converged=True,
+        converged=True, geometry=geometry,
         timings=dict(setup=t_setup, assembly=driver.assembly_time, linear_solve=driver.solve_time,
                      total=time.perf_counter() - t_start),
     )
@@ -379,7 +407,7 @@ def _mean(problem, p):
     return asm(integrand, problem.pbasis, p=problem.pbasis.interpolate(p)) / asm(measure, problem.pbasis)
 
 
-def result_parameters(result: FlowResult) -> dict:
+def result_parameters(result: SteadyResult) -> dict:
     """Every parameter that made ``result``, JSON-serializable."""
 
     def bc_dict(bc):
@@ -404,7 +432,7 @@ def result_parameters(result: FlowResult) -> dict:
 
 
 
-def transfer_fields(result: FlowResult, mesh) -> tuple[np.ndarray, np.ndarray]:
+def transfer_fields(result: SteadyResult, mesh) -> tuple[np.ndarray, np.ndarray]:
     """``(velocity, pressure)`` DOF arrays on ``mesh`` (vector P2, P1) interpolated from
     ``result`` (piecewise linear on the P2 nodes; nearest node outside the old mesh's hull):
     an initial state for :func:`solve_steady` on a finer mesh."""
@@ -427,9 +455,9 @@ def transfer_fields(result: FlowResult, mesh) -> tuple[np.ndarray, np.ndarray]:
     return u, p
 
 
-def solve_hopper(geometry, mesh_options, material=None, wall: str | float = "no_slip",
-                 surcharge: float = 0.0, options: SolverOptions | None = None,
-                 linear_solver: Callable | None = None, slip_velocity: float = 1e-3) -> FlowResult:
+def solve_hopper(geometry, mesh_options, material=None, *, wall_friction: float | None = None,
+                 free_slip: bool = False, surcharge: float = 0.0, options: SolverOptions | None = None,
+                 linear_solver: Callable | None = None, slip_velocity: float = 1e-3) -> SteadyResult:
     """Mesh a :mod:`hopperfem.geometry` hopper and solve its steady discharge.
 
     ``axisymmetric`` and the boundary conditions follow from the geometry
@@ -440,6 +468,7 @@ def solve_hopper(geometry, mesh_options, material=None, wall: str | float = "no_
     options = options or SolverOptions()
     options = dataclasses.replace(options, axisymmetric=bool(geometry.axisymmetric))
     mesh = geometry.mesh(mesh_options)
-    bcs = hopper_conditions(wall, surcharge, options.axisymmetric, slip_velocity)
-    return solve_steady(mesh, material, bcs, options, linear_solver)
+    bcs = hopper_conditions(wall_friction, free_slip=free_slip, surcharge=surcharge,
+                            axisymmetric=options.axisymmetric, slip_velocity=slip_velocity)
+    return solve_steady(mesh, material, bcs, options, linear_solver, geometry=geometry)
 

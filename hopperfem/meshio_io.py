@@ -200,7 +200,7 @@ def read_mesh(path: str | Path) -> "skfem.Mesh":
     if "line" not in cells or "line" not in tags:
         return mesh
     lines, line_tags = corner[cells["line"]], np.asarray(tags["line"])
-    from hopperfem.geometry.gmsh_mesh import _facets_of_edges
+    from hopperfem.geometry.gmsh_mesh import facets_of_edges
 
     edges = {names[t]: lines[line_tags == t] for t in np.unique(line_tags) if t in names}
-    return mesh.with_boundaries(_facets_of_edges(mesh, edges))
+    return mesh.with_boundaries(facets_of_edges(mesh, edges))

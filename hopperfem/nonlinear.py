@@ -66,7 +66,7 @@ class SolveDivergedError(RuntimeError):
 
 
 def regularization_of(material, options):
-    default = material.default_regularization(abs(options.gravity[1]) or STANDARD_GRAVITY)
+    default = material.default_regularization(abs(options.gravity_vector[1]) or STANDARD_GRAVITY)
     return Regularization(
         epsilon=options.epsilon if options.epsilon is not None else default.epsilon,
         eta_min=options.eta_min if options.eta_min is not None else default.eta_min,
@@ -104,7 +104,7 @@ class ContinuationDriver:
         self.solve_time = 0.0
         self.r_ref = None
         height = np.ptp(problem.mesh.p[1]) + np.ptp(problem.mesh.p[0])
-        g = math.hypot(*options.gravity) or STANDARD_GRAVITY
+        g = math.hypot(*options.gravity_vector) or STANDARD_GRAVITY
         self.dtau0 = options.pseudo_time_step or 1e-2 * math.sqrt(height / g)
         self.dtau_last = self.dtau0
         self._build_reduction()

@@ -1,4 +1,4 @@
-"""Post-processing of a :class:`hopperfem.flow.FlowResult`.
+"""Post-processing of a :class:`hopperfem.flow.SteadyResult`.
 
 Discharge rate, stress, strain rate, inertial number, yielded/stagnant regions, wall stresses,
 section profiles, VTU/XDMF export (meshio) and matplotlib figures (Agg backend).

@@ -11,7 +11,9 @@ Boundary conditions
 * ``AXIS`` (axisymmetric only) - ``u_r = 0``.
 * ``TOP`` - traction free (natural).
 * ``WALL`` - rigid wall by penalty contact (documented choice; Nitsche was not needed because
-  the penalty acts only through the wall gap, which vanishes for the exact solutions tested):
+  the penalty acts only through the wall gap, which vanishes for the exact solutions tested),
+  the law of :mod:`hopperfem.wall_contact` with the wall of the ``conditions`` argument
+  (:class:`hopperfem.conditions.WallContact`):
   normal pressure ``t_n = kappa g`` (bilateral, the default) or ``kappa <g>_+``
   (``unilateral_contact=True``) with gap ``g = (u - u_ref) . n`` (``n`` the outward
   normal, ``u_ref`` the displacement when the wall facet became active), ``kappa = penalty E / h``,
@@ -51,6 +53,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from hopperfem import kinematics, wall_contact
+from hopperfem.conditions import WallContact
+from hopperfem.profiles import WallProfile, wall_profile
 from hopperfem.boundaries import AXIS, OUTLET, WALL
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.linalg import superlu_solver
@@ -69,16 +73,16 @@ _SHEAR_WEIGHT = kinematics.CONTRACTION_WEIGHT  # sigma:eps = sum(w_a sigma_a eps
 
 @dataclass(frozen=True)
 class FillOptions:
-    """How the filled state is computed.
+    """How the filled state is computed (SI units).
 
-    wall_friction_angle_deg (float) - wall friction angle phi_w [deg], in [0, 90); 0 = frictionless
-    gravity (float) - g [m/s^2], > 0
+    axisymmetric (bool) - (r, z) coordinates, r = x >= 0: forms weighted by 2 pi r, u_r / r in
+        the hoop strain; False: plane strain per unit depth
+    gravity (float) - g [m/s^2] along -z, > 0
     n_layers (int) - >= 1: fill in that many layers with element activation; 0: gravity load steps
     n_load_steps (int) - gravity increments when ``n_layers == 0``, >= 1
     element_order (int) - 1 or 2 (Lagrange displacement)
     penalty (float) - wall normal stiffness kappa = penalty E / h [-], > 0
     slip_regularization (float) - eps_u / (rho g H^2 / E) [-], > 0
-    unilateral_contact (bool) - the wall pushes but does not pull
     newton_rtol (float) - converged when |R| <= newton_rtol |F_ext| [-]
     max_newton_iterations (int) - per attempt, >= 1
     max_step_cuts (int) - halvings of a failing load step before giving up, >= 0
@@ -87,16 +91,18 @@ class FillOptions:
     layer_cohesion (float) - layered fills only: the cohesion while filling is at least
         layer_cohesion * rho g H, removed afterwards at constant load [-], >= 0
     n_cohesion_steps (int) - stages that take the filling cohesion back to the material's, >= 1
+
+    The wall (friction coefficient, contact mode) is the conditions argument of
+    :func:`solve_static` (:class:`hopperfem.conditions.WallContact`).
     """
 
-    wall_friction_angle_deg: float = 20.0
+    axisymmetric: bool = False
     gravity: float = STANDARD_GRAVITY
     n_layers: int = 0
     n_load_steps: int = 2
     element_order: int = 2
     penalty: float = 1e3
     slip_regularization: float = 1e-3
-    unilateral_contact: bool = False
     newton_rtol: float = 1e-8
     max_newton_iterations: int = 25
     max_step_cuts: int = 6
@@ -105,11 +111,8 @@ class FillOptions:
     n_cohesion_steps: int = 4
 
     def __post_init__(self):
-        if not (0.0 <= self.wall_friction_angle_deg < 90.0):
-            raise ValueError(
-                f"wall_friction_angle_deg = {self.wall_friction_angle_deg!r} deg is outside the "
-                "allowed range [0, 90)"
-            )
+        if not isinstance(self.axisymmetric, bool):
+            raise ValueError(f"axisymmetric = {self.axisymmetric!r} must be True or False")
         _positive("gravity", self.gravity, "m/s^2")
         _positive("penalty", self.penalty, "")
         _positive("slip_regularization", self.slip_regularization, "")
@@ -133,11 +136,6 @@ class FillOptions:
                 f"n_cohesion_steps = {self.n_cohesion_steps!r} must be an integer >= 1")
         if not (isinstance(self.max_step_cuts, int) and self.max_step_cuts >= 0):
             raise ValueError(f"max_step_cuts = {self.max_step_cuts!r} must be an integer >= 0")
-
-    @property
-    def wall_friction(self) -> float:
-        """mu_w = tan(phi_w) [-]."""
-        return math.tan(math.radians(self.wall_friction_angle_deg))
 
 
 def _positive(name, value, unit):
@@ -191,8 +189,8 @@ class StaticResult:
     mesh: object
     basis: object  # skfem vector Basis; its quadrature carries ``state``
     intorder: int
-    axisymmetric: bool
     material: ElastoPlasticMaterial
+    conditions: WallContact
     options: FillOptions
     displacement: np.ndarray  # (basis.N,) [m]
     state: PlasticState  # (4, ne, nq) stress etc.
@@ -200,6 +198,17 @@ class StaticResult:
     wall_reference: np.ndarray  # (2, n_wall_facets, nqf) [m]
     wall: WallStress
     history: list = field(default_factory=list)
+    geometry: object = None  # the hopper of hopperfem.geometry the mesh was made from, if known
+
+    @property
+    def axisymmetric(self) -> bool:
+        return self.options.axisymmetric
+
+    def wall_profile(self) -> WallProfile:
+        """Wall pressure and shear (penalty tractions, compression positive) along the right-hand
+        wall (:class:`hopperfem.profiles.WallProfile`)."""
+        w = self.wall
+        return wall_profile(w.x, w.z, w.normal_stress, w.shear_stress, self.geometry)
 
     @property
     def stress(self) -> np.ndarray:
@@ -303,8 +312,8 @@ class StaticResult:
             path,
             p=mesh.doflocs if _is_quadratic(mesh) else mesh.p, t=mesh.t,
             quadratic_mesh=_is_quadratic(mesh), intorder=self.intorder,
-            axisymmetric=self.axisymmetric,
             material=json.dumps(asdict_material(self.material)),
+            conditions=json.dumps(asdict(self.conditions)),
             options=json.dumps(asdict(self.options)),
             displacement=self.displacement, stress=self.state.stress,
             plastic_strain=self.state.plastic_strain,
@@ -321,63 +330,6 @@ def asdict_material(material: ElastoPlasticMaterial) -> dict:
     return {n: getattr(material, n) for n in names}
 
 
-DEFAULT_MATERIAL = {
-    "youngs_modulus": 5e6,
-    "poisson_ratio": 0.3,
-    "friction_angle_deg": 30.0,
-    "dilatancy_angle_deg": 0.0,
-    "cohesion": 0.0,
-    "density": 1500.0,
-}
-"""The filling material when a case has no ``[elastoplastic]`` section (its keys fill gaps)."""
-
-
-def material_and_options_from_case(case, *, cohesion=None, n_layers=None, n_load_steps=None,
-                                   element_order=None, wall_friction_angle_deg=None):
-    """``(ElastoPlasticMaterial, FillOptions)`` of a case's ``[elastoplastic]`` and ``[fill]``.
-
-    case : ``hopperfem.cases.Case`` (anything with ``section(name) -> dict``). The material is
-    :data:`DEFAULT_MATERIAL` updated by ``[elastoplastic]``; ``[fill]`` gives the
-    :class:`FillOptions` fields, or ``wall_friction = mu_w`` instead of
-    ``wall_friction_angle_deg``. The keyword arguments, when not None, override the case:
-    cohesion [Pa], n_layers, n_load_steps, element_order, wall_friction_angle_deg [deg].
-    Raises ValueError naming the section and the key on unknown keys or bad values.
-    """
-    material_values = {**DEFAULT_MATERIAL, **case.section("elastoplastic")}
-    if cohesion is not None:
-        material_values["cohesion"] = cohesion
-    fill_values = case.section("fill")
-    if "wall_friction" in fill_values:
-        if "wall_friction_angle_deg" in fill_values:
-            raise ValueError("[fill] give wall_friction or wall_friction_angle_deg, not both")
-        mu_w = fill_values.pop("wall_friction")
-        if not (isinstance(mu_w, (int, float)) and mu_w >= 0.0):
-            raise ValueError(f"[fill] wall_friction = {mu_w!r} must be >= 0")
-        fill_values["wall_friction_angle_deg"] = math.degrees(math.atan(mu_w))
-    overrides = {
-        "n_layers": n_layers, "n_load_steps": n_load_steps, "element_order": element_order,
-        "wall_friction_angle_deg": wall_friction_angle_deg,
-    }
-    fill_values.update({k: v for k, v in overrides.items() if v is not None})
-    return (_from_section(ElastoPlasticMaterial, material_values, "elastoplastic"),
-            _from_section(FillOptions, fill_values, "fill"))
-
-
-def _from_section(cls, values, section):
-    from dataclasses import fields
-
-    allowed = {f.name for f in fields(cls) if f.init}
-    unknown = sorted(set(values) - allowed)
-    if unknown:
-        raise ValueError(f"unknown key(s) {unknown} in [{section}]; allowed: {sorted(allowed)}")
-    try:
-        return cls(**values)
-    except TypeError as exc:
-        raise ValueError(f"[{section}] {exc}") from None
-    except ValueError as exc:
-        raise ValueError(f"[{section}] {exc}") from None
-
-
 def load_static_result(path) -> StaticResult:
     """Inverse of ``StaticResult.save`` (the wall stresses are recomputed, history is empty)."""
     from skfem import MeshTri, MeshTri2
@@ -390,14 +342,14 @@ def load_static_result(path) -> StaticResult:
         mesh = mesh.with_boundaries(boundaries)
     material = ElastoPlasticMaterial(**json.loads(str(data["material"])))
     options = FillOptions(**json.loads(str(data["options"])))
-    axisymmetric = bool(data["axisymmetric"])
-    disc = Discretization(mesh, material, options, axisymmetric)
+    conditions = WallContact(**json.loads(str(data["conditions"])))
+    disc = Discretization(mesh, material, conditions, options)
     state = PlasticState(data["stress"], data["plastic_strain"], data["eq_plastic_strain"],
                          data["mode"])
     u = data["displacement"]
     return StaticResult(
-        mesh=mesh, basis=disc.basis, intorder=disc.intorder, axisymmetric=axisymmetric,
-        material=material, options=options, displacement=u, state=state, active=data["active"],
+        mesh=mesh, basis=disc.basis, intorder=disc.intorder,
+        material=material, conditions=conditions, options=options, displacement=u, state=state, active=data["active"],
         wall_reference=data["wall_reference"],
         wall=disc.wall_stress(u, data["wall_reference"], data["active"]), history=[],
     )
@@ -426,11 +378,12 @@ class Discretization:
     penalty wall stiffness, ``eps_u`` [m] the slip regularization, ``mu_w`` [-] the wall friction.
     """
 
-    def __init__(self, mesh, material, options, axisymmetric):
+    def __init__(self, mesh, material, conditions, options):
         from skfem import Basis, ElementVector, FacetBasis
 
+        axisymmetric = options.axisymmetric
         _check_mesh(mesh, axisymmetric)
-        self.mesh, self.material, self.options = mesh, material, options
+        self.mesh, self.material, self.conditions, self.options = mesh, material, conditions, options
         self.axisymmetric = axisymmetric
         order = options.element_order
         self.intorder = 2 * order + (1 if axisymmetric else 0)
@@ -468,7 +421,7 @@ class Discretization:
         height = mesh.p[1].max() - mesh.p[1].min()
         self.eps_u = (options.slip_regularization * material.density * options.gravity
                       * height**2 / material.youngs_modulus)
-        self.mu_w = options.wall_friction
+        self.mu_w = conditions.wall_friction
 
         fixed = [basis.get_dofs(mesh.boundaries[OUTLET]).all()]
         if axisymmetric:
@@ -495,7 +448,7 @@ class Discretization:
         d = self.wall_displacement(u) - u_ref
         gap = np.einsum("afq,afq->fq", d, self.normal)
         slip = np.einsum("afq,afq->fq", d, self.up)
-        t_n, in_contact = wall_contact.penalty_pressure(gap, self.kappa, self.options.unilateral_contact,
+        t_n, in_contact = wall_contact.penalty_pressure(gap, self.kappa, self.conditions.unilateral_contact,
                                                         wall_active[:, None])
         phi, dphi = wall_contact.slip_direction(slip, self.eps_u)
         return gap, slip, t_n, in_contact, phi, dphi
@@ -584,9 +537,10 @@ def _check_mesh(mesh, axisymmetric):
 def solve_static(
     mesh,
     material: ElastoPlasticMaterial,
+    conditions: WallContact = WallContact(),
     options: FillOptions = FillOptions(),
     *,
-    axisymmetric: bool = False,
+    geometry=None,
     linear_solver=None,
     progress: bool = False,
 ) -> StaticResult:
@@ -595,8 +549,9 @@ def solve_static(
     mesh : skfem.MeshTri with boundaries WALL, OUTLET (and AXIS when axisymmetric); x (or r)
         horizontal, z up [m]
     material : ElastoPlasticMaterial
-    options : FillOptions
-    axisymmetric : bool - r = x, forms weighted by 2 pi r, u_r / r in the hoop strain
+    conditions : WallContact - wall friction mu_w and contact mode (outlet closed, top free)
+    options : FillOptions (``options.axisymmetric`` selects the (r, z) forms)
+    geometry : the hopper the mesh was made from (kept on the result for its wall profile)
     linear_solver : callable(csr_matrix, rhs) -> solution; :func:`hopperfem.linalg.superlu_solver` by default
     progress : bool - a tqdm bar over the load stages
 
@@ -604,9 +559,12 @@ def solve_static(
     """
     if not isinstance(material, ElastoPlasticMaterial):
         raise ValueError(f"material must be an ElastoPlasticMaterial, got {type(material).__name__}")
+    if not isinstance(conditions, WallContact):
+        raise ValueError(f"conditions must be a hopperfem.conditions.WallContact, got "
+                         f"{type(conditions).__name__}")
     if not isinstance(options, FillOptions):
         raise ValueError(f"options must be FillOptions, got {type(options).__name__}")
-    disc = Discretization(mesh, material, options, bool(axisymmetric))
+    disc = Discretization(mesh, material, conditions, options)
     solver = linear_solver or superlu_solver
     ne, nq = disc.weights.shape
     n_wall_facets, nqf = disc.normal.shape[1:]
@@ -633,9 +591,10 @@ def solve_static(
         load = stage_load
 
     return StaticResult(
-        mesh=mesh, basis=disc.basis, intorder=disc.intorder, axisymmetric=bool(axisymmetric),
-        material=material, options=options, displacement=u, state=state, active=active,
-        wall_reference=u_ref, wall=disc.wall_stress(u, u_ref, active), history=history,
+        mesh=mesh, basis=disc.basis, intorder=disc.intorder,
+        material=material, conditions=conditions, options=options, displacement=u, state=state,
+        active=active, wall_reference=u_ref, wall=disc.wall_stress(u, u_ref, active), history=history,
+        geometry=geometry,
     )
 
 

@@ -86,6 +86,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from hopperfem import kinematics, wall_contact
+from hopperfem.conditions import WallContact
+from hopperfem.profiles import WallProfile, wall_profile
 from hopperfem.boundaries import AXIS, OUTLET, WALL
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.linalg import superlu_solver
@@ -128,6 +130,10 @@ class TransientOptions:
     stop_at_steady (bool) - end the run once steady (after the outlet opened)
     inertia (bool) - keep rho (u·∇)u (rho du/dt is always kept)
     record_interval (int) - write a history row every this many steps, >= 1
+    axisymmetric (bool | None) - :func:`solve_transient` only: None takes the static state's
+        (plane when starting at rest); a given value must agree with the static state
+    gravity (float | None) - [m/s^2] along -z, :func:`solve_transient` only: None takes the
+        static state's (STANDARD_GRAVITY at rest); a given value must agree with it
     """
 
     end_time: float = 1.0
@@ -146,6 +152,8 @@ class TransientOptions:
     stop_at_steady: bool = True
     inertia: bool = True
     record_interval: int = 1
+    axisymmetric: bool | None = None
+    gravity: float | None = None
 
     def __post_init__(self):
         def check(name, ok, allowed):
@@ -176,6 +184,10 @@ class TransientOptions:
         check("steady_window", finite(self.steady_window) and self.steady_window > 0, "> 0 [s]")
         check("record_interval", isinstance(self.record_interval, int)
               and self.record_interval >= 1, "integer >= 1")
+        check("axisymmetric", self.axisymmetric is None or isinstance(self.axisymmetric, bool),
+              "True, False or None")
+        check("gravity", self.gravity is None or (finite(self.gravity) and self.gravity >= 0),
+              ">= 0 [m/s^2] or None")
 
 
 class TransientSolveError(RuntimeError):
@@ -221,19 +233,21 @@ class TransientProblem:
     mesh : skfem.MeshTri with boundaries WALL, OUTLET (and AXIS when axisymmetric) [m]
     material : ElastoPlasticMaterial (dilatancy angle 0)
     viscous : a law of :mod:`hopperfem.material` for sigma_v, or None (sigma_v = 0)
+    conditions : :class:`hopperfem.conditions.WallContact` - wall friction mu_w and contact mode
     axisymmetric : bool
     gravity : float [m/s^2] >= 0, acting along -z
-    wall_friction : float mu_w >= 0
-    wall_stiffness : float kappa [Pa/m] > 0 (normal and tangential penalty)
-    unilateral_contact : bool - the wall pushes but does not pull
+    wall_stiffness : float kappa [Pa/m] > 0 (normal and tangential penalty; default
+        1e3 E / h, h the mean wall facet length, the static solver's default)
     intorder : int - quadrature order (the static state's)
+    geometry : the hopper the mesh was made from, or None; gives the transition height of the
+        history rows (else the wall vertex where the mesh's wall turns most)
     continuous_pressure : bool - after each transport, replace the pressure of the stress history
         by its L2 projection onto the continuous P1 space (module docstring)
     """
 
-    def __init__(self, mesh, material, viscous=None, *, axisymmetric=False, gravity=STANDARD_GRAVITY,
-                 wall_friction=0.0, wall_stiffness=None, unilateral_contact=True, intorder=None,
-                 continuous_pressure=True):
+    def __init__(self, mesh, material, viscous=None, conditions: WallContact = WallContact(), *,
+                 axisymmetric=False, gravity=STANDARD_GRAVITY, wall_stiffness=None, intorder=None,
+                 continuous_pressure=True, geometry=None):
         from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis, MeshTri
 
         if not isinstance(mesh, MeshTri):
@@ -255,12 +269,14 @@ class TransientProblem:
                                  f"material density {material.density!r} kg/m^3")
         if not (math.isfinite(gravity) and gravity >= 0):
             raise ValueError(f"gravity = {gravity!r} m/s^2 must be >= 0")
-        if not (math.isfinite(wall_friction) and wall_friction >= 0):
-            raise ValueError(f"wall_friction = {wall_friction!r} must be >= 0")
+        if not isinstance(conditions, WallContact):
+            raise ValueError(f"conditions must be a hopperfem.conditions.WallContact, got "
+                             f"{type(conditions).__name__}")
         self.mesh, self.material, self.viscous = mesh, material, viscous
+        self.conditions, self.geometry = conditions, geometry
         self.axisymmetric = bool(axisymmetric)
-        self.gravity, self.mu_w = float(gravity), float(wall_friction)
-        self.unilateral = bool(unilateral_contact)
+        self.gravity, self.mu_w = float(gravity), conditions.wall_friction
+        self.unilateral = conditions.unilateral_contact
         self.rho = material.density
         self.intorder = int(intorder or (4 + (1 if axisymmetric else 0)))
 
@@ -498,6 +514,8 @@ class TransientProblem:
             "wall_friction": self.mu_w, "wall_stiffness": self.kappa,
             "unilateral_contact": self.unilateral, "intorder": self.intorder,
             "continuous_pressure": self.continuous_pressure,
+            "geometry": (None if self.geometry is None
+                         else {"kind": type(self.geometry).__name__, **dataclasses.asdict(self.geometry)}),
             "elements": "Taylor-Hood P2/P1 (velocity, pressure increment)",
             "n_elements": int(self.mesh.t.shape[1]), "n_unknowns": int(self.n),
             "p_wave_speed": self.wave_speed,
@@ -586,11 +604,11 @@ class _Transport:
 # ------------------------------------------------------------------------------ start states
 
 
-def from_static(static, viscous=None, *, wall_friction=None, unilateral_contact=None):
+def from_static(static, viscous=None, conditions: WallContact | None = None):
     """``(TransientProblem, TransientState)`` starting at rest from a :class:`StaticResult`.
 
     The static state must use P2 displacements (``element_order = 2``); its quadrature, wall
-    stiffness, wall friction (unless ``wall_friction`` is given) and contact mode are taken over,
+    stiffness, wall conditions (unless ``conditions`` are given) and geometry are taken over,
     and the wall tractions start from the static ones.
     """
     from hopperfem.static import Discretization  # the static wall law, not retyped here
@@ -600,15 +618,12 @@ def from_static(static, viscous=None, *, wall_friction=None, unilateral_contact=
                          "solver starts from a P2 static state (element_order = 2)")
     if not np.all(static.active):
         raise ValueError("the static state has inactive elements; fill the whole hopper first")
-    disc = Discretization(static.mesh, static.material, static.options, static.axisymmetric)
+    disc = Discretization(static.mesh, static.material, static.conditions, static.options)
     problem = TransientProblem(
-        static.mesh, static.material, viscous, axisymmetric=static.axisymmetric,
-        gravity=static.options.gravity,
-        wall_friction=static.options.wall_friction if wall_friction is None else wall_friction,
-        wall_stiffness=disc.kappa,
-        unilateral_contact=(static.options.unilateral_contact if unilateral_contact is None
-                            else unilateral_contact),
-        intorder=static.intorder)
+        static.mesh, static.material, viscous,
+        static.conditions if conditions is None else conditions,
+        axisymmetric=static.axisymmetric, gravity=static.options.gravity,
+        wall_stiffness=disc.kappa, intorder=static.intorder, geometry=static.geometry)
     _, _, t_n, _, phi, _ = disc.wall_tractions(static.displacement, static.wall_reference,
                                                 static.active[disc.wall_element])
     state = TransientState(
@@ -658,7 +673,10 @@ def _wall_side(problem):
 
 
 def transition_height(problem) -> float:
-    """z of the wall vertex where the wall direction changes most (the bin/hopper transition)."""
+    """z [m] of the bin/hopper transition: the geometry's when the problem has one, else the
+    wall vertex where the (right-hand) mesh wall turns most."""
+    if problem.geometry is not None:
+        return float(problem.geometry.transition_height)
     mesh = problem.mesh
     facets = mesh.boundaries[WALL]
     a, b = mesh.p[:, mesh.facets[0, facets]], mesh.p[:, mesh.facets[1, facets]]
@@ -838,6 +856,75 @@ def march(problem, state, options: TransientOptions = TransientOptions(), *, his
     return state, history, status
 
 
+@dataclass
+class TransientResult:
+    """A transient run: the problem (mesh, material, wall, geometry), the last state, the
+    history, why it stopped (``status``: "end_time", "steady" or "max_steps") and the options."""
+
+    problem: TransientProblem
+    state: TransientState
+    history: History
+    status: str
+    options: TransientOptions
+
+    @property
+    def mesh(self):
+        return self.problem.mesh
+
+    @property
+    def geometry(self):
+        return self.problem.geometry
+
+    def wall_profile(self) -> WallProfile:
+        """Wall pressure and shear of the last state along the right-hand wall."""
+        p = self.problem
+        return wall_profile(p.wall_x[0], p.wall_x[1], self.state.wall_normal, self.state.wall_shear,
+                            p.geometry)
+
+
+def solve_transient(mesh, material: ElastoPlasticMaterial, conditions: WallContact | None = None,
+                    options: TransientOptions = TransientOptions(), *, viscous=None, initial=None,
+                    geometry=None, linear_solver=None, progress=False, callback=None,
+                    max_steps=None) -> TransientResult:
+    """Open the outlet and march the discharge (:func:`march`).
+
+    mesh : skfem.MeshTri with boundaries WALL, OUTLET (and AXIS when axisymmetric) [m]
+    material : ElastoPlasticMaterial (dilatancy angle 0)
+    conditions : WallContact, or None: the static state's (``WallContact()`` at rest)
+    options : TransientOptions
+    viscous : the rate law of sigma_v (:mod:`hopperfem.material`), or None
+    initial : the filled :class:`hopperfem.static.StaticResult` on ``mesh`` with ``material``
+        (its stresses and wall tractions are the start), or None: at rest without stress
+    geometry : the hopper the mesh was made from (default: the static state's)
+    Raises ValueError on inconsistent input, TransientSolveError when a step fails.
+    """
+    if not isinstance(options, TransientOptions):
+        raise ValueError(f"options must be TransientOptions, got {type(options).__name__}")
+    if initial is not None:
+        if initial.mesh is not mesh:
+            raise ValueError("initial: the static state was computed on another mesh object")
+        if initial.material != material:
+            raise ValueError(f"initial: the static state's material {initial.material!r} differs "
+                             f"from material = {material!r}")
+        for name, mine in (("axisymmetric", options.axisymmetric), ("gravity", options.gravity)):
+            theirs = initial.axisymmetric if name == "axisymmetric" else initial.options.gravity
+            if mine is not None and mine != theirs:
+                raise ValueError(f"options.{name} = {mine!r} differs from the static state's {theirs!r}")
+        if geometry is not None and initial.geometry is None:
+            initial = dataclasses.replace(initial, geometry=geometry)
+        problem, state = from_static(initial, viscous, conditions)
+    else:
+        problem = TransientProblem(
+            mesh, material, viscous, WallContact() if conditions is None else conditions,
+            axisymmetric=bool(options.axisymmetric),
+            gravity=STANDARD_GRAVITY if options.gravity is None else options.gravity,
+            geometry=geometry)
+        state = at_rest(problem)
+    state, history, status = march(problem, state, options, linear_solver=linear_solver,
+                                   progress=progress, callback=callback, max_steps=max_steps)
+    return TransientResult(problem, state, history, status, options)
+
+
 # ------------------------------------------------------------------------------ checkpoints
 
 
@@ -873,11 +960,19 @@ def load_checkpoint(path):
     mesh = MeshTri(data["p"], data["t"]).with_boundaries(boundaries)
     par = json.loads(str(data["problem"]))
     viscous = None if par["viscous"] is None else material_from_dict(par["viscous"])
+    geometry = None
+    if par.get("geometry") is not None:
+        import hopperfem.geometry as geometries
+
+        spec = dict(par["geometry"])
+        geometry = getattr(geometries, spec.pop("kind"))(**spec)
     problem = TransientProblem(
         mesh, ElastoPlasticMaterial(**par["material"]), viscous,
-        axisymmetric=par["axisymmetric"], gravity=par["gravity"], wall_friction=par["wall_friction"],
-        wall_stiffness=par["wall_stiffness"], unilateral_contact=par["unilateral_contact"],
-        intorder=par["intorder"], continuous_pressure=par.get("continuous_pressure", True))
+        WallContact(par["wall_friction"], par["unilateral_contact"]),
+        axisymmetric=par["axisymmetric"], gravity=par["gravity"],
+        wall_stiffness=par["wall_stiffness"],
+        intorder=par["intorder"], continuous_pressure=par.get("continuous_pressure", True),
+        geometry=geometry)
     state = TransientState(
         float(data["time"]), int(data["step"]), float(data["time_step"]), data["velocity"],
         PlasticState(data["stress"], data["plastic_strain"], data["eq_plastic_strain"], data["mode"]),

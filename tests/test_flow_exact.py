@@ -25,7 +25,7 @@ def test_plane_poiseuille_is_reproduced_exactly_by_p2():
     eta, rho, g, h = 0.7, 1200.0, 2.0, 0.05
     mesh = channel(6, 4, 0.2, h)
     bcs = {"bottom": NoSlip(), "top": NoSlip(), "left": ParallelFlow(), "right": ParallelFlow()}
-    result = solve_steady(mesh, Newtonian(eta, rho), bcs, SolverOptions(gravity=(g, 0.0), epsilon_steps=1))
+    result = solve_steady(mesh, Newtonian(eta, rho), bcs, SolverOptions(gravity=g, gravity_direction=(1.0, 0.0), epsilon_steps=1))
     ux, uy = velocity_x_at_vertices(result)
     y = mesh.p[1]
     exact = rho * g / (2 * eta) * y * (h - y)
@@ -39,7 +39,7 @@ def test_hagen_poiseuille_is_reproduced_exactly_in_axisymmetric_coordinates():
     eta, rho, g, radius = 0.5, 1000.0, 9.81, 0.02
     mesh = MeshTri.init_tensor(np.linspace(0, radius, 5), np.linspace(0, 0.1, 7)).with_defaults()
     bcs = {"left": Symmetry(), "right": NoSlip(), "bottom": ParallelFlow(), "top": ParallelFlow()}
-    options = SolverOptions(axisymmetric=True, gravity=(0.0, -g), epsilon_steps=1)
+    options = SolverOptions(axisymmetric=True, gravity=g, epsilon_steps=1)
     result = solve_steady(mesh, Newtonian(eta, rho), bcs, options)
     ur, uz = velocity_x_at_vertices(result)
     r = mesh.p[0]
@@ -64,7 +64,7 @@ def test_bingham_channel_converges_to_the_exact_plug_flow_as_the_regularization_
     exact = bingham_exact(y, h, rho * g, tau_y, eta_p)
     errors = []
     for eps in [1e-1, 1e-2, 1e-3]:
-        options = SolverOptions(gravity=(g, 0.0), epsilon=eps, epsilon_start=1.0, epsilon_steps=3,
+        options = SolverOptions(gravity=g, gravity_direction=(1.0, 0.0), epsilon=eps, epsilon_start=1.0, epsilon_steps=3,
                                 eta_min=0.0, eta_max=math.inf)
         result = solve_steady(mesh, material, bcs, options)
         ux, _ = velocity_x_at_vertices(result)
@@ -93,7 +93,7 @@ def test_bagnold_profile_of_mu_of_i_on_an_inclined_layer_matches_within_two_perc
     # the default floor rho_b sqrt(g) d^1.5 adds floor * gamma_dot (4 % of the stress here), which
     # the flat mu(I) curve turns into a 27 % lower rate: this test uses a 1000x smaller floor
     floor = 1e-3 * rho_b * math.sqrt(g) * material.grain_diameter**1.5
-    options = SolverOptions(gravity=(g * math.sin(theta), -g * math.cos(theta)), epsilon=1e-3,
+    options = SolverOptions(gravity=g, gravity_direction=(math.sin(theta), -math.cos(theta)), epsilon=1e-3,
                             epsilon_start=1.0, epsilon_steps=4, eta_min=floor)
     result = solve_steady(mesh, material, bcs, options)
     ux, uz = velocity_x_at_vertices(result)

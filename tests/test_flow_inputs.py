@@ -50,7 +50,7 @@ def test_axisymmetric_mesh_with_negative_radius_raises():
 
 @pytest.mark.parametrize("kwargs, name", [
     (dict(epsilon=-1.0), "epsilon"), (dict(epsilon_steps=0), "epsilon_steps"),
-    (dict(rtol=2.0), "rtol"), (dict(gravity=(0.0, float("nan"))), "gravity"),
+    (dict(rtol=2.0), "rtol"), (dict(gravity=float("nan")), "gravity"), (dict(gravity_direction=(1.0, 1.0)), "gravity_direction"),
 ])
 def test_bad_solver_options_raise_naming_the_option(kwargs, name):
     with pytest.raises(ValueError, match=name):

@@ -14,7 +14,7 @@ from hopperfem.material import DruckerPrager, Regularization
 
 MATERIAL = DruckerPrager(friction=0.5, cohesion=0.2, density=1.3, viscous_part=0.1)
 REG = Regularization(epsilon=1.0)
-GRAVITY = (0.0, -1.0)
+GRAVITY = (0.0, -1.0)  # gravity vector [m/s^2]: magnitude 1 along -z
 H = 1e-3  # finite-difference step of div sigma
 
 
@@ -118,7 +118,7 @@ def run(axisymmetric, n):
     bcs = {"bottom": Velocity(exact_velocity), "right": Velocity(exact_velocity),
            "top": Traction(traction(fields, axisymmetric)),
            "left": Symmetry() if axisymmetric else Velocity(exact_velocity)}
-    options = SolverOptions(axisymmetric=axisymmetric, gravity=GRAVITY, epsilon=REG.epsilon,
+    options = SolverOptions(axisymmetric=axisymmetric, gravity=1.0, gravity_direction=GRAVITY, epsilon=REG.epsilon,
                             epsilon_steps=1, eta_min=0.0, eta_max=np.inf, rtol=1e-11)
     result = solve_steady(mesh, MATERIAL, bcs, options, body_force=source(fields, axisymmetric))
     return errors(result, fields, axisymmetric)

@@ -17,7 +17,7 @@ def result(request):
         geometry = WedgeHopper(30.0, 0.02, 0.06, 0.03, 0.012)
     else:
         geometry = ConicalHopper(30.0, 0.02, 0.05, 0.03)
-    return solve_hopper(geometry, MeshOptions(size=0.006, outlet_size=0.003), wall=0.3,
+    return solve_hopper(geometry, MeshOptions(size=0.006, outlet_size=0.003), wall_friction=0.3,
                         options=SolverOptions(rtol=1e-10))
 
 
@@ -35,6 +35,20 @@ def test_wall_stresses_obey_the_coulomb_condition_where_the_wall_slips(result):
     # stresses come from the gradients of the FE field (O(h) at the wall on this coarse mesh)
     ratio = np.abs(ws["shear_stress"][loaded]) / ws["normal_stress"][loaded]
     assert 0.5 * 0.3 < np.median(ratio) < 1.15 * 0.3
+
+
+def test_wall_profile_runs_up_the_right_hand_wall_and_splits_hopper_from_bin(result):
+    g = result.geometry
+    prof = result.wall_profile()
+    assert np.all(prof.x >= 0) and np.all(np.diff(prof.s) >= 0)
+    np.testing.assert_allclose(prof.s, g.wall_coordinate(np.column_stack([prof.x, prof.z])))
+    assert 0.0 <= prof.s[0] and prof.s[-1] <= g.wall_length
+    # the inclined wall ends at the transition height
+    assert np.all(prof.z[prof.in_hopper] <= g.transition_height + 1e-12)
+    assert np.all(prof.z[~prof.in_hopper] >= g.transition_height - 1e-12)
+    ws = post.wall_stresses(result, WALL)
+    right = ws["x"] >= 0
+    assert sorted(prof.normal_stress) == sorted(ws["normal_stress"][right])
 
 
 def test_vertex_fields_and_exports(result, tmp_path):

@@ -7,6 +7,7 @@ import pytest
 from skfem import MeshTri
 
 from hopperfem.boundaries import AXIS, OUTLET, TOP, WALL
+from hopperfem.conditions import WallContact
 from hopperfem.elastoplastic import ElastoPlasticMaterial
 from hopperfem.static import (
     Discretization,
@@ -18,6 +19,7 @@ from hopperfem.static import (
 
 RHO, G = 1500.0, 9.81
 ELASTIC = ElastoPlasticMaterial(10e6, 0.3, 60.0, density=RHO)  # never reaches yield here
+FRICTIONLESS = WallContact(wall_friction=0.0)
 
 
 def bin_mesh(width, height, nx, nz, axisymmetric):
@@ -39,9 +41,9 @@ def column_errors(n, order, axisymmetric, penalty=1e3):
     """Relative L2 errors (sigma_zz, sigma_xx, u) of a frictionless elastic column under gravity."""
     W, H = 0.2, 1.0
     mesh = bin_mesh(W, H, n, 5 * n, axisymmetric)
-    options = FillOptions(wall_friction_angle_deg=0.0, n_load_steps=1, element_order=order,
-                          penalty=penalty)
-    result = solve_static(mesh, ELASTIC, options, axisymmetric=axisymmetric)
+    options = FillOptions(n_load_steps=1, element_order=order, penalty=penalty,
+                          axisymmetric=axisymmetric)
+    result = solve_static(mesh, ELASTIC, FRICTIONLESS, options)
     z = result.quadrature_points[1]
     nu, E = ELASTIC.poisson_ratio, ELASTIC.youngs_modulus
     s_zz = -RHO * G * (H - z)
@@ -94,9 +96,9 @@ def test_linear_column_is_exact_with_p2_up_to_the_penalty(axisymmetric):
 def test_layer_filling_of_an_elastic_column_equals_one_gravity_step():
     """Linear superposition: activating layers one by one gives the same final stress."""
     mesh = bin_mesh(0.2, 1.0, 3, 12, False)
-    once = solve_static(mesh, ELASTIC, FillOptions(wall_friction_angle_deg=0.0, penalty=1e7))
-    layered = solve_static(mesh, ELASTIC, FillOptions(wall_friction_angle_deg=0.0, penalty=1e7,
-                                                      n_layers=4, layer_cohesion=0.0))
+    once = solve_static(mesh, ELASTIC, FRICTIONLESS, FillOptions(penalty=1e7))
+    layered = solve_static(mesh, ELASTIC, FRICTIONLESS, FillOptions(penalty=1e7, n_layers=4,
+                                                                    layer_cohesion=0.0))
     assert len({r.stage for r in layered.history}) == 4
     np.testing.assert_allclose(layered.stress, once.stress, atol=1e-6 * RHO * G)
 
@@ -126,8 +128,8 @@ def test_tall_bin_follows_janssen(axisymmetric, phi, n_layers):
     W, H, phi_w = 0.2, 3.0, 20.0
     material = ElastoPlasticMaterial(10e6, 0.3, phi, density=RHO)
     mesh = bin_mesh(W, H, 4 if (axisymmetric or n_layers) else 6, 90, axisymmetric)
-    options = FillOptions(wall_friction_angle_deg=phi_w, n_layers=n_layers)
-    result = solve_static(mesh, material, options, axisymmetric=axisymmetric)
+    options = FillOptions(n_layers=n_layers, axisymmetric=axisymmetric)
+    result = solve_static(mesh, material, WallContact.from_angle(phi_w), options)
     z, vertical, normal, shear = janssen_profile(result, W, axisymmetric)
     mu_w = math.tan(math.radians(phi_w))
     depth = H - z
@@ -153,7 +155,7 @@ def test_jacobian_matches_finite_difference_of_the_residual():
     mesh = bin_mesh(0.2, 0.4, 3, 6, False)
     material = ElastoPlasticMaterial(1e6, 0.3, 30.0, dilatancy_angle_deg=10.0, cohesion=100.0,
                                      density=RHO)
-    disc = Discretization(mesh, material, FillOptions(wall_friction_angle_deg=20.0), False)
+    disc = Discretization(mesh, material, WallContact.from_angle(20.0), FillOptions())
     from hopperfem.elastoplastic import PlasticState, return_map
 
     ne, nq = disc.weights.shape
@@ -182,8 +184,8 @@ def test_jacobian_matches_finite_difference_of_the_residual():
 
 def test_newton_converges_in_one_step_on_a_linear_problem():
     mesh = bin_mesh(0.2, 1.0, 3, 6, False)
-    result = solve_static(mesh, ELASTIC, FillOptions(wall_friction_angle_deg=0.0, n_load_steps=1,
-                                                     unilateral_contact=False))
+    result = solve_static(mesh, ELASTIC, WallContact(0.0, unilateral_contact=False),
+                          FillOptions(n_load_steps=1))
     assert [len(r.residuals) for r in result.history] == [2]  # initial residual + one step
 
 
@@ -199,13 +201,13 @@ def test_failed_load_step_is_cut_and_retried():
         return spsolve(matrix.tocsc(), rhs)
 
     mesh = bin_mesh(0.2, 1.0, 2, 4, False)
-    result = solve_static(mesh, ELASTIC, FillOptions(wall_friction_angle_deg=0.0, n_load_steps=1),
+    result = solve_static(mesh, ELASTIC, FRICTIONLESS, FillOptions(n_load_steps=1),
                           linear_solver=flaky)
     failed = [r for r in result.history if not r.converged]
     assert len(failed) == 1 and "non-finite" in failed[0].reason
     assert [(r.load_from, r.load_to) for r in result.history if r.converged] == [(0.0, 0.5),
                                                                                  (0.5, 1.0)]
-    direct = solve_static(mesh, ELASTIC, FillOptions(wall_friction_angle_deg=0.0, n_load_steps=1))
+    direct = solve_static(mesh, ELASTIC, FRICTIONLESS, FillOptions(n_load_steps=1))
     np.testing.assert_allclose(result.stress, direct.stress, atol=1e-6 * RHO * G)
 
 
@@ -215,7 +217,7 @@ def test_a_step_that_keeps_failing_names_the_step_and_the_reason():
 
     mesh = bin_mesh(0.2, 1.0, 2, 4, False)
     with pytest.raises(StaticSolveError, match=r"load step 1 of 3 .*after 2 cuts.*non-finite") as err:
-        solve_static(mesh, ELASTIC, FillOptions(n_load_steps=3, max_step_cuts=2),
+        solve_static(mesh, ELASTIC, WallContact(), FillOptions(n_load_steps=3, max_step_cuts=2),
                      linear_solver=broken)
     assert len(err.value.history) == 3
 
@@ -224,15 +226,14 @@ def test_too_few_newton_iterations_report_the_residuals():
     mesh = bin_mesh(0.2, 1.0, 2, 8, False)
     material = ElastoPlasticMaterial(10e6, 0.3, 25.0, density=RHO)
     with pytest.raises(StaticSolveError, match=r"Newton did not reach rtol .* in 1 iterations"):
-        solve_static(mesh, material, FillOptions(wall_friction_angle_deg=20.0,
-                                                 max_newton_iterations=1, max_step_cuts=1))
+        solve_static(mesh, material, WallContact.from_angle(20.0),
+                     FillOptions(max_newton_iterations=1, max_step_cuts=1))
 
 
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("wall_friction_angle_deg", 90.0),
-        ("wall_friction_angle_deg", -5.0),
+        ("axisymmetric", 1),
         ("gravity", 0.0),
         ("n_layers", -1),
         ("n_load_steps", 0),
@@ -249,10 +250,21 @@ def test_bad_options_name_the_field(field, value):
         FillOptions(**{field: value})
 
 
+def test_bad_wall_conditions_name_the_field():
+    with pytest.raises(ValueError, match="wall_friction"):
+        WallContact(wall_friction=-0.1)
+    for angle in (90.0, -5.0):
+        with pytest.raises(ValueError, match="wall_friction_angle_deg"):
+            WallContact.from_angle(angle)
+    mesh = bin_mesh(0.2, 1.0, 2, 4, False)
+    with pytest.raises(ValueError, match="conditions must be a hopperfem.conditions.WallContact"):
+        solve_static(mesh, ELASTIC, FillOptions())
+
+
 def test_mesh_without_required_boundaries_is_rejected():
     mesh = bin_mesh(0.2, 1.0, 2, 4, False)
     with pytest.raises(ValueError, match="axis"):
-        solve_static(mesh, ELASTIC, axisymmetric=True)
+        solve_static(mesh, ELASTIC, options=FillOptions(axisymmetric=True))
     bare = MeshTri.init_tensor(np.linspace(0, 1, 3), np.linspace(0, 1, 3))
     with pytest.raises(ValueError, match="wall"):
         solve_static(bare.with_boundaries({TOP: lambda p: p[1] > 0.99}), ELASTIC)
@@ -261,13 +273,12 @@ def test_mesh_without_required_boundaries_is_rejected():
 def test_saved_state_restarts_identically(tmp_path):
     mesh = bin_mesh(0.2, 0.6, 3, 6, True)
     material = ElastoPlasticMaterial(5e6, 0.25, 30.0, dilatancy_angle_deg=5.0, density=RHO)
-    result = solve_static(mesh, material, FillOptions(wall_friction_angle_deg=15.0),
-                          axisymmetric=True)
+    result = solve_static(mesh, material, WallContact.from_angle(15.0), FillOptions(axisymmetric=True))
     back = load_static_result(result.save(tmp_path / "filled.npz"))
     np.testing.assert_array_equal(back.stress, result.stress)
     np.testing.assert_array_equal(back.displacement, result.displacement)
     np.testing.assert_array_equal(back.wall.normal_stress, result.wall.normal_stress)
-    assert back.material == material and back.axisymmetric
+    assert back.material == material and back.axisymmetric and back.conditions == result.conditions
     np.testing.assert_array_equal(back.quadrature_points, result.quadrature_points)
 
 
@@ -278,9 +289,9 @@ def test_quadratic_mesh_gives_the_linear_mesh_result_and_restarts(tmp_path):
     linear = bin_mesh(0.2, 0.6, 3, 6, True)
     quadratic = MeshTri2.from_mesh(linear).with_boundaries(linear.boundaries)
     material = ElastoPlasticMaterial(5e6, 0.25, 30.0, density=RHO)
-    options = FillOptions(wall_friction_angle_deg=15.0)
-    a = solve_static(linear, material, options, axisymmetric=True)
-    b = solve_static(quadratic, material, options, axisymmetric=True)
+    wall, options = WallContact.from_angle(15.0), FillOptions(axisymmetric=True)
+    a = solve_static(linear, material, wall, options)
+    b = solve_static(quadratic, material, wall, options)
     np.testing.assert_allclose(b.stress, a.stress, atol=1e-8 * RHO * G)
     np.testing.assert_allclose(b.axis_vertical_stress()[1], a.axis_vertical_stress()[1],
                                atol=1e-8 * RHO * G)

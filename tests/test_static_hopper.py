@@ -10,6 +10,7 @@ from scipy.integrate import solve_ivp
 
 from hopperfem.cases import load_case
 from hopperfem.elastoplastic import ElastoPlasticMaterial
+from hopperfem.conditions import WallContact
 from hopperfem.static import FillOptions, solve_static
 
 RHO, G, PHI_W = 1500.0, 9.81, 20.0
@@ -43,8 +44,9 @@ def test_hopper_wall_stress_follows_the_slice_method(name, n_layers, cohesion):
     case = load_case(name)
     geometry = case.geometry
     material = ElastoPlasticMaterial(5e6, 0.3, 30.0, density=RHO, cohesion=cohesion)
-    options = FillOptions(wall_friction_angle_deg=PHI_W, n_layers=n_layers)
-    result = solve_static(case.mesh(), material, options, axisymmetric=geometry.axisymmetric)
+    options = FillOptions(n_layers=n_layers, axisymmetric=geometry.axisymmetric)
+    result = solve_static(case.mesh(), material, WallContact.from_angle(PHI_W), options,
+                          geometry=geometry)
     zt = geometry.transition_height
     z = np.linspace(0.1 * zt, 0.8 * zt, 15)
     vertical = result.section_vertical_stress(z)
@@ -120,7 +122,7 @@ def test_fill_command_rejects_bad_input_by_name(tmp_path, capsys, section, text,
 
 
 def test_case_sections_give_material_and_options_and_keywords_override_them(tmp_path):
-    from hopperfem.static import DEFAULT_MATERIAL, material_and_options_from_case
+    from hopperfem.cases.fill import DEFAULT_MATERIAL, static_inputs_from_case
 
     geometry = ('[geometry]\nkind = "conical"\nhalf_angle_deg = 30.0\noutlet_diameter = 0.02\n'
                 "bin_diameter = 0.05\nbin_height = 0.02\n\n[mesh]\nsize = 0.006\n\n")
@@ -128,20 +130,21 @@ def test_case_sections_give_material_and_options_and_keywords_override_them(tmp_
     path.write_text(geometry + "[elastoplastic]\ncohesion = 50.0\n\n"
                     "[fill]\nwall_friction = 0.5\nn_layers = 3\n")
     case = load_case(str(path))
-    material, options = material_and_options_from_case(case)
+    material, wall, options = static_inputs_from_case(case)
     assert material.cohesion == 50.0
     assert material.youngs_modulus == DEFAULT_MATERIAL["youngs_modulus"]  # unset keys: defaults
-    assert options.wall_friction == pytest.approx(0.5, rel=1e-12)  # mu_w -> angle -> tan again
+    assert wall.wall_friction == 0.5 and not wall.unilateral_contact
     assert (options.n_layers, options.n_load_steps) == (3, FillOptions().n_load_steps)
-    material, options = material_and_options_from_case(case, cohesion=10.0, n_layers=0,
-                                                       n_load_steps=5, element_order=1,
-                                                       wall_friction_angle_deg=25.0)
+    assert options.axisymmetric  # from the conical geometry
+    material, wall, options = static_inputs_from_case(case, cohesion=10.0, n_layers=0,
+                                                      n_load_steps=5, element_order=1,
+                                                      wall_friction_angle_deg=25.0)
     assert material.cohesion == 10.0
     assert (options.n_layers, options.n_load_steps, options.element_order) == (0, 5, 1)
-    assert options.wall_friction_angle_deg == 25.0
+    assert wall.wall_friction == pytest.approx(math.tan(math.radians(25.0)), rel=1e-15)
     path.write_text(geometry + "[fill]\nwall_friction = 0.5\nwall_friction_angle_deg = 20.0\n")
     with pytest.raises(ValueError, match="not both"):
-        material_and_options_from_case(load_case(str(path)))
+        static_inputs_from_case(load_case(str(path)))
 
 
 @pytest.mark.slow
@@ -149,15 +152,14 @@ def test_case_sections_give_material_and_options_and_keywords_override_them(tmp_
 def test_hopper_wall_stress_is_mesh_converged(name, fine):
     """Halving the mesh size changes the hopper wall pressure (0.1-0.6 z_t) by < 3 %."""
     material = ElastoPlasticMaterial(5e6, 0.3, 30.0, density=RHO)
-    options = FillOptions(wall_friction_angle_deg=PHI_W)
     profiles = []
     for size in (None, fine):
         case = load_case(name)
         if size is not None:
             old = case.mesh_options
             case = case.with_mesh_options(size=size, outlet_size=old.outlet_size / old.size * size)
-        result = solve_static(case.mesh(), material, options,
-                              axisymmetric=case.geometry.axisymmetric)
+        result = solve_static(case.mesh(), material, WallContact.from_angle(PHI_W),
+                              FillOptions(axisymmetric=case.geometry.axisymmetric))
         zt = case.geometry.transition_height
         z = np.linspace(0.1 * zt, 0.6 * zt, 11)
         right = result.wall.x > 0
@@ -172,12 +174,15 @@ def test_walls_and_plug_carry_the_weight(name):
     case = load_case(name)
     geometry = case.geometry
     material = ElastoPlasticMaterial(5e6, 0.3, 30.0, density=RHO)
-    result = solve_static(case.mesh(), material, FillOptions(wall_friction_angle_deg=PHI_W),
-                          axisymmetric=geometry.axisymmetric)
+    result = solve_static(case.mesh(), material, WallContact.from_angle(PHI_W),
+                          FillOptions(axisymmetric=geometry.axisymmetric), geometry=geometry)
     axi = geometry.axisymmetric
     wall = result.wall
     right = wall.x > 0
     s = geometry.wall_coordinate(np.column_stack([wall.x, wall.z]))[right]
+    profile = result.wall_profile()  # the same right-hand wall points, ordered by arc length
+    np.testing.assert_allclose(profile.s, np.sort(s))
+    np.testing.assert_array_equal(profile.in_hopper, profile.s < geometry.hopper_wall_length)
     order = np.argsort(s)
     # vertical force of the wall on the material per unit wall area
     lift = (-wall.normal_stress * wall.normal[1] + wall.shear_stress * wall.tangent[1])[right]

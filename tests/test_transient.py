@@ -15,6 +15,7 @@ from hopperfem import transient as tr
 from hopperfem.boundaries import OUTLET, TOP, WALL
 from hopperfem.elastoplastic import ElastoPlasticMaterial
 from hopperfem.material import DruckerPrager
+from hopperfem.conditions import WallContact
 from hopperfem.static import FillOptions, solve_static
 
 
@@ -52,8 +53,8 @@ def test_elastic_pulse_travels_at_p_wave_speed():
     material = ElastoPlasticMaterial(youngs_modulus=1e6, poisson_ratio=0.3, friction_angle_deg=30.0,
                                      cohesion=1e9, density=1500.0)  # cohesion: never yields
     mesh = _column(width, height, n_z)
-    problem = tr.TransientProblem(mesh, material, None, gravity=0.0, wall_friction=0.0,
-                                  unilateral_contact=False)
+    problem = tr.TransientProblem(mesh, material, None, WallContact(0.0, unilateral_contact=False),
+                                  gravity=0.0)
     c_p = math.sqrt((material.bulk_modulus + 4 * material.shear_modulus / 3) / material.density)
     state = tr.at_rest(problem)
     dofs, z = _vertical_dofs_on_centreline(problem, width)
@@ -88,7 +89,7 @@ def small_filled_wedge():
 
     mesh = load_case("wedge30").with_mesh_options(size=0.01, outlet_size=0.004).mesh()
     material = ElastoPlasticMaterial(1e6, 0.3, 30.0, density=1500.0)
-    static = solve_static(mesh, material, FillOptions(wall_friction_angle_deg=20.0))
+    static = solve_static(mesh, material, WallContact.from_angle(20.0))
     viscous = DruckerPrager(friction=material.mu_dp, cohesion=0.0, density=1500.0, viscous_part=5.0)
     return static, viscous
 
@@ -115,8 +116,8 @@ def test_closed_outlet_axisymmetric_keeps_the_static_state():
 
     mesh = load_case("cone30").with_mesh_options(size=0.006, outlet_size=0.003).mesh()
     material = ElastoPlasticMaterial(1e6, 0.3, 30.0, density=1500.0)
-    static = solve_static(mesh, material, FillOptions(wall_friction_angle_deg=20.0),
-                          axisymmetric=True)
+    static = solve_static(mesh, material, WallContact.from_angle(20.0),
+                          FillOptions(axisymmetric=True))
     problem, state = tr.from_static(static, None)
     options = tr.TransientOptions(end_time=0.02, outlet_open_time=1.0, initial_time_step=1e-3,
                                   max_time_step=1e-3, stop_at_steady=False)
@@ -173,5 +174,25 @@ def test_bad_input_names_the_parameter(small_filled_wedge):
         tr.TransientProblem(static.mesh, static.material,
                             DruckerPrager(friction=0.5, cohesion=0.0, density=2000.0))
     with pytest.raises(ValueError, match="element_order"):
-        low = solve_static(static.mesh, static.material, FillOptions(element_order=1))
+        low = solve_static(static.mesh, static.material, options=FillOptions(element_order=1))
         tr.from_static(low)
+
+
+def test_solve_transient_equals_from_static_and_march(small_filled_wedge):
+    """The one-call shape gives the two-step run's state; its wall profile is the state's."""
+    static, viscous = small_filled_wedge
+    options = tr.TransientOptions(end_time=0.01, outlet_open_time=0.0, initial_time_step=1e-3,
+                                  max_time_step=1e-3, stop_at_steady=False)
+    problem, state = tr.from_static(static, viscous)
+    end, history, status = tr.march(problem, state, options, max_steps=3)
+    run = tr.solve_transient(static.mesh, static.material, None, options, viscous=viscous,
+                             initial=static, max_steps=3)
+    assert run.status == status == "max_steps" and run.mesh is static.mesh
+    np.testing.assert_array_equal(run.state.velocity, end.velocity)
+    profile = run.wall_profile()
+    assert np.all(profile.x >= 0) and np.all(np.diff(profile.s) >= 0)
+    right = problem.wall_x[0].ravel() >= 0
+    assert sorted(profile.normal_stress) == sorted(end.wall_normal.ravel()[right])
+    with pytest.raises(ValueError, match="options.axisymmetric"):
+        tr.solve_transient(static.mesh, static.material, None,
+                           tr.TransientOptions(axisymmetric=True), initial=static)

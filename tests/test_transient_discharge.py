@@ -18,6 +18,7 @@ from hopperfem import transient as tr
 from hopperfem.elastoplastic import ElastoPlasticMaterial
 from hopperfem.geometry import ConicalHopper, MeshOptions, WedgeHopper
 from hopperfem.material import DruckerPrager
+from hopperfem.conditions import WallContact
 from hopperfem.static import FillOptions, solve_static
 
 
@@ -29,10 +30,9 @@ def _steady_comparison(mesh, *, youngs_modulus=1e8, friction_angle_deg=1.0, cohe
                                      density=1500.0)
     law = DruckerPrager(friction=material.mu_dp, cohesion=material.k_dp, density=1500.0,
                         viscous_part=viscous_part)
-    steady = solve_steady(mesh, law, hopper_conditions("free_slip", axisymmetric=axisymmetric),
+    steady = solve_steady(mesh, law, hopper_conditions(free_slip=True, axisymmetric=axisymmetric),
                           SolverOptions(axisymmetric=axisymmetric, max_ptc_iterations=1000))
-    static = solve_static(mesh, material, FillOptions(wall_friction_angle_deg=0.0),
-                          axisymmetric=axisymmetric)
+    static = solve_static(mesh, material, WallContact(0.0), FillOptions(axisymmetric=axisymmetric))
     problem, state = tr.from_static(static, law)
     options = tr.TransientOptions(end_time=end_time, initial_time_step=1e-4, max_time_step=2e-2,
                                   cfl=2.0, steady_tolerance=1e-3, steady_window=0.1)
@@ -90,7 +90,7 @@ def test_mass_flow_hopper_wall_stress_peaks_at_the_transition_when_flow_starts()
 
     mesh = load_case("wedge30").with_mesh_options(size=0.006, outlet_size=0.002).mesh()
     material = ElastoPlasticMaterial(1e6, 0.3, 30.0, cohesion=20.0, density=1500.0)  # c: layers
-    static = solve_static(mesh, material, FillOptions(wall_friction_angle_deg=20.0, n_layers=6))
+    static = solve_static(mesh, material, WallContact.from_angle(20.0), FillOptions(n_layers=6))
     law = DruckerPrager(friction=material.mu_dp, cohesion=material.k_dp, density=1500.0,
                         viscous_part=5.0)
     problem, state = tr.from_static(static, law)

@@ -65,8 +65,8 @@ def hopper_flow_case(
     size = min(mesh_size, outlet_size)
     mesh = geom.mesh(MeshOptions(size=size, outlet_size=min(outlet_mesh_size, size)))
     law = material_from_dict(material)
-    wall = "no_slip" if wall_friction_deg is None else math.tan(math.radians(wall_friction_deg))
-    conditions = hopper_conditions(wall=wall, axisymmetric=geom.axisymmetric)
+    wall_friction = None if wall_friction_deg is None else math.tan(math.radians(wall_friction_deg))
+    conditions = hopper_conditions(wall_friction, axisymmetric=geom.axisymmetric)
     options = SolverOptions(**{**(solver or {}), "axisymmetric": geom.axisymmetric})
     result = solve_steady(mesh, law, conditions, options)
     try:

@@ -154,14 +154,16 @@ def _filled_state(case, args):
     import dataclasses
 
     from hopperfem import transient as tr
-    from hopperfem.static import material_and_options_from_case, solve_static
+    from hopperfem.cases.fill import static_inputs_from_case
+    from hopperfem.static import solve_static
 
-    material, fill = material_and_options_from_case(case, element_order=2)
+    material, conditions, fill = static_inputs_from_case(case, element_order=2)
     viscous = _viscous(case, material)
-    static = solve_static(case.mesh(), material, fill, axisymmetric=bool(case.geometry.axisymmetric),
+    static = solve_static(case.mesh(), material, conditions, fill, geometry=case.geometry,
                           progress=not args.quiet)
     problem, state = tr.from_static(static, viscous)
-    return problem, state, {"fill": dataclasses.asdict(fill), "n_stages": len(static.history)}
+    return problem, state, {"fill": {**dataclasses.asdict(fill), **dataclasses.asdict(conditions)},
+                            "n_stages": len(static.history)}
 
 
 class _Writer:

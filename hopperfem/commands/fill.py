@@ -3,7 +3,7 @@
 Reads a standard case or a TOML case file; besides ``[geometry]`` and ``[mesh]`` it uses::
 
     [elastoplastic]            # hopperfem.elastoplastic.ElastoPlasticMaterial, defaults
-                               # hopperfem.static.DEFAULT_MATERIAL
+                               # hopperfem.cases.fill.DEFAULT_MATERIAL
     youngs_modulus = 5e6       # Pa
     poisson_ratio = 0.3
     friction_angle_deg = 30.0
@@ -12,9 +12,10 @@ Reads a standard case or a TOML case file; besides ``[geometry]`` and ``[mesh]``
     density = 1500.0           # kg/m^3, bulk
     matching = "plane_strain_isochoric"
 
-    [fill]                     # hopperfem.static.FillOptions (both sections are read by
-                               # hopperfem.static.material_and_options_from_case)
-    wall_friction_angle_deg = 20.0   # or wall_friction = mu_w
+    [fill]                     # hopperfem.static.FillOptions and the wall (both sections are
+                               # read by hopperfem.cases.fill.static_inputs_from_case)
+    wall_friction_angle_deg = 20.0   # or wall_friction = mu_w (hopperfem.conditions.WallContact)
+    unilateral_contact = false # the wall pushes but does not pull
     n_layers = 0               # 0: gravity in n_load_steps; >= 1: layer-by-layer filling
     n_load_steps = 2
     layer_cohesion = 0.01      # layered: temporary filling cohesion / (rho g H), removed at the end
@@ -60,12 +61,8 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from hopperfem.cases import load_case
-    from hopperfem.static import (
-        StaticSolveError,
-        asdict_material,
-        material_and_options_from_case,
-        solve_static,
-    )
+    from hopperfem.cases.fill import static_inputs_from_case
+    from hopperfem.static import StaticSolveError, asdict_material, solve_static
 
     case = load_case(args.case)
     if args.size is not None:
@@ -74,21 +71,21 @@ def run(args: argparse.Namespace) -> int:
         if getattr(old, "wall_size", None) is not None:
             changes["wall_size"] = old.wall_size / old.size * args.size
         case = case.with_mesh_options(**changes)
-    material, options = material_and_options_from_case(
+    material, conditions, options = static_inputs_from_case(
         case, cohesion=args.cohesion, n_layers=args.layers, n_load_steps=args.load_steps,
         element_order=args.order, wall_friction_angle_deg=args.wall_friction_angle)
     out = Path(args.out) if args.out else Path("results") / "fill" / case.name
     out.mkdir(parents=True, exist_ok=True)
     mesh = case.mesh()
-    axisymmetric = bool(case.geometry.axisymmetric)
     print(f"case {case.name}: {case.geometry}")
     print(f"material: {material}")
+    print(f"wall: {conditions}")
     print(f"fill: {options}")
     try:
-        result = solve_static(mesh, material, options, axisymmetric=axisymmetric,
+        result = solve_static(mesh, material, conditions, options, geometry=case.geometry,
                               progress=not args.quiet)
     except StaticSolveError as exc:
-        failed = {"case": case.parameters(), "material": asdict(material), "fill": asdict(options),
+        failed = {"case": case.parameters(), "material": asdict(material), "fill": {**asdict(options), **asdict(conditions)},
                   "error": str(exc), "history": [asdict(r) for r in exc.history]}
         (out / "failed.json").write_text(json.dumps(failed, indent=2) + "\n")
         print(f"hopperfem fill: error: {exc} (history in {out / 'failed.json'})", file=sys.stderr)
@@ -123,7 +120,7 @@ def summarize(result, case) -> dict:
     return {
         "case": case.parameters(),
         "material": asdict(result.material),
-        "fill": {**asdict(result.options), "wall_friction": result.options.wall_friction},
+        "fill": {**asdict(result.options), **asdict(result.conditions)},
         "axisymmetric": result.axisymmetric,
         "n_elements": int(result.mesh.t.shape[1]),
         "n_dofs": int(result.basis.N),

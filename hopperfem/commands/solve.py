@@ -35,15 +35,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no per-iteration progress lines")
 
 
-def _wall(value):
-    if isinstance(value, str) and value not in ("no_slip", "free_slip"):
-        try:
-            return float(value)
-        except ValueError:
-            raise ValueError(f"wall = {value!r} must be no_slip, free_slip or a friction coefficient") from None
-    return value
-
-
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
@@ -51,7 +42,9 @@ def run(args: argparse.Namespace) -> int:
 
     from hopperfem import post
     from hopperfem.cases import load_case
-    from hopperfem.flow import SolverOptions, hopper_conditions, linear_solver_by_name, solve_steady
+    from hopperfem.conditions import hopper_conditions, wall_keywords
+    from hopperfem.flow import SolverOptions, solve_steady
+    from hopperfem.linalg import linear_solver_by_name
     from hopperfem.material import material_from_dict
 
     case = load_case(args.case)
@@ -63,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     unknown = set(boundary) - {"wall", "surcharge", "slip_velocity"}
     if unknown:
         raise ValueError(f"[boundary]: unknown keys {sorted(unknown)} (allowed: wall, surcharge, slip_velocity)")
-    wall = _wall(args.wall if args.wall is not None else boundary.get("wall", "no_slip"))
+    wall = wall_keywords(args.wall if args.wall is not None else boundary.get("wall", "no_slip"))
     surcharge = float(args.surcharge if args.surcharge is not None else boundary.get("surcharge", 0.0))
     solver_section = case.section("solver")
     linear_name = args.linear_solver or solver_section.pop("linear_solver", "default")
@@ -71,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
     unknown = set(solver_section) - fields
     if unknown:
         raise ValueError(f"[solver]: unknown keys {sorted(unknown)} (allowed: {sorted(fields)} and linear_solver)")
-    if "gravity" in solver_section:
-        solver_section["gravity"] = tuple(solver_section["gravity"])
+    if "gravity_direction" in solver_section:
+        solver_section["gravity_direction"] = tuple(solver_section["gravity_direction"])
     axisymmetric = bool(case.geometry.axisymmetric)
     options = SolverOptions(**{**solver_section, "axisymmetric": axisymmetric,
                                "progress": not args.quiet})
@@ -81,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out or Path("results") / "solve" / case.name)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     mesh = case.mesh()
-    bcs = hopper_conditions(wall, surcharge, axisymmetric, float(boundary.get("slip_velocity", 1e-3)))
+    bcs = hopper_conditions(**wall, surcharge=surcharge, axisymmetric=axisymmetric,
+                           slip_velocity=float(boundary.get("slip_velocity", 1e-3)))
     result = solve_steady(mesh, material, bcs, options, linear_solver)
 
     summary = post.summary(result)

@@ -202,10 +202,10 @@ def _to_skfem(nodes, triangles, named_edges, order):
         to_corner = np.full(nodes.shape[1], -1, dtype=np.int64)
         to_corner[corner_ids] = np.arange(len(corner_ids))
         named_edges = {k: to_corner[v] for k, v in named_edges.items()}
-    return mesh.with_boundaries(_facets_of_edges(mesh, named_edges))
+    return mesh.with_boundaries(facets_of_edges(mesh, named_edges))
 
 
-def _facets_of_edges(mesh, named_edges) -> dict[str, np.ndarray]:
+def facets_of_edges(mesh, named_edges) -> dict[str, np.ndarray]:
     """Facet indices of ``mesh`` for each name's vertex pairs; raise if any pair is unknown."""
     facets = np.sort(mesh.facets, axis=0).astype(np.int64)
     n = int(mesh.t.max()) + 1

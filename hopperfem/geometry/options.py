@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hopperfem.geometry.shapes import Hopper, _as_float
+from hopperfem.geometry.shapes import Hopper, checked_float
 
 
 @dataclass(frozen=True)
@@ -40,25 +40,25 @@ class MeshOptions:
     symmetric: bool = False
 
     def __post_init__(self) -> None:
-        size = _as_float("size", self.size)
+        size = checked_float("size", self.size)
         if not size > 0.0:
             raise ValueError(f"size = {size!r} m is outside the allowed range (0, inf)")
         object.__setattr__(self, "size", size)
-        outlet = size if self.outlet_size is None else _as_float("outlet_size", self.outlet_size)
+        outlet = size if self.outlet_size is None else checked_float("outlet_size", self.outlet_size)
         if not 0.0 < outlet <= size:
             raise ValueError(
                 f"outlet_size = {outlet!r} m is outside the allowed range (0, size = {size!r}]"
             )
         object.__setattr__(self, "outlet_size", outlet)
         if self.refinement_distance is not None:
-            dist = _as_float("refinement_distance", self.refinement_distance)
+            dist = checked_float("refinement_distance", self.refinement_distance)
             if not dist > 0.0:
                 raise ValueError(
                     f"refinement_distance = {dist!r} m is outside the allowed range (0, inf)"
                 )
             object.__setattr__(self, "refinement_distance", dist)
         if self.wall_size is not None:
-            wall = _as_float("wall_size", self.wall_size)
+            wall = checked_float("wall_size", self.wall_size)
             if not 0.0 < wall <= size:
                 raise ValueError(
                     f"wall_size = {wall!r} m is outside the allowed range (0, size = {size!r}]"

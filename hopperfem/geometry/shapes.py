@@ -36,7 +36,8 @@ FLAT_SILO_ANGLE_DEG = 90.0
 """The half-angle that denotes a flat-bottomed silo (exactly this value)."""
 
 
-def _as_float(name: str, value: object) -> float:
+def checked_float(name: str, value: object) -> float:
+    """``float(value)`` of a finite real number (not a bool); ValueError naming ``name`` otherwise."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} = {value!r} must be a real number")
     value = float(value)
@@ -46,7 +47,7 @@ def _as_float(name: str, value: object) -> float:
 
 
 def _positive(obj: object, name: str, unit: str = "m") -> float:
-    value = _as_float(name, getattr(obj, name))
+    value = checked_float(name, getattr(obj, name))
     if not value > 0.0:
         raise ValueError(f"{name} = {value!r} {unit} is outside the allowed range (0, inf)")
     object.__setattr__(obj, name, value)
@@ -54,7 +55,7 @@ def _positive(obj: object, name: str, unit: str = "m") -> float:
 
 
 def _half_angle(obj: object) -> float:
-    value = _as_float("half_angle_deg", obj.half_angle_deg)
+    value = checked_float("half_angle_deg", obj.half_angle_deg)
     if not (0.0 < value < FLAT_SILO_ANGLE_DEG or value == FLAT_SILO_ANGLE_DEG):
         raise ValueError(
             f"half_angle_deg = {value!r} deg is outside the allowed range (0, 90) "
