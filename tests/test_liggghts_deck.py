@@ -297,13 +297,14 @@ def test_reader_round_trip_on_a_synthetic_run(tmp_path):
     assert s1.pair_i.tolist() == [0] and s1.pair_j.tolist() == [1]
     assert np.allclose(s1.wall_force, [[-0.5, 0, 0.1]]) and s1.wall_i.tolist() == [2]
     # the comparison's DEM-stage layout: snapshots rebuilt field by field
-    from coupling_studies.hopper_comparison import snapshots_from_arrays
+    from coupling_studies.dem_side import snapshots_from_arrays
 
     arrays, meta = dem_side_arrays(run)
     back = snapshots_from_arrays(arrays)
     assert meta["n_snapshots"] == 2 and meta["window"] == list(run.window)
     assert np.array_equal(back[1].wall_force, s1.wall_force) and back[0].time == run.snapshots[0].time
     assert np.array_equal(arrays["discharge_record"], run.discharge_record)
+    assert arrays["series"].shape == (len(t), 4)
 
 
 def test_reader_names_a_folder_that_is_not_a_deck(tmp_path):

@@ -143,15 +143,18 @@ def settled_bulk_density(snapshot, geometry, diameter: float, periodic=None) -> 
 
 def dem_side_arrays(run: LiggghtsRun) -> tuple[dict, dict]:
     """The run as the ``(arrays, meta)`` of the hopper comparison's DEM stage
-    (``coupling_studies.hopper_comparison.run_dem_hopper``): ``arrays["discharge_record"]`` and
-    ``arrays["s<k>:<field>"]`` for every Snapshot field; ``meta`` with n_particles,
-    n_snapshots, window, dt, info."""
-    arrays = {"discharge_record": np.asarray(run.discharge_record, float)}
+    (``coupling_studies.dem_side.run_dem_hopper``): ``arrays["discharge_record"]``, the light
+    series table ``arrays["series"]`` (columns `dem.hopper.SERIES_COLUMNS`) and
+    ``arrays["s<k>:<field>"]`` (`Snapshot.to_arrays` of every snapshot); ``meta`` with
+    n_particles, n_snapshots, window, dt, info."""
+    table = np.column_stack([np.asarray(run.series[c], dtype=float) for c in SERIES_COLUMNS])
+    arrays = {"discharge_record": np.asarray(run.discharge_record, float), "series": table}
     for k, snap in enumerate(run.snapshots):
-        for name, value in snap.__dict__.items():
-            if value is not None:
-                arrays[f"s{k}:{name}"] = np.asarray(value)
+        for name, value in snap.to_arrays().items():
+            arrays[f"s{k}:{name}"] = value
+    p = run.parameters
     meta = {"n_particles": int(run.snapshots[0].n_particles), "n_snapshots": len(run.snapshots),
             "window": [float(run.window[0]), float(run.window[1])], "dt": float(run.dt),
-            "info": {"engine": "LIGGGHTS", "t_open": run.t_open, "deck": run.parameters}}
+            "info": {"engine": "LIGGGHTS", "t_open": run.t_open, "n_particles": p.get("n_particles"),
+                     "outlet_z": p.get("outlet_z"), "series_columns": list(SERIES_COLUMNS), "deck": p}}
     return arrays, meta

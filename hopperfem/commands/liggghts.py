@@ -8,7 +8,7 @@ E = 5 MPa, nu = 0.3, e = 0.5, mu = 0.5, particle-wall mu = 0.3, dt = 0.35 x Rayl
 
     [liggghts]
     diameter = 0.003           # m
-    youngs_modulus = 5e6       # Pa   (also poisson_ratio, density, restitution, friction,
+    youngs_modulus = 5e6       # Pa   (also poisson_ratio, particle_density, restitution, friction,
     wall_friction = 0.3        #       rolling_friction: the grain Material)
     rolling_model = "off"      # or "cdt"
     contact_model = "hertz_mindlin"   # "zhu_yu" is refused: LIGGGHTS has no such law
@@ -27,7 +27,8 @@ import argparse
 EXPORT_HELP = "Write a hopper case as a LIGGGHTS 3.8 deck (walls, material, fill, discharge, dumps, run.sh)."
 IMPORT_HELP = "Read a finished LIGGGHTS hopper run back: discharge rate, bulk density, averaged fields."
 
-_MATERIAL_KEYS = ("youngs_modulus", "poisson_ratio", "density", "restitution", "friction", "rolling_friction")
+_MATERIAL_KEYS = ("youngs_modulus", "poisson_ratio", "particle_density", "restitution", "friction",
+                  "rolling_friction")
 
 
 def add_export_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,10 +56,8 @@ def add_import_arguments(parser: argparse.ArgumentParser) -> None:
 
 def comparison_dem_options():
     """The hopper comparison's DEM options (its defaults are the exported material)."""
-    try:
-        from coupling_studies.dem_side import DemHopperOptions
-    except ImportError:
-        from coupling_studies.hopper_comparison import DemHopperOptions
+    from coupling_studies.dem_side import DemHopperOptions
+
     return DemHopperOptions()
 
 
@@ -71,7 +70,7 @@ def deck_options(case, args=None):
     from dem.params import Material, PairProperties
 
     do = comparison_dem_options()
-    grain = dict(youngs_modulus=do.youngs_modulus, poisson_ratio=do.poisson_ratio, density=do.particle_density,
+    grain = dict(youngs_modulus=do.youngs_modulus, poisson_ratio=do.poisson_ratio, particle_density=do.particle_density,
                  restitution=do.restitution, friction=do.friction)
     wall_friction = do.wall_friction
     fields = {"diameter": do.diameter, "rayleigh_fraction": do.rayleigh_fraction, "seed": do.seed}
@@ -159,7 +158,7 @@ def import_results(directory, window=None, kernel_width: float = 1.0, fields: bo
            "settled_bulk_density": rho_b, "n_snapshots": len(run.snapshots),
            "snapshot_window": list(run.window), "fields": None}
     if fields:
-        from coupling_studies.hopper_comparison import average_dem_onto_points, free_surface_height
+        from coupling_studies.dem_side import average_dem_onto_points, free_surface_height
 
         z_surface = free_surface_height(run.snapshots, geometry, d)
         fem_geometry = dataclasses.replace(geometry, bin_height=max(z_surface - geometry.transition_height, 2 * d))
