@@ -1,10 +1,10 @@
-"""Plane and axisymmetric fields are the y- and θ-averages of the 3D (cartesian) fields."""
+"""DepthAveraged and axisymmetric fields are the y- and θ-averages of the 3D (cartesian) fields."""
 
 import numpy as np
 import pytest
 
 from _averaging_synthetic import random_cloud
-from dem.averaging import Kernel, Plane, coarse_grain
+from dem.averaging import Kernel, DepthAveraged, coarse_grain
 
 D = 0.002
 LINEAR = ("density", "momentum", "contact_stress", "wall_contact_stress", "wall_traction")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from _averaging_synthetic import RHO_S, cubic_lattice, grid, random_cloud
-from dem.averaging import Axisymmetric, Kernel, Plane, coarse_grain
+from dem.averaging import Axisymmetric, Kernel, DepthAveraged, coarse_grain
 from dem.snapshot import Snapshot
 
 D = 0.002  # particle diameter [m]
@@ -40,7 +40,7 @@ def test_integrated_density_equals_total_mass_plane_and_axisymmetric():
     k = Kernel("gaussian", D)
     c = k.cutoff * 1.02
     pts, da = grid(np.array([-0.01 - c, -0.01 - c]), np.array([0.01 + c, 0.01 + c]), 150)
-    res = coarse_grain(snap, pts, Plane(depth=0.008), k, fields=("density",), outside="nan")
+    res = coarse_grain(snap, pts, DepthAveraged(depth=0.008), k, fields=("density",), outside="nan")
     assert np.nansum(res.fields["density"]) * da * 0.008 / snap.mass.sum() == pytest.approx(1, abs=2e-3)
     rmax = np.hypot(0.01, 0.01) + c
     pts, da = grid(np.array([0.0, -0.01 - c]), np.array([rmax, 0.01 + c]), 200)
@@ -169,7 +169,7 @@ def test_divergence_identity_plane_and_axisymmetric():
     rng = np.random.default_rng(10)
     # plane: (x, z)
     pts = np.column_stack([rng.uniform(-L / 2, L / 2, 30), rng.uniform(0, L, 30)])
-    plane = Plane(depth=L)
+    plane = DepthAveraged(depth=L)
     div = np.zeros((len(pts), 3))
     for b, col in ((0, 0), (2, 1)):
         e = np.zeros(2)

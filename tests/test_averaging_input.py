@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from _averaging_synthetic import random_cloud
-from dem.averaging import Kernel, Plane, TimeVolumeAverage, VolumeAverage, WeightedTimeVolumeAverage, coarse_grain
+from dem.averaging import Kernel, DepthAveraged, TimeVolumeAverage, VolumeAverage, WeightedTimeVolumeAverage, coarse_grain
 
 D = 0.002
 
@@ -83,7 +83,7 @@ def test_unknown_names_raise(snap):
 def test_plane_needs_a_periodic_depth(snap):
     with pytest.raises(ValueError, match="not periodic in y"):
         coarse_grain(snap, [[0.005, 0.005]], "plane")
-    res = coarse_grain(snap, [[0.005, 0.005]], Plane(depth=0.01), fields=("density",))
+    res = coarse_grain(snap, [[0.005, 0.005]], DepthAveraged(depth=0.01), fields=("density",))
     assert res.fields["density"][0] > 0
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from _averaging_synthetic import grid, single_particle
-from dem.averaging import Axisymmetric, Kernel, Plane, coarse_grain
+from dem.averaging import Axisymmetric, Kernel, DepthAveraged, coarse_grain
 from dem.averaging.kernels import kernel_value
 
 W = 0.002  # kernel width [m]
@@ -53,7 +53,7 @@ def test_kernel_integrates_to_one_plane(name):
     k = Kernel(name, W)
     c = k.cutoff * 1.05
     pts, da = grid(x0[[0, 2]] - c, x0[[0, 2]] + c, 200)
-    res = coarse_grain(snap, pts, Plane(depth=depth), k, fields=("density",), outside="nan")
+    res = coarse_grain(snap, pts, DepthAveraged(depth=depth), k, fields=("density",), outside="nan")
     total = np.nansum(res.fields["density"]) * da * depth
     assert total / snap.mass.sum() == pytest.approx(1.0, abs=TOL[name] / 5)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from _averaging_synthetic import random_cloud
-from dem.averaging import Kernel, Plane, coarse_grain, to_continuum_stress
+from dem.averaging import Kernel, DepthAveraged, coarse_grain, to_continuum_stress
 from dem.averaging.output import plot_field, plot_profile, regular_grid, write_vtu
 
 D = 0.002

@@ -2,7 +2,7 @@
 
 Three independent axes (as in MercuryDPM's coarse-graining):
 
-* coordinates — which directions are resolved: :class:`Cartesian` (x, y, z), :class:`Plane`
+* coordinates — which directions are resolved: :class:`Cartesian` (x, y, z), :class:`DepthAveraged`
   (x, z; averaged over the periodic depth y), :class:`Axisymmetric` (r, z; averaged over θ);
 * kernel — :class:`Kernel` ("gaussian" cut at 3w, "lucy", "heaviside"), width w = per-direction
   standard deviation, default the mean particle diameter;
@@ -20,14 +20,14 @@ from .coarse_grain import (
     WeightedTimeVolumeAverage,
     coarse_grain,
 )
-from .coordinates import Axisymmetric, Cartesian, Plane, coordinates_from
+from .coordinates import Axisymmetric, Cartesian, DepthAveraged, coordinates_from
 from .fields import FIELDS, to_continuum_stress
 from .kernels import Kernel
 from .liggghts import read_liggghts
 from .output import plot_field, plot_profile, regular_grid, write_vtu
 
 __all__ = [
-    "Axisymmetric", "Cartesian", "CoarseGrained", "FIELDS", "Kernel", "Plane", "TimeVolumeAverage",
+    "Axisymmetric", "Cartesian", "CoarseGrained", "FIELDS", "Kernel", "DepthAveraged", "TimeVolumeAverage",
     "VolumeAverage", "WeightedTimeVolumeAverage", "coarse_grain", "coordinates_from",
     "plot_field", "plot_profile", "read_liggghts", "regular_grid", "to_continuum_stress",
     "write_vtu",

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..snapshot import Snapshot
 from . import _loops
-from .coordinates import AXISYMMETRIC, CARTESIAN, PLANE, Coordinates, Plane, coordinates_from
+from .coordinates import AXISYMMETRIC, CARTESIAN, PLANE, Coordinates, DepthAveraged, coordinates_from
 from .fields import FIELDS, NEEDS_CONTACTS, NEEDS_GRADIENT, derive, fields_from, to_continuum_stress
 from .kernels import Kernel, kernel_from
 
@@ -164,7 +164,7 @@ def _validate_snapshot(k: int, s: Snapshot, need_contacts: bool) -> None:
         _check_array(k, "wall_point", s.wall_point, (kw, 3))
 
 
-def _resolve_plane_depth(coords: Plane, snaps: list[Snapshot]) -> Plane:
+def _resolve_plane_depth(coords: DepthAveraged, snaps: list[Snapshot]) -> DepthAveraged:
     if coords.depth is not None:
         return coords
     depths = set()
@@ -173,12 +173,12 @@ def _resolve_plane_depth(coords: Plane, snaps: list[Snapshot]) -> Plane:
         if not (bool(s.periodic[1]) and math.isfinite(L) and L > 0):
             raise ValueError(
                 f"plane coordinates average over y, but snapshot {k} is not periodic in y with a "
-                f"finite box (periodic={s.periodic.tolist()}, L_y={L}); pass Plane(depth=...)"
+                f"finite box (periodic={s.periodic.tolist()}, L_y={L}); pass DepthAveraged(depth=...)"
             )
         depths.add(round(L, 12))
     if len(depths) > 1:
         raise ValueError(f"snapshots have different periodic depths L_y: {sorted(depths)}")
-    return Plane(depth=depths.pop())
+    return DepthAveraged(depth=depths.pop())
 
 
 def _validate_points(points, coords) -> np.ndarray:
@@ -510,7 +510,7 @@ def coarse_grain(snapshots: Snapshot | Sequence[Snapshot], points, coordinates="
     snapshots : Snapshot or sequence of Snapshot — a steady window (for the time average)
     points : (n, 3) [m] (x, y, z) for "cartesian"; (n, 2) (x, z) for "plane"; (n, 2) (r, z) for
         "axisymmetric" (r about the vertical axis through x = y = 0)
-    coordinates : "cartesian" | "plane" | "axisymmetric" or a Cartesian/Plane/Axisymmetric instance
+    coordinates : "cartesian" | "plane" | "axisymmetric" or a Cartesian/DepthAveraged/Axisymmetric instance
     kernel : Kernel, name ("gaussian", "lucy", "heaviside") or None; width None → mean diameter
     fields : names from :data:`dem.averaging.fields.FIELDS`, or None for all (stress-type fields
         need contact data in every snapshot)
@@ -539,7 +539,7 @@ def coarse_grain(snapshots: Snapshot | Sequence[Snapshot], points, coordinates="
         wanted = tuple(f for f in wanted if need_contacts or f not in NEEDS_CONTACTS)
     for k, s in enumerate(snaps):
         _validate_snapshot(k, s, need_contacts)
-    if isinstance(coords, Plane):
+    if isinstance(coords, DepthAveraged):
         coords = _resolve_plane_depth(coords, snaps)
     n_total = sum(s.n_particles for s in snaps)
     if n_total == 0:

@@ -61,7 +61,7 @@ class Cartesian:
 
 
 @dataclass(frozen=True)
-class Plane:
+class DepthAveraged:
     """Fields resolved in (x, z), averaged over the depth y.
 
     Parameters
@@ -80,7 +80,7 @@ class Plane:
         if self.depth is not None:
             d = float(self.depth)
             if not (math.isfinite(d) and d > 0):
-                raise ValueError(f"Plane.depth = {self.depth!r} [m] must be finite and > 0")
+                raise ValueError(f"DepthAveraged.depth = {self.depth!r} [m] must be finite and > 0")
             object.__setattr__(self, "depth", d)
 
     def resolved(self, x: np.ndarray) -> np.ndarray:
@@ -92,7 +92,7 @@ class Plane:
     def volume_element(self, points: np.ndarray) -> np.ndarray:
         """dV per dx dz: the depth."""
         if self.depth is None:
-            raise ValueError("Plane.depth is None; resolve it from the snapshot first")
+            raise ValueError("DepthAveraged.depth is None; resolve it from the snapshot first")
         return np.full(len(points), self.depth)
 
 
@@ -116,14 +116,14 @@ class Axisymmetric:
         return 2.0 * np.pi * np.asarray(points)[:, 0]
 
 
-Coordinates = Cartesian | Plane | Axisymmetric
+Coordinates = Cartesian | DepthAveraged | Axisymmetric
 
-_BY_NAME = {"cartesian": Cartesian, "plane": Plane, "axisymmetric": Axisymmetric}
+_BY_NAME = {"cartesian": Cartesian, "plane": DepthAveraged, "axisymmetric": Axisymmetric}
 
 
 def coordinates_from(coordinates) -> Coordinates:
     """Canonicalise a name or an instance; unknown names raise listing the allowed ones."""
-    if isinstance(coordinates, (Cartesian, Plane, Axisymmetric)):
+    if isinstance(coordinates, (Cartesian, DepthAveraged, Axisymmetric)):
         return coordinates
     if isinstance(coordinates, str):
         try:
@@ -133,7 +133,7 @@ def coordinates_from(coordinates) -> Coordinates:
                 f"coordinates = {coordinates!r} is not known; allowed: {sorted(_BY_NAME)}"
             ) from None
     raise ValueError(
-        f"coordinates must be a name {sorted(_BY_NAME)} or a Cartesian/Plane/Axisymmetric instance, "
+        f"coordinates must be a name {sorted(_BY_NAME)} or a Cartesian/DepthAveraged/Axisymmetric instance, "
         f"got {type(coordinates).__name__}"
     )
 
