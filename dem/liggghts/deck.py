@@ -1,37 +1,43 @@
 """A hopper case as a LIGGGHTS 3.8 deck: the same geometry, material, contact law and time step
-as the project's DEM (``dem.hopper``), written as a commented input script plus STL walls and a
-``run.sh`` that runs it serially or under MPI.
+as the project's DEM (``dem.hopper``), written as commented input scripts plus STL walls and a
+``run.sh`` that runs them serially or under MPI (docs/liggghts.md).
 
-What the deck does (SI units throughout, ``units si``):
+Files: ``in.hopper`` (step counts and the processors grid as ``index`` variables, then
+``include in.fill``, ``clear``, ``include in.discharge``), ``in.fill``, ``in.discharge``,
+``walls_fill.stl``, ``walls.stl``, ``plug.stl``, ``run.sh``, ``deck.json``, ``post/``.
+What the decks do (SI units throughout, ``units si``):
 
-1. box: ``dem.hopper.dem_hopper``'s domain (x, y from the bin with a 2 d margin, z from the box
-   floor below the outlet to the top of the pour); the plane hopper's slab is periodic in y;
+1. box: ``dem.hopper.dem_hopper``'s domain (x, y from the bin with a 2 d margin, z from
+   ``outlet_z`` to the top of the pour); the plane hopper's slab is periodic in y;
 2. walls: the geometry's own triangulated wall surface (``geometry.wall_surface``, the surface
    ``dem.hopper``'s ``walls="mesh"`` uses) continued up to the top of the box, as an STL mesh
    wall (``fix mesh/surface`` + ``fix wall/gran``), so that every wall contact is reported by
    ``compute wall/gran/local``; the plug is a second, flat STL mesh closing the outlet at z = 0
-   (a disk on the wall's own rim vertices, or the rectangle |x| < W/2 of the slab);
+   (a fan on the wall's own rim vertices, or the rectangle |x| < W/2 of the slab);
 3. material and contact law: atom type 1 the grains, type 2 the walls; Young's modulus and
    Poisson ratio per type, restitution, friction (and rolling friction for ``cdt``) per type
    pair from ``dem.params.pair_table`` (the project's mixing rules and pair overrides);
    ``pair_style gran model hertz tangential history`` is the project's ``hertz_mindlin``;
-4. time step: the project's rule, ``rayleigh_fraction`` x the Rayleigh time of the grains
-   (``dem.params.Material.rayleigh_time``), checked with ``SimulationParams.check_time_step``;
-5. insertion: ``fix insert/pack`` of ``n_particles`` grains at random in the bin above the
-   transition (``fill_fraction`` solid fraction), once; then settling with the plug closed;
-6. discharge: ``unfix`` of the plug; grains whose centre falls below ``outlet_z`` leave the box
-   through its fixed floor and are deleted (``thermo_modify lost ignore``) - mode ``remove`` - or,
-   mode ``recycle``, the run goes in chunks and after each chunk the lost grains are re-inserted
-   at random in a slab above the bed (``fix insert/pack ... particles_in_region``);
+4. time step: the project's rule (`project_time_step`), checked with
+   ``SimulationParams.check_time_step``;
+5. ``in.fill``: ``fix insert/pack`` of ``n_particles`` grains at random in the bin above the
+   transition (``fill_fraction`` solid fraction), once; settling with the plug closed; the box
+   shrunk to the bed (``change_box``); ``post/settled.dump`` and ``post/settled.restart``;
+6. ``in.discharge``: the restart read back with the walls but without the plug (LIGGGHTS takes
+   one mesh wall fix, and ``compute wall/gran/local`` must exist before the first run and then
+   blocks ``unfix`` of its wall, so the outlet opens by leaving the plug out of this deck);
+   grains whose centre falls below ``outlet_z`` leave the box through its fixed floor and are
+   deleted (``thermo_modify lost ignore``) - mode ``remove`` - or, mode ``recycle``, the run goes
+   in chunks and after each the lost grains are re-inserted at random in a slab above the bed
+   (``fix insert/pack ... particles_in_region``);
 7. output (``post/``): ``discharge.txt`` (time, cumulative discharged mass and count, grains in
-   the box and above the outlet plane, every ``record_every`` steps), ``settled.dump`` (the bed before the plug opens), ``atoms.dump``,
-   ``pairs.dump`` and ``walls.dump`` (``dump custom`` / ``dump local`` of ``compute
-   pair/gran/local`` and ``wall/gran/local`` with ``pos vel id force``, every ``dump_every``
-   steps of the averaging window) in the format ``dem.averaging.liggghts.read_liggghts`` reads,
-   ``settled.restart`` and ``final.restart``, and ``deck.json`` with every parameter.
+   the box and above the outlet plane, every ``nrecord`` steps), ``atoms.dump``, ``pairs.dump``
+   and ``walls.dump`` (``dump custom`` / ``dump local`` of ``compute pair/gran/local`` and
+   ``wall/gran/local`` with ``pos vel id force``, every ``ndump`` steps of the averaging window)
+   in the format ``dem.averaging.liggghts.read_liggghts`` reads, ``final.restart``.
 
-Step counts are ``index`` variables of the deck, so ``-var nsettle 200 -var ndischarge 200`` on
-the command line shortens a run without editing it.
+Step counts are ``index`` variables, so ``-var nsettle 200 -var nbefore 100`` on the command
+line shortens a run without editing the decks.
 """
 
 from __future__ import annotations
@@ -40,7 +46,6 @@ import dataclasses
 import json
 import math
 import os
-import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
 
