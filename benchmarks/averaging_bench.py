@@ -37,6 +37,7 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from dem.averaging import Kernel, coarse_grain  # noqa: E402
+from hopperfem.provenance import markdown_line, provenance  # noqa: E402
 from dem.snapshot import Snapshot  # noqa: E402
 
 D = 0.002
@@ -194,8 +195,9 @@ def main(argv=None):
                   target_seconds=30.0)
     OUT.mkdir(parents=True, exist_ok=True)
     name = "averaging_bench_quick" if a.quick else "averaging_bench"
-    (OUT / f"{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Averaging benchmark ({'quick' if a.quick else 'issue 4 case'})", "",
+    prov = provenance()
+    (OUT / f"{name}.json").write_text(json.dumps({"provenance": prov, **result}, indent=2))
+    lines = [f"# Averaging benchmark ({'quick' if a.quick else 'standard case'})", "",
              f"Real settled packing (the DEM column of tests/data tiled {tiles}×{tiles}): "
              f"{column_case['n_particles']} particles ({column_case['n_contacts_per_snapshot']} "
              f"contacts, {column_case['n_wall_contacts_per_snapshot']} floor contacts) × {n_snap} "
@@ -222,7 +224,7 @@ def main(argv=None):
             lines.append(f"| {key} | {r['n_particles']} | {r['n_points']} | {r['seconds']:.2f} | "
                          f"{r['cpu_seconds']:.2f} | {r['cpu_seconds'] / rows[0]['cpu_seconds']:.2f} | "
                          f"{r[size_key] / rows[0][size_key]:.2f} |")
-    (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
+    (OUT / f"{name}.md").write_text("\n".join(lines + ["", markdown_line(prov)]) + "\n")
     print("\n".join(lines))
 
 

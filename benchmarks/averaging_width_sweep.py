@@ -20,6 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dem.averaging import Kernel, coarse_grain  # noqa: E402
 from dem.averaging.liggghts import read_liggghts  # noqa: E402
 from dem.snapshot import Snapshot  # noqa: E402
+from hopperfem.provenance import markdown_line, provenance  # noqa: E402
 
 D, G = 0.002, 9.81
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
@@ -63,7 +64,8 @@ def main():
                 rows.append(dict(case=case, kernel=name, width_over_d=f, **r))
     out = Path(__file__).parent / "results"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "averaging_width_sweep.json").write_text(json.dumps(rows, indent=2))
+    prov = provenance()
+    (out / "averaging_width_sweep.json").write_text(json.dumps({"provenance": prov, "rows": rows}, indent=2))
     lines = ["# Kernel-width sweep on settled columns", "",
              "| case | kernel | w/d | ρ_b [kg/m³] | σ_zz(5d) [Pa] | balance error | max dev. from ρ_b g (H−z) | H/d |",
              "|---|---|---|---|---|---|---|---|"]
@@ -71,7 +73,7 @@ def main():
         lines.append(f"| {r['case']} | {r['kernel']} | {r['width_over_d']:g} | {r['rho_b']:.1f} | "
                      f"{r['sigma_zz_5d']:.1f} | {100 * r['balance_error']:.2f} % | "
                      f"{100 * r['hydrostatic_dev']:.1f} % | {r['height_over_d']:.2f} |")
-    (out / "averaging_width_sweep.md").write_text("\n".join(lines) + "\n")
+    (out / "averaging_width_sweep.md").write_text("\n".join(lines + ["", markdown_line(prov)]) + "\n")
     print("\n".join(lines))
 
 

@@ -312,8 +312,11 @@ def main(argv=None) -> int:
     except ValueError:  # no parallel region ran
         report["machine"]["threading_layer"] = None
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(report, indent=1))
-    args.out.with_suffix(".md").write_text(markdown(report))
+    from hopperfem.provenance import markdown_line, provenance
+
+    prov = provenance()
+    args.out.with_suffix(".json").write_text(json.dumps({"provenance": prov, **report}, indent=1))
+    args.out.with_suffix(".md").write_text(markdown(report) + "\n" + markdown_line(prov) + "\n")
     print(markdown(report))
     return 0
 

@@ -120,7 +120,10 @@ def main(argv=None) -> int:
             "transient_s": args.transient, "hopper": "30° cone, bin 80 mm x 70 mm, recycling"}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps({"meta": meta, "results": results}, indent=2))
+    from hopperfem.provenance import markdown_line, provenance
+
+    prov = provenance()
+    out.with_suffix(".json").write_text(json.dumps({"provenance": prov, "meta": meta, "results": results}, indent=2))
     lines = [f"# DEM discharge throughput ({meta['date_utc']} UTC, {args.threads} thread(s))", "",
              f"{meta['hopper']}, {N_GRAINS} spheres d = 4 mm, dt = {DT:g} s; {args.repeats} interleaved "
              f"segments of {args.segment:g} s after a {args.transient:g} s transient; medians.", "",
@@ -132,7 +135,7 @@ def main(argv=None) -> int:
                      f"{m['discharge']['ms_per_step']:.3f} | {r['ratio_discharge_to_rest']:.2f} | "
                      f"{m['rest']['rebuilds_per_1000']:.1f} / {m['discharge']['rebuilds_per_1000']:.1f} | "
                      f"{m['discharge']['rate_kg_s']:.3f} |")
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    out.with_suffix(".md").write_text("\n".join(lines + ["", markdown_line(prov)]) + "\n")
     print("\n".join(lines))
     return 0
 

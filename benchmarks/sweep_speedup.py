@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from coupling_studies.studies.cases import hopper_flow_case  # noqa: E402
 from coupling_studies.sweep import ClusterOptions, grid, run_sweep  # noqa: E402
+from hopperfem.provenance import markdown_line, provenance  # noqa: E402
 
 
 def benchmark_cases(quick: bool = False) -> list[dict]:
@@ -87,7 +88,8 @@ def main(argv=None) -> int:
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    prov = provenance()
+    out.with_suffix(".json").write_text(json.dumps({"provenance": prov, **summary}, indent=1))
     out.with_suffix(".md").write_text(
         f"# Sweep speed-up ({len(cases)} steady FEM cases, LocalCluster)\n\n"
         f"| workers | wall time [s] | median case time [s] |\n|---|---|---|\n"
@@ -97,7 +99,7 @@ def main(argv=None) -> int:
         f"Machine: {os.cpu_count()} CPUs; load average (1, 5, 15 min) before "
         f"{tuple(round(x, 1) for x in load_before)}, after {tuple(round(x, 1) for x in load_after)}."
         f" Largest relative difference of a discharge rate between the two runs: "
-        f"{summary['max_relative_difference_discharge_1_vs_2']}.\n")
+        f"{summary['max_relative_difference_discharge_1_vs_2']}.\n\n{markdown_line(prov)}\n")
     print(out.with_suffix(".md").read_text())
     return 0
 

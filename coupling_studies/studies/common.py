@@ -17,6 +17,7 @@ from coupling_studies.sweep import (
     run_sweep,
     to_jsonable,
 )
+from hopperfem.provenance import git_commit
 
 SOLVER_MODULES = (
     "hopperfem.flow", "hopperfem.forms", "hopperfem.material", "hopperfem.post",
@@ -132,7 +133,7 @@ def run_study(study, out_dir: str | Path, cluster: ClusterOptions | None = None,
     (out / "parameters.json").write_text(json.dumps(to_jsonable({
         "study": {"study": study.name, **dataclasses.asdict(study)},
         "cluster": dataclasses.asdict(cluster), "cache": str(cache),
-        "code_fingerprint": version, "git_head": _git_head(),
+        "code_fingerprint": version, "git_head": git_commit(),
         "python": platform.python_version(), "machine": platform.node(),
     }), indent=1))
     sweep.write(out, "results")
@@ -162,21 +163,6 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-
-
-def _git_head() -> str | None:
-    """``git rev-parse HEAD`` plus "-dirty" if tracked files differ, or None outside git."""
-    import subprocess
-
-    root = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                              text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=root, capture_output=True, text=True, timeout=10).stdout
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head + ("-dirty" if dirty.strip() else "")
 
 
 def reanalyse(out_dir: str | Path) -> dict:

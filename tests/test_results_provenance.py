@@ -1,0 +1,51 @@
+"""Every recorded result in benchmarks/results/ says which commit produced it and when."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from hopperfem.provenance import markdown_line, provenance
+
+RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+FILES = sorted(p for p in RESULTS.rglob("*") if p.is_file() and p.suffix in (".json", ".md"))
+COMMIT = re.compile(r"^[0-9a-f]{7,40}(-dirty)?$")
+MD_LINE = re.compile(r"^Provenance: commit ([0-9a-f]{7,40}(?:-dirty)?), date (\S+?)[\s(]", re.M)
+
+
+def record_of(path: Path) -> dict:
+    """The provenance of one results file: JSON ``provenance`` object (or top-level ``commit``
+    and ``date``), Markdown ``Provenance:`` line."""
+    if path.suffix == ".json":
+        data = json.loads(path.read_text())
+        assert isinstance(data, dict), f"{path.name}: top level must be an object"
+        return data.get("provenance", data)
+    match = MD_LINE.search(path.read_text() + "\n")
+    return {"commit": match.group(1), "date": match.group(2)} if match else {}
+
+
+def test_there_are_results_files():
+    assert len(FILES) > 10
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(RESULTS)))
+def test_results_file_carries_commit_and_date(path):
+    record = record_of(path)
+    assert COMMIT.match(str(record.get("commit"))), f"{path.name}: commit {record.get('commit')!r}"
+    date = datetime.datetime.fromisoformat(str(record.get("date")).rstrip("."))
+    assert datetime.datetime(2026, 1, 1, tzinfo=date.tzinfo) < date
+
+
+def test_provenance_of_a_run_is_the_checkout():
+    record = provenance()
+    assert COMMIT.match(record["commit"])
+    assert record_of_line(markdown_line(record)) == record
+
+
+def record_of_line(line: str) -> dict:
+    match = MD_LINE.search(line + "\n")
+    return {"commit": match.group(1), "date": match.group(2)}
