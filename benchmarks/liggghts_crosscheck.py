@@ -44,11 +44,15 @@ def main(argv=None) -> int:
     from dem.liggghts.crosscheck import cross_check
 
     case, o = crosscheck_options(args.particles, args.settle_time, args.discharge_time)
-    res = cross_check(case.geometry, o, args.scratch, progress=False)
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True).stdout.strip()
+    start = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    res = cross_check(case.geometry, o, args.scratch, progress=False)
+    end = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     res = {"study": "cone30 in the project's DEM and in LIGGGHTS 3.8 (exported deck), serial, removal",
-           "commit": commit, "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+           "commit": commit + ("+uncommitted" if dirty else ""), "date": f"{start} to {end}",
            "case": "cone30", "options": o.to_dict(), **res}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=1, default=float) + "\n")

@@ -363,8 +363,11 @@ def test_exported_deck_recycles_in_liggghts(tmp_path):
 
 @needs_liggghts
 @pytest.mark.skipif(MPIRUN is None, reason="mpirun is not installed (apt-get install openmpi-bin)")
-def test_exported_deck_runs_under_mpirun_np_2(tmp_path):
-    deck = write_deck(load_case("cone30").geometry, tmp_path / "m", options(n_particles=600), n_procs=2)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=() if n == "cone30" else pytest.mark.slow)
+                                  for n in STANDARD_NAMES])
+def test_exported_deck_runs_under_mpirun_np_2(tmp_path, name):
+    """cone30 in the default run, the other standard cases in the slow set (~10 s each)."""
+    deck = write_deck(load_case(name).geometry, tmp_path / "m", options(n_particles=600), n_procs=2)
     log = _run(deck.directory, n_procs=2, timeout=240)
     assert "on 2 procs" in log
     run = read_run(deck.directory)

@@ -45,6 +45,16 @@ def _density_with_error(snapshot_x, mass, geometry, diameter, periodic_y, depth=
     return rho, float(np.std(parts, ddof=1) / math.sqrt(n_slices)), parts
 
 
+def particle_steps(n0: int, n_settle_steps: int, record, t_open: float, dt: float, n_discharge_steps: int) -> float:
+    """Particle-steps of a run: ``n0`` grains for the settling steps, then n0 minus the grains
+    discharged by each discharge step's time (the record's count, a step function)."""
+    rec = np.asarray(record, dtype=float).reshape(-1, 3)
+    t = t_open + dt * np.arange(1, n_discharge_steps + 1)
+    k = np.searchsorted(rec[:, 0], t, side="right")
+    gone = np.where(k > 0, rec[np.maximum(k - 1, 0), 2], 0.0)
+    return float(n0 * n_settle_steps + np.sum(n0 - gone))
+
+
 def run_project(geometry, options: DeckOptions, insertion_z, seed: int = 1, progress: bool = False) -> dict:
     """The protocol in the project's DEM (analytic walls, one thread)."""
     from dem.insertion import CylinderRegion, random_packing
@@ -78,20 +88,13 @@ def run_project(geometry, options: DeckOptions, insertion_z, seed: int = 1, prog
     sim.open_plug("plug")
     t_open = sim.time
     t0 = time.perf_counter()
-    steps_particles = 0
-    chunk = max(1, n_dis // 20)
-    done = 0
-    while done < n_dis:
-        k = min(chunk, n_dis - done)
-        steps_particles += k * sim.state.n_particles
-        sim.run(k, progress=progress)
-        done += k
+    sim.run(n_dis, progress=progress)
     t_dis = time.perf_counter() - t0
     cpu = time.process_time() - c0
     return {"cpu_seconds": cpu, "record": sim.discharge_record(), "t_open": t_open, "dt": dt, "settled_x": settled_x,
             "settled_mass": settled_m, "n_settled": n_settled, "n_escaped": int(sim.n_escaped),
             "seconds": {"compile": t_compile, "settle": t_settle, "discharge": t_dis},
-            "particle_steps": (n_settle - 1) * n + steps_particles}
+            "particle_steps": particle_steps(n, n_settle - 1, sim.discharge_record(), t_open, dt, n_dis)}
 
 
 def run_liggghts(geometry, options: DeckOptions, directory, timeout: float = 3600) -> dict:
@@ -116,7 +119,16 @@ def run_liggghts(geometry, options: DeckOptions, directory, timeout: float = 360
              __import__("re").findall(r"Loop time of ([\d.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms", log)]
     run = read_run(deck.directory, contacts=False)
     return {"deck": deck, "run": run, "seconds": seconds, "cpu_seconds": cpu, "loops": loops,
-            "loop_seconds": sum(l[0] for l in loops), "particle_steps": sum(l[1] * l[2] for l in loops)}
+            "loop_seconds": sum(l[0] for l in loops), "particle_steps": liggghts_particle_steps(run, loops)}
+
+
+def liggghts_particle_steps(run, loops) -> float:
+    """Particle-steps of an exported run from its log's loops ((seconds, steps, atoms at the end)
+    of in.fill's two runs, then in.discharge's) and its discharge record."""
+    n0 = int(run.settled.n_particles)
+    n_fill = sum(l[1] for l in loops[:2])
+    n_dis = sum(l[1] for l in loops[2:])
+    return particle_steps(n0, n_fill, run.discharge_record, run.t_open, run.dt, n_dis)
 
 
 def cross_check(geometry, options: DeckOptions, directory, seed: int = 1, rate_window_start: float = 0.1,
