@@ -231,6 +231,24 @@ def test_cli_export_uses_the_comparison_material(tmp_path):
     assert meta["dt"] == pytest.approx(project_time_step(GLASS, 0.5 * do.diameter, do.rayleigh_fraction))
 
 
+def test_cli_export_reads_the_liggghts_section_of_a_case_file(tmp_path):
+    from hopperfem.cli import main
+
+    case = tmp_path / "big.toml"
+    case.write_text(Path(load_case("wedge30").source).read_text()
+                    + '\n[liggghts]\ndiameter = 0.004\nmode = "recycle"\nwall_friction = 0.2\nrolling_model = "cdt"\n'
+                    + 'rolling_friction = 0.05\n')
+    assert main(["export-liggghts", str(case), "--out", str(tmp_path / "w"), "--settle-time", "0.3"]) == 0
+    meta = json.loads((tmp_path / "w" / "deck.json").read_text())
+    assert meta["case"] == "big" and meta["options"]["diameter"] == 0.004 and meta["options"]["mode"] == "recycle"
+    assert meta["options"]["settle_time"] == 0.3
+    fill = commands(tmp_path / "w" / FILL_DECK)
+    assert find(fill, "fix", "m4")[0][-4:] == ["0.5", "0.2", "0.2", "0.2"]
+    assert find(fill, "fix", "m5")[0][-4:] == ["0.05"] * 4
+    assert find(fill, "pair_style")[0][-2:] == ["rolling_friction", "cdt"]
+    assert find(commands(tmp_path / "w" / DISCHARGE_DECK), "label", "chunk_pre")
+
+
 # ---------------------------------------------------------------------------- reader round trip
 def _local_dump(path, frames):
     """A LIGGGHTS local dump: frames of (step, rows (m, 18))."""
@@ -342,6 +360,27 @@ def test_exported_deck_runs_in_liggghts(tmp_path, name):
     assert run.snapshots[0].time == pytest.approx(run.t_open + 99 * deck.dt)  # opened at step 151
     assert run.discharge_record.shape[1] == 3 and np.all(run.discharge_record[:, 1] >= 0)
     assert (deck.directory / "post" / "final.restart").exists()
+
+
+@needs_liggghts
+@pytest.mark.parametrize("fields", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_import_liggghts_command_on_a_short_run(tmp_path, fields):
+    """Export, run 300 steps, import (with the coarse-grained fields: slow, the averaging
+    kernels compile)."""
+    from hopperfem.cli import main
+
+    out = tmp_path / "c"
+    assert main(["export-liggghts", "cone30", "--out", str(out), "--particles", "600"]) == 0
+    _run(out)
+    assert main(["import-liggghts", str(out)] + ([] if fields else ["--no-fields"])) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["engine"] == "LIGGGHTS" and res["n_particles"] == 600 and res["n_snapshots"] == 2
+    assert res["settled_bulk_density"] > 0 and res["discharge_rate_units"] == "kg/s"
+    if fields:
+        with np.load(out / "fields.npz") as f:
+            points, phi = f["points"], f["solid_fraction"]
+        assert points.shape[1] == 2 and phi.shape == (len(points),)
+        assert 0.15 < np.nanmax(phi) < 0.74  # the pour, still loose after 150 steps (inserted at 0.25)
 
 
 @needs_liggghts

@@ -288,16 +288,10 @@ def _stl(path: Path, points: np.ndarray, triangles: np.ndarray, name: str) -> Pa
     p = points[triangles]
     nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     nrm /= np.linalg.norm(nrm, axis=1)[:, None]
-    lines = [f"solid {name}"]
-    for k in range(len(triangles)):
-        lines.append(f"  facet normal {nrm[k, 0]:.9e} {nrm[k, 1]:.9e} {nrm[k, 2]:.9e}")
-        lines.append("    outer loop")
-        for v in p[k]:
-            lines.append(f"      vertex {v[0]:.12e} {v[1]:.12e} {v[2]:.12e}")
-        lines.append("    endloop")
-        lines.append("  endfacet")
-    lines.append(f"endsolid {name}")
-    path.write_text("\n".join(lines) + "\n")
+    facet = ("  facet normal %.9e %.9e %.9e\n    outer loop\n" + "      vertex %.12e %.12e %.12e\n" * 3
+             + "    endloop\n  endfacet\n")
+    rows = np.column_stack([nrm, p.reshape(len(p), 9)])
+    path.write_text(f"solid {name}\n" + "".join(facet % tuple(r) for r in rows.tolist()) + f"endsolid {name}\n")
     return path
 
 
