@@ -18,7 +18,7 @@ from hopperfem.material import glass_beads
 
 GEOMETRY = ConicalHopper(half_angle_deg=30.0, outlet_diameter=0.02, bin_diameter=0.08,
                          bin_height=0.04)
-MESH = MeshOptions(size=0.006, outlet_size=0.002)
+MESH = MeshOptions(element_size=0.006, outlet_element_size=0.002)
 MATERIAL = glass_beads(3e-3)
 WALL_FRICTION = 0.3  # [-]
 

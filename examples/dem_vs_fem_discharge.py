@@ -23,7 +23,7 @@ from hopperfem.material import GLASS_BEADS, MuI
 GEOMETRY = WedgeHopper(half_angle_deg=30.0, outlet_width=0.02, bin_width=0.05, bin_height=0.02,
                        depth=0.012)
 DIAMETER = 0.003  # [m]
-GLASS = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0, restitution=0.5,
+GLASS = Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500.0, restitution=0.5,
                  friction=0.5)
 
 
@@ -36,13 +36,13 @@ def dem_discharge(seed: int = 1):
 
 def fem_discharge(bulk_density: float):
     """The continuum rate [kg/(s m)] and the continuum parameters used."""
-    grains = DemMaterial(diameter=DIAMETER, particle_density=GLASS.density,
-                         solid_fraction=bulk_density / GLASS.density,
+    grains = DemMaterial(diameter=DIAMETER, particle_density=GLASS.particle_density,
+                         solid_fraction=bulk_density / GLASS.particle_density,
                          particle_friction=GLASS.friction, wall_particle_friction=GLASS.friction)
     cp = continuum_parameters(grains, GLASS_BEADS)
     material = MuI.from_constants(cp.mu_I, cp.grain_diameter, cp.particle_density,
                                   grains.solid_fraction)
-    result = solve_hopper(GEOMETRY, MeshOptions(size=0.005, outlet_size=0.002), material,
+    result = solve_hopper(GEOMETRY, MeshOptions(element_size=0.005, outlet_element_size=0.002), material,
                           wall_friction=cp.wall_friction)
     return result.discharge_rate, cp
 

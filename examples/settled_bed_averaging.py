@@ -31,9 +31,9 @@ def settled_bed(n_particles: int = 300, lateral_diameters: float = 6.0, settle_t
                 seed: int = 1):
     """Pour and settle the bed; returns the final ``dem.snapshot.Snapshot`` (with contacts)."""
     L = lateral_diameters * DIAMETER
-    grain = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=PARTICLE_DENSITY,
+    grain = Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=PARTICLE_DENSITY,
                      restitution=0.3, friction=0.5)
-    floor = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=PARTICLE_DENSITY,
+    floor = Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=PARTICLE_DENSITY,
                      restitution=0.3, friction=0.0)
     z_top = 0.5 * DIAMETER + n_particles * np.pi / 6 * DIAMETER**3 / (0.28 * L * L)
     radii = np.full(n_particles, DIAMETER / 2)

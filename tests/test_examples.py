@@ -57,10 +57,10 @@ def test_cone_flow_physics(cone):
     outlet = example.outlet_profile(result, n_points=41)
     assert np.all(outlet["u_z"] < 0) and np.all(np.diff(-outlet["u_z"]) <= 0)  # fastest on the axis
     # mass balance: rho_b ∫ 2π r |u_z| dr over the outlet equals the solver's discharge rate
-    flux = example.MATERIAL.density * np.trapezoid(2 * np.pi * outlet["r"] * -outlet["u_z"], outlet["r"])
+    flux = example.MATERIAL.bulk_density * np.trapezoid(2 * np.pi * outlet["r"] * -outlet["u_z"], outlet["r"])
     assert flux == pytest.approx(result.discharge_rate, rel=0.01)
     # a local continuum has no grain-scale offset k d: above Beverloo (C 0.58, k 1.5), within 3x
-    beverloo = beverloo_rate(example.GEOMETRY.outlet_diameter, 0.58, 1.5, 3e-3, example.MATERIAL.density)
+    beverloo = beverloo_rate(example.GEOMETRY.outlet_diameter, 0.58, 1.5, 3e-3, example.MATERIAL.bulk_density)
     assert 1.0 < result.discharge_rate / beverloo < 3.0
 
 
