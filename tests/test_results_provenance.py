@@ -36,7 +36,8 @@ def test_there_are_results_files():
 def test_results_file_carries_commit_and_date(path):
     record = record_of(path)
     assert COMMIT.match(str(record.get("commit"))), f"{path.name}: commit {record.get('commit')!r}"
-    date = datetime.datetime.fromisoformat(str(record.get("date")).rstrip("."))
+    # an ISO 8601 date, or the interval "<start> to <end>" of a long run
+    date = datetime.datetime.fromisoformat(str(record.get("date")).split(" to ")[0].rstrip("."))
     assert datetime.datetime(2026, 1, 1, tzinfo=date.tzinfo) < date
 
 
