@@ -35,7 +35,7 @@ def _one(case_name, size, wall, solver_name, queue):
 
     case = load_case(case_name)
     old = case.mesh_options
-    case = case.with_mesh_options(size=size, outlet_size=old.outlet_size / old.size * size,
+    case = case.with_mesh_options(element_size=size, outlet_element_size=old.outlet_element_size / old.element_size * size,
                                   refinement_distance=None)
     try:
         queue.put(_measure(case_name, case, size, wall, solver_name))
@@ -58,7 +58,7 @@ def _measure(case_name, case, size, wall, solver_name):
     cpu, wall_time = time.process_time() - c0, time.perf_counter() - t1
     hist = result.history
     return ({
-        "case": case_name, "solver": solver_name, "size": size, "outlet_size": case.mesh_options.outlet_size, "wall": wall,
+        "case": case_name, "solver": solver_name, "size": size, "outlet_size": case.mesh_options.outlet_element_size, "wall": wall,
         "n_unknowns": result.n_unknowns, "n_elements": int(mesh.t.shape[1]),
         "linear_solves": len(hist),
         "ptc_iterations": sum(h.stage == "ptc" for h in hist),

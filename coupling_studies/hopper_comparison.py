@@ -210,9 +210,9 @@ def _fem_mesh(c, geometry, z_surface, options):
     fem_geometry = dataclasses.replace(geometry, bin_height=z_surface - z_t)
     changes = {}
     if options.fem.mesh_size is not None:
-        changes["size"] = options.fem.mesh_size
+        changes["element_size"] = options.fem.mesh_size
     if options.fem.outlet_size is not None:
-        changes["outlet_size"] = options.fem.outlet_size
+        changes["outlet_element_size"] = options.fem.outlet_size
     mesh_opts = dataclasses.replace(c.mesh_options, **changes) if changes else c.mesh_options
     return fem_geometry, mesh_opts, fem_geometry.mesh(mesh_opts)
 

@@ -54,7 +54,7 @@ class ElastoPlasticMaterial:
     friction_angle_deg (float) - Mohr–Coulomb internal friction angle phi [deg], in (0, 90)
     dilatancy_angle_deg (float) - psi [deg], in [0, phi]
     cohesion (float) - c [Pa], >= 0
-    density (float) - bulk density rho_b [kg/m^3], > 0
+    bulk_density (float) - rho_b [kg/m^3], > 0
     matching (str) - Mohr–Coulomb to Drucker–Prager matching, one of ``MATCHINGS``
 
     Derived once: ``shear_modulus`` G, ``bulk_modulus`` K, ``mu_dp``, ``k_dp`` and ``beta_dp``
@@ -66,7 +66,7 @@ class ElastoPlasticMaterial:
     friction_angle_deg: float
     dilatancy_angle_deg: float = 0.0
     cohesion: float = 0.0
-    density: float = 1500.0
+    bulk_density: float = 1500.0
     matching: str = "plane_strain_isochoric"
     shear_modulus: float = field(init=False)
     bulk_modulus: float = field(init=False)
@@ -92,8 +92,8 @@ class ElastoPlasticMaterial:
             )
         if not (math.isfinite(self.cohesion) and self.cohesion >= 0.0):
             raise ValueError(f"cohesion = {self.cohesion!r} Pa must be >= 0")
-        if not (math.isfinite(self.density) and self.density > 0.0):
-            raise ValueError(f"density = {self.density!r} kg/m^3 must be > 0")
+        if not (math.isfinite(self.bulk_density) and self.bulk_density > 0.0):
+            raise ValueError(f"bulk_density = {self.bulk_density!r} kg/m^3 must be > 0")
         if self.matching not in MATCHINGS:
             raise ValueError(f"matching = {self.matching!r} is not one of {MATCHINGS}")
         mu, k = drucker_prager_constants(math.radians(phi), self.cohesion, self.matching)

@@ -191,7 +191,7 @@ class FlowProblem:
         self.n_u, self.n_p = self.ubasis.N, self.pbasis.N
         self.constraints = build_constraints(mesh, self.ubasis, self.pbasis, self.bcs)
         self.x_quad = np.asarray(self.ubasis.global_coordinates())
-        self.rho = material.density
+        self.rho = material.bulk_density
         self.gravity = tuple(float(g) for g in options.gravity_vector)
         self._forms = dict(
             r_u=forms.momentum_residual(axi), r_p=forms.continuity_residual(axi),
@@ -336,7 +336,7 @@ def solve_steady(
     ------
     ValueError for bad input, :class:`SolveDivergedError` if the nonlinear solve fails.
     """
-    if not hasattr(material, "viscosity") or not hasattr(material, "density"):
+    if not hasattr(material, "viscosity") or not hasattr(material, "bulk_density"):
         raise ValueError(f"material = {material!r} is not a hopperfem.material law")
     if not isinstance(options, SolverOptions):
         raise ValueError(f"options = {options!r} must be a SolverOptions")

@@ -154,14 +154,19 @@ def _tangent(n):
     return np.array([-n[1], n[0]])
 
 
+def _wall_slip(w):
+    """``(t, phi, dphi)``: the wall tangent and the regularized slip direction of ``uk·t``."""
+    t = _tangent(w.n)
+    phi, dphi = slip_direction(_dot(w["uk"], t), w["eps_u"])
+    return t, phi, dphi
+
+
 def friction_residual(axisymmetric: bool) -> LinearForm:
     """``∫ mu_w p+ phi(u_t) v_t w ds``. Keywords ``uk``, ``pk`` (on the facet basis), ``mu_w``, ``eps_u``."""
 
     @LinearForm
     def form(v, w):
-        t = _tangent(w.n)
-        u_t = _dot(w["uk"], t)
-        phi, _ = slip_direction(u_t, w["eps_u"])
+        t, phi, _ = _wall_slip(w)
         p_plus = np.maximum(w["pk"], 0.0)
         return w["mu_w"] * p_plus * phi * _dot(v, t) * weight(w.x, axisymmetric)
 
@@ -173,9 +178,7 @@ def friction_velocity_jacobian(axisymmetric: bool) -> BilinearForm:
 
     @BilinearForm
     def form(du, v, w):
-        t = _tangent(w.n)
-        u_t = _dot(w["uk"], t)
-        _, dphi = slip_direction(u_t, w["eps_u"])
+        t, _, dphi = _wall_slip(w)
         p_plus = np.maximum(w["pk"], 0.0)
         return w["mu_w"] * p_plus * dphi * _dot(du, t) * _dot(v, t) * weight(
             w.x, axisymmetric)
@@ -188,9 +191,7 @@ def friction_pressure_jacobian(axisymmetric: bool) -> BilinearForm:
 
     @BilinearForm
     def form(dp, v, w):
-        t = _tangent(w.n)
-        u_t = _dot(w["uk"], t)
-        phi, _ = slip_direction(u_t, w["eps_u"])
+        t, phi, _ = _wall_slip(w)
         active = (w["pk"] > 0).astype(float)
         return w["mu_w"] * active * dp * phi * _dot(v, t) * weight(w.x, axisymmetric)
 

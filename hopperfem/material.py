@@ -93,11 +93,20 @@ def viscosity_floor(bulk_density: float, grain_diameter: float, gravity: float =
     return bulk_density * math.sqrt(gravity) * grain_diameter**1.5
 
 
+def granular_regularization(bulk_density: float, grain_diameter: float,
+                            gravity: float = STANDARD_GRAVITY) -> Regularization:
+    """The default bounds of the granular laws (module docstring): ``epsilon = 1e-3 sqrt(g / d)``,
+    floor ``FLOOR_FACTOR`` and cap ``CAP_FACTOR`` times :func:`viscosity_floor`."""
+    scale = viscosity_floor(bulk_density, grain_diameter, gravity)
+    return Regularization(epsilon=1e-3 * math.sqrt(gravity / grain_diameter),
+                          eta_min=FLOOR_FACTOR * scale, eta_max=CAP_FACTOR * scale)
+
+
 class Material(Protocol):
     """What the flow solver needs from a constitutive law."""
 
     @property
-    def density(self) -> float:
+    def bulk_density(self) -> float:
         """Bulk density [kg/m^3] (inertia and body force)."""
 
     def viscosity(self, gamma_sq: np.ndarray, pressure: np.ndarray, reg: Regularization) -> Viscosity:
@@ -122,15 +131,15 @@ class Newtonian:
     """Constant viscosity: ``eta = viscosity`` (the floor/cap of the regularization still apply).
 
     viscosity : float [Pa s] > 0
-    density : float [kg/m^3] > 0
+    bulk_density : float [kg/m^3] > 0
     """
 
     viscosity_value: float
-    density: float
+    bulk_density: float
 
     def __post_init__(self):
         _require(self.viscosity_value > 0, "viscosity", self.viscosity_value, "> 0 [Pa s]")
-        _require(self.density > 0, "density", self.density, "> 0 [kg/m^3]")
+        _require(self.bulk_density > 0, "bulk_density", self.bulk_density, "> 0 [kg/m^3]")
 
     def viscosity(self, gamma_sq, pressure, reg):
         shape = np.shape(gamma_sq)
@@ -144,7 +153,7 @@ class Newtonian:
         return np.zeros(np.shape(pressure))
 
     def parameters(self):
-        return {"law": "newtonian", "viscosity": self.viscosity_value, "density": self.density}
+        return {"law": "newtonian", "viscosity": self.viscosity_value, "bulk_density": self.bulk_density}
 
 
 @dataclass(frozen=True)
@@ -153,17 +162,17 @@ class Bingham:
 
     yield_stress_value : float [Pa] >= 0
     plastic_viscosity : float [Pa s] > 0
-    density : float [kg/m^3] > 0
+    bulk_density : float [kg/m^3] > 0
     """
 
     yield_stress_value: float
     plastic_viscosity: float
-    density: float
+    bulk_density: float
 
     def __post_init__(self):
         _require(self.yield_stress_value >= 0, "yield_stress", self.yield_stress_value, ">= 0 [Pa]")
         _require(self.plastic_viscosity > 0, "plastic_viscosity", self.plastic_viscosity, "> 0 [Pa s]")
-        _require(self.density > 0, "density", self.density, "> 0 [kg/m^3]")
+        _require(self.bulk_density > 0, "bulk_density", self.bulk_density, "> 0 [kg/m^3]")
 
     def viscosity(self, gamma_sq, pressure, reg):
         g = _rate(gamma_sq, reg)
@@ -182,7 +191,7 @@ class Bingham:
             "law": "bingham",
             "yield_stress": self.yield_stress_value,
             "plastic_viscosity": self.plastic_viscosity,
-            "density": self.density,
+            "bulk_density": self.bulk_density,
         }
 
 
@@ -192,7 +201,7 @@ class DruckerPrager:
 
     friction : float [-] > 0      mu_dp (a DEM-measured tau_bar/p is used here directly)
     cohesion : float [Pa] >= 0    k_dp
-    density : float [kg/m^3] > 0  bulk density
+    bulk_density : float [kg/m^3] > 0
     viscous_part : float [Pa s] >= 0  constant rate part eta_v
     grain_diameter : float [m] > 0    sets only the default viscosity floor rho_b sqrt(g) d^{3/2}
 
@@ -202,14 +211,14 @@ class DruckerPrager:
 
     friction: float
     cohesion: float
-    density: float
+    bulk_density: float
     viscous_part: float = 0.0
     grain_diameter: float = 3e-3
 
     def __post_init__(self):
         _require(self.friction > 0, "friction", self.friction, "> 0")
         _require(self.cohesion >= 0, "cohesion", self.cohesion, ">= 0 [Pa]")
-        _require(self.density > 0, "density", self.density, "> 0 [kg/m^3]")
+        _require(self.bulk_density > 0, "bulk_density", self.bulk_density, "> 0 [kg/m^3]")
         _require(self.viscous_part >= 0, "viscous_part", self.viscous_part, ">= 0 [Pa s]")
         _require(self.grain_diameter > 0, "grain_diameter", self.grain_diameter, "> 0 [m]")
 
@@ -218,7 +227,7 @@ class DruckerPrager:
         cls,
         friction_angle_deg: float,
         cohesion_mc: float,
-        density: float,
+        bulk_density: float,
         matching: str = "plane_strain_isochoric",
         **kwargs,
     ) -> "DruckerPrager":
@@ -226,7 +235,7 @@ class DruckerPrager:
         if matching not in MATCHINGS:
             raise ValueError(f"matching = {matching!r} is not one of {MATCHINGS}")
         mu, k = drucker_prager_constants(math.radians(friction_angle_deg), cohesion_mc, matching)
-        return cls(friction=mu, cohesion=k, density=density, **kwargs)
+        return cls(friction=mu, cohesion=k, bulk_density=bulk_density, **kwargs)
 
     def viscosity(self, gamma_sq, pressure, reg):
         g = _rate(gamma_sq, reg)
@@ -238,9 +247,7 @@ class DruckerPrager:
         return bound_viscosity(Viscosity(eta, d_g, d_p), reg)
 
     def default_regularization(self, gravity=STANDARD_GRAVITY):
-        scale = viscosity_floor(self.density, self.grain_diameter, gravity)
-        return Regularization(epsilon=1e-3 * math.sqrt(gravity / self.grain_diameter),
-                              eta_min=FLOOR_FACTOR * scale, eta_max=CAP_FACTOR * scale)
+        return granular_regularization(self.bulk_density, self.grain_diameter, gravity)
 
     def yield_stress(self, pressure):
         return self.friction * np.maximum(pressure, 0.0) + self.cohesion
@@ -250,7 +257,7 @@ class DruckerPrager:
             "law": "drucker_prager",
             "friction": self.friction,
             "cohesion": self.cohesion,
-            "density": self.density,
+            "bulk_density": self.bulk_density,
             "viscous_part": self.viscous_part,
             "grain_diameter": self.grain_diameter,
         }
@@ -276,6 +283,21 @@ def _mu_fraction(inertial_number, I_0):
     i = np.asarray(inertial_number, dtype=float)
     with np.errstate(invalid="ignore"):
         return np.where(np.isinf(i), 1.0, i / (I_0 + i))
+
+
+def phi_of_I(inertial_number: np.ndarray, phi_max: float, I_phi: float) -> np.ndarray:
+    """Dilatancy law ``Phi(I) = phi_max / (1 + I / I_phi)`` [-]: phi_max at I = 0, positive for
+    every I >= 0 (0 at ``I = inf``), slope -phi_max / I_phi at I = 0 (the DEM rheometer fits it up
+    to I ~ 2, `coupling_studies.calibration`). inertial_number : array [-] >= 0."""
+    i = np.asarray(inertial_number, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isinf(i), 0.0, phi_max / (1.0 + i / I_phi))
+
+
+def phi_of_I_linear(inertial_number: np.ndarray, phi_max: float, a: float) -> np.ndarray:
+    """Dense-range dilatancy ``Phi(I) = phi_max - a I`` [-] (GDR MiDi 2004; da Cruz et al. 2005);
+    negative past I = phi_max / a, so only for the dense range it was fitted on."""
+    return phi_max - a * np.asarray(inertial_number, dtype=float)
 
 
 def inertial_number(
@@ -343,7 +365,7 @@ GLASS_BEAD_PARTICLE_DENSITY = 2500.0
 """[kg/m^3] glass."""
 
 GLASS_BEAD_SOLID_FRACTION = 0.6
-"""[-] solid fraction of a flowing glass-bead bed (bulk density 1500 kg/m^3)."""
+"""[-] solid fraction of a flowing glass-bead bed (bulk bulk_density 1500 kg/m^3)."""
 
 
 @dataclass(frozen=True)
@@ -355,10 +377,10 @@ class MuI:
     I_0 : float [-] > 0            inertial-number scale
     grain_diameter : float [m] > 0 d
     particle_density : float [kg/m^3] > 0  rho_s (the grain material)
-    solid_fraction : float [-] in (0, 1)   phi; bulk density ``rho_b = phi rho_s``
+    solid_fraction : float [-] in (0, 1)   phi; bulk bulk_density ``rho_b = phi rho_s``
 
     ``mu(I)`` is :func:`mu_of_I` of :func:`inertial_number`, which gives ``I = inf`` and so
-    ``mu = mu_2`` at ``p <= 0``. ``bulk_density`` (also ``density``) is ``phi rho_s``.
+    ``mu = mu_2`` at ``p <= 0``. ``bulk_density`` is ``phi rho_s``.
     """
 
     mu_s: float
@@ -379,7 +401,7 @@ class MuI:
     @classmethod
     def from_constants(cls, constants: MuIConstants, grain_diameter: float,
                        particle_density: float, solid_fraction: float) -> "MuI":
-        """The law of :class:`MuIConstants` for grains of diameter [m], density [kg/m^3]."""
+        """The law of :class:`MuIConstants` for grains of diameter [m], particle density [kg/m^3]."""
         return cls(constants.mu_s, constants.mu_2, constants.I_0, grain_diameter,
                    particle_density, solid_fraction)
 
@@ -389,7 +411,7 @@ class MuI:
         return MuIConstants(self.mu_s, self.mu_2, self.I_0)
 
     @property
-    def density(self) -> float:
+    def bulk_density(self) -> float:
         """Bulk density ``phi rho_s`` [kg/m^3]."""
         return self.solid_fraction * self.particle_density
 
@@ -410,9 +432,7 @@ class MuI:
         return bound_viscosity(Viscosity(eta, d_g, d_p), reg)
 
     def default_regularization(self, gravity=STANDARD_GRAVITY):
-        scale = viscosity_floor(self.density, self.grain_diameter, gravity)
-        return Regularization(epsilon=1e-3 * math.sqrt(gravity / self.grain_diameter),
-                              eta_min=FLOOR_FACTOR * scale, eta_max=CAP_FACTOR * scale)
+        return granular_regularization(self.bulk_density, self.grain_diameter, gravity)
 
     def yield_stress(self, pressure):
         return self.mu_s * np.maximum(pressure, 0.0)
@@ -426,7 +446,7 @@ class MuI:
             "grain_diameter": self.grain_diameter,
             "particle_density": self.particle_density,
             "solid_fraction": self.solid_fraction,
-            "density": self.density,
+            "bulk_density": self.bulk_density,
         }
 
 
@@ -452,12 +472,12 @@ def material_from_dict(spec: dict) -> Material:
     builders = {
         "glass_beads": lambda **kw: glass_beads(**kw),
         "mu_of_I": MuI,
-        "newtonian": lambda viscosity, density: Newtonian(viscosity, density),
-        "bingham": lambda yield_stress, plastic_viscosity, density: Bingham(
-            yield_stress, plastic_viscosity, density
+        "newtonian": lambda viscosity, bulk_density: Newtonian(viscosity, bulk_density),
+        "bingham": lambda yield_stress, plastic_viscosity, bulk_density: Bingham(
+            yield_stress, plastic_viscosity, bulk_density
         ),
     }
-    spec.pop("density", None) if law in ("mu_of_I", "glass_beads") else None
+    spec.pop("bulk_density", None) if law in ("mu_of_I", "glass_beads") else None  # derived: phi rho_s
     if law == "drucker_prager":
         if "friction_angle_deg" in spec:
             return _call(DruckerPrager.from_friction_angle, spec, law)

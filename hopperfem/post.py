@@ -33,7 +33,7 @@ def discharge_rate(result, boundary: str = OUTLET) -> float:
     def flux(w):
         return (w["u"][0] * w.n[0] + w["u"][1] * w.n[1]) * kinematics.weight(w.x, axi)
 
-    value = asm(flux, fb, u=fb.interpolate(result.velocity)) * result.material.density
+    value = asm(flux, fb, u=fb.interpolate(result.velocity)) * result.material.bulk_density
     return float(2.0 * math.pi * value if axi else value)
 
 

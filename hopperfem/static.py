@@ -326,7 +326,7 @@ class StaticResult:
 def asdict_material(material: ElastoPlasticMaterial) -> dict:
     """The constructor arguments of a material (derived constants left out)."""
     names = ("youngs_modulus", "poisson_ratio", "friction_angle_deg", "dilatancy_angle_deg",
-             "cohesion", "density", "matching")
+             "cohesion", "bulk_density", "matching")
     return {n: getattr(material, n) for n in names}
 
 
@@ -419,7 +419,7 @@ class Discretization:
         h = np.linalg.norm(facet_nodes[:, 1] - facet_nodes[:, 0], axis=0).mean()
         self.kappa = options.penalty * material.youngs_modulus / h
         height = mesh.p[1].max() - mesh.p[1].min()
-        self.eps_u = (options.slip_regularization * material.density * options.gravity
+        self.eps_u = (options.slip_regularization * material.bulk_density * options.gravity
                       * height**2 / material.youngs_modulus)
         self.mu_w = conditions.wall_friction
 
@@ -476,7 +476,7 @@ class Discretization:
         return self._scatter_matrix(local, self.dofs)
 
     def gravity_load(self, active):
-        rho_g = self.material.density * self.options.gravity
+        rho_g = self.material.bulk_density * self.options.gravity
         local = -rho_g * np.einsum("ieq,eq->ie", self.values[1], self.weights * active[:, None])
         return self._scatter_vector(local, self.dofs)
 
@@ -612,7 +612,7 @@ def _stages(disc, options):
     top = disc.top_z - 1e-9 * (edges[-1] - edges[0])
     layer = np.clip(np.searchsorted(edges, top, side="left") - 1, 0, options.n_layers - 1)
     c_true = disc.material.cohesion
-    c_fill = max(c_true, options.layer_cohesion * disc.material.density * options.gravity
+    c_fill = max(c_true, options.layer_cohesion * disc.material.bulk_density * options.gravity
                  * (edges[-1] - edges[0]))
     held = None if c_fill == c_true else (c_fill, c_fill)
     stages = []

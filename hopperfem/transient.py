@@ -264,9 +264,9 @@ class TransientProblem:
         if viscous is not None:
             if not hasattr(viscous, "viscosity") or not hasattr(viscous, "yield_stress"):
                 raise ValueError(f"viscous = {viscous!r} is not a hopperfem.material law")
-            if abs(viscous.density - material.density) > 1e-6 * material.density:
-                raise ValueError(f"viscous law density {viscous.density!r} kg/m^3 differs from the "
-                                 f"material density {material.density!r} kg/m^3")
+            if abs(viscous.bulk_density - material.bulk_density) > 1e-6 * material.bulk_density:
+                raise ValueError(f"viscous law bulk_density {viscous.bulk_density!r} kg/m^3 differs from the "
+                                 f"material density {material.bulk_density!r} kg/m^3")
         if not (math.isfinite(gravity) and gravity >= 0):
             raise ValueError(f"gravity = {gravity!r} m/s^2 must be >= 0")
         if not isinstance(conditions, WallContact):
@@ -277,7 +277,7 @@ class TransientProblem:
         self.axisymmetric = bool(axisymmetric)
         self.gravity, self.mu_w = float(gravity), conditions.wall_friction
         self.unilateral = conditions.unilateral_contact
-        self.rho = material.density
+        self.rho = material.bulk_density
         self.intorder = int(intorder or (4 + (1 if axisymmetric else 0)))
 
         element = ElementVector(ElementTriP2())
@@ -497,7 +497,7 @@ class TransientProblem:
         view = SimpleNamespace(mesh=self.mesh, velocity_basis=self.ubasis, velocity=u,
                                options=SimpleNamespace(intorder=self.intorder),
                                axisymmetric=self.axisymmetric,
-                               material=SimpleNamespace(density=self.rho))
+                               material=SimpleNamespace(bulk_density=self.rho))
         return discharge_rate(view)
 
     def kinetic_energy(self, u) -> float:

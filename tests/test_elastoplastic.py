@@ -19,7 +19,7 @@ from hopperfem.elastoplastic import (
     yield_function,
 )
 
-SAND = dict(youngs_modulus=20e6, poisson_ratio=0.3, friction_angle_deg=30.0, density=1600.0)
+SAND = dict(youngs_modulus=20e6, poisson_ratio=0.3, friction_angle_deg=30.0, bulk_density=1600.0)
 
 
 def _compressed_state(n, seed=0, scale=1e4):
@@ -185,7 +185,7 @@ def test_cone_return_near_apex_stays_on_the_cone():
         ("dilatancy_angle_deg", 31.0),
         ("dilatancy_angle_deg", -1.0),
         ("cohesion", -1.0),
-        ("density", 0.0),
+        ("bulk_density", 0.0),
         ("matching", "nonsense"),
     ],
 )

@@ -83,7 +83,7 @@ def test_bagnold_profile_of_mu_of_i_on_an_inclined_layer_matches_within_two_perc
     prefactor = 2.0 / 3.0 * inertial / material.grain_diameter * math.sqrt(
         material.solid_fraction * g * math.cos(theta))
     mesh = channel(2, 40, 0.004, h)
-    rho_b = material.density
+    rho_b = material.bulk_density
 
     def hydrostatic(x):
         return rho_b * g * math.cos(theta) * (h - x[1])

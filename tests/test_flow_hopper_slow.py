@@ -39,7 +39,7 @@ def test_discharge_rate_follows_beverloo_scaling(kind, expected, tol):
             geometry = WedgeHopper(30.0, outlet, 0.2, 0.05, 0.012)
         else:
             geometry = ConicalHopper(30.0, outlet, 0.2, 0.05)
-        mesh_options = MeshOptions(size=0.008, outlet_size=outlet / 12)
+        mesh_options = MeshOptions(element_size=0.008, outlet_element_size=outlet / 12)
         rates.append(solve_hopper(geometry, mesh_options).discharge_rate)
     exponent = _fit_exponent(OUTLETS, rates)
     _record(f"beverloo_{kind}", {"outlets": OUTLETS, "discharge_rates": rates, "exponent": exponent,
@@ -51,7 +51,7 @@ def test_discharge_rate_follows_beverloo_scaling(kind, expected, tol):
 def test_discharge_rate_converges_under_mesh_refinement():
     geometry = WedgeHopper(30.0, 0.02, 0.08, 0.06, 0.012)
     sizes = [0.004, 0.002, 0.001]
-    rates = [solve_hopper(geometry, MeshOptions(size=s, outlet_size=s / 4)).discharge_rate
+    rates = [solve_hopper(geometry, MeshOptions(element_size=s, outlet_element_size=s / 4)).discharge_rate
              for s in sizes]
     w1, w2, w3 = rates
     order = float(np.log(abs(w1 - w2) / abs(w2 - w3)) / np.log(2.0))
@@ -69,7 +69,7 @@ def test_wall_friction_switches_mass_flow_to_funnel_flow():
     frictions = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
     stagnant, rates = [], []
     for mu_w in frictions:
-        result = solve_hopper(geometry, MeshOptions(size=0.003, outlet_size=0.001), wall_friction=mu_w)
+        result = solve_hopper(geometry, MeshOptions(element_size=0.003, outlet_element_size=0.001), wall_friction=mu_w)
         ws = post.wall_stresses(result)
         vf = post.vertex_fields(result)
         # stagnant wall: the sliding speed along the hopper wall below 1 % of the outlet speed

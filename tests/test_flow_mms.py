@@ -12,7 +12,7 @@ from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, Functional, 
 from hopperfem.flow import SolverOptions, Symmetry, Traction, Velocity, solve_steady
 from hopperfem.material import DruckerPrager, Regularization
 
-MATERIAL = DruckerPrager(friction=0.5, cohesion=0.2, density=1.3, viscous_part=0.1)
+MATERIAL = DruckerPrager(friction=0.5, cohesion=0.2, bulk_density=1.3, viscous_part=0.1)
 REG = Regularization(epsilon=1.0)
 GRAVITY = (0.0, -1.0)  # gravity vector [m/s^2]: magnitude 1 along -z
 H = 1e-3  # finite-difference step of div sigma
@@ -67,7 +67,7 @@ def source(fields, axisymmetric):
         if axisymmetric:
             div = div + np.array([(s[0] - s[3]) / x[0], s[2] / x[0]])
         conv = np.einsum("j...,ij...->i...", u, g)
-        rho = MATERIAL.density
+        rho = MATERIAL.bulk_density
         return rho * conv - div - rho * np.array(GRAVITY)[:, None, None]
     return f
 

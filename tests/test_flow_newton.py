@@ -57,7 +57,7 @@ def test_newton_converges_in_one_iteration_on_constant_viscosity_stokes():
 
 def test_newton_converges_quadratically_near_the_solution():
     from hopperfem.geometry import MeshOptions, WedgeHopper
-    mesh = WedgeHopper(30.0, 0.02, 0.06, 0.03, 0.012).mesh(MeshOptions(size=0.008, outlet_size=0.004))
+    mesh = WedgeHopper(30.0, 0.02, 0.06, 0.03, 0.012).mesh(MeshOptions(element_size=0.008, outlet_element_size=0.004))
     bcs = hopper_conditions(0.3)
     options = SolverOptions(epsilon=1.0, epsilon_steps=1, rtol=1e-12)
     result = solve_steady(mesh, GLASS_BEADS_3MM, bcs, options)

@@ -17,7 +17,7 @@ def result(request):
         geometry = WedgeHopper(30.0, 0.02, 0.06, 0.03, 0.012)
     else:
         geometry = ConicalHopper(30.0, 0.02, 0.05, 0.03)
-    return solve_hopper(geometry, MeshOptions(size=0.006, outlet_size=0.003), wall_friction=0.3,
+    return solve_hopper(geometry, MeshOptions(element_size=0.006, outlet_element_size=0.003), wall_friction=0.3,
                         options=SolverOptions(rtol=1e-10))
 
 
@@ -77,8 +77,8 @@ bin_width = 0.06
 bin_height = 0.03
 depth = 0.012
 [mesh]
-size = 0.008
-outlet_size = 0.004
+element_size = 0.008
+outlet_element_size = 0.004
 [material]
 law = "glass_beads"
 [boundary]

@@ -145,21 +145,21 @@ def test_non_numbers_raise_naming_field(value):
 
 def test_mesh_options_validation_names_each_field():
     cases = [
-        (dict(size=0.0), "size"),
-        (dict(size=-1e-3), "size"),
-        (dict(size=1e-3, outlet_size=2e-3), "outlet_size"),
-        (dict(size=1e-3, outlet_size=0.0), "outlet_size"),
-        (dict(size=1e-3, refinement_distance=-1.0), "refinement_distance"),
-        (dict(size=1e-3, order=3), "order"),
-        (dict(size=1e-3, wall_size=2e-3), "wall_size"),
-        (dict(size=1e-3, wall_size=-1.0), "wall_size"),
-        (dict(size=1e-3, order=True), "order"),
+        (dict(element_size=0.0), "element_size"),
+        (dict(element_size=-1e-3), "element_size"),
+        (dict(element_size=1e-3, outlet_element_size=2e-3), "outlet_element_size"),
+        (dict(element_size=1e-3, outlet_element_size=0.0), "outlet_element_size"),
+        (dict(element_size=1e-3, refinement_distance=-1.0), "refinement_distance"),
+        (dict(element_size=1e-3, order=3), "order"),
+        (dict(element_size=1e-3, wall_element_size=2e-3), "wall_element_size"),
+        (dict(element_size=1e-3, wall_element_size=-1.0), "wall_element_size"),
+        (dict(element_size=1e-3, order=True), "order"),
     ]
     for kw, field in cases:
         with pytest.raises(ValueError) as exc:
             MeshOptions(**kw)
         assert field in str(exc.value) and "allowed" in str(exc.value)
-    assert MeshOptions(1e-3).outlet_size == 1e-3  # default: no refinement
+    assert MeshOptions(1e-3).outlet_element_size == 1e-3  # default: no refinement
 
 
 def test_wall_coordinate_is_arc_length_from_the_outlet_edge():

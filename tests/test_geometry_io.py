@@ -17,7 +17,7 @@ from hopperfem.meshio_io import read_mesh, write_mesh
 
 REPO = Path(__file__).resolve().parents[1]
 CONE = ConicalHopper(30.0, 0.02, 0.05, 0.04)
-OPTIONS = MeshOptions(size=0.004, outlet_size=0.002)
+OPTIONS = MeshOptions(element_size=0.004, outlet_element_size=0.002)
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +113,7 @@ bin_diameter = 0.06
 bin_height = 0.05
 
 [mesh]
-size = 0.005
+element_size = 0.005
 
 [material]
 friction_angle_deg = 25.0
@@ -139,7 +139,7 @@ def test_toml_case_keeps_other_sections_for_other_modules(tmp_path):
         ("half_angle_deg = 20.0", "half_angle_deg = 95.0", ["half_angle_deg", "95.0", "allowed"]),
         ("size = 0.005", "size = 0.05", ["size", "0.05", "(0, 0.02]"]),
         ("outlet_diameter = 0.02", "outlet_diameter = 0.06", ["outlet_diameter", "bin_diameter"]),
-        ("[mesh]\nsize = 0.005\n", "", ["[mesh]", "missing"]),
+        ("[mesh]\nelement_size = 0.005\n", "", ["[mesh]", "missing"]),
     ],
 )
 def test_bad_toml_raises_naming_the_key(tmp_path, old, new, words):

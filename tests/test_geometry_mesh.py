@@ -16,7 +16,7 @@ GEOMETRIES = {
     "siloaxi": flat_silo(0.02, 0.05, 0.05, axisymmetric=True),
     "wedge60": WedgeHopper(60.0, 0.01, 0.05, 0.02, 0.01),
 }
-OPTIONS = MeshOptions(size=0.004, outlet_size=0.001, refinement_distance=0.02)
+OPTIONS = MeshOptions(element_size=0.004, outlet_element_size=0.001, refinement_distance=0.02)
 
 
 @pytest.fixture(scope="module", params=sorted(GEOMETRIES))
@@ -106,17 +106,17 @@ def _equivalent_edge(mesh, elements):
 def test_elements_at_the_outlet_are_smaller_than_the_requested_outlet_size(meshed):
     g, mesh = meshed
     outlet = mesh.boundaries[OUTLET]
-    assert _lengths(mesh, outlet).max() < OPTIONS.outlet_size
+    assert _lengths(mesh, outlet).max() < OPTIONS.outlet_element_size
     at_outlet = np.unique(mesh.f2t[0, outlet])
-    assert _equivalent_edge(mesh, at_outlet).mean() < OPTIONS.outlet_size
+    assert _equivalent_edge(mesh, at_outlet).mean() < OPTIONS.outlet_element_size
     far = np.nonzero(mesh.p[1, mesh.t].mean(axis=0) > g.top_height / 2 + 0.02)[0]
     if len(far):  # and the refinement is local: far elements approach the global size
-        assert _equivalent_edge(mesh, far).mean() > 0.7 * OPTIONS.size
+        assert _equivalent_edge(mesh, far).mean() > 0.7 * OPTIONS.element_size
 
 
 def test_without_refinement_outlet_elements_have_the_global_size():
     g = GEOMETRIES["wedge30"]
-    mesh = g.mesh(MeshOptions(size=0.004))
+    mesh = g.mesh(MeshOptions(element_size=0.004))
     at_outlet = np.unique(mesh.f2t[0, mesh.boundaries[OUTLET]])
     assert _equivalent_edge(mesh, at_outlet).mean() > 0.7 * 0.004
 
@@ -124,7 +124,7 @@ def test_without_refinement_outlet_elements_have_the_global_size():
 @pytest.mark.parametrize("name", ["wedge30", "cone30", "silo2d"])
 def test_halving_the_size_roughly_quadruples_the_element_count(name):
     g = GEOMETRIES[name]
-    n = [g.mesh(MeshOptions(size=h)).t.shape[1] for h in (0.004, 0.002)]
+    n = [g.mesh(MeshOptions(element_size=h)).t.shape[1] for h in (0.004, 0.002)]
     assert 3.3 < n[1] / n[0] < 4.7
 
 
@@ -143,7 +143,7 @@ def test_triangles_are_well_shaped():
 def test_quadratic_mesh_has_midside_nodes_same_corners_and_exact_measures(name):
     g = GEOMETRIES[name]
     linear = g.mesh(OPTIONS)
-    mesh = g.mesh(MeshOptions(OPTIONS.size, OPTIONS.outlet_size, OPTIONS.refinement_distance, order=2))
+    mesh = g.mesh(MeshOptions(OPTIONS.element_size, OPTIONS.outlet_element_size, OPTIONS.refinement_distance, order=2))
     assert isinstance(mesh, skfem.MeshTri2)
     n_vertices = mesh.t.max() + 1
     # the corner mesh is gmsh's linear mesh: same vertex set, same element count
@@ -197,15 +197,15 @@ def test_mesh_size_larger_than_the_outlet_raises_before_gmsh_runs(monkeypatch):
     monkeypatch.setattr(gmsh, "initialize", must_not_run)
     for g in (GEOMETRIES["wedge30"], GEOMETRIES["cone30"]):
         with pytest.raises(ValueError) as exc:
-            g.mesh(MeshOptions(size=0.03))
+            g.mesh(MeshOptions(element_size=0.03))
         assert "size" in str(exc.value) and "0.03" in str(exc.value)
         assert f"(0, {g.outlet_size!r}]" in str(exc.value)
 
 
 def test_wall_refinement_bounds_wall_facets_and_leaves_the_top_coarse():
     g = GEOMETRIES["cone30"]
-    plain = g.mesh(MeshOptions(size=0.004, outlet_size=0.002))
-    mesh = g.mesh(MeshOptions(size=0.004, outlet_size=0.002, wall_size=0.001))
+    plain = g.mesh(MeshOptions(element_size=0.004, outlet_element_size=0.002))
+    mesh = g.mesh(MeshOptions(element_size=0.004, outlet_element_size=0.002, wall_element_size=0.001))
     assert _lengths(plain, plain.boundaries[WALL]).max() > 0.003
     assert _lengths(mesh, mesh.boundaries[WALL]).max() < 0.001
     assert _lengths(mesh, mesh.boundaries[AXIS]).max() > 0.003  # refinement stays at the wall

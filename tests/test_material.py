@@ -93,7 +93,7 @@ def test_default_floor_is_a_fraction_of_rho_sqrt_g_d_three_halves():
     scale = 1500.0 * math.sqrt(9.81) * 0.003**1.5
     assert viscosity_floor(1500.0, 0.003) == pytest.approx(scale)
     assert reg.eta_min == pytest.approx(FLOOR_FACTOR * scale)
-    assert GLASS_BEADS_3MM.density == pytest.approx(1500.0)
+    assert GLASS_BEADS_3MM.bulk_density == pytest.approx(1500.0)
 
 
 @pytest.mark.parametrize("kwargs, name", [
@@ -125,6 +125,6 @@ def test_bad_material_inputs_raise_naming_the_parameter(build, name):
 def test_material_from_dict_builds_each_law():
     assert material_from_dict({"law": "glass_beads"}) == GLASS_BEADS_3MM
     dp = material_from_dict({"law": "drucker_prager", "friction_angle_deg": 30.0, "cohesion_mc": 0.0,
-                             "density": 1500.0})
+                             "bulk_density": 1500.0})
     assert dp.friction == pytest.approx(0.5)
-    assert material_from_dict({"law": "newtonian", "viscosity": 1.0, "density": 2.0}).density == 2.0
+    assert material_from_dict({"law": "newtonian", "viscosity": 1.0, "bulk_density": 2.0}).bulk_density == 2.0

@@ -18,7 +18,7 @@ from hopperfem.static import (
 )
 
 RHO, G = 1500.0, 9.81
-ELASTIC = ElastoPlasticMaterial(10e6, 0.3, 60.0, density=RHO)  # never reaches yield here
+ELASTIC = ElastoPlasticMaterial(10e6, 0.3, 60.0, bulk_density=RHO)  # never reaches yield here
 FRICTIONLESS = WallContact(wall_friction=0.0)
 
 
@@ -126,7 +126,7 @@ def test_tall_bin_follows_janssen(axisymmetric, phi, n_layers):
     """Gravity at once (plane: 97 % of the bin at yield; axisymmetric: elastic), and a
     cohesionless plane bin filled in 8 layers."""
     W, H, phi_w = 0.2, 3.0, 20.0
-    material = ElastoPlasticMaterial(10e6, 0.3, phi, density=RHO)
+    material = ElastoPlasticMaterial(10e6, 0.3, phi, bulk_density=RHO)
     mesh = bin_mesh(W, H, 4 if (axisymmetric or n_layers) else 6, 90, axisymmetric)
     options = FillOptions(n_layers=n_layers, axisymmetric=axisymmetric)
     result = solve_static(mesh, material, WallContact.from_angle(phi_w), options)
@@ -154,7 +154,7 @@ def test_tall_bin_follows_janssen(axisymmetric, phi, n_layers):
 def test_jacobian_matches_finite_difference_of_the_residual():
     mesh = bin_mesh(0.2, 0.4, 3, 6, False)
     material = ElastoPlasticMaterial(1e6, 0.3, 30.0, dilatancy_angle_deg=10.0, cohesion=100.0,
-                                     density=RHO)
+                                     bulk_density=RHO)
     disc = Discretization(mesh, material, WallContact.from_angle(20.0), FillOptions())
     from hopperfem.elastoplastic import PlasticState, return_map
 
@@ -224,7 +224,7 @@ def test_a_step_that_keeps_failing_names_the_step_and_the_reason():
 
 def test_too_few_newton_iterations_report_the_residuals():
     mesh = bin_mesh(0.2, 1.0, 2, 8, False)
-    material = ElastoPlasticMaterial(10e6, 0.3, 25.0, density=RHO)
+    material = ElastoPlasticMaterial(10e6, 0.3, 25.0, bulk_density=RHO)
     with pytest.raises(StaticSolveError, match=r"Newton did not reach rtol .* in 1 iterations"):
         solve_static(mesh, material, WallContact.from_angle(20.0),
                      FillOptions(max_newton_iterations=1, max_step_cuts=1))
@@ -272,7 +272,7 @@ def test_mesh_without_required_boundaries_is_rejected():
 
 def test_saved_state_restarts_identically(tmp_path):
     mesh = bin_mesh(0.2, 0.6, 3, 6, True)
-    material = ElastoPlasticMaterial(5e6, 0.25, 30.0, dilatancy_angle_deg=5.0, density=RHO)
+    material = ElastoPlasticMaterial(5e6, 0.25, 30.0, dilatancy_angle_deg=5.0, bulk_density=RHO)
     result = solve_static(mesh, material, WallContact.from_angle(15.0), FillOptions(axisymmetric=True))
     back = load_static_result(result.save(tmp_path / "filled.npz"))
     np.testing.assert_array_equal(back.stress, result.stress)
@@ -288,7 +288,7 @@ def test_quadratic_mesh_gives_the_linear_mesh_result_and_restarts(tmp_path):
 
     linear = bin_mesh(0.2, 0.6, 3, 6, True)
     quadratic = MeshTri2.from_mesh(linear).with_boundaries(linear.boundaries)
-    material = ElastoPlasticMaterial(5e6, 0.25, 30.0, density=RHO)
+    material = ElastoPlasticMaterial(5e6, 0.25, 30.0, bulk_density=RHO)
     wall, options = WallContact.from_angle(15.0), FillOptions(axisymmetric=True)
     a = solve_static(linear, material, wall, options)
     b = solve_static(quadratic, material, wall, options)

@@ -43,7 +43,7 @@ def test_hopper_wall_stress_follows_the_slice_method(name, n_layers, cohesion):
     filling cohesion, removed at the end), and a slightly cohesive sand filled in layers."""
     case = load_case(name)
     geometry = case.geometry
-    material = ElastoPlasticMaterial(5e6, 0.3, 30.0, density=RHO, cohesion=cohesion)
+    material = ElastoPlasticMaterial(5e6, 0.3, 30.0, bulk_density=RHO, cohesion=cohesion)
     options = FillOptions(n_layers=n_layers, axisymmetric=geometry.axisymmetric)
     result = solve_static(case.mesh(), material, WallContact.from_angle(PHI_W), options,
                           geometry=geometry)
@@ -82,7 +82,7 @@ def test_fill_command_writes_fields_summary_and_figures(tmp_path):
     case = tmp_path / "small.toml"
     case.write_text(
         '[geometry]\nkind = "conical"\nhalf_angle_deg = 30.0\noutlet_diameter = 0.02\n'
-        "bin_diameter = 0.05\nbin_height = 0.02\n\n[mesh]\nsize = 0.006\n\n"
+        "bin_diameter = 0.05\nbin_height = 0.02\n\n[mesh]\nelement_size = 0.006\n\n"
         "[elastoplastic]\nyoungs_modulus = 4e6\npoisson_ratio = 0.25\nfriction_angle_deg = 32.0\n"
         "dilatancy_angle_deg = 4.0\ncohesion = 20.0\n\n[fill]\nwall_friction = 0.3\nn_layers = 3\n"
     )
@@ -115,7 +115,7 @@ def test_fill_command_rejects_bad_input_by_name(tmp_path, capsys, section, text,
     case = tmp_path / "bad.toml"
     case.write_text(
         '[geometry]\nkind = "conical"\nhalf_angle_deg = 30.0\noutlet_diameter = 0.02\n'
-        f"bin_diameter = 0.05\nbin_height = 0.02\n\n[mesh]\nsize = 0.006\n\n[{section}]\n{text}\n"
+        f"bin_diameter = 0.05\nbin_height = 0.02\n\n[mesh]\nelement_size = 0.006\n\n[{section}]\n{text}\n"
     )
     assert main(["fill", str(case), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert field in capsys.readouterr().err
@@ -125,7 +125,7 @@ def test_case_sections_give_material_and_options_and_keywords_override_them(tmp_
     from hopperfem.cases.fill import DEFAULT_MATERIAL, static_inputs_from_case
 
     geometry = ('[geometry]\nkind = "conical"\nhalf_angle_deg = 30.0\noutlet_diameter = 0.02\n'
-                "bin_diameter = 0.05\nbin_height = 0.02\n\n[mesh]\nsize = 0.006\n\n")
+                "bin_diameter = 0.05\nbin_height = 0.02\n\n[mesh]\nelement_size = 0.006\n\n")
     path = tmp_path / "case.toml"
     path.write_text(geometry + "[elastoplastic]\ncohesion = 50.0\n\n"
                     "[fill]\nwall_friction = 0.5\nn_layers = 3\n")
@@ -151,13 +151,14 @@ def test_case_sections_give_material_and_options_and_keywords_override_them(tmp_
 @pytest.mark.parametrize("name, fine", [("wedge30", 0.002), ("cone30", 0.0015)])
 def test_hopper_wall_stress_is_mesh_converged(name, fine):
     """Halving the mesh size changes the hopper wall pressure (0.1-0.6 z_t) by < 3 %."""
-    material = ElastoPlasticMaterial(5e6, 0.3, 30.0, density=RHO)
+    material = ElastoPlasticMaterial(5e6, 0.3, 30.0, bulk_density=RHO)
     profiles = []
     for size in (None, fine):
         case = load_case(name)
         if size is not None:
             old = case.mesh_options
-            case = case.with_mesh_options(size=size, outlet_size=old.outlet_size / old.size * size)
+            case = case.with_mesh_options(
+                element_size=size, outlet_element_size=old.outlet_element_size / old.element_size * size)
         result = solve_static(case.mesh(), material, WallContact.from_angle(PHI_W),
                               FillOptions(axisymmetric=case.geometry.axisymmetric))
         zt = case.geometry.transition_height
@@ -173,7 +174,7 @@ def test_walls_and_plug_carry_the_weight(name):
     stress on the plug: wall support + plug force = weight, to 2 %."""
     case = load_case(name)
     geometry = case.geometry
-    material = ElastoPlasticMaterial(5e6, 0.3, 30.0, density=RHO)
+    material = ElastoPlasticMaterial(5e6, 0.3, 30.0, bulk_density=RHO)
     result = solve_static(case.mesh(), material, WallContact.from_angle(PHI_W),
                           FillOptions(axisymmetric=geometry.axisymmetric), geometry=geometry)
     axi = geometry.axisymmetric

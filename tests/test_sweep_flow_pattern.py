@@ -67,7 +67,7 @@ def test_wedge_uses_both_walls():
 def test_fem_sampler_reproduces_a_field_p2_represents_exactly():
     from skfem import Basis, ElementTriP2, ElementVector
 
-    mesh = WEDGE.mesh(MeshOptions(size=0.008))
+    mesh = WEDGE.mesh(MeshOptions(element_size=0.008))
     basis = Basis(mesh, ElementVector(ElementTriP2()))
     dofs = basis.project(lambda x: np.stack([0.3 * x[0] * x[1], -1.0 - 2.0 * x[1] ** 2]))
     points = np.array([[0.0, 0.01], [0.012, 0.03], [-0.02, 0.04]]).T

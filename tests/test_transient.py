@@ -51,11 +51,11 @@ def test_elastic_pulse_travels_at_p_wave_speed():
     at sqrt(M / rho), M = K + 4 G / 3 (1D strain)."""
     width, height, n_z = 0.02, 1.0, 60
     material = ElastoPlasticMaterial(youngs_modulus=1e6, poisson_ratio=0.3, friction_angle_deg=30.0,
-                                     cohesion=1e9, density=1500.0)  # cohesion: never yields
+                                     cohesion=1e9, bulk_density=1500.0)  # cohesion: never yields
     mesh = _column(width, height, n_z)
     problem = tr.TransientProblem(mesh, material, None, WallContact(0.0, unilateral_contact=False),
                                   gravity=0.0)
-    c_p = math.sqrt((material.bulk_modulus + 4 * material.shear_modulus / 3) / material.density)
+    c_p = math.sqrt((material.bulk_modulus + 4 * material.shear_modulus / 3) / material.bulk_density)
     state = tr.at_rest(problem)
     dofs, z = _vertical_dofs_on_centreline(problem, width)
     ub = problem.ubasis
@@ -87,10 +87,10 @@ def test_elastic_pulse_travels_at_p_wave_speed():
 def small_filled_wedge():
     from hopperfem.cases import load_case
 
-    mesh = load_case("wedge30").with_mesh_options(size=0.01, outlet_size=0.004).mesh()
-    material = ElastoPlasticMaterial(1e6, 0.3, 30.0, density=1500.0)
+    mesh = load_case("wedge30").with_mesh_options(element_size=0.01, outlet_element_size=0.004).mesh()
+    material = ElastoPlasticMaterial(1e6, 0.3, 30.0, bulk_density=1500.0)
     static = solve_static(mesh, material, WallContact.from_angle(20.0))
-    viscous = DruckerPrager(friction=material.mu_dp, cohesion=0.0, density=1500.0, viscous_part=5.0)
+    viscous = DruckerPrager(friction=material.mu_dp, cohesion=0.0, bulk_density=1500.0, viscous_part=5.0)
     return static, viscous
 
 
@@ -114,8 +114,8 @@ def test_closed_outlet_keeps_the_static_state_without_drift(small_filled_wedge):
 def test_closed_outlet_axisymmetric_keeps_the_static_state():
     from hopperfem.cases import load_case
 
-    mesh = load_case("cone30").with_mesh_options(size=0.006, outlet_size=0.003).mesh()
-    material = ElastoPlasticMaterial(1e6, 0.3, 30.0, density=1500.0)
+    mesh = load_case("cone30").with_mesh_options(element_size=0.006, outlet_element_size=0.003).mesh()
+    material = ElastoPlasticMaterial(1e6, 0.3, 30.0, bulk_density=1500.0)
     static = solve_static(mesh, material, WallContact.from_angle(20.0),
                           FillOptions(axisymmetric=True))
     problem, state = tr.from_static(static, None)
@@ -172,7 +172,7 @@ def test_bad_input_names_the_parameter(small_filled_wedge):
         tr.TransientProblem(static.mesh, ElastoPlasticMaterial(1e6, 0.3, 30.0, dilatancy_angle_deg=5.0))
     with pytest.raises(ValueError, match="density"):
         tr.TransientProblem(static.mesh, static.material,
-                            DruckerPrager(friction=0.5, cohesion=0.0, density=2000.0))
+                            DruckerPrager(friction=0.5, cohesion=0.0, bulk_density=2000.0))
     with pytest.raises(ValueError, match="element_order"):
         low = solve_static(static.mesh, static.material, options=FillOptions(element_order=1))
         tr.from_static(low)

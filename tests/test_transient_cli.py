@@ -17,8 +17,8 @@ bin_height = 0.02
 depth = 0.01
 
 [mesh]
-size = 0.01
-outlet_size = 0.005
+element_size = 0.01
+outlet_element_size = 0.005
 symmetric = true
 
 [elastoplastic]

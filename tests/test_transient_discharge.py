@@ -27,8 +27,8 @@ def _steady_comparison(mesh, *, youngs_modulus=1e8, friction_angle_deg=1.0, cohe
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
 
     material = ElastoPlasticMaterial(youngs_modulus, 0.3, friction_angle_deg, cohesion=cohesion,
-                                     density=1500.0)
-    law = DruckerPrager(friction=material.mu_dp, cohesion=material.k_dp, density=1500.0,
+                                     bulk_density=1500.0)
+    law = DruckerPrager(friction=material.mu_dp, cohesion=material.k_dp, bulk_density=1500.0,
                         viscous_part=viscous_part)
     steady = solve_steady(mesh, law, hopper_conditions(free_slip=True, axisymmetric=axisymmetric),
                           SolverOptions(axisymmetric=axisymmetric, max_ptc_iterations=1000))
@@ -47,7 +47,7 @@ def _steady_comparison(mesh, *, youngs_modulus=1e8, friction_angle_deg=1.0, cohe
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_small_silo():
     geometry = WedgeHopper(half_angle_deg=90.0, outlet_width=0.02, bin_width=0.06,
                            bin_height=0.03, depth=0.01)  # flat-bottomed silo
-    mesh = geometry.mesh(MeshOptions(size=0.01, outlet_size=0.005, symmetric=True))
+    mesh = geometry.mesh(MeshOptions(element_size=0.01, outlet_element_size=0.005, symmetric=True))
     status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
                                                        viscous_part=5.0)
     assert status == "steady"
@@ -58,7 +58,7 @@ def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_small_silo(
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_small_axisymmetric_silo():
     geometry = ConicalHopper(half_angle_deg=90.0, outlet_diameter=0.02, bin_diameter=0.06,
                              bin_height=0.03)
-    mesh = geometry.mesh(MeshOptions(size=0.006, outlet_size=0.003))
+    mesh = geometry.mesh(MeshOptions(element_size=0.006, outlet_element_size=0.003))
     status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
                                                        viscous_part=5.0, axisymmetric=True)
     assert status == "steady"
@@ -70,7 +70,7 @@ def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_small_axisy
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_silo2d():
     from hopperfem.cases import load_case
 
-    mesh = load_case("silo2d").with_mesh_options(size=0.006, outlet_size=0.002).mesh()
+    mesh = load_case("silo2d").with_mesh_options(element_size=0.006, outlet_element_size=0.002).mesh()
     status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
                                                        viscous_part=5.0, end_time=1.5)
     print(f"silo2d: transient W = {rate:.5g}, steady W = {steady_rate:.5g}, "
@@ -88,10 +88,10 @@ def test_mass_flow_hopper_wall_stress_peaks_at_the_transition_when_flow_starts()
     outlet opens (the switch from the filling to the flow stress field)."""
     from hopperfem.cases import load_case
 
-    mesh = load_case("wedge30").with_mesh_options(size=0.006, outlet_size=0.002).mesh()
-    material = ElastoPlasticMaterial(1e6, 0.3, 30.0, cohesion=20.0, density=1500.0)  # c: layers
+    mesh = load_case("wedge30").with_mesh_options(element_size=0.006, outlet_element_size=0.002).mesh()
+    material = ElastoPlasticMaterial(1e6, 0.3, 30.0, cohesion=20.0, bulk_density=1500.0)  # c: layers
     static = solve_static(mesh, material, WallContact.from_angle(20.0), FillOptions(n_layers=6))
-    law = DruckerPrager(friction=material.mu_dp, cohesion=material.k_dp, density=1500.0,
+    law = DruckerPrager(friction=material.mu_dp, cohesion=material.k_dp, bulk_density=1500.0,
                         viscous_part=5.0)
     problem, state = tr.from_static(static, law)
     options = tr.TransientOptions(end_time=0.4, initial_time_step=1e-4, max_time_step=1e-2,

@@ -63,7 +63,7 @@ def hopper_flow_case(
     start = time.perf_counter()
     geom = build_geometry(geometry, half_angle_deg, outlet_size, bin_size, bin_height, depth)
     size = min(mesh_size, outlet_size)
-    mesh = geom.mesh(MeshOptions(size=size, outlet_size=min(outlet_mesh_size, size)))
+    mesh = geom.mesh(MeshOptions(element_size=size, outlet_element_size=min(outlet_mesh_size, size)))
     law = material_from_dict(material)
     wall_friction = None if wall_friction_deg is None else math.tan(math.radians(wall_friction_deg))
     conditions = hopper_conditions(wall_friction, axisymmetric=geom.axisymmetric)

@@ -11,8 +11,8 @@ A case file is TOML with a ``[geometry]`` and a ``[mesh]`` section::
     depth = 0.012             # wedge only: DEM slab thickness
 
     [mesh]
-    size = 0.004
-    outlet_size = 0.0015      # optional, default size
+    element_size = 0.004
+    outlet_element_size = 0.0015  # optional, default element_size
     refinement_distance = 0.02  # optional
     order = 1                 # optional, 1 or 2
 

@@ -21,7 +21,7 @@ DEFAULT_MATERIAL = {
     "friction_angle_deg": 30.0,
     "dilatancy_angle_deg": 0.0,
     "cohesion": 0.0,
-    "density": 1500.0,
+    "bulk_density": 1500.0,
 }
 """The filling material when a case has no ``[elastoplastic]`` section (its keys fill gaps)."""
 

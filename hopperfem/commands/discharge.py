@@ -87,8 +87,8 @@ def _viscous(case, material):
     spec = case.section("viscous")
     if not spec:
         return DruckerPrager(friction=material.mu_dp, cohesion=material.k_dp,
-                             density=material.density, viscous_part=5.0)
-    spec.setdefault("density", material.density)
+                             bulk_density=material.bulk_density, viscous_part=5.0)
+    spec.setdefault("bulk_density", material.bulk_density)
     if spec.get("law") == "drucker_prager" and "friction" not in spec and "friction_angle_deg" not in spec:
         spec.update(friction=material.mu_dp, cohesion=material.k_dp)
     return material_from_dict(spec)
@@ -104,8 +104,8 @@ def run(args: argparse.Namespace) -> int:
     case = load_case(args.case)
     if args.size is not None:
         old = case.mesh_options
-        case = case.with_mesh_options(size=args.size,
-                                      outlet_size=old.outlet_size / old.size * args.size)
+        case = case.with_mesh_options(element_size=args.size,
+                                      outlet_element_size=old.outlet_element_size / old.element_size * args.size)
     options, output = _options(case, args)
     out = Path(args.out) if args.out else Path("results") / "discharge" / case.name
     out.mkdir(parents=True, exist_ok=True)

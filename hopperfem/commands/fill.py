@@ -9,7 +9,7 @@ Reads a standard case or a TOML case file; besides ``[geometry]`` and ``[mesh]``
     friction_angle_deg = 30.0
     dilatancy_angle_deg = 0.0
     cohesion = 0.0             # Pa
-    density = 1500.0           # kg/m^3, bulk
+    bulk_density = 1500.0      # kg/m^3
     matching = "plane_strain_isochoric"
 
     [fill]                     # hopperfem.static.FillOptions and the wall (both sections are
@@ -67,9 +67,9 @@ def run(args: argparse.Namespace) -> int:
     case = load_case(args.case)
     if args.size is not None:
         old = case.mesh_options  # keep the case's refinement ratios
-        changes = {"size": args.size, "outlet_size": old.outlet_size / old.size * args.size}
-        if getattr(old, "wall_size", None) is not None:
-            changes["wall_size"] = old.wall_size / old.size * args.size
+        changes = {"element_size": args.size, "outlet_element_size": old.outlet_element_size / old.element_size * args.size}
+        if old.wall_element_size is not None:
+            changes["wall_element_size"] = old.wall_element_size / old.element_size * args.size
         case = case.with_mesh_options(**changes)
     material, conditions, options = static_inputs_from_case(
         case, cohesion=args.cohesion, n_layers=args.layers, n_load_steps=args.load_steps,

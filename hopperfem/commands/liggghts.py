@@ -163,7 +163,7 @@ def import_results(directory, window=None, kernel_width: float = 1.0, fields: bo
         z_surface = free_surface_height(run.snapshots, geometry, d)
         fem_geometry = dataclasses.replace(geometry, bin_height=max(z_surface - geometry.transition_height, 2 * d))
         mesh_kw = (p.get("case_parameters") or {}).get("mesh")
-        mesh = fem_geometry.mesh(MeshOptions(**mesh_kw) if mesh_kw else MeshOptions(size=2 * d))
+        mesh = fem_geometry.mesh(MeshOptions(**mesh_kw) if mesh_kw else MeshOptions(element_size=2 * d))
         points = mesh.p.T.copy()
         values, cg_meta = average_dem_onto_points(run.snapshots, points, fem_geometry, d, kernel_width)
         out["free_surface_height"] = z_surface

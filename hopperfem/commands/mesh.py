@@ -44,16 +44,16 @@ def run(args: argparse.Namespace) -> int:
     case = load_case(args.case)
     changes = {}
     if args.size is not None:
-        changes["size"] = args.size
+        changes["element_size"] = args.size
         old = case.mesh_options
         if args.outlet_size is None:  # keep the case's refinement ratios
-            changes["outlet_size"] = old.outlet_size / old.size * args.size
-        if args.wall_size is None and old.wall_size is not None:
-            changes["wall_size"] = old.wall_size / old.size * args.size
+            changes["outlet_element_size"] = old.outlet_element_size / old.element_size * args.size
+        if args.wall_size is None and old.wall_element_size is not None:
+            changes["wall_element_size"] = old.wall_element_size / old.element_size * args.size
     if args.outlet_size is not None:
-        changes["outlet_size"] = args.outlet_size
+        changes["outlet_element_size"] = args.outlet_size
     if args.wall_size is not None:
-        changes["wall_size"] = args.wall_size
+        changes["wall_element_size"] = args.wall_size
     if args.order is not None:
         changes["order"] = args.order
     if args.symmetric is not None:
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     params.write_text(json.dumps({"case": case.parameters(), "summary": summary}, indent=2) + "\n")
     written = [*paths, params]
     if args.walls:
-        walls = case.geometry.wall_surface(size=case.mesh_options.size)
+        walls = case.geometry.wall_surface(size=case.mesh_options.element_size)
         for suffix in (".vtu", ".stl"):
             written.append(write_mesh(walls, paths[0].with_name(paths[0].stem + "_walls" + suffix)))
     print(f"case {case.name}: {case.geometry}")

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     case = load_case(args.case)
     if args.size is not None:
         old = case.mesh_options
-        case = case.with_mesh_options(size=args.size, outlet_size=old.outlet_size / old.size * args.size)
+        case = case.with_mesh_options(element_size=args.size, outlet_element_size=old.outlet_element_size / old.element_size * args.size)
     material = material_from_dict(case.section("material") or {"law": "glass_beads"})
     boundary = case.section("boundary")
     unknown = set(boundary) - {"wall", "surcharge", "slip_velocity"}

@@ -4,7 +4,7 @@
 
     geom = WedgeHopper(half_angle_deg=30, outlet_width=0.02, bin_width=0.08,
                        bin_height=0.06, depth=0.012)
-    mesh = geom.mesh(MeshOptions(size=0.004, outlet_size=0.0015))   # skfem.MeshTri
+    mesh = geom.mesh(MeshOptions(element_size=0.004, outlet_element_size=0.0015))   # skfem.MeshTri
     walls = geom.wall_surface(size=0.004)                            # meshio.Mesh (3D)
 """
 

@@ -20,7 +20,7 @@ _model_counter = itertools.count()
 
 OUTLET_SIZE_FACTOR = 0.9
 """gmsh meets a size target only on average (edges scatter about 10 % around it); it is asked
-for this fraction of ``outlet_size`` (and ``wall_size``) so that the requested size bounds the
+for this fraction of ``outlet_element_size`` (and ``wall_element_size``) so that the requested size bounds the
 elements there."""
 
 
@@ -125,8 +125,8 @@ def _build_outline(gmsh, segments, names) -> dict[str, list[int]]:
 
 
 def _set_size_field(gmsh, geometry, options, curves) -> None:
-    """Element size: ``outlet_size`` within one outlet size of the outlet (and ``wall_size``
-    within one wall size of the walls, if set), each growing linearly to ``size`` over
+    """Element size: ``outlet_element_size`` within one outlet size of the outlet (and ``wall_element_size``
+    within one wall size of the walls, if set), each growing linearly to ``element_size`` over
     ``refinement_distance``; the smallest of these wins."""
     from hopperfem.boundaries import OUTLET, WALL
 
@@ -140,14 +140,14 @@ def _set_size_field(gmsh, geometry, options, curves) -> None:
         threshold = field.add("Threshold")
         field.setNumber(threshold, "InField", distance)
         field.setNumber(threshold, "SizeMin", OUTLET_SIZE_FACTOR * size_near)
-        field.setNumber(threshold, "SizeMax", options.size)
+        field.setNumber(threshold, "SizeMax", options.element_size)
         field.setNumber(threshold, "DistMin", size_near)  # the first element layer keeps it
         field.setNumber(threshold, "DistMax", size_near + distance_max)
         return threshold
 
-    fields = [threshold_near(curves[OUTLET], options.outlet_size)]
-    if options.wall_size is not None:
-        fields.append(threshold_near(curves[WALL], options.wall_size))
+    fields = [threshold_near(curves[OUTLET], options.outlet_element_size)]
+    if options.wall_element_size is not None:
+        fields.append(threshold_near(curves[WALL], options.wall_element_size))
     if len(fields) > 1:
         smallest = field.add("Min")
         field.setNumbers(smallest, "FieldsList", fields)
