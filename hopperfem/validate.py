@@ -115,6 +115,35 @@ def hagen_poiseuille() -> Measurement:
                        "exact: u_z(r) = -rho g (R^2 - r^2) / (4 eta)", 1e-9)
 
 
+@validation("janssen_saturated_wall_pressure")
+def janssen_saturated_wall_pressure() -> Measurement:
+    """Tall elastic cylindrical bin (D = 0.2 m, H = 3 m), φ_w = 20°: deep wall normal stress."""
+    import numpy as np
+    from skfem import MeshTri
+
+    from hopperfem.boundaries import AXIS, OUTLET, TOP, WALL
+    from hopperfem.conditions import WallContact
+    from hopperfem.elastoplastic import ElastoPlasticMaterial
+    from hopperfem.static import FillOptions, solve_static
+
+    diameter, height, phi_w, nu, rho, g = 0.2, 3.0, 20.0, 0.3, 1500.0, 9.81
+    r = 0.5 * diameter
+    mesh = MeshTri.init_tensor(np.linspace(0, r, 5), np.linspace(0, height, 91)).with_boundaries({
+        WALL: lambda p: np.isclose(p[0], r), OUTLET: lambda p: np.isclose(p[1], 0.0),
+        TOP: lambda p: np.isclose(p[1], height), AXIS: lambda p: np.isclose(p[0], 0.0)})
+    material = ElastoPlasticMaterial(10e6, nu, 60.0, bulk_density=rho)  # stays elastic
+    result = solve_static(mesh, material, WallContact.from_angle(phi_w), FillOptions(axisymmetric=True))
+    wall = result.wall_profile()
+    mu_w = math.tan(math.radians(phi_w))
+    # Janssen length D / (4 mu_w K) with the at-rest K = nu / (1 - nu) of an elastic column; the
+    # saturated wall pressure K sigma_v = rho g D / (4 mu_w) does not depend on K
+    length = diameter / (4 * mu_w * nu / (1 - nu))
+    deep = (wall.z > 0.15 * height) & (height - wall.z > 4 * length)
+    return Measurement("saturated wall normal stress [Pa]", float(wall.normal_stress[deep].mean()),
+                       rho * g * diameter / (4 * mu_w),
+                       "Janssen (1895): sigma_n -> rho g D / (4 mu_w) deep in a tall bin", 0.01)
+
+
 @validation("hertz_two_sphere_impact")
 def hertz_two_sphere_impact() -> Measurement:
     """Two glass spheres (R = 10 mm) meet head on at 0.5 m/s: contact duration, hertz_mindlin."""
