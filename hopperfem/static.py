@@ -40,6 +40,10 @@ Result
 internal variables), the displacement and the ``PlasticState`` at every quadrature point, the
 contact reference displacements and the step history: everything a transient solver needs to
 restart from the filled state (``StaticResult.save`` / ``load_static_result``).
+
+Module layout (about 700 lines, one solver): options, result (with its post-processing of the
+filled state), the discretization and wall law (:class:`Discretization`, shared with the
+transient solver), the load stepping and Newton; case parsing is :mod:`hopperfem.cases.fill`.
 """
 
 from __future__ import annotations

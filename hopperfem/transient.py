@@ -70,35 +70,41 @@ growth * dt_last, cfl * min(h / |u|), elastic_cfl * h / c_p (if set))`` and halv
 when Newton fails to converge in ``max_newton_iterations`` (up to ``max_step_cuts`` times, then
 :class:`TransientSolveError` with the history). ``h`` is the element diameter, ``c_p`` the
 P-wave speed ``sqrt((K + 4G/3) / rho)``.
+
+Module layout: the options, the state, :class:`TransientProblem` (the discrete step equations
+with their consistent Jacobian, about 300 lines that belong to one discretization and stay
+together), the start states, the time marching and :func:`solve_transient`; the stress
+transport is :mod:`hopperfem.transport`, the time series :mod:`hopperfem.transient_history`,
+checkpoints :mod:`hopperfem.transient_checkpoint`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
 import scipy.sparse as sp
 
 from hopperfem import kinematics, wall_contact
-from hopperfem.conditions import WallContact
-from hopperfem.profiles import WallProfile, wall_profile
 from hopperfem.boundaries import AXIS, OUTLET, WALL
+from hopperfem.conditions import WallContact
 from hopperfem.constants import STANDARD_GRAVITY
-from hopperfem.linalg import superlu_solver
 from hopperfem.elastoplastic import (
     APEX,
     ElastoPlasticMaterial,
     PlasticState,
     pressure,
     return_map,
-    tau_bar,
 )
+from hopperfem.linalg import superlu_solver
+from hopperfem.profiles import WallProfile, wall_profile
+from hopperfem.transient_history import (  # noqa: F401  (History, record, is_steady: this API)
+    History, is_steady, record, transition_height, wall_side)
+from hopperfem.transport import SemiLagrangianTransport, jaumann_rotate
 
 _SHEAR_WEIGHT = kinematics.CONTRACTION_WEIGHT  # a:b = sum(w_k a_k b_k) for (xx, zz, tt, xz)
 _IDENTITY = kinematics.IDENTITY
@@ -333,7 +339,7 @@ class TransientProblem:
         self.element_size = self._element_diameters()
         self.wave_speed = math.sqrt((material.bulk_modulus + 4.0 * material.shear_modulus / 3.0)
                                     / self.rho)
-        self._transport = _Transport(mesh, ub)
+        self._transport = SemiLagrangianTransport(mesh, ub)
         self.continuous_pressure = bool(continuous_pressure)
         self._mass_local = _gram(self.values * (self.rho * self.weights), self.values)
         self._pressure_mass_local = _gram((self.psi * self.weights)[None], self.psi[None])
@@ -395,12 +401,12 @@ class TransientProblem:
         moved = self._transport(fields, self.x_quad - dt * U)
         spin = 0.5 * (G[0, 1] - G[1, 0])  # W_xz
         theta = 2.0 * np.arctan(0.5 * dt * spin)
-        stress = _rotate(moved[:4], theta)
+        stress = jaumann_rotate(moved[:4], theta)
         if self.continuous_pressure:  # the pressure history as a continuous P1 field
             p = pressure(stress)
             p_h = np.einsum("keq,ke->eq", self.psi, self.pbasis.project(p)[self.pbasis.element_dofs])
             stress = stress + (p - p_h) * _IDENTITY[:, None, None]
-        return PlasticState(stress, _rotate(moved[4:8], theta), moved[8], ps.mode.copy())
+        return PlasticState(stress, jaumann_rotate(moved[4:8], theta), moved[8], ps.mode.copy())
 
     def evaluate(self, x, u_old, history: PlasticState, wall_n, wall_t, dt, inertia, jacobian=True):
         """Residual (and Jacobian) of the step equations at ``x = [u, q]``."""
@@ -537,70 +543,6 @@ def _blocks(k_uu, k_up, k_pu, k_pp):
     return np.concatenate([top, bottom], axis=0)
 
 
-def _rotate(tensor, theta):
-    """Q T Q^T of 4-vectors (xx, zz, tt, xz) by the in-plane rotation angle theta (ne, nq)."""
-    c, s = np.cos(theta), np.sin(theta)
-    xx, zz, tt, xz = tensor
-    # Q = [[c, s], [-s, c]]
-    n_xx = c * c * xx + 2 * c * s * xz + s * s * zz
-    n_zz = s * s * xx - 2 * c * s * xz + c * c * zz
-    n_xz = -c * s * xx + (c * c - s * s) * xz + c * s * zz
-    return np.array([n_xx, n_zz, tt, n_xz])
-
-
-class _Transport:
-    """Element-local linear fits of quadrature values, evaluated at departure points."""
-
-    def __init__(self, mesh, basis):
-        from scipy.spatial import cKDTree
-
-        X, W = basis.X, basis.W  # reference quadrature points (2, nq), weights (nq,)
-        lam = np.array([1.0 - X[0] - X[1], X[0], X[1]])  # (3, nq) barycentric coordinates
-        self.lam = lam
-        self.fit = np.linalg.solve((lam * W) @ lam.T, lam * W)  # (3, nq)
-        p, t = mesh.p, mesh.t
-        self.origin = p[:, t[0]]
-        J = np.array([p[:, t[1]] - p[:, t[0]], p[:, t[2]] - p[:, t[0]]]).transpose(1, 0, 2)  # (2,2,ne)
-        det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
-        self.inv = np.array([[J[1, 1], -J[0, 1]], [-J[1, 0], J[0, 0]]]) / det
-        self.tree = cKDTree(p[:, t].mean(axis=1).T)
-        self.k = min(8, t.shape[1])
-
-    def locate(self, points):
-        """(element, barycentric (3, n), found) of points (2, n)."""
-        _, cand = self.tree.query(points.T, self.k)
-        cand = cand.reshape(points.shape[1], self.k)
-        d = points[:, :, None] - self.origin[:, cand]  # (2, n, k)
-        l1 = self.inv[0, 0][cand] * d[0] + self.inv[0, 1][cand] * d[1]
-        l2 = self.inv[1, 0][cand] * d[0] + self.inv[1, 1][cand] * d[1]
-        l0 = 1.0 - l1 - l2
-        inside = (l0 >= -1e-10) & (l1 >= -1e-10) & (l2 >= -1e-10)
-        found = inside.any(axis=1)
-        pick = np.argmax(inside, axis=1)
-        rows = np.arange(points.shape[1])
-        elem = cand[rows, pick]
-        lam = np.array([l0[rows, pick], l1[rows, pick], l2[rows, pick]])
-        return elem, lam, found
-
-    def __call__(self, fields, departure):
-        """fields (m, ne, nq) at the quadrature points, departure points (2, ne, nq)."""
-        m, ne, nq = fields.shape
-        coeff = np.einsum("men,kn->mek", fields, self.fit)  # (m, ne, 3)
-        own = np.einsum("mek,kn->men", coeff, self.lam)
-        elem, lam, found = self.locate(departure.reshape(2, -1))
-        at_departure = np.einsum("mpk,kp->mp", coeff[:, elem, :], lam).reshape(m, ne, nq)
-        found = found.reshape(ne, nq)
-        if not found.all():  # outside (inflow): the own element's fit at the nearest point in it
-            e_own = np.broadcast_to(np.arange(ne)[:, None], (ne, nq))[~found]
-            d = departure[:, ~found] - self.origin[:, e_own]
-            l1 = self.inv[0, 0][e_own] * d[0] + self.inv[0, 1][e_own] * d[1]
-            l2 = self.inv[1, 0][e_own] * d[0] + self.inv[1, 1][e_own] * d[1]
-            lam_c = np.maximum(np.array([1.0 - l1 - l2, l1, l2]), 0.0)
-            lam_c /= lam_c.sum(axis=0)
-            at_departure[:, ~found] = np.einsum("mpk,kp->mp", coeff[:, e_own, :], lam_c)
-        return fields + at_departure - own
-
-
 # ------------------------------------------------------------------------------ start states
 
 
@@ -646,87 +588,6 @@ def at_rest(problem: TransientProblem, stress=None) -> TransientState:
 # ------------------------------------------------------------------------------ marching
 
 
-@dataclass
-class History:
-    """Time series written by :func:`march` (one row every ``record_interval`` steps)."""
-
-    rows: list = field(default_factory=list)  # dicts of scalars
-    wall_z: np.ndarray | None = None  # (n,) heights of the right-hand wall points [m]
-    wall_normal: list = field(default_factory=list)  # per row, (n,) [Pa]
-    wall_shear: list = field(default_factory=list)
-    steps: list = field(default_factory=list)  # every attempted step: dict
-    filling_wall_normal: np.ndarray | None = None
-
-    def column(self, name) -> np.ndarray:
-        return np.array([r[name] for r in self.rows])
-
-    def to_dict(self) -> dict:
-        return {"rows": self.rows, "wall_z": None if self.wall_z is None else self.wall_z.tolist(),
-                "steps": self.steps}
-
-
-def _wall_side(problem):
-    """Indices (flattened wall points) of the right-hand wall (plane: x > 0), sorted by z."""
-    x, z = problem.wall_x[0].ravel(), problem.wall_x[1].ravel()
-    keep = np.flatnonzero(x > 0 if not problem.axisymmetric else np.ones_like(x, dtype=bool))
-    return keep[np.argsort(z[keep], kind="stable")]
-
-
-def transition_height(problem) -> float:
-    """z [m] of the bin/hopper transition: the geometry's when the problem has one, else the
-    wall vertex where the (right-hand) mesh wall turns most."""
-    if problem.geometry is not None:
-        return float(problem.geometry.transition_height)
-    mesh = problem.mesh
-    facets = mesh.boundaries[WALL]
-    a, b = mesh.p[:, mesh.facets[0, facets]], mesh.p[:, mesh.facets[1, facets]]
-    right = (a[0] + b[0]) > 0
-    a, b = a[:, right], b[:, right]
-    lower = np.where(a[1] <= b[1], 0, 1)
-    lo = np.where(lower == 0, a, b)
-    hi = np.where(lower == 0, b, a)
-    order = np.argsort(lo[1])
-    lo, hi = lo[:, order], hi[:, order]
-    d = hi - lo
-    angle = np.arctan2(d[0], d[1])
-    if angle.size < 2:
-        return float(hi[1].max())
-    k = int(np.argmax(np.abs(np.diff(angle))))
-    return float(hi[1, k])
-
-
-def record(problem, state, history, *, step_info=None):
-    """Append one history row (and the wall profile) for ``state``."""
-    side = _wall_side(problem)
-    if history.wall_z is None:
-        history.wall_z = problem.wall_x[1].ravel()[side]
-    t_n = state.wall_normal.ravel()[side]
-    u = state.velocity
-    U, _ = problem.velocity_at_quadrature(u)
-    zt = transition_height(problem)
-    band = 2.0 * float(np.median(problem.element_size))
-    near = np.abs(history.wall_z - zt) <= band
-    p = pressure(state.plastic.stress)
-    row = {
-        "step": state.step, "time": state.time, "time_step": state.time_step,
-        "discharge_rate": problem.discharge_rate(u),
-        "kinetic_energy": problem.kinetic_energy(u),
-        "max_speed": float(np.sqrt((U**2).sum(axis=0)).max()),
-        "transition_wall_normal_stress": float(t_n[near].mean()) if near.any() else float("nan"),
-        "transition_wall_normal_stress_max": float(t_n[near].max()) if near.any() else float("nan"),
-        "max_wall_normal_stress": float(t_n.max()) if t_n.size else float("nan"),
-        "z_of_max_wall_normal_stress": float(history.wall_z[np.argmax(t_n)]) if t_n.size else float("nan"),
-        "mean_pressure": float(np.sum(p * problem.weights) / np.sum(problem.weights)),
-        "yielded_fraction": float(np.mean(state.plastic.mode != 0)),
-    }
-    if step_info:
-        row.update(step_info)
-    history.rows.append(row)
-    history.wall_normal.append(t_n.copy())
-    history.wall_shear.append(state.wall_shear.ravel()[side].copy())
-    return row
-
-
 def step(problem, state, dt, options: TransientOptions, linear_solver=None):
     """One implicit step of size ``dt``: ``(new_state, info)`` or ``(None, info)`` if Newton failed."""
     solver = linear_solver or superlu_solver
@@ -769,22 +630,6 @@ def step(problem, state, dt, options: TransientOptions, linear_solver=None):
         x = cand
     return None, {"newton_iterations": len(residuals) - 1, "residuals": residuals,
                   "outlet_open": outlet_open}
-
-
-def is_steady(history: History, options: TransientOptions) -> bool:
-    rows = [r for r in history.rows if r["time"] > options.outlet_open_time]
-    if not rows or rows[-1]["time"] - rows[0]["time"] < 2.0 * options.steady_window:
-        return False
-    t_end = rows[-1]["time"]
-    window = [r for r in rows if r["time"] >= t_end - options.steady_window]
-    if len(window) < 3:
-        return False
-    for name in ("discharge_rate", "kinetic_energy"):
-        v = np.array([r[name] for r in window])
-        scale = max(abs(v).max(), 1e-300)
-        if (v.max() - v.min()) / scale > options.steady_tolerance:
-            return False
-    return True
 
 
 def march(problem, state, options: TransientOptions = TransientOptions(), *, history=None,
@@ -923,65 +768,3 @@ def solve_transient(mesh, material: ElastoPlasticMaterial, conditions: WallConta
     state, history, status = march(problem, state, options, linear_solver=linear_solver,
                                    progress=progress, callback=callback, max_steps=max_steps)
     return TransientResult(problem, state, history, status, options)
-
-
-# ------------------------------------------------------------------------------ checkpoints
-
-
-def save_checkpoint(path, problem, state, history, options) -> Path:
-    """Write everything needed to continue the run (state, history, all parameters) to ``.npz``."""
-    path = Path(path)
-    mesh = problem.mesh
-    boundaries = {f"boundary_{k}": v for k, v in (mesh.boundaries or {}).items()}
-    np.savez_compressed(
-        path, p=mesh.p, t=mesh.t, problem=json.dumps(problem.parameters()),
-        options=json.dumps(dataclasses.asdict(options)),
-        time=state.time, step=state.step, time_step=state.time_step, velocity=state.velocity,
-        stress=state.plastic.stress, plastic_strain=state.plastic.plastic_strain,
-        eq_plastic_strain=state.plastic.eq_plastic_strain, mode=state.plastic.mode,
-        wall_normal=state.wall_normal, wall_shear=state.wall_shear,
-        history=json.dumps(history.to_dict()),
-        history_wall_normal=np.array(history.wall_normal),
-        history_wall_shear=np.array(history.wall_shear),
-        filling_wall_normal=(history.filling_wall_normal if history.filling_wall_normal is not None
-                             else np.zeros(0)),
-        **boundaries)
-    return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
-
-
-def load_checkpoint(path):
-    """``(problem, state, history, options)`` from :func:`save_checkpoint`."""
-    from skfem import MeshTri
-
-    from hopperfem.material import material_from_dict
-
-    data = np.load(path, allow_pickle=False)
-    boundaries = {k[len("boundary_"):]: data[k] for k in data.files if k.startswith("boundary_")}
-    mesh = MeshTri(data["p"], data["t"]).with_boundaries(boundaries)
-    par = json.loads(str(data["problem"]))
-    viscous = None if par["viscous"] is None else material_from_dict(par["viscous"])
-    geometry = None
-    if par.get("geometry") is not None:
-        import hopperfem.geometry as geometries
-
-        spec = dict(par["geometry"])
-        geometry = getattr(geometries, spec.pop("kind"))(**spec)
-    problem = TransientProblem(
-        mesh, ElastoPlasticMaterial(**par["material"]), viscous,
-        WallContact(par["wall_friction"], par["unilateral_contact"]),
-        axisymmetric=par["axisymmetric"], gravity=par["gravity"],
-        wall_stiffness=par["wall_stiffness"],
-        intorder=par["intorder"], continuous_pressure=par.get("continuous_pressure", True),
-        geometry=geometry)
-    state = TransientState(
-        float(data["time"]), int(data["step"]), float(data["time_step"]), data["velocity"],
-        PlasticState(data["stress"], data["plastic_strain"], data["eq_plastic_strain"], data["mode"]),
-        data["wall_normal"], data["wall_shear"])
-    h = json.loads(str(data["history"]))
-    history = History(rows=h["rows"], wall_z=None if h["wall_z"] is None else np.array(h["wall_z"]),
-                      wall_normal=list(data["history_wall_normal"]),
-                      wall_shear=list(data["history_wall_shear"]), steps=h["steps"],
-                      filling_wall_normal=data["filling_wall_normal"] if data["filling_wall_normal"].size
-                      else None)
-    options = json.loads(str(data["options"]))
-    return problem, state, history, TransientOptions(**options)

@@ -16,6 +16,7 @@ from hopperfem.boundaries import OUTLET, TOP, WALL
 from hopperfem.elastoplastic import ElastoPlasticMaterial
 from hopperfem.material import DruckerPrager
 from hopperfem.conditions import WallContact
+from hopperfem.transient_checkpoint import load_checkpoint, save_checkpoint
 from hopperfem.static import FillOptions, solve_static
 
 
@@ -147,8 +148,8 @@ def test_restart_continues_the_same_history(small_filled_wedge, tmp_path):
 
     problem, state = tr.from_static(static, viscous)
     half, h_half, _ = tr.march(problem, state, options, max_steps=4)
-    path = tr.save_checkpoint(tmp_path / "check.npz", problem, half, h_half, options)
-    problem2, state2, h2, options2 = tr.load_checkpoint(path)
+    path = save_checkpoint(tmp_path / "check.npz", problem, half, h_half, options)
+    problem2, state2, h2, options2 = load_checkpoint(path)
     assert options2 == options
     resumed, h_resumed, _ = tr.march(problem2, state2, options2, history=h2, max_steps=4)
 

@@ -111,7 +111,9 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     if args.restart:
-        problem, state, history, saved = tr.load_checkpoint(args.restart)
+        from hopperfem.transient_checkpoint import load_checkpoint
+
+        problem, state, history, saved = load_checkpoint(args.restart)
         if args.end_time is None:
             options = saved
         print(f"restart from {args.restart} at t = {state.time:.6g} s (step {state.step})")
@@ -191,7 +193,7 @@ class _Writer:
         self.next_time = state.time + self.output["snapshot_interval"]
 
     def checkpoint(self, state, history, options):
-        from hopperfem.transient import save_checkpoint
+        from hopperfem.transient_checkpoint import save_checkpoint
 
         save_checkpoint(self.out / "checkpoints" / "latest.npz", self.problem, state, history, options)
 
