@@ -13,7 +13,7 @@ Case file layout (SI units; every table maps onto the dataclass of the same name
     [[materials]]           # dem.params.Material, one table per material (index = order)
     youngs_modulus = 5e6
     poisson_ratio = 0.3
-    density = 2500.0
+    particle_density = 2500.0           # the grain density [kg/m^3] (the key `density` is refused)
     restitution = 0.5
     friction = 0.5
 
@@ -21,6 +21,7 @@ Case file layout (SI units; every table maps onto the dataclass of the same name
     file = "bed.csv"        #   columns x, y, z [, radius]; header line allowed
     radius = 0.002          #   used when the file has no radius column
     material = 0
+    velocity = [0.0, 0.0, -1.0]         # initial velocity of the inserted grains [m/s] (default 0)
     # ... or a random overlap-free packing (dem.insertion.random_packing):
     # packing = { region = "box", lo = [...], hi = [...], n = 2000, radius = 0.002, seed = 1 }
     #   region = "cylinder": radius_region, z_min, z_max; radius_max for polydisperse radii
@@ -43,10 +44,17 @@ Case file layout (SI units; every table maps onto the dataclass of the same name
     open_plug_at = 10000    # step at which the wall named `plug` is switched off (-1 = never)
     plug = "plug"
     out = "dem_out"         # relative to the case file
+    stop_time = 2.0         # stop early once the simulated time reaches this [s] (optional)
+    min_grains = 100        # stop early once fewer grains remain (optional; 0 = never)
+    record = "full"         # "full": VTU + snapshot every output_every; "light": the time series only
+    record_every = 500      # steps between rows of the time series (default: output_every, else 1000)
+    outlet_plane_z = 0.0    # [m] "above the outlet" in the time series means z > this
 
-Outputs in ``out``: ``particles_<step>.vtu`` (ParaView), ``snapshot_<step>.npz``
-(dem.snapshot.Snapshot), ``restart_<step>.npz``, ``discharge.csv`` (time, mass, count),
-``case.json`` (the parameters as read, for the record).
+Outputs in ``out``: ``series.csv`` (the light time series of `dem.hopper.series_row`: time,
+n_particles, n_above_outlet, discharged_mass), ``discharge.csv`` (time, mass, count),
+``case.json`` (the parameters as read, for the record), ``restart_<step>.npz``; with
+``record = "full"`` also ``particles_<step>.vtu`` (ParaView) and ``snapshot_<step>.npz``
+(dem.snapshot.Snapshot). Unknown keys and bad values are refused naming the key.
 """
 
 from __future__ import annotations
@@ -54,7 +62,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 
@@ -117,10 +125,21 @@ def build_particles(spec: dict, materials, base: Path, walls):
 
     from dem.state import ParticleState
 
+    unknown = set(spec) - {"file", "radius", "material", "packing", "velocity"}
+    if unknown:
+        raise ValueError(f"case file: unknown key(s) {sorted(unknown)} in [particles]; allowed: "
+                         "['file', 'material', 'packing', 'radius', 'velocity']")
     mat = int(spec.get("material", 0))
     if not 0 <= mat < len(materials):
         raise ValueError(f"case file: particles.material = {mat} is not a material index")
-    density = materials[mat].density
+    density = materials[mat].particle_density
+    velocity = spec.get("velocity", (0.0, 0.0, 0.0))
+    try:
+        velocity = np.array([float(c) for c in velocity], dtype=np.float64)
+    except (TypeError, ValueError):
+        velocity = np.zeros(0)
+    if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
+        raise ValueError(f"case file: particles.velocity = {spec.get('velocity')!r} must be 3 finite numbers [m/s]")
     if "file" in spec:
         path = (base / spec["file"]).resolve()
         data = np.loadtxt(path, delimiter="," if path.suffix == ".csv" else None, ndmin=2,
@@ -128,7 +147,8 @@ def build_particles(spec: dict, materials, base: Path, walls):
         if data.shape[1] not in (3, 4):
             raise ValueError(f"case file: particles.file {path} must have 3 (x y z) or 4 (x y z r) columns")
         radius = data[:, 3] if data.shape[1] == 4 else float(spec["radius"])
-        return ParticleState.spheres(data[:, :3], radius, density, material=mat)
+        return ParticleState.spheres(data[:, :3], radius, density, material=mat,
+                                     v=np.tile(velocity, (len(data), 1)))
     if "packing" in spec:
         from dem import insertion
 
@@ -146,7 +166,7 @@ def build_particles(spec: dict, materials, base: Path, walls):
         else:
             raise ValueError(f"case file: particles.packing.region = {kind!r}; choose 'box' or 'cylinder'")
         x = insertion.random_packing(region, radii, seed=int(p.get("seed", 0)), walls=walls)
-        return ParticleState.spheres(x, radii, density, material=mat)
+        return ParticleState.spheres(x, radii, density, material=mat, v=np.tile(velocity, (len(x), 1)))
     raise ValueError("case file: [particles] needs `file` or `packing`")
 
 
@@ -165,56 +185,120 @@ def run_case(path: Path, out: Path | None = None, threads: int | None = None, pr
     mats = case.get("materials")
     if not mats or not isinstance(mats, list):
         raise ValueError("case file: needs at least one [[materials]] table")
+    for k, m in enumerate(mats):
+        if "density" in m:
+            raise ValueError(f"case file: materials[{k}].density is not a key; write particle_density "
+                             "(the grain density [kg/m^3])")
     materials = [_build(Material, m, f"materials[{k}]") for k, m in enumerate(mats)]
     walls = build_walls(_table(case, "walls", required=False))
     state = build_particles(_table(case, "particles"), materials, path.parent, walls)
     dis = _table(case, "discharge", required=False)
     discharge = _build(Discharge, dis, "discharge") if dis else None
-    run = _table(case, "run")
-    steps = int(run.get("steps", 0))
-    every = int(run.get("output_every", 0))
-    restart_every = int(run.get("restart_every", 0))
-    open_at = int(run.get("open_plug_at", -1))
-    plug = run.get("plug", "plug")
-    out = Path(out) if out is not None else path.parent / run.get("out", "dem_out")
+    run = RunSettings.from_table(_table(case, "run"))
+    out = Path(out) if out is not None else path.parent / run.out
     out.mkdir(parents=True, exist_ok=True)
     (out / "case.json").write_text(json.dumps(dict(
         source=str(path), simulation=asdict(params), materials=[asdict(m) for m in materials],
-        discharge=asdict(discharge) if discharge else None, run=run, n_particles=state.n_particles), indent=2))
+        discharge=asdict(discharge) if discharge else None, run=asdict(run), n_particles=state.n_particles),
+        indent=2))
 
     sim = Simulation(state, materials, params, walls=walls if len(walls) else None, discharge=discharge)
-
-    def write(s):
-        tag = f"{s.step_count:09d}"
-        s.write_vtu(out / f"particles_{tag}.vtu")
-        s.snapshot().save(out / f"snapshot_{tag}.npz")
-
-    marks = set()
-    if every:
-        marks |= set(range(every, steps, every))
-    if restart_every:
-        marks |= set(range(restart_every, steps, restart_every))
-    if 0 <= open_at < steps:
-        marks.add(open_at)
-    marks = sorted(marks)
-    write(sim)
-    done = 0
-    for mark in marks + [steps]:
-        if mark > done:
-            sim.run(mark - done, progress=progress)
-            done = mark
-        if mark == open_at:
-            sim.set_wall_active(plug, False)
-        if every and mark % every == 0 or mark == steps:
-            write(sim)
-        if restart_every and mark % restart_every == 0 or mark == steps:
-            sim.save_restart(out / f"restart_{sim.step_count:09d}.npz")
+    _run_loop(sim, run, out, progress)
     rec = sim.discharge_record()
     np.savetxt(out / "discharge.csv", rec, delimiter=",", header="time_s,mass_kg,count", comments="")
     print(f"dem: {sim.step_count} steps, t = {sim.time:.6g} s, {sim.state.n_particles} particles, "
           f"{sim.n_discharged} discharged ({sim.discharged_mass:.6g} kg), {sim.n_escaped} escaped; "
           f"results in {out}")
     return out
+
+
+RECORD_MODES = ("full", "light")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """The [run] table (see the module docstring); every value checked, naming the key."""
+
+    steps: int = 0
+    output_every: int = 0
+    restart_every: int = 0
+    open_plug_at: int = -1
+    plug: str = "plug"
+    out: str = "dem_out"
+    stop_time: float | None = None
+    min_grains: int = 0
+    record: str = "full"
+    record_every: int | None = None
+    outlet_plane_z: float = 0.0
+
+    def __post_init__(self):
+        for name in ("steps", "output_every", "restart_every", "min_grains"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"case file: run.{name} = {v!r} must be an integer >= 0")
+        if not (isinstance(self.open_plug_at, int) and self.open_plug_at >= -1):
+            raise ValueError(f"case file: run.open_plug_at = {self.open_plug_at!r} must be an integer >= -1")
+        if self.record not in RECORD_MODES:
+            raise ValueError(f"case file: run.record = {self.record!r} must be one of {RECORD_MODES}")
+        if self.record_every is not None and not (isinstance(self.record_every, int) and self.record_every >= 1):
+            raise ValueError(f"case file: run.record_every = {self.record_every!r} must be an integer >= 1")
+        if self.stop_time is not None and not (isinstance(self.stop_time, (int, float)) and self.stop_time > 0):
+            raise ValueError(f"case file: run.stop_time = {self.stop_time!r} must be > 0 [s]")
+        if not isinstance(self.outlet_plane_z, (int, float)):
+            raise ValueError(f"case file: run.outlet_plane_z = {self.outlet_plane_z!r} must be a number [m]")
+
+    @classmethod
+    def from_table(cls, table: dict) -> "RunSettings":
+        return _build(cls, dict(table), "run")
+
+    @property
+    def series_every(self) -> int:
+        """Steps between rows of the time series."""
+        if self.record_every is not None:
+            return self.record_every
+        return self.output_every or 1000
+
+
+def _run_loop(sim, run: RunSettings, out: Path, progress: bool):
+    """Advance to run.steps in chunks ending at every output, restart, series and plug mark;
+    stop early at run.stop_time or below run.min_grains; write series.csv."""
+    import numpy as np
+
+    from dem.hopper import SERIES_COLUMNS, series_row
+
+    full = run.record == "full"
+
+    def write(s):
+        tag = f"{s.step_count:09d}"
+        s.write_vtu(out / f"particles_{tag}.vtu")
+        s.snapshot().save(out / f"snapshot_{tag}.npz")
+
+    every = {k: v for k, v in (("output", run.output_every if full else 0), ("restart", run.restart_every),
+                               ("series", run.series_every)) if v}
+    series = [series_row(sim, run.outlet_plane_z)]
+    if full:
+        write(sim)
+    done, stopped = 0, False
+    while done < run.steps and not stopped:
+        marks = [run.steps] + [(done // v + 1) * v for v in every.values()]
+        if run.open_plug_at > done:
+            marks.append(run.open_plug_at)
+        target = min(marks)
+        sim.run(target - done, progress=progress)
+        done = target
+        stopped = bool((run.stop_time is not None and sim.time >= run.stop_time)
+                       or (run.min_grains and sim.state.n_particles < run.min_grains))
+        last = done == run.steps or stopped
+        if done == run.open_plug_at:
+            sim.set_wall_active(run.plug, False)
+        if done % run.series_every == 0 or last:
+            series.append(series_row(sim, run.outlet_plane_z))
+        if full and (run.output_every and done % run.output_every == 0 or last):
+            write(sim)
+        if run.restart_every and done % run.restart_every == 0 or last:
+            sim.save_restart(out / f"restart_{sim.step_count:09d}.npz")
+    np.savetxt(out / "series.csv", np.array(series, dtype=float).reshape(-1, len(SERIES_COLUMNS)), delimiter=",",
+               header=",".join(SERIES_COLUMNS), comments="")
 
 
 def main(argv=None) -> int:

@@ -13,14 +13,58 @@ constant):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 DEM_MODULES = (
     "dem.hopper", "dem.simulation", "dem.contact", "dem.forces", "dem.integrate",
-    "dem.neighbors", "dem.walls", "dem.insertion", "dem.params", "dem.state",
-    "hopperfem.geometry", "coupling_studies.studies.dem_cases",
+    "dem.neighbors", "dem.walls", "dem.wall_kernels", "dem.wall_grid", "dem.insertion", "dem.params",
+    "dem.state", "hopperfem.geometry", "coupling_studies.studies.dem_cases",
 )
 """Source files whose fingerprint keys the DEM study cache: editing any recomputes."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DischargeSettings:
+    """The keywords both case functions share (SI units): grains (``particle_diameter`` [m],
+    ``n_particles``), time step and measurement (``dt``, ``transient``, ``window`` [s]), the
+    Hertz–Mindlin material (``youngs_modulus`` [Pa], ``poisson_ratio``, ``particle_density``
+    [kg/m^3], ``restitution``, ``friction``), ``seed``, ``n_threads``."""
+
+    particle_diameter: float = 0.004
+    n_particles: int = 3000
+    dt: float = 3e-5
+    transient: float = 0.1
+    window: float = 0.2
+    youngs_modulus: float = 5e6
+    poisson_ratio: float = 0.3
+    particle_density: float = 2500.0
+    restitution: float = 0.5
+    friction: float = 0.5
+    seed: int = 0
+    n_threads: int = 1
+
+    @classmethod
+    def from_keywords(cls, defaults: dict, keywords: dict) -> "DischargeSettings":
+        """The settings of one case: ``keywords`` over the case function's ``defaults``;
+        ValueError naming unknown keywords."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(keywords) - names
+        if unknown:
+            raise ValueError(f"unknown keyword(s) {sorted(unknown)}; allowed: {sorted(names)}")
+        return cls(**{**defaults, **keywords})
+
+    def measure(self, geom):
+        """`dem.hopper.measure_discharge` of these grains on ``geom``."""
+        from dem.hopper import measure_discharge
+        from dem.params import Material
+
+        glass = Material(youngs_modulus=self.youngs_modulus, poisson_ratio=self.poisson_ratio,
+                         particle_density=self.particle_density, restitution=self.restitution,
+                         friction=self.friction)
+        return measure_discharge(geom, glass, 0.5 * self.particle_diameter, int(self.n_particles), self.dt,
+                                 transient=self.transient, window=self.window, seed=int(self.seed),
+                                 progress=False, n_threads=int(self.n_threads))
 
 
 def _check_outlet(half_angle_deg: float, outlet_size: float, bin_size: float, particle_diameter: float):
@@ -30,95 +74,58 @@ def _check_outlet(half_angle_deg: float, outlet_size: float, bin_size: float, pa
         raise ValueError(f"outlet_size = {outlet_size!r} must lie in (2 d, bin_size = {bin_size})")
 
 
-def _discharge(geom, particle_diameter, n_particles, dt, transient, window, youngs_modulus,
-               poisson_ratio, particle_density, restitution, friction, seed, n_threads):
-    """`dem.hopper.measure_discharge` of Hertz–Mindlin spheres with these material constants."""
-    from dem.hopper import measure_discharge
-    from dem.params import Material
+def _result(res, settings: DischargeSettings, start: float, per_depth: float | None = None) -> dict:
+    """The case's JSON-able result; the rate per unit depth when ``per_depth`` [m] is given."""
+    scale = 1.0 / per_depth if per_depth else 1.0
+    out = {"discharge_rate": res.rate * scale, "discharge_rate_se": res.rate_se * scale,
+           "discharge_rate_unit": "kg/(s m)" if per_depth else "kg/s"}
+    if per_depth:
+        out.update(discharge_rate_total=res.rate, depth=per_depth)
+    out.update(bulk_density=res.bulk_density, grain_diameter=settings.particle_diameter,
+               n_discharged=res.n_discharged, n_escaped=res.n_escaped, window=list(res.window),
+               seconds=time.perf_counter() - start, flow_pattern="n/a")
+    return out
 
-    glass = Material(youngs_modulus=youngs_modulus, poisson_ratio=poisson_ratio, particle_density=particle_density,
-                     restitution=restitution, friction=friction)
-    return measure_discharge(geom, glass, 0.5 * particle_diameter, int(n_particles), dt,
-                             transient=transient, window=window, seed=int(seed), progress=False,
-                             n_threads=int(n_threads))
 
+def dem_silo_discharge_case(outlet_size: float, half_angle_deg: float = 90.0, bin_size: float = 0.08,
+                            bin_height: float = 0.07, **settings) -> dict:
+    """Steady DEM discharge rate [kg/s] of a silo/cone with a circular outlet ``outlet_size`` [m].
 
-def dem_silo_discharge_case(
-    outlet_size: float,
-    half_angle_deg: float = 90.0,
-    bin_size: float = 0.08,
-    bin_height: float = 0.07,
-    particle_diameter: float = 0.004,
-    n_particles: int = 3000,
-    dt: float = 3e-5,
-    transient: float = 0.1,
-    window: float = 0.2,
-    youngs_modulus: float = 5e6,
-    poisson_ratio: float = 0.3,
-    particle_density: float = 2500.0,
-    restitution: float = 0.5,
-    friction: float = 0.5,
-    seed: int = 0,
-    n_threads: int = 1,
-) -> dict:
-    """Steady DEM discharge rate [kg/s] of a silo/cone with a circular outlet.
-
-    Material: Hertz–Mindlin spheres (the DEM benchmark glass by default).  Returns the rate, its
-    standard error, the bulk density measured in the settled bed, the grain counts and timing.
+    ``settings``: the keywords of `DischargeSettings` (defaults: 3000 grains of 4 mm, the DEM
+    benchmark glass, dt 3e-5 s, transient 0.1 s, window 0.2 s). Returns the rate, its standard
+    error, the bulk density measured in the settled bed, the grain counts and timing.
     """
     from hopperfem.geometry import ConicalHopper
 
-    _check_outlet(half_angle_deg, outlet_size, bin_size, particle_diameter)
+    o = DischargeSettings.from_keywords({}, settings)
+    _check_outlet(half_angle_deg, outlet_size, bin_size, o.particle_diameter)
     start = time.perf_counter()
     if half_angle_deg == 90.0:
         geom = ConicalHopper.flat_silo(outlet_size, bin_size, bin_height)
     else:
         geom = ConicalHopper(half_angle_deg=half_angle_deg, outlet_diameter=outlet_size,
                              bin_diameter=bin_size, bin_height=bin_height)
-    res = _discharge(geom, particle_diameter, n_particles, dt, transient, window, youngs_modulus,
-                     poisson_ratio, particle_density, restitution, friction, seed, n_threads)
-    return {
-        "discharge_rate": res.rate, "discharge_rate_se": res.rate_se,
-        "discharge_rate_unit": "kg/s", "bulk_density": res.bulk_density,
-        "grain_diameter": particle_diameter, "n_discharged": res.n_discharged,
-        "n_escaped": res.n_escaped, "window": list(res.window), "seconds": time.perf_counter() - start,
-        "flow_pattern": "n/a",
-    }
+    return _result(o.measure(geom), o, start)
 
 
-def dem_wedge_discharge_case(
-    outlet_size: float,
-    half_angle_deg: float = 30.0,
-    bin_size: float = 0.08,
-    bin_height: float = 0.03,
-    depth: float = 0.024,
-    particle_diameter: float = 0.004,
-    n_particles: int = 2000,
-    dt: float = 3e-5,
-    transient: float = 0.1,
-    window: float = 0.3,
-    youngs_modulus: float = 5e6,
-    poisson_ratio: float = 0.3,
-    particle_density: float = 2500.0,
-    restitution: float = 0.5,
-    friction: float = 0.5,
-    seed: int = 0,
-    n_threads: int = 1,
-) -> dict:
+def dem_wedge_discharge_case(outlet_size: float, half_angle_deg: float = 30.0, bin_size: float = 0.08,
+                             bin_height: float = 0.03, depth: float = 0.024, **settings) -> dict:
     """Steady DEM discharge rate per unit depth [kg/(s m)] of a plane hopper with a slot outlet.
 
     The hopper is a slab of thickness ``depth`` [m], periodic in y (`hopperfem.geometry.
     WedgeHopper`, a plane flat-bottomed silo at ``half_angle_deg = 90``); ``outlet_size`` is the
     slot width [m].  The rate is the slab's mass rate divided by ``depth`` (the plane Beverloo law
-    W/L = C rho_b sqrt(g) (D - k d)^(3/2) is per unit depth).  Material as
-    `dem_silo_discharge_case`.  Returns the rate per depth and its standard error, the slab's
-    total rate [kg/s], the bulk density of the settled bed, grain counts and timing.
+    W/L = C rho_b sqrt(g) (D - k d)^(3/2) is per unit depth).  ``settings`` as
+    `dem_silo_discharge_case` (defaults there, but 2000 grains and a 0.3 s window).  Returns the
+    rate per depth and its standard error, the slab's total rate [kg/s], the bulk density of the
+    settled bed, grain counts and timing.
     """
     from hopperfem.geometry import WedgeHopper
 
-    _check_outlet(half_angle_deg, outlet_size, bin_size, particle_diameter)
-    if not depth >= 2 * particle_diameter:
-        raise ValueError(f"depth = {depth!r} must be >= 2 particle_diameter = {2 * particle_diameter} "
+    o = DischargeSettings.from_keywords({"n_particles": 2000, "window": 0.3}, settings)
+    _check_outlet(half_angle_deg, outlet_size, bin_size, o.particle_diameter)
+    if not depth >= 2 * o.particle_diameter:
+        raise ValueError(f"depth = {depth!r} must be >= 2 particle_diameter = {2 * o.particle_diameter} "
                          "(a thinner periodic slab lets a grain touch its own image)")
     start = time.perf_counter()
     if half_angle_deg == 90.0:
@@ -126,12 +133,4 @@ def dem_wedge_discharge_case(
     else:
         geom = WedgeHopper(half_angle_deg=half_angle_deg, outlet_width=outlet_size, bin_width=bin_size,
                            bin_height=bin_height, depth=depth)
-    res = _discharge(geom, particle_diameter, n_particles, dt, transient, window, youngs_modulus,
-                     poisson_ratio, particle_density, restitution, friction, seed, n_threads)
-    return {
-        "discharge_rate": res.rate / depth, "discharge_rate_se": res.rate_se / depth,
-        "discharge_rate_unit": "kg/(s m)", "discharge_rate_total": res.rate, "depth": depth,
-        "bulk_density": res.bulk_density, "grain_diameter": particle_diameter,
-        "n_discharged": res.n_discharged, "n_escaped": res.n_escaped, "window": list(res.window),
-        "seconds": time.perf_counter() - start, "flow_pattern": "n/a",
-    }
+    return _result(o.measure(geom), o, start, per_depth=depth)
