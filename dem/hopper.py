@@ -172,8 +172,9 @@ class DemHopper:
         return Discharge(mode="recycle", outlet_z=self.outlet_z, recycle_lo=(-b + gap, 0.0),
                          recycle_hi=(b - gap, self.geometry.depth), seed=seed)
 
-    def simulation_params(self, dt: float, **kw):
-        """`dem.params.SimulationParams` with this hopper's box and periodicity."""
+    def simulation_params(self, dt: float | None = None, **kw):
+        """`dem.params.SimulationParams` with this hopper's box and periodicity (dt [s]; None = the
+        Rayleigh default of `SimulationParams`)."""
         from dem.params import SimulationParams
 
         return SimulationParams(dt=dt, box_lo=self.box_lo, box_hi=self.box_hi, periodic=self.periodic, **kw)
@@ -501,10 +502,12 @@ class DischargeRun:
 SERIES_COLUMNS = ("time", "n_particles", "n_above_outlet", "discharged_mass")
 
 
-def series_row(sim) -> tuple:
-    """One row of the light time series of ``sim`` (`SERIES_COLUMNS`)."""
-    return (float(sim.time), int(sim.state.n_particles), int(np.count_nonzero(sim.state.x[:, 2] > 0.0)),
-            float(sim.discharged_mass))
+def series_row(sim, outlet_plane_z: float = 0.0) -> tuple:
+    """One row of the light time series of ``sim`` (`SERIES_COLUMNS`): time [s], grains in the
+    domain, grains with centres above the outlet plane ``outlet_plane_z`` [m] (z = 0 in a
+    `dem_hopper`), cumulative discharged mass [kg]."""
+    return (float(sim.time), int(sim.state.n_particles),
+            int(np.count_nonzero(sim.state.x[:, 2] > outlet_plane_z)), float(sim.discharged_mass))
 
 
 def run_discharge(sim, protocol: DischargeProtocol = DischargeProtocol(), *, plug: str = PLUG,
