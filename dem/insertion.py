@@ -219,28 +219,32 @@ def _overlaps_any(x0, x1, x2, r, x, radius, head, nxt, lo, h, dims, periodic, pe
     c0 = _cell_of(x0, lo[0], h[0], dims[0])
     c1 = _cell_of(x1, lo[1], h[1], dims[1])
     c2 = _cell_of(x2, lo[2], h[2], dims[2])
-    for d0 in range(3):
-        i = _stencil(c0, dims[0], periodic[0], d0)
-        if i < 0:
+    for d in range(27):
+        cell = _neighbour_cell(c0, c1, c2, dims, periodic, d)
+        if cell < 0:
             continue
-        for d1 in range(3):
-            j = _stencil(c1, dims[1], periodic[1], d1)
-            if j < 0:
-                continue
-            for d2 in range(3):
-                k = _stencil(c2, dims[2], periodic[2], d2)
-                if k < 0:
-                    continue
-                q = head[(i * dims[1] + j) * dims[2] + k]
-                while q >= 0:
-                    dx = min_image(x0 - x[q, 0], period[0], periodic[0])
-                    dy = min_image(x1 - x[q, 1], period[1], periodic[1])
-                    dz = min_image(x2 - x[q, 2], period[2], periodic[2])
-                    s = r + radius[q] - tolerance
-                    if dx * dx + dy * dy + dz * dz < s * s:
-                        return True
-                    q = nxt[q]
+        q = head[cell]
+        while q >= 0:
+            dx = min_image(x0 - x[q, 0], period[0], periodic[0])
+            dy = min_image(x1 - x[q, 1], period[1], periodic[1])
+            dz = min_image(x2 - x[q, 2], period[2], periodic[2])
+            s = r + radius[q] - tolerance
+            if dx * dx + dy * dy + dz * dz < s * s:
+                return True
+            q = nxt[q]
     return False
+
+
+@njit(cache=True, inline="always")
+def _neighbour_cell(c0, c1, c2, dims, periodic, d):
+    """Flat index of the d-th cell (0..26; the first axis slowest) of the 3x3x3 stencil around
+    cell (c0, c1, c2), or -1 where the stencil leaves a non-periodic grid."""
+    i = _stencil(c0, dims[0], periodic[0], d // 9)
+    j = _stencil(c1, dims[1], periodic[1], (d // 3) % 3)
+    k = _stencil(c2, dims[2], periodic[2], d % 3)
+    if i < 0 or j < 0 or k < 0:
+        return -1
+    return (i * dims[1] + j) * dims[2] + k
 
 
 @njit(cache=True)
@@ -321,29 +325,21 @@ def _worst_overlap(x, radius, head, nxt, lo, h, dims, periodic, period):
         c0 = _cell_of(x[q, 0], lo[0], h[0], dims[0])
         c1 = _cell_of(x[q, 1], lo[1], h[1], dims[1])
         c2 = _cell_of(x[q, 2], lo[2], h[2], dims[2])
-        for d0 in range(3):
-            i = _stencil(c0, dims[0], periodic[0], d0)
-            if i < 0:
+        for d in range(27):
+            cell = _neighbour_cell(c0, c1, c2, dims, periodic, d)
+            if cell < 0:
                 continue
-            for d1 in range(3):
-                j = _stencil(c1, dims[1], periodic[1], d1)
-                if j < 0:
-                    continue
-                for d2 in range(3):
-                    k = _stencil(c2, dims[2], periodic[2], d2)
-                    if k < 0:
-                        continue
-                    s = head[(i * dims[1] + j) * dims[2] + k]
-                    while s >= 0:
-                        if s > q:
-                            dx = min_image(x[q, 0] - x[s, 0], period[0], periodic[0])
-                            dy = min_image(x[q, 1] - x[s, 1], period[1], periodic[1])
-                            dz = min_image(x[q, 2] - x[s, 2], period[2], periodic[2])
-                            ov = radius[q] + radius[s] - math.sqrt(dx * dx + dy * dy + dz * dz)
-                            rel = ov / min(radius[q], radius[s])
-                            if rel > worst:
-                                worst, wi, wj = rel, q, s
-                        s = nxt[s]
+            s = head[cell]
+            while s >= 0:
+                if s > q:
+                    dx = min_image(x[q, 0] - x[s, 0], period[0], periodic[0])
+                    dy = min_image(x[q, 1] - x[s, 1], period[1], periodic[1])
+                    dz = min_image(x[q, 2] - x[s, 2], period[2], periodic[2])
+                    ov = radius[q] + radius[s] - math.sqrt(dx * dx + dy * dy + dz * dz)
+                    rel = ov / min(radius[q], radius[s])
+                    if rel > worst:
+                        worst, wi, wj = rel, q, s
+                s = nxt[s]
     return worst, wi, wj
 
 
