@@ -8,7 +8,7 @@ averages over y), so the profile is the laterally averaged bed. In a static bed 
 frictionless floor the vertical stress is the weight of the grains above:
 σ_zz(z) = ρ_b g (H − z) with ρ_b the bulk density and H = M / (ρ_b L²).
 
-    python examples/settled_bed_averaging.py        # ~1 min on one core (numba compiles first)
+    python examples/settled_bed_averaging.py        # ~20 s on one core once numba has compiled
 """
 
 from __future__ import annotations
