@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit, prange
 
 from dem.contact import contact_force, rolling_torque
-from dem.neighbors import min_image
+from dem.space import BOX_SHEAR_VELOCITY, min_image, pair_separation
 from dem.walls import MESH, mesh_contacts, particle_wall_contacts, wall_contact_xyz
 
 N_WALL_HIST = 12  # wall-slot columns: [0:6] history, [6:9] force on particle, [9:12] contact point
@@ -33,8 +33,11 @@ FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 @njit(cache=True, inline="always")
 def pair_loop(model, rolling, x, v, omega, radius, mass, inertia, material, pair_table, dt,
-              box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
+              box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb, le=False):
     """Rows [row_lo, row_hi) of the half list; zeroes then fills the buffers fb, tb (n, 3).
+    ``box_len``: the (N_BOX,) box array of `dem.space` (periodic lengths, Lees–Edwards shift
+    and shear velocity); ``le`` (a compile-time constant of the callers) selects the
+    Lees–Edwards minimum image and image velocity -- False compiles the plain periodic code.
     Returns the number of touching pairs. Mutates hist (see dem.contact) and touch (1 while
     touching; a pair that stops touching gets its history zeroed)."""
     n = x.shape[0]
@@ -48,9 +51,14 @@ def pair_loop(model, rolling, x, v, omega, radius, mass, inertia, material, pair
         ri = radius[i]
         for k in range(start[i], start[i + 1]):
             j = j_index[k]
-            dx = min_image(xi0 - x[j, 0], box_len[0], periodic[0])
-            dy = min_image(xi1 - x[j, 1], box_len[1], periodic[1])
-            dz = min_image(xi2 - x[j, 2], box_len[2], periodic[2])
+            img = 0.0
+            if le:
+                dx, dy, dz, img = pair_separation(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2],
+                                                  box_len, periodic)
+            else:
+                dx = min_image(xi0 - x[j, 0], box_len[0], periodic[0])
+                dy = min_image(xi1 - x[j, 1], box_len[1], periodic[1])
+                dz = min_image(xi2 - x[j, 2], box_len[2], periodic[2])
             rsum = ri + radius[j]
             d2 = dx * dx + dy * dy + dz * dz
             if d2 >= rsum * rsum:
@@ -74,7 +82,10 @@ def pair_loop(model, rolling, x, v, omega, radius, mass, inertia, material, pair
             sx = a_i * omega[i, 0] + a_j * omega[j, 0]
             sy = a_i * omega[i, 1] + a_j * omega[j, 1]
             sz = a_i * omega[i, 2] + a_j * omega[j, 2]
-            vx = v[i, 0] - v[j, 0] - (sy * nz - sz * ny)
+            if le:  # Lees-Edwards: the image of j moves img x shear velocity faster
+                vx = v[i, 0] - v[j, 0] - img * box_len[BOX_SHEAR_VELOCITY] - (sy * nz - sz * ny)
+            else:
+                vx = v[i, 0] - v[j, 0] - (sy * nz - sz * ny)
             vy = v[i, 1] - v[j, 1] - (sz * nx - sx * nz)
             vz = v[i, 2] - v[j, 2] - (sx * ny - sy * nx)
             r_eff = ri * radius[j] * (d * msum * q)
@@ -110,16 +121,18 @@ def pair_loop(model, rolling, x, v, omega, radius, mass, inertia, material, pair
     return n_touch
 
 
-def _make_pair_kernels(model: int, rolling: int):
-    """`pair_loop` specialized for one (contact model, rolling model) -- the codes are closure
-    constants, so the model branches fold away at compile time (numba's cache keys include
-    closure values, so each combination is cached) -- and its parallel wrapper."""
+def _make_pair_kernels(model: int, rolling: int, le: int = 0):
+    """`pair_loop` specialized for one (contact model, rolling model, Lees–Edwards flag) -- the
+    codes are closure constants, so the model branches fold away at compile time (numba's cache
+    keys include closure values, so each combination is cached) -- and its parallel wrapper."""
+    le = bool(le)
 
     @njit(cache=True, fastmath=FASTMATH)
     def pair_chunk(x, v, omega, radius, mass, inertia, material, pair_table, dt, box_len,
                    periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
         return pair_loop(model, rolling, x, v, omega, radius, mass, inertia, material, pair_table,
-                         dt, box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb)
+                         dt, box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb,
+                         le)
 
     # the wrapper calls the compiled chunk kernel (faster code than inlining it into the
     # prange body); a closure over a dispatcher cannot be cached, so it compiles per process
@@ -138,12 +151,12 @@ def _make_pair_kernels(model: int, rolling: int):
 
 
 def per_model(factory):
-    """``factory(model, rolling)`` memoized on the integer model codes: each specialized kernel
-    set is built (and compiled) once per process."""
+    """``factory(model, rolling, le=0)`` memoized on the integer model codes and the
+    Lees–Edwards flag: each specialized kernel set is built (and compiled) once per process."""
     built: dict = {}
 
-    def get(model: int, rolling: int):
-        key = (int(model), int(rolling))
+    def get(model: int, rolling: int, le: int = 0):
+        key = (int(model), int(rolling), int(bool(le)))
         if key not in built:
             built[key] = factory(*key)
         return built[key]
@@ -157,10 +170,11 @@ pair_kernels = per_model(_make_pair_kernels)
 
 
 def pair_forces(x, v, omega, radius, mass, inertia, material, pair_table, model, rolling, dt,
-                box_len, periodic, start, j_index, hist, touch, chunk_bounds, f_buf, t_buf):
+                box_len, periodic, start, j_index, hist, touch, chunk_bounds, f_buf, t_buf, le=False):
     """Evaluate every listed pair into the per-chunk buffers f_buf, t_buf (n_chunks, n, 3);
-    returns the number of touching pairs. One chunk runs the serial kernel directly."""
-    chunk, parallel = pair_kernels(model, rolling)
+    returns the number of touching pairs. One chunk runs the serial kernel directly.
+    ``le``: Lees–Edwards images (``box_len`` the (N_BOX,) array of `dem.space`)."""
+    chunk, parallel = pair_kernels(model, rolling, le)
     if chunk_bounds.shape[0] == 2:
         return chunk(x, v, omega, radius, mass, inertia, material, pair_table, dt, box_len,
                      periodic, start, j_index, hist, touch, chunk_bounds[0], chunk_bounds[1],

@@ -17,15 +17,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from dem.space import (BOX_HALF_CUT, BOX_SHIFT, BOX_SHIFT_SINCE_BUILD, BOX_STRAIN_SINCE_BUILD,
+                       box_array, check_lees_edwards_box, min_image, pair_separation)
+
 N_HIST = 9  # history columns per pair entry
-
-
-@njit(cache=True, inline="always")
-def min_image(d, length, periodic):
-    """Minimum-image component ``d`` along an axis of ``length`` if ``periodic``."""
-    if periodic:
-        return d - length * math.floor(d / length + 0.5)
-    return d
 
 
 @njit(cache=True)
@@ -81,19 +76,20 @@ def _stencil(c, n, periodic, k):
 
 
 @njit(cache=True)
-def _visit_row(i, x, radius, skin, box_len, periodic, dims, cell_of, cell_start, cell_items,
+def _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start, cell_items,
                out_j, out_pos, fill):
-    """Count (fill=False) or write (fill=True) the half-list row of particle i."""
+    """Count (fill=False) or write (fill=True) the half-list row of particle i.
+
+    Lees–Edwards: a neighbour cell row across a z face holds images displaced by -/+ shift
+    along x, so its x stencil is centred on the cell of x_i +/- shift instead of x_i's."""
     c = cell_of[i]
     cz = c % dims[2]
     cy = (c // dims[2]) % dims[1]
     cx = c // (dims[1] * dims[2])
+    shift = box[BOX_SHIFT]
     count = 0
     pos = out_pos
     for a in range(3):
-        ax = _stencil(cx, dims[0], periodic[0], a)
-        if ax < 0:
-            continue
         for b in range(3):
             by = _stencil(cy, dims[1], periodic[1], b)
             if by < 0:
@@ -102,14 +98,23 @@ def _visit_row(i, x, radius, skin, box_len, periodic, dims, cell_of, cell_start,
                 dz = _stencil(cz, dims[2], periodic[2], d)
                 if dz < 0:
                     continue
+                cxd = cx
+                if shift != 0.0 and dims[2] >= 3:
+                    across = cz + d - 1
+                    if across < 0:  # the row below: images at x_j - shift
+                        cxd = _cell_coord(x[i, 0] + shift, lo[0], h[0], dims[0], True)
+                    elif across >= dims[2]:  # the row above: images at x_j + shift
+                        cxd = _cell_coord(x[i, 0] - shift, lo[0], h[0], dims[0], True)
+                ax = _stencil(cxd, dims[0], periodic[0], a)
+                if ax < 0:
+                    continue
                 cell = (ax * dims[1] + by) * dims[2] + dz
                 for s in range(cell_start[cell], cell_start[cell + 1]):
                     j = cell_items[s]
                     if j <= i:
                         continue
-                    dx = min_image(x[i, 0] - x[j, 0], box_len[0], periodic[0])
-                    dy = min_image(x[i, 1] - x[j, 1], box_len[1], periodic[1])
-                    dzz = min_image(x[i, 2] - x[j, 2], box_len[2], periodic[2])
+                    dx, dy, dzz, k = pair_separation(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1],
+                                                     x[i, 2] - x[j, 2], box, periodic)
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + dzz * dzz < cut * cut:
                         if fill:
@@ -120,18 +125,20 @@ def _visit_row(i, x, radius, skin, box_len, periodic, dims, cell_of, cell_start,
 
 
 @njit(cache=True, parallel=True)
-def count_pairs(x, radius, skin, box_len, periodic, dims, cell_of, cell_start, cell_items, counts):
+def count_pairs(x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start, cell_items,
+                counts):
     dummy = np.empty(0, np.int64)
     for i in prange(x.shape[0]):
-        counts[i] = _visit_row(i, x, radius, skin, box_len, periodic, dims, cell_of, cell_start,
-                               cell_items, dummy, 0, False)
+        counts[i] = _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of,
+                               cell_start, cell_items, dummy, 0, False)
 
 
 @njit(cache=True, parallel=True)
-def fill_pairs(x, radius, skin, box_len, periodic, dims, cell_of, cell_start, cell_items, start, j_index):
+def fill_pairs(x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start, cell_items,
+               start, j_index):
     for i in prange(x.shape[0]):
-        _visit_row(i, x, radius, skin, box_len, periodic, dims, cell_of, cell_start, cell_items,
-                   j_index, start[i], True)
+        _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start,
+                   cell_items, j_index, start[i], True)
 
 
 @njit(cache=True, parallel=True)
@@ -166,26 +173,33 @@ def transfer_history(old_start, old_j, old_hist, old_touch, new_to_old, start, j
 
 
 @njit(cache=True)
-def max_displacement2(x, x_ref, box_len, periodic):
+def max_displacement2(x, x_ref, box, periodic):
+    """Largest squared displacement since x_ref [m^2] (Lees–Edwards: of the motion relative to
+    the affine shear since the build, see `dem.integrate.drift_chunk_le`)."""
     m = 0.0
     for i in range(x.shape[0]):
-        dx = min_image(x[i, 0] - x_ref[i, 0], box_len[0], periodic[0])
-        dy = min_image(x[i, 1] - x_ref[i, 1], box_len[1], periodic[1])
-        dz = min_image(x[i, 2] - x_ref[i, 2], box_len[2], periodic[2])
+        dx, dy, dz, k = pair_separation(x[i, 0] - x_ref[i, 0], x[i, 1] - x_ref[i, 1],
+                                        x[i, 2] - x_ref[i, 2], box, periodic)
         m = max(m, dx * dx + dy * dy + dz * dz)
     return m
 
 
 @njit(cache=True)
-def brute_force_pairs(x, radius, skin, box_len, periodic):
-    """Reference O(n^2) list of pairs (i < j) closer than R_i + R_j + skin: (m, 2) int64."""
+def brute_force_pairs(x, radius, skin, box, periodic):
+    """Reference O(n^2) list of pairs (i < j) closer than R_i + R_j + skin: (m, 2) int64.
+    ``box``: (3,) box lengths, or the (N_BOX,) array of `dem.space` (Lees–Edwards shift)."""
     n = x.shape[0]
     out = []
+    le = box.shape[0] > BOX_SHIFT
     for i in range(n):
         for j in range(i + 1, n):
-            dx = min_image(x[i, 0] - x[j, 0], box_len[0], periodic[0])
-            dy = min_image(x[i, 1] - x[j, 1], box_len[1], periodic[1])
-            dz = min_image(x[i, 2] - x[j, 2], box_len[2], periodic[2])
+            if le:
+                dx, dy, dz, k = pair_separation(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1],
+                                                x[i, 2] - x[j, 2], box, periodic)
+            else:
+                dx = min_image(x[i, 0] - x[j, 0], box[0], periodic[0])
+                dy = min_image(x[i, 1] - x[j, 1], box[1], periodic[1])
+                dz = min_image(x[i, 2] - x[j, 2], box[2], periodic[2])
             cut = radius[i] + radius[j] + skin
             if dx * dx + dy * dy + dz * dz < cut * cut:
                 out.append((i, j))
@@ -206,9 +220,12 @@ class NeighborList:
     box_lo, box_hi ((3,) float) - [m]; periodic axes use this extent (positions wrapped into it).
     periodic ((3,) bool)
     capacity (int) - initial number of pair entries (grown by the driver on overflow).
+    shift (float) - [m] Lees–Edwards x offset of the image above the box (``dem.space``);
+        0 = plain periodic. ``box`` is the (N_BOX,) array the compiled kernels read: the
+        simulation advances its shift in place.
     """
 
-    def __init__(self, skin: float, box_lo, box_hi, periodic, capacity: int = 0):
+    def __init__(self, skin: float, box_lo, box_hi, periodic, capacity: int = 0, shift: float = 0.0):
         if not (skin > 0 and math.isfinite(skin)):
             raise ValueError(f"NeighborList.skin = {skin!r} must be in (0, inf) m")
         self.skin = float(skin)
@@ -216,6 +233,7 @@ class NeighborList:
         self.box_hi = np.asarray(box_hi, dtype=np.float64)
         self.box_len = self.box_hi - self.box_lo
         self.periodic = np.asarray(periodic, dtype=np.bool_)
+        self.box = box_array(self.box_len, shift)
         self.capacity = int(capacity)
         self.start = np.zeros(1, np.int64)
         self.j_index = np.zeros(max(self.capacity, 1), np.int64)
@@ -235,8 +253,23 @@ class NeighborList:
         i = np.repeat(np.arange(n), np.diff(self.start))
         return np.stack([i, self.j_index[: self.n_pairs]], axis=1)
 
+    def set_box(self, box_lo, box_hi):
+        """New box extent (e.g. a barostat changed the height); takes effect in the kernels at
+        once (``box`` is updated in place) and in the cell grid at the next build."""
+        self.box_lo = np.asarray(box_lo, dtype=np.float64)
+        self.box_hi = np.asarray(box_hi, dtype=np.float64)
+        self.box_len = self.box_hi - self.box_lo
+        self.box[:3] = self.box_len
+
+    @property
+    def lees_edwards(self) -> bool:
+        """Whether the images across z slide (a nonzero shift or shear velocity)."""
+        return bool(self.box[BOX_SHIFT] != 0.0 or self.box[4] != 0.0)
+
     def _grid(self, x, radius):
         cut = 2.0 * float(radius.max()) + self.skin
+        if self.lees_edwards:
+            check_lees_edwards_box(self.box_len, self.periodic, cut)
         for k in range(3):
             if self.periodic[k] and self.box_len[k] < 2.0 * cut:
                 raise ValueError(f"periodic box length {self.box_len[k]:g} m along axis {k} must be at least "
@@ -251,12 +284,15 @@ class NeighborList:
             if int(np.prod(dims)) <= limit:
                 break
             size *= 1.26
+        if self.lees_edwards and (dims[0] < 3 or dims[2] < 3):
+            raise ValueError(f"Lees–Edwards cell grid {tuple(dims)} has fewer than 3 cells along x "
+                             "or z (too few particles for the box: use a smaller box)")
         return lo, length / dims, dims
 
     def needs_rebuild(self, x) -> bool:
         if self.x_ref.shape != x.shape:
             return True
-        return max_displacement2(x, self.x_ref, self.box_len, self.periodic) > (0.5 * self.skin) ** 2
+        return max_displacement2(x, self.x_ref, self.box, self.periodic) > (0.5 * self.skin) ** 2
 
     def build(self, x, radius, old_to_new=None, reset=None):
         """Rebuild for positions ``x`` (n, 3) and radii (n,), carrying history of surviving pairs.
@@ -285,8 +321,8 @@ class NeighborList:
         cell_items = np.empty(n, np.int64)
         bin_particles(x, lo, h, dims, self.periodic, cell_of, cell_start, cell_items)
         counts = np.empty(n, np.int64)
-        count_pairs(x, radius, self.skin, self.box_len, self.periodic, dims, cell_of, cell_start,
-                    cell_items, counts)
+        count_pairs(x, radius, self.skin, self.box, self.periodic, lo, h, dims, cell_of,
+                    cell_start, cell_items, counts)
         start = np.zeros(n + 1, np.int64)
         np.cumsum(counts, out=start[1:])
         total = int(start[-1])
@@ -296,12 +332,15 @@ class NeighborList:
         j_index = np.empty(self.capacity, np.int64)
         hist = np.empty((self.capacity, N_HIST))
         touch = np.zeros(self.capacity, np.uint8)
-        fill_pairs(x, radius, self.skin, self.box_len, self.periodic, dims, cell_of, cell_start,
-                   cell_items, start, j_index)
+        fill_pairs(x, radius, self.skin, self.box, self.periodic, lo, h, dims, cell_of,
+                   cell_start, cell_items, start, j_index)
         transfer_history(old_start, old_j, old_hist, old_touch, new_to_old, start, j_index, hist,
                          touch, reset)
         self.start, self.j_index, self.hist, self.touch = start, j_index, hist, touch
         self.x_ref = x.copy()
+        self.box[BOX_SHIFT_SINCE_BUILD] = 0.0
+        self.box[BOX_STRAIN_SINCE_BUILD] = 0.0
+        self.box[BOX_HALF_CUT] = 0.5 * (2.0 * float(radius.max()) + self.skin)
         self.n_builds += 1
 
     def spatial_order(self, x, radius) -> np.ndarray:

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from dem.snapshot import Snapshot
+from dem.space import min_image_array
 
 RESTART_VERSION = 1
 
@@ -26,11 +27,8 @@ def make_snapshot(sim) -> Snapshot:
     touching = nl.touch[:m] != 0
     pi = rows[touching]
     pj = nl.j_index[:m][touching]
-    branch = s.x[pi] - s.x[pj]
-    for k in range(3):
-        if sim._periodic[k]:
-            L = sim._box_len[k]
-            branch[:, k] -= L * np.floor(branch[:, k] / L + 0.5)
+    branch = min_image_array(s.x[pi] - s.x[pj], np.subtract(sim.params.box_hi, sim.params.box_lo),
+                             sim.params.periodic, sim.lees_edwards_shift)
     dist = np.linalg.norm(branch, axis=1)
     normal = branch / dist[:, None] if len(dist) else branch
     delta = s.radius[pi] + s.radius[pj] - dist

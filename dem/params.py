@@ -270,6 +270,9 @@ class SimulationParams:
     sort_every (int) - >= 0: reorder particles in cell order (memory locality) at the first
         list build at least this many steps after the last sort (0 = never). Particle indices
         then change; ``ParticleState.ids`` are stable.
+    shear_rate (float) - Lees–Edwards shear rate γ̇ [1/s] (``dem.space``): the periodic images
+        across the z faces slide along x at ±γ̇ L_z; 0 = plain periodic boundaries. Nonzero
+        needs periodic x and z.
     """
 
     dt: float
@@ -284,6 +287,7 @@ class SimulationParams:
     allow_large_dt: bool = False
     n_threads: int = 1
     sort_every: int = 1000
+    shear_rate: float = 0.0
 
     def __post_init__(self):
         c = "SimulationParams"
@@ -305,6 +309,10 @@ class SimulationParams:
         _check(c, "rayleigh_fraction", self.rayleigh_fraction, 0 < self.rayleigh_fraction <= 1, "(0, 1]")
         _check(c, "n_threads", self.n_threads, int(self.n_threads) == self.n_threads and self.n_threads >= 1, "integer >= 1")
         _check(c, "sort_every", self.sort_every, int(self.sort_every) == self.sort_every and self.sort_every >= 0, "integer >= 0")
+        _check(c, "shear_rate", self.shear_rate, math.isfinite(self.shear_rate), "finite [1/s]")
+        if self.shear_rate != 0.0 and not (per[0] and per[2]):
+            raise ValueError(f"{c}.shear_rate = {self.shear_rate!r} (Lees–Edwards) needs periodic x and z; "
+                             f"periodic = {per}")
 
     @property
     def contact_code(self) -> int:

@@ -24,10 +24,12 @@ import numba
 import numpy as np
 
 from dem.forces import N_WALL_HIST, candidates_chunk, pair_forces, wall_candidates
-from dem.integrate import drift_chunk, finish_kernels, kick_drift, parallel_driver, serial_driver
+from dem.integrate import (drift_chunk, drift_chunk_le, finish_kernels, kick_drift, kick_drift_le,
+                           parallel_driver, serial_driver)
 from dem.neighbors import NeighborList, min_image
 from dem.params import Discharge, Material, PairProperties, SimulationParams, pair_table
 from dem.snapshot import Snapshot
+from dem.space import BOX_SHEAR_VELOCITY, BOX_SHIFT, BOX_STRAIN_SINCE_BUILD, advance_shift
 from dem.state import ParticleState
 from dem.walls import WallArrays, min_clearance
 
@@ -119,6 +121,8 @@ class Simulation:
         self._gravity = np.asarray(params.gravity, np.float64)
         self._check_box()
         self.nlist = NeighborList(self.skin, params.box_lo, params.box_hi, params.periodic)
+        self._box = self.nlist.box  # the kernels' box array (dem.space); the shift lives here
+        self._box[BOX_SHEAR_VELOCITY] = params.shear_rate * self._box_len[2]
         n = state.n_particles
         self.f = np.zeros((n, 3))
         self.t = np.zeros((n, 3))
@@ -251,30 +255,33 @@ class Simulation:
     # ------------------------------------------------------------------ the step
     def _kick_drift(self):
         s = self.state
+        one, many = drift_chunk, kick_drift
+        if self.nlist.lees_edwards:
+            advance_shift(self._box, self.params.dt)  # the drift moves to the next step's shift
+            one, many = drift_chunk_le, kick_drift_le
         if self.n_threads == 1:
-            return drift_chunk(0, s.n_particles, s.x, s.v, s.omega, self.f, self.t, s.mass, s.inertia,
-                               self.params.dt, self._box_lo, self._box_len, self._periodic,
-                               self.nlist.x_ref)
-        return kick_drift(s.x, s.v, s.omega, self.f, self.t, s.mass, s.inertia, self.params.dt,
-                          self._box_lo, self._box_len, self._periodic, self.nlist.x_ref,
-                          self.n_threads)
+            return one(0, s.n_particles, s.x, s.v, s.omega, self.f, self.t, s.mass, s.inertia,
+                       self.params.dt, self._box_lo, self._box, self._periodic, self.nlist.x_ref)
+        return many(s.x, s.v, s.omega, self.f, self.t, s.mass, s.inertia, self.params.dt,
+                    self._box_lo, self._box, self._periodic, self.nlist.x_ref, self.n_threads)
 
     def _compute_forces(self, dt, advance=False):
         """Pair forces, then per particle: sum + gravity + walls, second half-kick and (advance)
         the next first half-kick + drift. Returns (bad index, max disp^2, n outside the box)."""
         s, p, wa = self.state, self.params, self.wall_arrays
         self.n_touching = pair_forces(s.x, s.v, s.omega, s.radius, s.mass, s.inertia, s.material,
-                                      self.table, p.contact_code, p.rolling_code, dt, self._box_len,
+                                      self.table, p.contact_code, p.rolling_code, dt, self._box,
                                       self._periodic, self.nlist.start, self.nlist.j_index,
                                       self.nlist.hist, self.nlist.touch, self._chunks, self._f_buf,
-                                      self._t_buf)
+                                      self._t_buf, self.nlist.lees_edwards)
         args = (self._f_buf, self._t_buf, self.f, self.t, s.x, s.v, s.omega, s.radius, s.mass, s.inertia,
                 s.material, self._gravity, self.table, p.contact_code, p.rolling_code, dt, self._wcand,
                 wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items, wa.material,
                 self.wkey, self.whist)
-        tail = (self.escaped_flag, advance, self._box_lo, self._box_len, self._periodic,
+        tail = (self.escaped_flag, advance, self._box_lo, self._box, self._periodic,
                 self.nlist.x_ref)
-        finish_chunk, finish_parallel = finish_kernels(p.contact_code, p.rolling_code)
+        finish_chunk, finish_parallel = finish_kernels(p.contact_code, p.rolling_code,
+                                                       self.nlist.lees_edwards)
         if self.n_threads == 1:
             lost, bad, disp2, n_out = finish_chunk(0, s.n_particles, *args, *self._work_buffers(), *tail)
         else:
@@ -302,13 +309,13 @@ class Simulation:
         (steps, bad, n_escaped, disp2, n_out)."""
         s, p, wa, dt = self.state, self.params, self.wall_arrays, self.params.dt
         if self.n_threads == 1:  # no chunk bounds
-            drive, chunks = serial_driver(p.contact_code, p.rolling_code), ()
+            drive, chunks = serial_driver(p.contact_code, p.rolling_code, self.nlist.lees_edwards), ()
         else:
-            drive, chunks = parallel_driver(p.contact_code, p.rolling_code), (self._chunks,)
+            drive, chunks = parallel_driver(p.contact_code, p.rolling_code, self.nlist.lees_edwards), (self._chunks,)
         steps, touching, lost, bad, n_esc, disp2, n_out = drive(
             n_max, (0.5 * self.skin) ** 2, disp2, n_out, s.x, s.v, s.omega, s.radius, s.mass,
             s.inertia, s.material, self.table, p.contact_code, p.rolling_code, dt, self._box_lo,
-            self._box_len, self._periodic, self.nlist.start, self.nlist.j_index, self.nlist.hist,
+            self._box, self._periodic, self.nlist.start, self.nlist.j_index, self.nlist.hist,
             self.nlist.touch, *chunks, self._f_buf, self._t_buf, self.f, self.t, self._gravity,
             self._wcand, wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items,
             wa.material, self.wkey, self.whist, *self._work_buffers(), self.escaped_flag,
@@ -533,6 +540,52 @@ class Simulation:
         self.f[idx] = s.mass[idx, None] * self._gravity
         self.t[idx] = 0.0
         self._rebuild(reset=reset)
+
+    # ------------------------------------------------------------------ Lees–Edwards and the box
+    @property
+    def lees_edwards_shift(self) -> float:
+        """[m] x offset of the image above the box (``dem.space``), in [0, L_x)."""
+        return float(self._box[BOX_SHIFT])
+
+    @property
+    def box_length(self) -> np.ndarray:
+        """(3,) [m] current box lengths (a copy)."""
+        return self._box_len.copy()
+
+    def set_shear_rate(self, shear_rate: float):
+        """Lees–Edwards shear rate γ̇ [1/s] of the x velocity along z from the next step on
+        (images across the z faces move at ±γ̇ L_z); needs periodic x and z."""
+        if not math.isfinite(shear_rate):
+            raise ValueError(f"shear_rate = {shear_rate!r} must be finite [1/s]")
+        self.params = SimulationParams(**{**asdict(self.params), "shear_rate": float(shear_rate)})
+        self._box[BOX_SHEAR_VELOCITY] = shear_rate * self._box_len[2]
+
+    def scale_box(self, axis: int, factor: float):
+        """Stretch the box along ``axis`` by ``factor`` about its centre, moving the particle
+        positions (and the neighbour list's reference positions) affinely with it; velocities
+        are unchanged. Used by barostats between runs. In a Lees–Edwards box the neighbour list
+        stays valid (the relative change enters the rebuild criterion of
+        `dem.integrate.drift_chunk_le`); otherwise it is rebuilt."""
+        if axis not in (0, 1, 2) or not (math.isfinite(factor) and factor > 0):
+            raise ValueError(f"scale_box(axis={axis!r}, factor={factor!r}): axis in (0, 1, 2), factor > 0")
+        lo, ln = self._box_lo[axis], self._box_len[axis]
+        centre = lo + 0.5 * ln
+        new_lo, new_len = centre - 0.5 * ln * factor, ln * factor
+        for arr in (self.state.x, self.nlist.x_ref):
+            if len(arr):
+                arr[:, axis] = centre + (arr[:, axis] - centre) * factor
+        box_lo, box_hi = list(self.params.box_lo), list(self.params.box_hi)
+        box_lo[axis], box_hi[axis] = new_lo, new_lo + new_len
+        self.params = SimulationParams(**{**asdict(self.params), "box_lo": tuple(box_lo),
+                                          "box_hi": tuple(box_hi)})
+        self._box_lo[axis] = new_lo
+        self._box_len[axis] = new_len
+        e = self._box[BOX_STRAIN_SINCE_BUILD]
+        self._box[BOX_STRAIN_SINCE_BUILD] = e + abs(factor - 1.0) * (1.0 + e) * max(1.0, factor)
+        self.nlist.set_box(self.params.box_lo, self.params.box_hi)
+        self._box[BOX_SHEAR_VELOCITY] = self.params.shear_rate * self._box_len[2]
+        if not self.nlist.lees_edwards:  # the plain periodic drift has no affine budget
+            self._rebuild()
 
     # ------------------------------------------------------------------ walls
     def set_wall_active(self, name_or_index, flag: bool):

@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from ..snapshot import Snapshot
+from ..space import min_image_array, wrap_array
 from . import _loops
 from .coordinates import AXISYMMETRIC, CARTESIAN, PLANE, Coordinates, DepthAveraged, coordinates_from
 from .fields import FIELDS, NEEDS_CONTACTS, NEEDS_GRADIENT, derive, fields_from, to_continuum_stress
@@ -203,21 +204,11 @@ def _validate_points(points, coords) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 
 def _min_image(d: np.ndarray, snap: Snapshot) -> np.ndarray:
-    d = d.copy()
-    for k in range(3):
-        if snap.periodic[k]:
-            L = snap.box_hi[k] - snap.box_lo[k]
-            d[:, k] -= L * np.round(d[:, k] / L)
-    return d
+    return min_image_array(d, snap.box_hi - snap.box_lo, snap.periodic)
 
 
 def _wrap(x: np.ndarray, snap: Snapshot) -> np.ndarray:
-    x = x.copy()
-    for k in range(3):
-        if snap.periodic[k]:
-            lo, L = snap.box_lo[k], snap.box_hi[k] - snap.box_lo[k]
-            x[:, k] = lo + np.mod(x[:, k] - lo, L)
-    return x
+    return wrap_array(x, snap.box_lo, snap.box_hi - snap.box_lo, snap.periodic)
 
 
 def _ghost_index(pos: np.ndarray, snap: Snapshot, dims, reach: float):

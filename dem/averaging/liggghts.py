@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..snapshot import Snapshot
+from ..space import min_image_array
 
 #: LIGGGHTS 3.8 keyword → number of columns, in the order the compute writes them
 LOCAL_LAYOUT = (("pos", 6), ("vel", 6), ("id", 3), ("force", 3), ("force_normal", 3),
@@ -180,12 +181,7 @@ def _local_rows(frame, offsets, path, what):
 
 
 def _min_image(d, frame):
-    d = d.copy()
-    for k in range(3):
-        if frame["periodic"][k]:
-            L = frame["box_hi"][k] - frame["box_lo"][k]
-            d[:, k] -= L * np.round(d[:, k] / L)
-    return d
+    return min_image_array(d, np.subtract(frame["box_hi"], frame["box_lo"]), frame["periodic"])
 
 
 def read_liggghts(atoms, pairs=None, walls=None, *, pair_keywords=("pos", "vel", "id", "force"),
