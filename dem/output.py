@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -63,104 +62,29 @@ def write_particles_vtu(path, sim) -> Path:
     return path
 
 
-def _json(obj) -> np.ndarray:
-    return np.array(json.dumps(obj))
-
-
 def save_restart(sim, path) -> Path:
-    """Everything needed to continue ``sim`` bit-for-bit: state, forces, neighbour list with
-    contact history, wall slots, counters, random state, parameters, materials and walls."""
+    """Write `Simulation.state_dict` to a compressed ``.npz`` file (arrays as arrays, the rest as
+    one JSON string ``meta``, and the format ``version``)."""
     path = Path(path)
-    s, nl, wa = sim.state, sim.nlist, sim.wall_arrays
-    data = dict(
-        version=np.array(RESTART_VERSION),
-        x=s.x, v=s.v, omega=s.omega, radius=s.radius, mass=s.mass, inertia=s.inertia,
-        material=s.material, ids=s.ids, f=sim.f, t=sim.t,
-        nl_start=nl.start, nl_j=nl.j_index[: nl.n_pairs], nl_hist=nl.hist[: nl.n_pairs], nl_touch=nl.touch[: nl.n_pairs], nl_xref=nl.x_ref,
-        wkey=sim.wkey, whist=sim.whist, wcand=sim._wcand,
-        wall_kind=wa.kind, wall_params=wa.params, wall_tri=wa.tri, wall_active=wa.active,
-        wall_grid_start=wa.grid_start, wall_grid_items=wa.grid_items, wall_material=wa.material,
-        discharge_log=sim.discharge_record(),
-        meta=_json(dict(
-            time=sim.time, step_count=sim.step_count, n_escaped=sim.n_escaped,
-            escape_log=sim.escape_log, discharged_mass=sim.discharged_mass,
-            n_discharged=sim.n_discharged, nl_builds=nl.n_builds, skin=sim.skin, wcap=sim.wcap,
-            cb_cap=sim._cb_cap, ccap=sim.ccap, wall_names=sim.wall_names,
-            params=asdict(sim.params), materials=[asdict(m) for m in sim.materials],
-            pairs=[asdict(p) for p in sim.pairs],
-            discharge=asdict(sim.discharge) if sim.discharge is not None else None,
-            rng=sim._rng.bit_generator.state, drop_z=sim._drop_z, last_sort=sim._last_sort,
-        )),
-    )
+    state = sim.state_dict()
     with open(path, "wb") as fh:
-        np.savez_compressed(fh, **data)
+        np.savez_compressed(fh, version=np.array(RESTART_VERSION), meta=np.array(json.dumps(state["meta"])),
+                            **state["arrays"])
     return path
 
 
 def load_restart(path, walls=None):
-    """Rebuild a `Simulation` from `save_restart` output; continues the identical trajectory.
-
-    walls (WallSet | None) - pass the original WallSet to keep name-based switching; its arrays
-    must equal the stored ones. None = walls rebuilt from the stored arrays."""
-    from dem.params import Discharge, Material, PairProperties, SimulationParams
+    """Rebuild a `Simulation` from `save_restart` output (`Simulation.from_state_dict`); it
+    continues the identical trajectory. walls: as `Simulation.from_state_dict`."""
     from dem.simulation import Simulation
-    from dem.state import ParticleState
-    from dem.walls import WallArrays
 
     with np.load(path, allow_pickle=False) as f:
         d = {k: f[k] for k in f.files}
-    if int(d["version"]) != RESTART_VERSION:
-        raise ValueError(f"restart file {path}: version {int(d['version'])} != {RESTART_VERSION}")
-    meta = json.loads(str(d["meta"]))
-    params = SimulationParams(**meta["params"])
-    materials = [Material(**m) for m in meta["materials"]]
-    pairs = [PairProperties(**p) for p in meta["pairs"]]
-    discharge = Discharge(**meta["discharge"]) if meta["discharge"] is not None else None
-    stored = WallArrays(d["wall_kind"], d["wall_params"], d["wall_tri"], d["wall_active"].astype(np.bool_),
-                        d["wall_grid_start"], d["wall_grid_items"], d["wall_material"])
-    if walls is not None:
-        wa = walls.arrays()
-        for name in ("kind", "params", "tri", "material"):
-            if not np.array_equal(getattr(wa, name), getattr(stored, name)):
-                raise ValueError(f"restart file {path}: the given walls differ from the stored ones ({name})")
-        wa.active[:] = stored.active
-        wall_arg = walls
-    else:
-        wall_arg = stored
-    state = ParticleState(x=d["x"], v=d["v"], omega=d["omega"], radius=d["radius"], mass=d["mass"],
-                          inertia=d["inertia"], material=d["material"], ids=d["ids"])
-    sim = Simulation.__new__(Simulation)
-    # construct without the initial force evaluation, then overwrite the dynamic data
-    sim._restore(state, materials, params, wall_arg, discharge, pairs, meta["wall_names"], skin=meta["skin"])
-    sim.f[:] = d["f"]
-    sim.t[:] = d["t"]
-    nl = sim.nlist
-    nl.start = d["nl_start"].astype(np.int64)
-    m = int(nl.start[-1])
-    nl.capacity = max(m, 1)
-    nl.j_index = np.ascontiguousarray(d["nl_j"], dtype=np.int64) if m else np.zeros(1, np.int64)
-    nl.hist = np.ascontiguousarray(d["nl_hist"]) if m else np.zeros((1, d["nl_hist"].shape[1]))
-    nl.touch = np.ascontiguousarray(d["nl_touch"], dtype=np.uint8) if m else np.zeros(1, np.uint8)
-    nl.x_ref = d["nl_xref"].copy()
-    nl.n_builds = meta["nl_builds"]
-    sim._chunks = nl.chunks(sim.n_threads)
-    sim._alloc_force_buffers()
-    sim.wcap = meta["wcap"]
-    sim.wkey = d["wkey"].copy()
-    sim.whist = d["whist"].copy()
-    sim._wcand = d["wcand"].copy()
-    sim.ccap = meta["ccap"]
-    sim._cb_cap = meta["cb_cap"]
-    sim._alloc_contact_buffers()
-    sim.time = meta["time"]
-    sim.step_count = meta["step_count"]
-    sim.n_escaped = meta["n_escaped"]
-    sim.escape_log = [tuple(e) for e in meta["escape_log"]]
-    sim.discharged_mass = meta["discharged_mass"]
-    sim.n_discharged = meta["n_discharged"]
-    sim.discharge_log = [tuple(r) for r in d["discharge_log"].tolist()]
-    sim._rng.bit_generator.state = meta["rng"]
-    sim._drop_z = meta["drop_z"]
-    sim._last_sort = meta["last_sort"]
-    sim._active_seen = sim.wall_arrays.active.copy()
-    return sim
+    version = int(d.pop("version"))
+    if version != RESTART_VERSION:
+        raise ValueError(f"restart file {path}: version {version} != {RESTART_VERSION}")
+    meta = json.loads(str(d.pop("meta")))
+    try:
+        return Simulation.from_state_dict({"arrays": d, "meta": meta}, walls)
+    except ValueError as err:
+        raise ValueError(f"restart file {path}: {err}") from None

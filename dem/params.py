@@ -251,8 +251,9 @@ class SimulationParams:
 
     Parameters
     ----------
-    dt (float) - time step [s], > 0; checked against ``rayleigh_fraction`` x the smallest
-        particle's Rayleigh time when the simulation is built (ValueError above it unless
+    dt (float | None) - time step [s], > 0; None (the default) = ``rayleigh_fraction`` x the
+        smallest particle's Rayleigh time (`rayleigh_time_step`), set when the simulation is
+        built. A given dt is checked against that limit then (ValueError above it unless
         ``allow_large_dt``).
     box_lo, box_hi ((3,) float) - domain [m]; periodic extent along periodic axes; a particle
         leaving it along a non-periodic axis is removed and counted as escaped (or discharged,
@@ -263,7 +264,9 @@ class SimulationParams:
     rolling_model (str) - a key of ``ROLLING_MODELS``.
     skin (float | None) - Verlet skin [m] (> 0); None = 0.25 x largest particle diameter.
         The list is rebuilt when a particle has moved more than skin/2.
-    rayleigh_fraction (float) - allowed dt / t_R, in (0, 1].
+    rayleigh_fraction (float) - dt / t_R of the default time step and the largest allowed, in
+        (0, 1]; default 0.2 (a Hertz impact of the benchmark glass at 1 m/s lasts about 2 t_R,
+        so the default resolves it in about ten steps).
     allow_large_dt (bool) - skip the Rayleigh check (the user takes responsibility).
     n_threads (int) - >= 1. Forces are accumulated in n_threads per-thread buffers; results
         depend on n_threads only (not on scheduling); 1 = single-thread mode.
@@ -275,7 +278,7 @@ class SimulationParams:
         needs periodic x and z.
     """
 
-    dt: float
+    dt: float | None = None
     box_lo: tuple = (-1.0, -1.0, -1.0)
     box_hi: tuple = (1.0, 1.0, 1.0)
     gravity: tuple = (0.0, 0.0, -STANDARD_GRAVITY)
@@ -291,7 +294,8 @@ class SimulationParams:
 
     def __post_init__(self):
         c = "SimulationParams"
-        _check(c, "dt", self.dt, self.dt > 0 and math.isfinite(self.dt), "(0, inf) s")
+        if self.dt is not None:
+            _check(c, "dt", self.dt, self.dt > 0 and math.isfinite(self.dt), "(0, inf) s or None")
         object.__setattr__(self, "box_lo", _vec3("box_lo", self.box_lo))
         object.__setattr__(self, "box_hi", _vec3("box_hi", self.box_hi))
         object.__setattr__(self, "gravity", _vec3("gravity", self.gravity))
@@ -322,16 +326,26 @@ class SimulationParams:
     def rolling_code(self) -> int:
         return ROLLING_MODELS[self.rolling_model]
 
-    def check_time_step(self, materials: Sequence[Material], radius: np.ndarray, material_index: np.ndarray):
-        """ValueError if dt > rayleigh_fraction x min Rayleigh time over the particles present."""
-        if self.allow_large_dt or len(radius) == 0:
-            return
+    def rayleigh_time_step(self, materials: Sequence[Material], radius: np.ndarray,
+                           material_index: np.ndarray) -> float:
+        """``rayleigh_fraction`` x the smallest Rayleigh time over the particles present [s]
+        (the default dt and the largest allowed); ValueError without particles."""
         t_min = math.inf
         for m, mat in enumerate(materials):
-            sel = material_index == m
+            sel = np.asarray(material_index) == m
             if np.any(sel):
-                t_min = min(t_min, mat.rayleigh_time(float(np.min(radius[sel]))))
-        limit = self.rayleigh_fraction * t_min
+                t_min = min(t_min, mat.rayleigh_time(float(np.min(np.asarray(radius)[sel]))))
+        if not math.isfinite(t_min):
+            raise ValueError("SimulationParams.dt = None (the Rayleigh default) needs at least one particle; "
+                             "give dt [s]")
+        return self.rayleigh_fraction * t_min
+
+    def check_time_step(self, materials: Sequence[Material], radius: np.ndarray, material_index: np.ndarray):
+        """ValueError if dt > rayleigh_fraction x min Rayleigh time over the particles present."""
+        if self.allow_large_dt or len(radius) == 0 or self.dt is None:
+            return
+        limit = self.rayleigh_time_step(materials, radius, material_index)
+        t_min = limit / self.rayleigh_fraction
         if self.dt > limit:
             raise ValueError(f"SimulationParams.dt = {self.dt:g} s is above rayleigh_fraction x Rayleigh time "
                              f"= {self.rayleigh_fraction:g} x {t_min:.4g} s = {limit:.4g} s "

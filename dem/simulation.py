@@ -1,10 +1,15 @@
 """The one DEM orchestrator: validates, allocates, steps, rebuilds, removes/recycles, reports.
 
+Length: about 700 lines, one class on purpose: the step loop, the neighbour-list rebuilds, the
+particles leaving through the outlet (removal, recycling, the crossing-time record) and the
+restart state (`Simulation.state_dict`) all act on the same private per-particle buffers, which
+no other module reads or writes.
+
 >>> from dem.params import Material, SimulationParams
 >>> from dem.state import ParticleState
 >>> from dem.walls import WallSet
->>> glass = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500, restitution=0.5, friction=0.5)
->>> state = ParticleState.monodisperse(x, radius=0.002, density=glass.density)
+>>> glass = Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500, restitution=0.5, friction=0.5)
+>>> state = ParticleState.monodisperse(x, radius=0.002, density=glass.particle_density)
 >>> sim = Simulation(state, [glass], SimulationParams(dt=1e-5, box_lo=lo, box_hi=hi),
 ...                  walls=WallSet.box(lo, hi, open_faces=("z+",)))
 >>> sim.run(10_000, progress=True)
@@ -90,6 +95,9 @@ class Simulation:
             raise ValueError(f"params must be a SimulationParams, got {type(params).__name__}")
         if not isinstance(state, ParticleState):
             raise ValueError(f"state must be a ParticleState, got {type(state).__name__}")
+        if params.dt is None:  # the default time step: rayleigh_fraction x the smallest Rayleigh time
+            params = SimulationParams(**{**asdict(params), "dt": params.rayleigh_time_step(
+                self.materials, state.radius, state.material)})
         self.params = params
         self.discharge = discharge
         self.pairs = tuple(pairs)
@@ -620,6 +628,97 @@ class Simulation:
     def from_restart(cls, path, walls=None) -> "Simulation":
         from dem.output import load_restart
         return load_restart(path, walls)
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue this run bit-for-bit, as ``{"arrays": {name: ndarray},
+        "meta": JSON-able dict}``: state, forces, neighbour list with contact history, wall
+        slots and arrays, counters, random state, parameters, materials. The inverse is
+        `from_state_dict`; `dem.output.save_restart` writes it to a file."""
+        s, nl, wa = self.state, self.nlist, self.wall_arrays
+        m = nl.n_pairs
+        arrays = dict(
+            x=s.x, v=s.v, omega=s.omega, radius=s.radius, mass=s.mass, inertia=s.inertia,
+            material=s.material, ids=s.ids, f=self.f, t=self.t,
+            nl_start=nl.start, nl_j=nl.j_index[:m], nl_hist=nl.hist[:m], nl_touch=nl.touch[:m], nl_xref=nl.x_ref,
+            wkey=self.wkey, whist=self.whist, wcand=self._wcand,
+            wall_kind=wa.kind, wall_params=wa.params, wall_tri=wa.tri, wall_active=wa.active,
+            wall_grid_start=wa.grid_start, wall_grid_items=wa.grid_items, wall_material=wa.material,
+            discharge_log=self.discharge_record())
+        if hasattr(nl, "box"):  # the kernels' box array (periodic lengths and the Lees–Edwards shift)
+            arrays["nl_box"] = nl.box
+        meta = dict(
+            time=self.time, step_count=self.step_count, n_escaped=self.n_escaped,
+            escape_log=self.escape_log, discharged_mass=self.discharged_mass,
+            n_discharged=self.n_discharged, nl_builds=nl.n_builds, skin=self.skin, wcap=self.wcap,
+            cb_cap=self._cb_cap, ccap=self.ccap, wall_names=self.wall_names,
+            params=asdict(self.params), materials=[asdict(mat) for mat in self.materials],
+            pairs=[asdict(p) for p in self.pairs],
+            discharge=asdict(self.discharge) if self.discharge is not None else None,
+            rng=self._rng.bit_generator.state, drop_z=self._drop_z, last_sort=self._last_sort)
+        return {"arrays": {k: np.array(v, copy=True) for k, v in arrays.items()}, "meta": meta}
+
+    @classmethod
+    def from_state_dict(cls, state: dict, walls=None) -> "Simulation":
+        """Rebuild a simulation from `state_dict` output; it continues the identical trajectory.
+
+        walls (WallSet | None) - pass the original WallSet to keep name-based switching; its arrays
+        must equal the stored ones (ValueError naming the differing array). None = walls rebuilt
+        from the stored arrays."""
+        d, meta = state["arrays"], state["meta"]
+        params = SimulationParams(**meta["params"])
+        materials = [Material(**m) for m in meta["materials"]]
+        pairs = [PairProperties(**p) for p in meta["pairs"]]
+        discharge = Discharge(**meta["discharge"]) if meta["discharge"] is not None else None
+        stored = WallArrays(d["wall_kind"], d["wall_params"], d["wall_tri"], d["wall_active"].astype(np.bool_),
+                            d["wall_grid_start"], d["wall_grid_items"], d["wall_material"])
+        if walls is not None:
+            wa = walls.arrays()
+            for name in ("kind", "params", "tri", "material"):
+                if not np.array_equal(getattr(wa, name), getattr(stored, name)):
+                    raise ValueError(f"from_state_dict: the given walls differ from the stored ones ({name})")
+            wa.active[:] = stored.active
+            wall_arg = walls
+        else:
+            wall_arg = stored
+        pstate = ParticleState(x=d["x"], v=d["v"], omega=d["omega"], radius=d["radius"], mass=d["mass"],
+                               inertia=d["inertia"], material=d["material"], ids=d["ids"])
+        sim = cls.__new__(cls)
+        # construct without the initial force evaluation, then overwrite the dynamic data
+        sim._restore(pstate, materials, params, wall_arg, discharge, pairs, meta["wall_names"], skin=meta["skin"])
+        sim.f[:] = d["f"]
+        sim.t[:] = d["t"]
+        nl = sim.nlist
+        nl.start = d["nl_start"].astype(np.int64)
+        m = int(nl.start[-1])
+        nl.capacity = max(m, 1)
+        nl.j_index = np.ascontiguousarray(d["nl_j"], dtype=np.int64) if m else np.zeros(1, np.int64)
+        nl.hist = np.ascontiguousarray(d["nl_hist"]) if m else np.zeros((1, d["nl_hist"].shape[1]))
+        nl.touch = np.ascontiguousarray(d["nl_touch"], dtype=np.uint8) if m else np.zeros(1, np.uint8)
+        nl.x_ref = d["nl_xref"].copy()
+        if "nl_box" in d and hasattr(nl, "box"):
+            nl.box[:] = d["nl_box"]
+        nl.n_builds = meta["nl_builds"]
+        sim._chunks = nl.chunks(sim.n_threads)
+        sim._alloc_force_buffers()
+        sim.wcap = meta["wcap"]
+        sim.wkey = d["wkey"].copy()
+        sim.whist = d["whist"].copy()
+        sim._wcand = d["wcand"].copy()
+        sim.ccap = meta["ccap"]
+        sim._cb_cap = meta["cb_cap"]
+        sim._alloc_contact_buffers()
+        sim.time = meta["time"]
+        sim.step_count = meta["step_count"]
+        sim.n_escaped = meta["n_escaped"]
+        sim.escape_log = [tuple(e) for e in meta["escape_log"]]
+        sim.discharged_mass = meta["discharged_mass"]
+        sim.n_discharged = meta["n_discharged"]
+        sim.discharge_log = [tuple(r) for r in np.asarray(d["discharge_log"]).tolist()]
+        sim._rng.bit_generator.state = meta["rng"]
+        sim._drop_z = meta["drop_z"]
+        sim._last_sort = meta["last_sort"]
+        sim._active_seen = sim.wall_arrays.active.copy()
+        return sim
 
     def discharge_record(self) -> np.ndarray:
         """(k, 3) array of (time [s], cumulative discharged mass [kg], cumulative count)."""

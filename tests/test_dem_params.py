@@ -88,3 +88,18 @@ def test_material_density_is_an_alias_of_the_particle_density():
         Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500.0, density=2500.0)
     with pytest.raises(ValueError, match="particle_density is required"):
         Material(youngs_modulus=5e6, poisson_ratio=0.3)
+
+
+def test_default_time_step_is_the_rayleigh_fraction_of_the_smallest_rayleigh_time():
+    from dem.simulation import Simulation
+    from dem.state import ParticleState
+
+    glass = Material(**GLASS)
+    x = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
+    state = ParticleState.spheres(x, np.array([1e-3, 2e-3]), glass.particle_density)
+    sim = Simulation(state, [glass], SimulationParams(box_lo=(-0.1,) * 3, box_hi=(0.1,) * 3))
+    # t_R of a 1 mm glass sphere (E 5 MPa, nu 0.3, 2500 kg/m^3): 1.2239e-4 s (Li, Xu & Thornton 2005 form)
+    assert sim.params.dt == pytest.approx(0.2 * 1.2239e-4, rel=1e-4)
+    assert SimulationParams().dt is None
+    with pytest.raises(ValueError, match="needs at least one particle"):
+        SimulationParams().rayleigh_time_step([glass], np.zeros(0), np.zeros(0, np.int64))

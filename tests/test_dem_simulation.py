@@ -12,7 +12,7 @@ from dem.snapshot import Snapshot
 from dem.state import ParticleState
 from dem.walls import Disk, Plane, WallSet
 
-SOFT = dict(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0)
+SOFT = dict(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500.0)
 
 
 def random_cluster(n=150, r=0.002, seed=0, poly=False, box=0.02):
@@ -415,3 +415,37 @@ def test_collision_across_a_periodic_boundary():
     v = sim.state.v[np.argsort(sim.state.ids), 0]
     assert v[0] == pytest.approx(0.125, rel=0.02) and v[1] == pytest.approx(-0.125, rel=0.02)
     assert sim.n_escaped == 0 and np.all(np.abs(sim.state.x) <= L / 2)
+
+
+def test_snapshot_arrays_round_trip_keeps_every_field_and_refuses_unknown_ones():
+    from dem.snapshot import Snapshot
+
+    rng = np.random.default_rng(3)
+    snap = Snapshot(time=0.25, x=rng.random((4, 3)), v=rng.random((4, 3)), radius=np.full(4, 1e-3),
+                    mass=np.full(4, 1e-5), pair_i=np.array([0, 1]), pair_j=np.array([2, 3]),
+                    force=rng.random((2, 3)))
+    arrays = snap.to_arrays()
+    assert "omega" not in arrays and arrays["time"].shape == ()
+    back = Snapshot.from_arrays(arrays)
+    assert back.time == 0.25 and back.omega is None
+    for name, value in arrays.items():
+        np.testing.assert_array_equal(getattr(back, name), value)
+    with pytest.raises(ValueError, match="unknown field"):
+        Snapshot.from_arrays({**arrays, "colour": np.zeros(4)})
+
+
+def test_state_dict_copy_continues_the_identical_discharge():
+    ref = _hopper_box("remove")
+    ref.run(300)
+    ref.open_plug()
+    ref.run(5500)  # the first grains reach the outlet height 10 mm below the plug
+    state = ref.state_dict()
+    assert set(state) == {"arrays", "meta"} and all(isinstance(v, np.ndarray) for v in state["arrays"].values())
+    again = Simulation.from_state_dict(state)
+    ref.run(1500)
+    again.run(1500)
+    assert again.step_count == ref.step_count and again.n_discharged == ref.n_discharged > 0
+    np.testing.assert_array_equal(again.state.x, ref.state.x)
+    np.testing.assert_array_equal(again.discharge_record(), ref.discharge_record())
+    with pytest.raises(ValueError, match="walls differ"):
+        Simulation.from_state_dict(state, walls=WallSet.box((-1, -1, -1), (1, 1, 1)))

@@ -14,6 +14,10 @@ The seed's three classes of averaging are presets of the same engine:
 * :class:`TimeVolumeAverage` — the same bins averaged over a window of snapshots;
 * :class:`WeightedTimeVolumeAverage` — a smooth kernel (Gaussian cut at 3w or Lucy) averaged over
   a window of snapshots (Babic 1997; Zhu & Yu 2002).
+
+Length: about 680 lines, kept in one module because input validation, ghost/cell-list set-up,
+batch accumulation and the result object all serve the one call `coarse_grain` and share its
+private intermediate arrays; the compiled gathers and the field formulas live apart.
 """
 
 from __future__ import annotations
