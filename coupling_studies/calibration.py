@@ -1,24 +1,23 @@
-"""μ(I) calibration from DEM: steady inclined-layer flows, periodic in x and y, averaged into μ(I) data.
+"""Calibration of the continuum's constants from DEM cells (DESIGN §7).
 
-Why an inclined layer (and not simple shear between walls): the DEM has no Lees–Edwards
-boundaries and no moving walls, while a layer flowing down a rough incline needs only periodic
-boundaries and a fixed rough base. In steady uniform flow the momentum balance fixes the
-stress ratio σ_xz/σ_zz = tan θ through the depth; the inertial number is then (nearly) uniform
-in the bulk (the Bagnold regime), so each inclination gives points near one I. Both I and
-μ = τ̄/p are *measured* by the coarse-graining (``dem.averaging``, plane coordinates averaged over
-the periodic depth y) in the bulk of the layer, away from the base and the free surface, and
-time-averaged over the last part of the run; the batch-means error of the averaging and the
-spread over the bulk give the error bars.
+* **μ(I) and Φ(I)** from the Lees–Edwards simple-shear rheometer at imposed pressure
+  (`dem.rheometer`): I from 10⁻³ to 2, two seeds; fits of the Jop law (`hopperfem.material.mu_of_I`),
+  the dense-range line φ_max − a I (`phi_of_I_linear`, I ≤ ``dense_I_max``) and the positive form
+  φ_max/(1 + I/I_φ) (`phi_of_I`) over the whole range, each with the curve_fit covariance errors
+  and the spread of the per-seed fits beside them. Points that fail the rheometer's steady-state
+  check are listed with ``steady: false`` and left out of the fits (the note says how many).
+* **Wall friction μ_w**: a layer on a flat wall of the wall material, pressed by the normal part
+  of a tilted body force and driven along x by its tangential part, inclined beyond the sliding
+  threshold: μ_w = Σ F_t / Σ F_n of the wall contacts over the window while the layer slides
+  over the wall (`wall_friction`).
+* **h_stop(θ)**: the thinnest inclined layer on the rough base that still flows at θ
+  (`h_stop`), from the inclined-layer set-up below.
 
-The rough base is a triangle mesh of square pyramids (period one grain diameter, height
-``base_roughness`` × d), so no particle needs to be frozen.
-
-Steadiness: each run records the relative change of its kinetic energy across the averaging window
-and is flagged steady below ``steady_tolerance``. μ(I) is a *local* law, so the (I, τ̄/p) pairs
-measured at each height of a slowly accelerating layer are still rheology data even though the
-global balance τ/p = tan θ no longer holds there; the fit therefore uses one point per bulk height
-of every run that flows (bulk I above ``min_inertial_number``; a stopped layer is left out), and
-the report lists the energy change of each run beside it.
+Inclined layer (kept for h_stop, and `calibrate` for the inclined-layer μ(I) of older studies):
+periodic in x and y on a rough base (a triangle mesh of square pyramids, period one grain
+diameter, height ``base_roughness`` × d) under tilted gravity. In steady uniform flow
+σ_xz/σ_zz = tan θ through the depth. Each run records the relative change of its kinetic energy
+across the averaging window and is flagged steady below ``steady_tolerance``.
 
 Fit: μ(I) = μ_s + (μ_2 − μ_s) / (I_0/I + 1) by ``scipy.optimize.curve_fit`` weighted by the
 errors, with one-sigma uncertainties from the covariance (``absolute_sigma=False``).
@@ -28,17 +27,22 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from coupling_studies.mapping import MuIConstants
-from hopperfem.material import mu_of_I
+from hopperfem.constants import STANDARD_GRAVITY
+from hopperfem.material import mu_of_I, phi_of_I, phi_of_I_linear
+
+
+def _require(cls, name, value, ok, allowed):
+    if not ok:
+        raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
 
 
 def _req(name, value, ok, allowed):
-    if not ok:
-        raise ValueError(f"InclinedLayerOptions.{name} = {value!r} is outside the allowed range {allowed}")
+    _require("InclinedLayerOptions", name, value, ok, allowed)
 
 
 @dataclass(frozen=True)
@@ -217,7 +221,7 @@ def _build_simulation(o: InclinedLayerOptions):
     return Simulation(state, [mat], params, walls=walls), dt, (mat, params, walls)
 
 
-def _tilted(params, angle_deg: float, g: float = 9.81):
+def _tilted(params, angle_deg: float, g: float = STANDARD_GRAVITY):
     """The same simulation parameters with gravity tilted by ``angle_deg`` about y (flow along +x)."""
     import dataclasses
 
@@ -378,28 +382,414 @@ def plot_calibration(result: CalibrationResult, path) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    """``python -m coupling_studies.calibration [--out DIR] [--quick]``: run, fit, plot, write JSON."""
-    import argparse
+# ----------------------------------------------------------------------------- rheometer calibration
+
+@dataclass(frozen=True)
+class PhiFit:
+    """A fitted Φ(I) law: ``form`` "linear" (phi_max − a I) or "positive" (phi_max/(1 + I/I_phi)),
+    its two constants with one-sigma errors, the I range and number of points used."""
+
+    form: str
+    phi_max: float
+    second: float  # a (linear) or I_phi (positive)
+    phi_max_err: float
+    second_err: float
+    I_range: tuple
+    n_points: int
+    rms_residual: float
+
+    def predict(self, I):
+        if self.form == "linear":
+            return phi_of_I_linear(I, self.phi_max, self.second)
+        return phi_of_I(I, self.phi_max, self.second)
+
+
+def _curve_fit(model, x, y, sig, p0, bounds):
+    from scipy.optimize import curve_fit
+
+    try:
+        popt, pcov = curve_fit(model, x, y, p0=p0, sigma=sig, absolute_sigma=False, bounds=bounds, maxfev=20000)
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(f"the fit did not converge ({exc})") from None
+    err = np.sqrt(np.clip(np.diag(pcov), 0, np.inf)) if np.all(np.isfinite(pcov)) else np.full(len(p0), 1e9)
+    return popt, np.where(np.isfinite(err), err, 1e9), float(np.sqrt(np.mean((y - model(x, *popt)) ** 2)))
+
+
+def fit_phi(I, phi, phi_err=None, form: str = "positive", I_max: float = math.inf) -> PhiFit:
+    """Fit Φ(I) (``form`` "linear" on I ≤ I_max, or "positive" on I ≤ I_max); ValueError with
+    fewer than 3 usable points or an unknown form."""
+    if form not in ("linear", "positive"):
+        raise ValueError(f"fit_phi: form = {form!r}; choose 'linear' or 'positive'")
+    I = np.asarray(I, float)
+    phi = np.asarray(phi, float)
+    sig = None if phi_err is None else np.asarray(phi_err, float)
+    ok = np.isfinite(I) & np.isfinite(phi) & (I > 0) & (I <= I_max)
+    if sig is not None:
+        ok &= np.isfinite(sig) & (sig > 0)
+    if ok.sum() < 3:
+        raise ValueError(f"fit_phi({form}) needs at least 3 finite points with 0 < I <= {I_max:g}, got {int(ok.sum())}")
+    I, phi = I[ok], phi[ok]
+    sig = None if sig is None else sig[ok]
+    if form == "linear":
+        popt, err, rms = _curve_fit(lambda i, pm, a: phi_of_I_linear(i, pm, a), I, phi, sig,
+                                    (float(phi.max()), 0.2), ([0.0, -10.0], [1.0, 10.0]))
+    else:
+        popt, err, rms = _curve_fit(lambda i, pm, ip: phi_of_I(i, pm, ip), I, phi, sig,
+                                    (float(phi.max()), 2.0), ([0.0, 1e-3], [1.0, 1e3]))
+    return PhiFit(form=form, phi_max=float(popt[0]), second=float(popt[1]), phi_max_err=float(err[0]),
+                  second_err=float(err[1]), I_range=(float(I.min()), float(I.max())), n_points=int(I.size),
+                  rms_residual=rms)
+
+
+def _default_inertial_numbers():
+    return tuple(float(f"{v:.3g}") for v in np.geomspace(1e-3, 2.0, 10))
+
+
+@dataclass(frozen=True)
+class WallFrictionOptions:
+    """The wall-friction cell: a layer of ``layer_height`` d on a flat wall (wall material: the
+    grain material with ``wall_friction`` as its friction; the pair friction is set explicitly),
+    body force of magnitude g tilted by ``angle_deg`` (beyond the sliding threshold, so the layer
+    slides), ``run_time`` [s] of which the last ``average_fraction`` is averaged."""
+
+    wall_friction: float = 0.3
+    layer_height: float = 6.0
+    length_x: float = 8.0
+    length_y: float = 5.0
+    angle_deg: float = 35.0
+    run_time: float = 0.25
+    average_fraction: float = 0.5
+
+    def __post_init__(self):
+        _require("WallFrictionOptions", "wall_friction", self.wall_friction, 0 <= self.wall_friction < 5, "[0, 5)")
+        _require("WallFrictionOptions", "angle_deg", self.angle_deg, 0 < self.angle_deg < 80, "(0, 80) deg")
+
+
+@dataclass(frozen=True)
+class RheometerCalibrationOptions:
+    """The calibration of one material: rheometer at ``pressure`` [Pa] and ``inertial_numbers``
+    over ``seeds``; Φ(I) line over I ≤ ``dense_I_max``; the wall cell; h_stop angles [deg] and
+    layer heights [d] (empty = skipped). Cell, protocol: see `dem.rheometer`."""
+
+    cell: object = None  # dem.rheometer.ShearCell; None = its defaults
+    protocol: object = None  # dem.rheometer.ShearProtocol; None = its defaults
+    pressure: float = 500.0
+    inertial_numbers: tuple = field(default_factory=_default_inertial_numbers)
+    seeds: tuple = (1, 2)
+    dense_I_max: float = 0.3
+    n_threads: int = 1
+    wall: WallFrictionOptions | None = WallFrictionOptions()
+    h_stop_angles_deg: tuple = (24.0, 28.0)
+    h_stop_heights: tuple = (3.0, 5.0, 8.0)
+    h_stop_run_time: float = 0.3
+
+    def __post_init__(self):
+        from dem.rheometer import ShearCell, ShearProtocol, check_state
+
+        if self.cell is None:
+            object.__setattr__(self, "cell", ShearCell())
+        if self.protocol is None:
+            object.__setattr__(self, "protocol", ShearProtocol())
+        for i in self.inertial_numbers:
+            check_state(i, self.pressure)
+        _require("RheometerCalibrationOptions", "inertial_numbers", self.inertial_numbers,
+                 len(self.inertial_numbers) >= 3, "at least 3 values")
+        _require("RheometerCalibrationOptions", "seeds", self.seeds, len(self.seeds) >= 1, "at least one seed")
+        object.__setattr__(self, "inertial_numbers", tuple(float(i) for i in self.inertial_numbers))
+
+    def to_dict(self) -> dict:
+        return {"cell": self.cell.to_dict(), "protocol": asdict(self.protocol), "pressure": self.pressure,
+                "inertial_numbers": list(self.inertial_numbers), "seeds": list(self.seeds),
+                "dense_I_max": self.dense_I_max, "n_threads": self.n_threads,
+                "wall": asdict(self.wall) if self.wall is not None else None,
+                "h_stop_angles_deg": list(self.h_stop_angles_deg), "h_stop_heights": list(self.h_stop_heights),
+                "h_stop_run_time": self.h_stop_run_time}
+
+
+def quick_options(**overrides) -> RheometerCalibrationOptions:
+    """A reduced calibration (well under a minute): one seed, 5 points from I = 0.01 to 2, short
+    windows, one h_stop angle with two layers."""
+    from dem.rheometer import ShearProtocol
+
+    kw = dict(inertial_numbers=(0.01, 0.04, 0.15, 0.6, 2.0),
+              protocol=ShearProtocol(settle_strain=0.3, settle_inertial_times=60.0, compress_inertial_times=200.0,
+                                     window_strain=0.4, window_inertial_times=20.0, n_snapshots=8, n_batches=4),
+              seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(26.0,),
+              h_stop_heights=(3.0, 6.0),
+              h_stop_run_time=0.2)
+    kw.update(overrides)
+    return RheometerCalibrationOptions(**kw)
+
+
+def wall_friction(options: WallFrictionOptions, cell, n_threads: int = 1, seed: int = 1) -> dict:
+    """μ_w = Σ F_t / Σ F_n of the wall contacts while the layer slides (see the module doc).
+    Returns {"mu_w", "mu_w_err" (batch means), "slip_velocity" [m/s], "sliding", "normal_stress" [Pa]}."""
+    import dataclasses
+
+    from dem.insertion import Box, random_packing
+    from dem.params import PairProperties, SimulationParams
+    from dem.simulation import Simulation
+    from dem.state import ParticleState
+    from dem.walls import WallSet
+
+    d, mat = cell.diameter, cell.material
+    Lx, Ly = options.length_x * d, options.length_y * d
+    n = int(round(0.58 * Lx * Ly * options.layer_height * d / (math.pi / 6 * d**3)))
+    fill_h = n * (math.pi / 6 * d**3) / (0.25 * Lx * Ly)
+    top = fill_h + 6 * d
+    walls = WallSet.box((0.0, 0.0, 0.0), (Lx, Ly, top), open_faces=("x-", "x+", "y-", "y+", "z+"), material=1)
+    x = random_packing(Box((0.0, 0.0, 0.55 * d), (Lx, Ly, fill_h)), np.full(n, 0.5 * d), seed=seed, walls=walls,
+                       periodic=(True, True, False), period=(Lx, Ly, 1.0))
+    wall_mat = dataclasses.replace(mat, friction=options.wall_friction)
+    g = STANDARD_GRAVITY
+    t = math.radians(options.angle_deg)
+    dt = cell.rayleigh_fraction * mat.rayleigh_time(0.5 * d) * 0.999
+    params = SimulationParams(dt=dt, box_lo=(0.0, 0.0, -d), box_hi=(Lx, Ly, top), periodic=(True, True, False),
+                              gravity=(0.0, 0.0, -g), rayleigh_fraction=cell.rayleigh_fraction, n_threads=n_threads,
+                              contact_model=cell.contact_model)
+    pairs = [PairProperties(0, 1, friction=options.wall_friction)]
+    sim = Simulation(ParticleState.monodisperse(x, 0.5 * d, mat.density), [mat, wall_mat], params, walls=walls,
+                     pairs=pairs)
+    sim.run(int(round(0.1 / dt)))  # settle under vertical gravity
+    sim = Simulation(sim.state.copy(), [mat, wall_mat], dataclasses.replace(
+        params, gravity=(g * math.sin(t), 0.0, -g * math.cos(t))), walls=walls, pairs=pairs)
+    n_total = int(round(options.run_time / dt))
+    n_win = int(round(options.average_fraction * n_total))
+    sim.run(n_total - n_win)
+    rows = []
+
+    def grab(s):
+        snap = s.snapshot()
+        f = snap.wall_force
+        low = snap.x[:, 2] < 1.0 * d
+        rows.append((float(f[:, 0].sum()), float(f[:, 2].sum()),
+                     float(np.mean(snap.v[low, 0])) if low.any() else 0.0))
+
+    sim.run(n_win, callback=grab, every=max(1, n_win // 24))
+    r = np.array(rows)
+    ratio = np.abs(r[:, 0]) / np.maximum(r[:, 1], 1e-300)
+    batches = np.array_split(np.arange(len(r)), 6)
+    rb = np.array([np.abs(r[b, 0]).sum() / r[b, 1].sum() for b in batches])
+    slip = float(np.mean(r[:, 2]))
+    # sliding: the grains touching the wall move along it faster than 0.1 sqrt(g d) at the end
+    sliding = bool(r[-1, 2] > 0.1 * math.sqrt(g * d))
+    return {"mu_w": float(np.abs(r[:, 0]).sum() / r[:, 1].sum()), "mu_w_err": float(np.std(rb, ddof=1) / math.sqrt(len(rb))),
+            "mu_w_spread": float(np.std(ratio)), "slip_velocity": slip, "sliding": sliding,
+            "normal_stress": float(np.mean(r[:, 1]) / (Lx * Ly)), "angle_deg": options.angle_deg,
+            "wall_particle_friction": options.wall_friction}
+
+
+def h_stop(angles_deg, heights, cell, run_time: float = 0.3, n_threads: int = 1, seed: int = 3) -> list[dict]:
+    """h_stop(θ) [d]: for each θ the layers of the given heights (on the rough base, from rest
+    after settling) run ``run_time``; a layer flows if its mean speed at the end exceeds
+    0.1 √(g d) and is not decaying. h_stop is bracketed by the thickest stopped and the thinnest
+    flowing layer; ``h_over_d`` is the bracket's midpoint (None if all flow or all stop:
+    then ``below``/``above`` says which bound is known)."""
+    from dem.simulation import Simulation
+
+    d, mat = cell.diameter, cell.material
+    out = []
+    for angle in angles_deg:
+        flows = []
+        for h in sorted(heights):
+            o = InclinedLayerOptions(diameter=d, particle_density=mat.density, youngs_modulus=mat.youngs_modulus,
+                                     poisson_ratio=mat.poisson_ratio, restitution=mat.restitution,
+                                     friction=mat.friction, layer_height=h, angles_deg=(angle,), settle_time=0.1,
+                                     run_time=run_time, rayleigh_fraction=cell.rayleigh_fraction,
+                                     n_threads=n_threads, seed=seed)
+            sim, dt, (m, params, walls) = _build_simulation(o)
+            sim.run(int(round(o.settle_time / dt)))
+            state = sim.state.copy()
+            state.v[:] = 0.0
+            state.omega[:] = 0.0
+            sim = Simulation(state, [m], _tilted(params, angle), walls=walls)
+            n_total = int(round(run_time / dt))
+            sim.run(n_total // 2)
+            v1 = float(np.mean(np.abs(sim.state.v[:, 0])))
+            sim.run(n_total - n_total // 2)
+            v2 = float(np.mean(np.abs(sim.state.v[:, 0])))
+            flows.append((h, bool(v2 > 0.1 * math.sqrt(STANDARD_GRAVITY * d) and v2 >= 0.8 * v1), v2))
+        stopped = [h for h, f, _ in flows if not f]
+        flowing = [h for h, f, _ in flows if f]
+        lo = max(stopped) if stopped else None
+        hi = min([h for h in flowing if lo is None or h > lo], default=None)
+        mid = 0.5 * (lo + hi) if lo is not None and hi is not None else None
+        out.append({"theta_deg": float(angle), "h_over_d": mid, "below": lo, "above": hi,
+                    "layers": [{"h_over_d": h, "flows": f, "mean_speed": v} for h, f, v in flows]})
+    return out
+
+
+def _git_commit() -> str:
+    import subprocess
+    from pathlib import Path
+
+    try:
+        root = Path(__file__).resolve().parents[1]
+        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return sha + ("+dirty" if dirty else "") if sha else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _fit_all(points, dense_I_max):
+    """(μ fit, linear Φ fit, positive Φ fit, notes) on the steady points; failures become notes."""
+    st = [p for p in points if p["steady"]]
+    notes = []
+    I = np.array([p["I"] for p in st])
+    fits = {}
+    for name, fn in (("mu", lambda: fit_mu_I(I, [p["mu"] for p in st], [max(p["mu_err"], 1e-4) for p in st],
+                                              source="DEM Lees–Edwards rheometer")),
+                     ("phi_linear", lambda: fit_phi(I, [p["phi"] for p in st], [max(p["phi_err"], 1e-4) for p in st],
+                                                    "linear", dense_I_max)),
+                     ("phi_positive", lambda: fit_phi(I, [p["phi"] for p in st], [max(p["phi_err"], 1e-4) for p in st],
+                                                      "positive"))):
+        try:
+            fits[name] = fn()
+        except ValueError as exc:
+            fits[name] = None
+            notes.append(f"{name}: {exc}")
+    return fits, notes
+
+
+def rheometer_calibration(options: RheometerCalibrationOptions | None = None, progress=None) -> dict:
+    """Run the calibration; returns the ``calibration.json`` dict (schema in docs/calibration.md).
+    ``progress(message)`` is called with a line per finished point/cell."""
+    from dem.rheometer import flow_curve
+
+    o = options if options is not None else RheometerCalibrationOptions()
+    say = progress if progress is not None else (lambda msg: None)
+    t0 = time.perf_counter()
+    points, per_seed = [], {}
+    for seed in o.seeds:
+        cell = replace(o.cell, seed=int(seed))
+
+        def tick(k, n, pt, seed=seed):
+            say(f"seed {seed}: point {k}/{n}: I = {pt.I:.3g} mu = {pt.mu:.3f} ± {pt.mu_err:.3f} "
+                f"phi = {pt.phi:.3f} {'steady' if pt.steady else 'NOT STEADY'} ({pt.seconds:.1f} s)")
+
+        pts = flow_curve(o.inertial_numbers, o.pressure, cell, o.protocol, o.n_threads, tick)
+        rows = [dict(p.to_dict(), seed=int(seed)) for p in pts]
+        points += rows
+        per_seed[int(seed)], _ = _fit_all(rows, o.dense_I_max)
+    fits, notes = _fit_all(points, o.dense_I_max)
+    n_unsteady = sum(not p["steady"] for p in points)
+    if n_unsteady:
+        notes.append(f"{n_unsteady} of {len(points)} points not steady, left out of the fits: "
+                     + ", ".join(f"I = {p['target_I']:.3g} (seed {p['seed']}: "
+                                 + ", ".join(k for k, v in p["trends"].items() if not v["steady"]) + ")"
+                                 for p in points if not p["steady"]))
+    out = {"pressure": o.pressure, "points": [], "notes": notes}
+    for p in points:
+        out["points"].append({k: p[k] for k in ("I", "mu", "phi", "mu_err", "phi_err", "steady", "seed", "target_I",
+                                                 "pressure", "mu_cell", "phi_cell", "strain", "seconds")})
+    mu = fits["mu"]
+
+    def spread(key, get):
+        vals = [get(f[key]) for f in per_seed.values() if f.get(key) is not None]
+        return float(np.std(vals, ddof=1)) if len(vals) > 1 else None
+
+    if mu is not None:
+        c = mu.constants
+        out.update(mu_s=c.mu_s, mu_2=c.mu_2, I_0=c.I_0, mu_s_err=c.mu_s_err, mu_2_err=c.mu_2_err, I_0_err=c.I_0_err,
+                   mu_rms_residual=mu.rms_residual,
+                   mu_s_seed_spread=spread("mu", lambda f: f.constants.mu_s),
+                   mu_2_seed_spread=spread("mu", lambda f: f.constants.mu_2),
+                   I_0_seed_spread=spread("mu", lambda f: f.constants.I_0))
+    lin, pos = fits["phi_linear"], fits["phi_positive"]
+    if lin is not None:
+        out.update(phi_max=lin.phi_max, phi_max_err=lin.phi_max_err, phi_a=lin.second, phi_a_err=lin.second_err,
+                   phi_linear_I_range=list(lin.I_range),
+                   phi_max_seed_spread=spread("phi_linear", lambda f: f.phi_max),
+                   phi_a_seed_spread=spread("phi_linear", lambda f: f.second))
+    if pos is not None:
+        out.update(phi_max_positive=pos.phi_max, phi_max_positive_err=pos.phi_max_err, I_phi=pos.second,
+                   I_phi_err=pos.second_err, phi_positive_I_range=list(pos.I_range),
+                   I_phi_seed_spread=spread("phi_positive", lambda f: f.second))
+    if o.wall is not None:
+        w = wall_friction(o.wall, o.cell, o.n_threads)
+        out.update(wall_friction=w["mu_w"], wall_friction_err=w["mu_w_err"], wall_cell=w)
+        say(f"wall: mu_w = {w['mu_w']:.3f} ± {w['mu_w_err']:.3f} ({'sliding' if w['sliding'] else 'NOT SLIDING'})")
+        if not w["sliding"]:
+            notes.append("wall cell: the layer did not slide; mu_w is a lower bound of the sliding friction")
+    if o.h_stop_angles_deg:
+        out["h_stop"] = h_stop(o.h_stop_angles_deg, o.h_stop_heights, o.cell, o.h_stop_run_time, o.n_threads)
+        say("h_stop: " + ", ".join(f"{r['theta_deg']:g} deg -> {r['h_over_d']}" for r in out["h_stop"]))
+    else:
+        out["h_stop"] = []
+    out.update(material=asdict(o.cell.material), cell=o.cell.to_dict(), options=o.to_dict(),
+               commit=_git_commit(), date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+               seconds=time.perf_counter() - t0)
+    return out
+
+
+def plot_rheometer_calibration(result: dict, path) -> None:
+    """μ(I) and φ(I) with error bars, non-steady points marked, and the fits."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = result["points"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    for steady, fmt, lab in ((True, "o", "DEM (steady)"), (False, "x", "DEM, not steady (unused)")):
+        sel = [p for p in pts if p["steady"] == steady]
+        if not sel:
+            continue
+        a1.errorbar([p["I"] for p in sel], [p["mu"] for p in sel], yerr=[p["mu_err"] for p in sel], fmt=fmt,
+                    label=lab, ms=4)
+        a2.errorbar([p["I"] for p in sel], [p["phi"] for p in sel], yerr=[p["phi_err"] for p in sel], fmt=fmt,
+                    label=lab, ms=4)
+    i = np.geomspace(min(p["I"] for p in pts) * 0.7, max(p["I"] for p in pts) * 1.3, 200)
+    if "mu_s" in result:
+        a1.plot(i, mu_of_I(i, result["mu_s"], result["mu_2"], result["I_0"]), "k-",
+                label=f"μs={result['mu_s']:.3f}±{result['mu_s_err']:.2g}, μ2={result['mu_2']:.3f}±"
+                      f"{result['mu_2_err']:.2g}, I0={result['I_0']:.3f}±{result['I_0_err']:.2g}")
+    if "phi_max" in result:
+        il = i[i <= result["phi_linear_I_range"][1]]
+        a2.plot(il, phi_of_I_linear(il, result["phi_max"], result["phi_a"]), "k-",
+                label=f"φmax − a I: {result['phi_max']:.3f}, a = {result['phi_a']:.3f}")
+    if "I_phi" in result:
+        a2.plot(i, phi_of_I(i, result["phi_max_positive"], result["I_phi"]), "k--",
+                label=f"φmax/(1+I/Iφ): {result['phi_max_positive']:.3f}, Iφ = {result['I_phi']:.3g}")
+    for a, lab in ((a1, "μ = τ̄ / p"), (a2, "φ")):
+        a.set_xscale("log")
+        a.set_xlabel("inertial number I")
+        a.set_ylabel(lab)
+        a.legend(fontsize=7)
+    fig.suptitle(f"DEM rheometer, P = {result['pressure']:g} Pa")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_calibration(result: dict, out_dir) -> tuple:
+    """Write ``calibration.json`` and ``calibration.png`` into ``out_dir``; returns the paths."""
     import json
     from pathlib import Path
 
-    from coupling_studies.cache import RunCache
     from coupling_studies.report import to_jsonable
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    pj, pp = out / "calibration.json", out / "calibration.png"
+    pj.write_text(json.dumps(to_jsonable(result), indent=1))
+    plot_rheometer_calibration(result, pp)
+    return pj, pp
+
+
+def main(argv=None) -> int:
+    """``python -m coupling_studies.calibration [--out DIR] [--quick]``: the rheometer calibration."""
+    import argparse
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/calibration")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--no-cache", action="store_true")
     a = ap.parse_args(argv)
-    opts = InclinedLayerOptions(run_time=0.4, settle_time=0.15, angles_deg=(20.0, 24.0, 28.0)) if a.quick \
-        else InclinedLayerOptions()
-    res = calibrate(opts, RunCache(enabled=not a.no_cache), progress=True)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    plot_calibration(res, out / "mu_I_calibration.png")
-    (out / "calibration.json").write_text(json.dumps(to_jsonable(res.summary()), indent=2))
-    print(json.dumps(to_jsonable(res.summary().get("fit", res.note)), indent=1))
+    res = rheometer_calibration(quick_options() if a.quick else None, progress=print)
+    pj, _ = write_calibration(res, a.out)
+    print(f"wrote {pj}")
     return 0
 
 

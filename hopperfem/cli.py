@@ -23,6 +23,7 @@ COMMANDS = {
     "sweep": "coupling_studies.commands.sweep",
     "export-liggghts": "hopperfem.commands.export_liggghts",
     "import-liggghts": "hopperfem.commands.import_liggghts",
+    "calibrate": "hopperfem.commands.calibrate",
 }
 
 PROJECT_PACKAGES = ("hopperfem", "dem", "coupling_studies")

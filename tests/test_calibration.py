@@ -68,3 +68,82 @@ def test_inclined_layer_flows_with_stress_ratio_near_tan_theta():
     assert arrays["I"][0] > 1e-2 and arrays["mean_speed"][0] > 0.01
     assert arrays["mu"][0] == pytest.approx(math.tan(math.radians(24.0)), rel=0.25)
     assert arrays["level_I"].size >= 3
+
+
+# ----------------------------------------------------------------------------- rheometer calibration
+
+from coupling_studies.calibration import RheometerCalibrationOptions, fit_phi  # noqa: E402
+from hopperfem.material import phi_of_I, phi_of_I_linear  # noqa: E402
+
+
+def test_phi_fits_recover_known_constants():
+    I = np.geomspace(1e-3, 2.0, 12)
+    lin = fit_phi(I, phi_of_I_linear(I, 0.6, 0.25), form="linear", I_max=0.3)
+    assert lin.phi_max == pytest.approx(0.6, abs=1e-6) and lin.second == pytest.approx(0.25, abs=1e-5)
+    assert lin.I_range[1] <= 0.3
+    pos = fit_phi(I, phi_of_I(I, 0.6, 1.7), form="positive")
+    assert pos.phi_max == pytest.approx(0.6, abs=1e-6) and pos.second == pytest.approx(1.7, rel=1e-5)
+    assert np.all(pos.predict(np.array([0.0, 2.0, 50.0])) > 0)
+
+
+def test_phi_fit_names_bad_input():
+    with pytest.raises(ValueError, match="form"):
+        fit_phi([0.1, 0.2, 0.3], [0.6, 0.58, 0.56], form="cubic")
+    with pytest.raises(ValueError, match="at least 3"):
+        fit_phi([0.1, 0.2, 0.5], [0.6, 0.58, 0.5], form="linear", I_max=0.3)
+
+
+def test_unsteady_points_are_left_out_of_the_fits():
+    from coupling_studies.calibration import _fit_all
+
+    I = np.geomspace(1e-3, 2.0, 10)
+    pts = [{"I": i, "mu": float(mu_of_I(i, 0.38, 0.64, 0.279)), "mu_err": 1e-3,
+            "phi": float(phi_of_I(i, 0.6, 1.5)), "phi_err": 1e-3, "steady": True} for i in I]
+    pts[3] = dict(pts[3], mu=0.9, phi=0.3, steady=False)  # a wild, flagged point
+    fits, notes = _fit_all(pts, 0.3)
+    assert fits["mu"].constants.mu_s == pytest.approx(0.38, abs=1e-6)
+    assert fits["phi_positive"].phi_max == pytest.approx(0.6, abs=1e-6)
+    assert notes == []
+    pts[3]["steady"] = True  # fitted silently, the wild point would move the constants
+    assert abs(_fit_all(pts, 0.3)[0]["mu"].constants.mu_s - 0.38) > 1e-3
+
+
+def test_calibration_options_name_bad_values():
+    from dem.rheometer import RheometerError
+
+    with pytest.raises(RheometerError, match="inertial_number"):
+        RheometerCalibrationOptions(inertial_numbers=(0.0, 0.1, 1.0))
+    with pytest.raises(RheometerError, match="pressure"):
+        RheometerCalibrationOptions(pressure=-1.0)
+    with pytest.raises(ValueError, match="inertial_numbers"):
+        RheometerCalibrationOptions(inertial_numbers=(0.1, 1.0))
+
+
+def test_calibrate_command_reads_the_case_tables(tmp_path):
+    from hopperfem.commands.calibrate import options_for
+
+    f = tmp_path / "c.toml"
+    f.write_text('[dem]\nfriction = 0.4\nwall_friction = 0.25\n[calibration]\npressure = 300.0\n'
+                 'inertial_numbers = [0.01, 0.1, 1.0]\nseeds = [7]\n')
+    o = options_for(str(f), quick=True)
+    assert o.cell.material.friction == 0.4 and o.wall.wall_friction == 0.25
+    assert o.pressure == 300.0 and o.inertial_numbers == (0.01, 0.1, 1.0) and o.seeds == (7,)
+    f.write_text('[dem]\nfrictoin = 0.4\n')
+    with pytest.raises(ValueError, match="frictoin"):
+        options_for(str(f))
+    assert len(options_for("wedge30").inertial_numbers) >= 10
+
+
+@pytest.mark.slow
+def test_quick_calibration_command_writes_json_and_plot(tmp_path):
+    import json
+
+    from hopperfem.cli import main
+
+    assert main(["calibrate", "--quick", "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "calibration.json").read_text())
+    for k in ("mu_s", "mu_2", "I_0", "mu_s_err", "phi_max", "phi_a", "phi_max_err", "phi_a_err",
+              "wall_friction", "wall_friction_err", "points", "h_stop", "material", "cell", "commit"):
+        assert k in res, k
+    assert {"I", "mu", "phi", "mu_err", "phi_err", "steady"} <= set(res["points"][0])
+    assert (tmp_path / "calibration.png").stat().st_size > 1000

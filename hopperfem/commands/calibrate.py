@@ -1,0 +1,98 @@
+"""``hopperfem calibrate``: the DEM calibration of the continuum constants (rheometer, wall cell,
+h_stop) for a case's grain material; writes calibration.json and calibration.png."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = ("Calibrate mu(I), Phi(I), wall friction and h_stop from DEM cells (Lees-Edwards "
+        "rheometer); writes DIR/calibration.json and DIR/calibration.png.")
+
+#: keys of a case file's optional ``[dem]`` table (SI units) and their defaults: the project's
+#: DEM grain (the same as the comparison's DEM side)
+DEM_KEYS = {"diameter": 3e-3, "particle_density": 2500.0, "youngs_modulus": 5e6, "poisson_ratio": 0.3,
+            "restitution": 0.5, "friction": 0.5, "wall_friction": 0.3, "contact_model": "hertz_mindlin"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--case", default="default",
+        help="standard case name (its grains are the project's DEM default) or a .toml file whose "
+             "optional [dem] table sets " + ", ".join(DEM_KEYS) + " and [calibration] table sets "
+             "pressure [Pa], inertial_numbers, seeds",
+    )
+    parser.add_argument("--quick", action="store_true",
+                        help="reduced calibration (5 points, short windows, well under a minute)")
+    parser.add_argument("--out", default="results/calibration", help="output folder")
+    parser.add_argument("--threads", type=int, default=1, help="DEM threads (default 1)")
+
+
+def _case_tables(case: str) -> tuple[dict, dict]:
+    """([dem], [calibration]) tables of a case file, or empty ones for a standard case name."""
+    from pathlib import Path
+
+    if not case.endswith(".toml"):
+        from hopperfem.cases import load_case
+
+        load_case(case)  # a ValueError names the known cases
+        return {}, {}
+    import tomllib
+
+    path = Path(case)
+    if not path.is_file():
+        raise ValueError(f"--case {case!r}: no such file")
+    data = tomllib.loads(path.read_text())
+    dem, cal = dict(data.get("dem", {})), dict(data.get("calibration", {}))
+    unknown = set(dem) - set(DEM_KEYS)
+    if unknown:
+        raise ValueError(f"{case}: [dem] keys {sorted(unknown)} unknown; allowed: {sorted(DEM_KEYS)}")
+    unknown = set(cal) - {"pressure", "inertial_numbers", "seeds"}
+    if unknown:
+        raise ValueError(f"{case}: [calibration] keys {sorted(unknown)} unknown; allowed: "
+                         "pressure, inertial_numbers, seeds")
+    return dem, cal
+
+
+def options_for(case: str, quick: bool = False, n_threads: int = 1):
+    """The `coupling_studies.calibration.RheometerCalibrationOptions` of a case."""
+    import dataclasses
+
+    from coupling_studies.calibration import RheometerCalibrationOptions, WallFrictionOptions, quick_options
+    from dem.params import Material
+    from dem.rheometer import ShearCell
+
+    dem, cal = _case_tables(case)
+    g = {**DEM_KEYS, **dem}
+    material = Material(youngs_modulus=float(g["youngs_modulus"]), poisson_ratio=float(g["poisson_ratio"]),
+                        density=float(g["particle_density"]), restitution=float(g["restitution"]),
+                        friction=float(g["friction"]))
+    cell = ShearCell(material=material, diameter=float(g["diameter"]), contact_model=str(g["contact_model"]))
+    kw = {"cell": cell, "n_threads": int(n_threads)}
+    for k in ("pressure", "inertial_numbers", "seeds"):
+        if k in cal:
+            kw[k] = tuple(cal[k]) if isinstance(cal[k], list) else cal[k]
+    base = quick_options(**kw) if quick else RheometerCalibrationOptions(**kw)
+    wall = base.wall if base.wall is not None else WallFrictionOptions()
+    return dataclasses.replace(base, wall=dataclasses.replace(wall, wall_friction=float(g["wall_friction"])))
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from coupling_studies.calibration import rheometer_calibration, write_calibration
+
+    if args.threads < 1:
+        raise ValueError(f"--threads = {args.threads} must be >= 1")
+    opts = options_for(args.case, args.quick, args.threads)
+    t0 = time.perf_counter()
+    print(f"calibrate: {len(opts.inertial_numbers)} inertial numbers x {len(opts.seeds)} seeds at "
+          f"P = {opts.pressure:g} Pa, {opts.cell.n_particles} grains", flush=True)
+    res = rheometer_calibration(opts, progress=lambda msg: print("  " + msg, flush=True))
+    pj, pp = write_calibration(res, args.out)
+    fmt = lambda k: f"{res[k]:.4g} ± {res[k + '_err']:.2g}" if k in res else "n/a"  # noqa: E731
+    print(f"mu_s {fmt('mu_s')}  mu_2 {fmt('mu_2')}  I_0 {fmt('I_0')}  phi_max {fmt('phi_max')}  "
+          f"a {fmt('phi_a')}  mu_w {fmt('wall_friction')}")
+    for note in res["notes"]:
+        print("note: " + note)
+    print(f"wrote {pj} and {pp} ({time.perf_counter() - t0:.0f} s)")
+    return 0
