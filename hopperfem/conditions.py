@@ -56,18 +56,20 @@ class Symmetry:
 
 @dataclass(frozen=True)
 class CoulombFriction:
-    """``u·n = 0`` and ``t_t = -mu_w p+ u_t / sqrt(u_t^2 + slip_velocity^2)``.
+    """``u·n = 0`` and ``t_t = -mu_w p+ u_t / sqrt(u_t^2 + slip_velocity^2)``
+    (:mod:`hopperfem.wall_contact`).
 
-    mu_w : float [-] >= 0  wall friction coefficient
+    wall_friction : float [-] >= 0  the Coulomb wall friction coefficient mu_w
     slip_velocity : float [m/s] > 0  regularization ``eps_u`` of the slip direction
     """
 
-    mu_w: float
+    wall_friction: float
     slip_velocity: float = 1e-3
 
     def __post_init__(self):
-        if not (math.isfinite(self.mu_w) and self.mu_w >= 0):
-            raise ValueError(f"mu_w = {self.mu_w!r} is outside the allowed range: >= 0")
+        if not (math.isfinite(self.wall_friction) and self.wall_friction >= 0):
+            raise ValueError(f"wall_friction = {self.wall_friction!r} (mu_w) is outside the allowed "
+                             "range: >= 0")
         if not self.slip_velocity > 0:
             raise ValueError(f"slip_velocity = {self.slip_velocity!r} is outside the allowed range: > 0 [m/s]")
 

@@ -213,7 +213,7 @@ class FlowProblem:
             self.load = self.load + asm(forms.traction_load(axi), self.ubasis, traction=force)
         self.friction = []
         for name, bc in self.bcs.items():
-            if isinstance(bc, CoulombFriction) and bc.mu_w > 0:
+            if isinstance(bc, CoulombFriction) and bc.wall_friction > 0:
                 fb_u = FacetBasis(mesh, self.ubasis.elem, facets=mesh.boundaries[name],
                                   intorder=options.intorder)
                 self.friction.append((bc, fb_u, fb_u.with_element(ElementTriP1())))
@@ -265,7 +265,7 @@ class FlowProblem:
         r_u = self.assembler.residual(u, p, eta, self.rho, inertia, self.gravity, fields=f) - self.load
         for bc, fb_u, fb_p in self.friction:
             r_u += asm(self._forms["f_r"], fb_u, uk=fb_u.interpolate(u), pk=fb_p.interpolate(p),
-                       mu_w=bc.mu_w, eps_u=bc.slip_velocity)
+                       mu_w=bc.wall_friction, eps_u=bc.slip_velocity)
         r_p = self.divergence @ u
         return np.concatenate([r_u, r_p])
 
@@ -280,7 +280,7 @@ class FlowProblem:
         k, c = self.assembler.element_matrices(u, p, eta, eta_g, eta_p, self.rho, inertia, newton, fields=f)
         extras = []
         for bc, fb_u, fb_p in self.friction:
-            fkw = dict(uk=fb_u.interpolate(u), pk=fb_p.interpolate(p), mu_w=bc.mu_w,
+            fkw = dict(uk=fb_u.interpolate(u), pk=fb_p.interpolate(p), mu_w=bc.wall_friction,
                        eps_u=bc.slip_velocity)
             extras.append((asm(self._forms["f_ju"], fb_u, **fkw), 0, 0))
             if newton:

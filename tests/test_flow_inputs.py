@@ -18,8 +18,8 @@ def box():
                                  TOP: b["top"]})
 
 
-def test_negative_wall_friction_raises_naming_mu_w():
-    with pytest.raises(ValueError, match="mu_w"):
+def test_negative_wall_friction_raises_naming_wall_friction():
+    with pytest.raises(ValueError, match="wall_friction"):
         CoulombFriction(-0.1)
 
 

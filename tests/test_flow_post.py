@@ -90,7 +90,7 @@ epsilon_steps = 2
     assert main(["solve", str(case), "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["discharge_rate"] > 0
-    assert summary["parameters"]["boundary_conditions"]["wall"]["mu_w"] == 0.25
+    assert summary["parameters"]["boundary_conditions"]["wall"]["wall_friction"] == 0.25
     assert summary["parameters"]["solver"]["epsilon_steps"] == 2
     assert summary["parameters"]["material"]["mu_s"] == 0.38
     for name in ("fields.vtu", "fields.xdmf", "history.json", "figures/fields.png"):
