@@ -507,16 +507,16 @@ class RheometerCalibrationOptions:
 
 
 def quick_options(**overrides) -> RheometerCalibrationOptions:
-    """A reduced calibration (well under a minute): one seed, 5 points from I = 0.01 to 2, short
-    windows, one h_stop angle with two layers."""
+    """A reduced calibration (about a minute of CPU): one seed, 5 points from I = 0.005 to 1.5
+    (three in the dense range of the linear Φ fit), short windows, one h_stop angle with two
+    layers."""
     from dem.rheometer import ShearProtocol
 
-    kw = dict(inertial_numbers=(0.01, 0.04, 0.15, 0.6, 2.0),
-              protocol=ShearProtocol(settle_strain=0.3, settle_inertial_times=60.0, compress_inertial_times=200.0,
-                                     window_strain=0.4, window_inertial_times=20.0, n_snapshots=8, n_batches=4),
-              seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(26.0,),
-              h_stop_heights=(3.0, 6.0),
-              h_stop_run_time=0.2)
+    kw = dict(inertial_numbers=(0.005, 0.02, 0.08, 0.25, 1.5),
+              protocol=ShearProtocol(settle_strain=0.3, settle_inertial_times=40.0, compress_inertial_times=120.0,
+                                     window_strain=0.4, window_inertial_times=15.0, n_snapshots=8, n_batches=4),
+              seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(22.0,),
+              h_stop_heights=(3.0, 6.0), h_stop_run_time=0.2)
     kw.update(overrides)
     return RheometerCalibrationOptions(**kw)
 
@@ -723,6 +723,20 @@ def rheometer_calibration(options: RheometerCalibrationOptions | None = None, pr
                commit=_git_commit(), date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                seconds=time.perf_counter() - t0)
     return out
+
+
+def cached_rheometer_calibration(options: RheometerCalibrationOptions | None = None, cache=None,
+                                 progress=None) -> tuple[dict, bool]:
+    """`rheometer_calibration` through the run cache (`coupling_studies.cache.RunCache`, kind
+    "rheometer_calibration", keyed by the hash of ``options.to_dict()``: material, cell,
+    protocol, pressure, I values, seeds, threads). Returns (result, cache hit)."""
+    from coupling_studies.cache import RunCache
+
+    o = options if options is not None else RheometerCalibrationOptions()
+    cache = cache if cache is not None else RunCache(enabled=False)
+    _, meta, hit = cache.get_or_compute("rheometer_calibration", o.to_dict(),
+                                        lambda: ({}, rheometer_calibration(o, progress)))
+    return meta, hit
 
 
 def plot_rheometer_calibration(result: dict, path) -> None:

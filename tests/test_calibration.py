@@ -147,3 +147,17 @@ def test_quick_calibration_command_writes_json_and_plot(tmp_path):
         assert k in res, k
     assert {"I", "mu", "phi", "mu_err", "phi_err", "steady"} <= set(res["points"][0])
     assert (tmp_path / "calibration.png").stat().st_size > 1000
+
+
+def test_cached_calibration_is_keyed_by_the_parameters(tmp_path, monkeypatch):
+    import coupling_studies.calibration as cal
+    from coupling_studies.cache import RunCache
+
+    calls = []
+    monkeypatch.setattr(cal, "rheometer_calibration", lambda o, progress=None: calls.append(o) or {"mu_s": 0.4})
+    cache = RunCache(tmp_path)
+    o = RheometerCalibrationOptions()
+    assert cal.cached_rheometer_calibration(o, cache) == ({"mu_s": 0.4}, False)
+    assert cal.cached_rheometer_calibration(o, cache) == ({"mu_s": 0.4}, True)
+    cal.cached_rheometer_calibration(RheometerCalibrationOptions(pressure=250.0), cache)
+    assert len(calls) == 2
