@@ -412,11 +412,7 @@ class Discretization:
         self.wall_x = xw
         self.wall_weights = fb.dx * (2.0 * np.pi * xw[0] if axisymmetric else 1.0)
         self.normal = fb.normals  # (2, nf, nq) outward
-        tangent = np.array([-self.normal[1], self.normal[0]])
-        # unit wall tangent pointing away from the outlet: upward, or outward on a flat bottom
-        flat = np.abs(tangent[1]) < 1e-9
-        away = np.where(flat, np.sign(tangent[0] * xw[0]), np.sign(tangent[1]))
-        self.up = tangent * np.where(away < 0.0, -1.0, 1.0)
+        self.up = wall_contact.tangent_away_from_outlet(self.normal, xw)
         self.wall_values = np.array([np.asarray(fb.basis[i][0]) for i in range(fb.Nbfun)]).transpose(
             1, 0, 2, 3)  # (2, nb, nf, nq)
         facet_nodes = mesh.p[:, mesh.facets[:, mesh.boundaries[WALL]]]

@@ -317,8 +317,7 @@ class TransientProblem:
         self.wall_x = xw
         self.wall_weights = fb.dx * (2.0 * np.pi * xw[0] if axisymmetric else 1.0)
         self.normal = fb.normals
-        tangent = np.array([-self.normal[1], self.normal[0]])
-        self.up = tangent * np.where(tangent[1] < 0.0, -1.0, 1.0)
+        self.up = wall_contact.tangent_away_from_outlet(self.normal, xw)  # the static solver's
         wv = np.array([np.asarray(fb.basis[i][0]) for i in range(fb.Nbfun)]).transpose(1, 0, 2, 3)
         self.wall_vn = np.einsum("aifq,afq->ifq", wv, self.normal)
         self.wall_vt = np.einsum("aifq,afq->ifq", wv, self.up)

@@ -22,6 +22,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def tangent_away_from_outlet(normal, x):
+    """The unit wall tangent (2, ...) that points away from the outlet: up the wall, or outward
+    (away from the axis) on a flat bottom; ``normal`` (2, ...) the outward unit normal, ``x``
+    (2, ...) the wall points [m]. The wall shear and slip of the static and transient solvers
+    are measured along it."""
+    tangent = np.array([-normal[1], normal[0]])
+    flat = np.abs(tangent[1]) < 1e-9
+    away = np.where(flat, np.sign(tangent[0] * x[0]), np.sign(tangent[1]))
+    return tangent * np.where(away < 0.0, -1.0, 1.0)
+
+
 def slip_direction(slip, regularization):
     """``(phi, dphi/ds)`` of the regularized slip direction ``phi = s / sqrt(s^2 + eps^2)``.
 

@@ -33,3 +33,11 @@ def test_penalty_pressure_pushes_but_pulls_only_when_bilateral():
     np.testing.assert_allclose(t_uni, [0.0, 0.0, 2e3])
     np.testing.assert_allclose(t_bi, [-1e3, 0.0, 2e3])
     assert list(on_uni) == [False, True, True] and on_bi.all()
+
+
+def test_wall_tangent_points_up_the_wall_and_outward_on_a_flat_bottom():
+    h = np.sqrt(0.5)
+    normal = np.array([[h, -h, 0.0, 0.0, 1.0], [-h, -h, -1.0, -1.0, 0.0]])
+    x = np.array([[0.3, -0.3, 0.2, -0.2, 0.5], [0.1, 0.1, 0.0, 0.0, 0.7]])
+    t = wc.tangent_away_from_outlet(normal, x)
+    np.testing.assert_allclose(t, [[h, -h, 1.0, -1.0, 0.0], [h, h, 0.0, 0.0, 1.0]])
