@@ -62,8 +62,8 @@ class ComparisonOptions:
     progress: bool = True
 
     def __post_init__(self):
-        if self.calibration not in ("shear", "design"):
-            raise ValueError(f"calibration = {self.calibration!r} is not one of ('shear', 'design')")
+        if self.calibration not in ("shear", "design", "rheometer"):
+            raise ValueError(f"calibration = {self.calibration!r} is not one of ('shear', 'design', 'rheometer')")
         _req("ComparisonOptions", "stagnant_fraction", self.stagnant_fraction, 0 < self.stagnant_fraction < 1, "(0, 1)")
 
     @classmethod
@@ -154,6 +154,8 @@ def _mu_I_constants(options: ComparisonOptions, dem_material_kw: dict, cache, pr
     if options.calibration == "design":
         return GLASS_BEADS, None, ("μ(I) constants from DESIGN.md (glass beads, Jop et al. 2006), not calibrated "
                                    "against this DEM material")
+    if options.calibration == "rheometer":
+        return _rheometer_constants(options, cache, progress)
     from coupling_studies.calibration import InclinedLayerOptions, calibrate
 
     o = options.calibration_options or InclinedLayerOptions(
@@ -263,6 +265,8 @@ def run_comparison(case, out_dir, options: ComparisonOptions = ComparisonOptions
         mat_kw = dict(diameter=do.diameter, particle_density=do.particle_density)
         mu_I, calibration_data, cal_note = _mu_I_constants(options, mat_kw, cache, options.progress)
         notes.append(cal_note)
+        if options.calibration == "rheometer":  # the wall-friction cell, not this hopper's wall
+            mu_w_measured = calibration_data["wall_friction"]
 
         stages.start("mapping")
         dem_material = DemMaterial(diameter=do.diameter, particle_density=do.particle_density,
@@ -310,6 +314,39 @@ def run_comparison(case, out_dir, options: ComparisonOptions = ComparisonOptions
     data["timings"] = to_jsonable(results["timings"])
     (out / "results.json").write_text(json.dumps(data, indent=2))
     return ComparisonSummary(results=results, out_dir=out, files=files)
+
+
+def _rheometer_constants(options: ComparisonOptions, cache, progress):
+    """μ(I) and μ_w from the DEM rheometer and wall-friction cells of this DEM material
+    (`coupling_studies.calibration.cached_rheometer_calibration`, cached by parameter hash)."""
+    import dataclasses
+
+    from coupling_studies.calibration import RheometerCalibrationOptions, WallFrictionOptions, cached_rheometer_calibration
+    from dem.params import Material
+    from dem.rheometer import ShearCell
+    from hopperfem.material import MuIConstants
+
+    do = options.dem
+    mat = Material(youngs_modulus=do.youngs_modulus, poisson_ratio=do.poisson_ratio, particle_density=do.particle_density,
+                   restitution=do.restitution, friction=do.friction)
+    base = RheometerCalibrationOptions(cell=ShearCell(material=mat, diameter=do.diameter),
+                                       n_threads=dem_threads(do.n_threads))
+    o = dataclasses.replace(base, wall=WallFrictionOptions(wall_friction=do.wall_friction))
+    res, hit = cached_rheometer_calibration(o, cache, progress=(lambda m: print("  " + m)) if progress else None)
+    if "mu_s" not in res or "wall_friction" not in res:
+        raise ValueError(f"rheometer calibration without a μ(I) or wall-friction result: {res.get('notes')}")
+    c = MuIConstants(mu_s=res["mu_s"], mu_2=res["mu_2"], I_0=res["I_0"], mu_s_err=res["mu_s_err"],
+                     mu_2_err=res["mu_2_err"], I_0_err=res["I_0_err"], source="DEM Lees–Edwards rheometer")
+    note = (f"μ(I) from the DEM rheometer ({'cached' if hit else 'computed'}): μs = {c.mu_s:.3f} ± {c.mu_s_err:.3f}, "
+            f"μ2 = {c.mu_2:.3f} ± {c.mu_2_err:.3f}, I0 = {c.I_0:.3f} ± {c.I_0_err:.3f}; μ_w = "
+            f"{res['wall_friction']:.3f} ± {res['wall_friction_err']:.3f} from the wall-friction cell")
+    st = [q for q in res["points"] if q["steady"]]
+    data = {"I": [q["I"] for q in st], "mu": [q["mu"] for q in st], "mu_err": [q["mu_err"] for q in st],
+            "source": "DEM Lees–Edwards rheometer (steady points)", "cached": hit,
+            "wall_friction": res["wall_friction"], "wall_friction_err": res["wall_friction_err"],
+            "fit": {k: res[k] for k in ("mu_s", "mu_2", "I_0", "mu_s_err", "mu_2_err", "I_0_err")} | {"n_points": len(st)},
+            "rheometer": res}
+    return c, data, note
 
 
 def _measured_wall_friction(geometry, wall_dem, s_mid, notes):

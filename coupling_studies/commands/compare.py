@@ -21,10 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="do not reuse (or store) cached DEM runs")
     parser.add_argument("--cache-dir", default=None,
                         help="cache folder for DEM runs (default: $HOPPERFEM_CACHE or results/cache)")
-    parser.add_argument("--calibration", choices=("shear", "design"), default=None,
+    parser.add_argument("--calibration", choices=("shear", "design", "rheometer"), default=None,
                         help="mu(I) from a DEM inclined-layer (periodic shear flow) calibration ('shear', "
-                             "default of the full run) or DESIGN.md's glass-bead values ('design', default "
-                             "with --quick)")
+                             "default of the full run), DESIGN.md's glass-bead values ('design', default "
+                             "with --quick) or the Lees-Edwards rheometer and wall-friction cell "
+                             "('rheometer', cached; mu_w then comes from the wall cell)")
     parser.add_argument("--seed", type=int, default=1, help="random seed of the DEM packing (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
