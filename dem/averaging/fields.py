@@ -27,6 +27,7 @@ pressure            scalar Pa        p = tr σ / 3
 shear_stress        scalar Pa        τ̄ = √(½ s:s), s = σ − p I
 friction            scalar 1         μ = τ̄ / p   (NaN where p ≤ 0)
 inertial_number     scalar 1         I = |γ̇| d / √(p / ρ_s), d mean diameter, ρ_s material density
+                                     (`hopperfem.material.inertial_number`; NaN where p ≤ 0)
 =================== ====== ========= ===========================================================
 
 With the momentum balance (steady, compression-positive): −∇·σ + ρ g + t_w = 0 (+ ρ V·∇V).
@@ -43,6 +44,8 @@ the cylindrical terms are included: L_rθ = −V_θ/r, L_θθ = V_r/r (their r �
 from __future__ import annotations
 
 import numpy as np
+
+from hopperfem.material import inertial_number as law_inertial_number
 
 SCALAR, VECTOR, TENSOR = "scalar", "vector", "tensor"
 
@@ -121,9 +124,17 @@ def shear_rate(strain_rate: np.ndarray) -> np.ndarray:
 
 def inertial_number(shear_rate_: np.ndarray, pressure_: np.ndarray, diameter: float,
                     material_density: float) -> np.ndarray:
-    """I = |γ̇| d / √(p / ρ_s); NaN where p ≤ 0."""
-    p = np.where(pressure_ > 0, pressure_, np.nan)
-    return shear_rate_ * diameter / np.sqrt(p / material_density)
+    """The measured inertial number: `hopperfem.material.inertial_number` (the one definition)
+    where p > 0, NaN where p ≤ 0.
+
+    A coarse-grained point with p ≤ 0 has no grains in reach or no compressive stress, so the
+    measured I is undefined there; the law's p ≤ 0 convention (I = inf where sheared) is the
+    continuum closure of the μ(I) law, not a measurement, and is masked out here.
+    """
+    p = np.asarray(pressure_, dtype=float)
+    with np.errstate(invalid="ignore"):
+        value = law_inertial_number(shear_rate_, p, diameter, material_density)
+    return np.where(p > 0, value, np.nan)
 
 
 def _safe_divide(a, b):
