@@ -9,7 +9,8 @@ the speed at the axis, ``|u|(0, z)``, with the speed near the wall, ``|u|(x, z)`
 
     near-wall speed < stagnant_ratio * axis speed
 
-has a *stagnant zone touching the wall*.  The hopper is in **mass flow** if no sampled level
+has a *stagnant zone touching the wall* (`hopperfem.post.stagnant` with the axis speed of the
+level as reference).  The hopper is in **mass flow** if no sampled level
 has one, otherwise in **funnel flow**.  ``wall_to_axis_ratio`` (the smallest ratio over the
 levels) is the continuous index; the mass-flow boundary of a sweep is where it crosses
 ``stagnant_ratio``.  Defaults: levels 0.2–0.9 z_t, 8 levels, wall offset 10 % of the local
@@ -26,6 +27,8 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
+
+from hopperfem.post import stagnant as is_stagnant
 
 MASS_FLOW = "mass"
 FUNNEL_FLOW = "funnel"
@@ -113,7 +116,7 @@ def classify_velocity(
                          "classify")
     wall_speed = np.min([np.hypot(*velocity_at(w)) for w in walls], axis=0)
     ratios = wall_speed / axis_speed
-    stagnant = ratios < criterion.stagnant_ratio
+    stagnant = is_stagnant(wall_speed, axis_speed, criterion.stagnant_ratio)
     return FlowPattern(
         pattern=FUNNEL_FLOW if stagnant.any() else MASS_FLOW,
         wall_to_axis_ratio=float(ratios.min()),

@@ -82,12 +82,25 @@ def _problem(result):
     return cached
 
 
+def stagnant(speed, reference_speed, fraction: float) -> np.ndarray:
+    """The one stagnancy criterion: ``speed < fraction * reference_speed`` (boolean array).
+
+    speed : array [m/s] >= 0; reference_speed : [m/s] > 0, a scalar or an array broadcasting
+    with ``speed``; fraction : float in (0, 1). The callers choose the reference:
+    :func:`vertex_fields` the maximum speed of the field (``fraction`` 0.01 by default),
+    `coupling_studies.flow_pattern` the axis speed at the same height (``stagnant_ratio`` 0.1).
+    """
+    if not 0 < fraction < 1:
+        raise ValueError(f"stagnant fraction = {fraction!r} must be in (0, 1)")
+    return np.asarray(speed, dtype=float) < fraction * np.asarray(reference_speed, dtype=float)
+
+
 def vertex_fields(result, yield_rate: float | None = None, stagnant_fraction: float = 0.01) -> dict:
     """Fields at the mesh vertices (P1 L2 projections of the quadrature fields).
 
     ``yielded``: |gamma_dot| > ``yield_rate`` (default: the regularization rate epsilon, below
-    which the regularized law is a stiff creeping solid); ``stagnant``: speed below
-    ``stagnant_fraction`` of the maximum speed. Velocity is the P2 field at the vertices.
+    which the regularized law is a stiff creeping solid); ``stagnant``: :func:`stagnant` with the
+    maximum speed as reference (speed below ``stagnant_fraction`` of it). Velocity is the P2 field at the vertices.
     """
     pb = result.pressure_basis
     quad = quadrature_fields(result)
@@ -103,7 +116,7 @@ def vertex_fields(result, yield_rate: float | None = None, stagnant_fraction: fl
                 out[name] = np.maximum(out[name], 0.0)  # the L2 projection may undershoot
     rate = result.regularization.epsilon if yield_rate is None else yield_rate
     out["yielded"] = out["shear_rate"] > rate
-    out["stagnant"] = out["speed"] < stagnant_fraction * max(out["speed"].max(), 1e-300)
+    out["stagnant"] = stagnant(out["speed"], max(out["speed"].max(), 1e-300), stagnant_fraction)
     return out
 
 
