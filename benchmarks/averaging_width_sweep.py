@@ -20,9 +20,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dem.averaging import Kernel, coarse_grain  # noqa: E402
 from dem.averaging.liggghts import read_liggghts  # noqa: E402
 from dem.snapshot import Snapshot  # noqa: E402
+from hopperfem.constants import STANDARD_GRAVITY  # noqa: E402
 from hopperfem.provenance import markdown_line, provenance  # noqa: E402
 
-D, G = 0.002, 9.81
+D, G = 0.002, STANDARD_GRAVITY
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 
 

@@ -21,10 +21,11 @@ from dem.params import Material, PairProperties, SimulationParams
 from dem.simulation import Simulation
 from dem.state import ParticleState
 from dem.walls import Plane, WallSet
+from hopperfem.constants import STANDARD_GRAVITY
 
 DIAMETER = 0.002        # [m]
 PARTICLE_DENSITY = 2500.0  # [kg/m^3]
-GRAVITY = 9.81          # [m/s^2], along -z (SimulationParams default)
+GRAVITY = STANDARD_GRAVITY  # [m/s^2], along -z (SimulationParams default)
 
 
 def settled_bed(n_particles: int = 300, lateral_diameters: float = 6.0, settle_time: float = 0.3,

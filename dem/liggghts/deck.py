@@ -54,6 +54,7 @@ import numpy as np
 from dem.hopper import OUTLET_DEPTH, column_height, dem_hopper, hopper_capacity
 from dem.params import (CONTACT_MODELS, PC_BETA, PC_MU, PC_MU_R, ROLLING_MODELS, Material, PairProperties,
                         SimulationParams, pair_table)
+from hopperfem.constants import STANDARD_GRAVITY
 
 #: The deck's input file, run script and parameter record inside the export folder.
 DECK_NAME = "in.hopper"
@@ -459,7 +460,7 @@ def write_deck(geometry, out_dir, options: DeckOptions = DeckOptions(), n_procs:
         w(f"pair_style      gran {model}")
         w("pair_coeff      * *")
         w("timestep        ${dt}")
-        w("fix  gravi all gravity 9.81 vector 0.0 0.0 -1.0")
+        w(f"fix  gravi all gravity {_fmt(STANDARD_GRAVITY)} vector 0.0 0.0 -1.0  # SimulationParams default")
         w("")
         if restart:
             w("# ---- walls: the geometry's wall surface (STL); the outlet is open ----")
