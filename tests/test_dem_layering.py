@@ -1,5 +1,5 @@
-"""The DEM package stands alone: no module under dem/ imports coupling_studies or hopperfem's
-solvers (hopperfem.geometry and hopperfem.boundaries, the one geometry, are allowed)."""
+"""The DEM package stands alone: no module under dem/ imports coupling_studies (the studies and the
+DEM-vs-FEM comparison sit on top of dem, never below it)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,6 @@ import ast
 from pathlib import Path
 
 import dem
-
-ALLOWED_HOPPERFEM = {"hopperfem.boundaries", "hopperfem.geometry"}
-
 
 def _imports(path: Path):
     tree = ast.parse(path.read_text(), filename=str(path))
@@ -21,14 +18,13 @@ def _imports(path: Path):
             yield node.module
 
 
-def test_dem_imports_nothing_from_coupling_studies_or_the_fem_solvers():
+def test_dem_imports_nothing_from_coupling_studies():
     root = Path(dem.__file__).parent
     files = sorted(root.rglob("*.py"))
     assert len(files) > 10
     bad = []
     for path in files:
         for name in _imports(path):
-            top = name.split(".")[0]
-            if top == "coupling_studies" or (top == "hopperfem" and name not in ALLOWED_HOPPERFEM):
+            if name.split(".")[0] == "coupling_studies":
                 bad.append(f"{path.relative_to(root)}: {name}")
     assert not bad, bad

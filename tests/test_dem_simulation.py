@@ -24,7 +24,7 @@ def random_cluster(n=150, r=0.002, seed=0, poly=False, box=0.02):
     radii = rng.uniform(0.9 * r, 1.1 * r, n) if poly else np.full(n, r)
     v = rng.normal(scale=0.05, size=(n, 3))
     w = rng.normal(scale=5.0, size=(n, 3))
-    return ParticleState.polydisperse(x, radii, SOFT["density"], v=v, omega=w), (-box, -box, -box), (box, box, box)
+    return ParticleState.polydisperse(x, radii, SOFT["particle_density"], v=v, omega=w), (-box, -box, -box), (box, box, box)
 
 
 @pytest.mark.parametrize("model, rolling", [("hertz_mindlin", "epsd"), ("zhu_yu", "zhu_yu")])
