@@ -18,6 +18,9 @@ history and the last continuation step reached.
 The driver works on any problem object with the interface of :class:`hopperfem.flow.FlowProblem`
 (``constraints``, ``residual``, ``linearize_parts``, ``assembler``, ``mass``, ``viscosity``,
 ``fields``, ``mesh``).
+
+:func:`newton` is the plain Newton iteration with a backtracking line search on the free-DOF
+residual norm that the static (load steps) and transient (time steps) solvers use per step.
 """
 
 from __future__ import annotations
@@ -361,3 +364,69 @@ class _NewtonStall(Exception):
 
 _MAX_SPLITS = 2  # levels of continuation-step splitting before the pseudo-time fallback
 
+
+@dataclass
+class NewtonResult:
+    """Outcome of :func:`newton`.
+
+    converged : bool · x : the last accepted iterate · data : what ``evaluate`` returned with the
+    residual at ``x`` · residuals : ``|R_free| / reference`` after every evaluation at an
+    accepted iterate (the first is the start) · iterations : Newton updates made · reason : why
+    it failed ("" when converged).
+    """
+
+    converged: bool
+    x: np.ndarray
+    data: object
+    residuals: list
+    iterations: int
+    reason: str = ""
+
+
+def newton(evaluate, jacobian, linear_solve, x0, free, reference, rtol, max_iterations, *,
+           residual=None, line_search_steps=5, min_step_length=0.1) -> NewtonResult:
+    """Newton iteration on the DOFs ``free`` with a backtracking line search.
+
+    evaluate(x) -> (R, data): full residual vector and anything the Jacobian needs;
+    jacobian(data) -> sparse full matrix (sliced to ``free`` here); linear_solve(A, b) -> x;
+    residual(x) -> R, optional cheaper residual for the line search (then ``evaluate`` is
+    called again at the accepted point; without it the line search's evaluation is reused).
+    Converged when ``|R_free| <= rtol * reference``. Each update ``x + alpha dx`` takes the
+    first ``alpha`` in 1, 1/2, ... (at most ``line_search_steps`` trials) whose residual norm is
+    below the current one or with ``alpha < min_step_length``. A non-finite residual or solve
+    ends the iteration unconverged; the caller decides (cut the step, raise).
+    """
+    x = x0
+    r, data = evaluate(x)
+    norm = float(np.linalg.norm(r[free]))
+    residuals = [norm / reference]
+    for it in range(max_iterations + 1):
+        if not np.isfinite(norm):
+            return NewtonResult(False, x, data, residuals, it, "the residual is not finite")
+        if norm <= rtol * reference:
+            return NewtonResult(True, x, data, residuals, it)
+        if it == max_iterations:
+            break
+        delta = np.zeros_like(x)
+        delta[free] = linear_solve(jacobian(data)[free][:, free], -r[free])
+        if not np.all(np.isfinite(delta)):
+            return NewtonResult(False, x, data, residuals, it,
+                                "the linear solve returned non-finite values (singular tangent?)")
+        alpha = 1.0
+        for _ in range(line_search_steps):
+            candidate = x + alpha * delta
+            if residual is None:
+                evaluated = evaluate(candidate)
+                r_c = evaluated[0]
+            else:
+                r_c = residual(candidate)
+            candidate_norm = float(np.linalg.norm(r_c[free]))
+            if candidate_norm < norm or alpha < min_step_length:
+                break
+            alpha *= 0.5
+        x = candidate
+        r, data = evaluated if residual is None else evaluate(x)
+        norm = float(np.linalg.norm(r[free]))
+        residuals.append(norm / reference)
+    return NewtonResult(False, x, data, residuals, max_iterations,
+                        f"Newton did not reach rtol {rtol:g} in {max_iterations} iterations")

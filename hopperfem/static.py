@@ -62,6 +62,7 @@ from hopperfem.profiles import WallProfile, wall_profile
 from hopperfem.boundaries import AXIS, OUTLET, WALL
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.linalg import superlu_solver
+from hopperfem.nonlinear import newton
 from hopperfem.elastoplastic import (
     APEX,
     ElastoPlasticMaterial,
@@ -667,11 +668,11 @@ def _load_stage(disc, solver, number, n_stages, u, state, active, u_ref, load_st
 
 
 def _newton(disc, solver, u0, state, active, u_ref, f_ext, free, record, material):
-    """Newton with the consistent tangent and backtracking; returns (ok, u, trial state)."""
+    """Newton (:func:`hopperfem.nonlinear.newton`) with the consistent tangent and backtracking
+    on the displacement increment; returns (ok, u, trial state)."""
     opts = disc.options
     wall_active = active[disc.wall_element]
     reference = max(np.linalg.norm(f_ext[free]), 1e-300)
-    du = np.zeros_like(u0)
 
     apex_floor = opts.apex_stiffness * elastic_tangent(material)[:, :, None, None]
 
@@ -681,39 +682,17 @@ def _newton(disc, solver, u0, state, active, u_ref, f_ext, free, record, materia
             tangent = np.where(trial.mode == APEX, apex_floor, tangent)
         f_c, k_c = disc.contact(u0 + du, u_ref, wall_active)
         residual = disc.internal_force(stress, active) + f_c - f_ext
-        return residual, tangent, trial, k_c
+        return residual, (tangent, trial, k_c)
 
-    residual, tangent, trial, k_c = evaluate(du)
-    norm = np.linalg.norm(residual[free])
-    record.residuals.append(norm / reference)
-    for _ in range(opts.max_newton_iterations):
-        if not np.isfinite(norm):
-            record.reason = "the residual is not finite"
-            return False, u0, state
-        if norm <= opts.newton_rtol * reference:
-            record.converged = True
-            return True, u0 + du, trial
-        matrix = (disc.stiffness(tangent, active) + k_c)[free][:, free]
-        delta = np.zeros_like(du)
-        delta[free] = solver(matrix, -residual[free])
-        if not np.all(np.isfinite(delta)):
-            record.reason = "the linear solve returned non-finite values (singular tangent?)"
-            return False, u0, state
-        alpha = 1.0
-        for _ in range(5):  # backtracking line search on the residual norm
-            cand = evaluate(du + alpha * delta)
-            cand_norm = np.linalg.norm(cand[0][free])
-            if cand_norm < norm or alpha < 0.1:
-                break
-            alpha *= 0.5
-        du = du + alpha * delta
-        residual, tangent, trial, k_c = cand
-        norm = cand_norm
-        record.residuals.append(norm / reference)
-    if np.isfinite(norm) and norm <= opts.newton_rtol * reference:
+    def jacobian(data):
+        tangent, _, k_c = data
+        return disc.stiffness(tangent, active) + k_c
+
+    out = newton(evaluate, jacobian, solver, np.zeros_like(u0), free, reference, opts.newton_rtol,
+                 opts.max_newton_iterations, line_search_steps=5, min_step_length=0.1)
+    record.residuals.extend(out.residuals)
+    if out.converged:
         record.converged = True
-        return True, u0 + du, trial
-    record.reason = (f"Newton did not reach rtol {opts.newton_rtol:g} in "
-                     f"{opts.max_newton_iterations} iterations" if np.isfinite(norm)
-                     else "the residual is not finite")
+        return True, u0 + out.x, out.data[1]
+    record.reason = out.reason
     return False, u0, state

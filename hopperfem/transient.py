@@ -101,6 +101,7 @@ from hopperfem.elastoplastic import (
     return_map,
 )
 from hopperfem.linalg import superlu_solver
+from hopperfem.nonlinear import newton
 from hopperfem.profiles import WallProfile, wall_profile
 from hopperfem.transient_history import (  # noqa: F401  (History, record, is_steady: this API)
     History, is_steady, record, transition_height, wall_side)
@@ -598,36 +599,26 @@ def step(problem, state, dt, options: TransientOptions, linear_solver=None):
     x = np.concatenate([state.velocity, np.zeros(problem.n_p)])
     x[fixed] = 0.0
     reference = problem.reference_force(fixed, state.velocity, dt)
-    tol = options.newton_rtol * reference
-    residuals = []
-    for it in range(options.max_newton_iterations + 1):
+
+    def evaluate(x):
         res, mat, new = problem.evaluate(x, state.velocity, history, state.wall_normal,
                                          state.wall_shear, dt, options.inertia)
-        norm = float(np.linalg.norm(res[free]))
-        residuals.append(norm / reference)
-        if not np.isfinite(norm):
-            break
-        if norm <= tol:
-            trial, t_n, tau = new
-            out = TransientState(t_new, state.step + 1, dt, x[:problem.n_u].copy(), trial,
-                                 t_n, tau)
-            return out, {"newton_iterations": it, "residual": residuals[-1], "outlet_open": outlet_open}
-        if it == options.max_newton_iterations:
-            break
-        delta = np.zeros_like(x)
-        delta[free] = solver(mat[free][:, free], -res[free])
-        if not np.all(np.isfinite(delta)):
-            break
-        alpha = 1.0
-        for _ in range(6):
-            cand = x + alpha * delta
-            r_c = problem.evaluate(cand, state.velocity, history, state.wall_normal,
-                                   state.wall_shear, dt, options.inertia, jacobian=False)[0]
-            if np.linalg.norm(r_c[free]) < norm or alpha < 0.05:
-                break
-            alpha *= 0.5
-        x = cand
-    return None, {"newton_iterations": len(residuals) - 1, "residuals": residuals,
+        return res, (mat, new)
+
+    def residual(x):
+        return problem.evaluate(x, state.velocity, history, state.wall_normal, state.wall_shear,
+                                dt, options.inertia, jacobian=False)[0]
+
+    out = newton(evaluate, lambda data: data[0], solver, x, free, reference, options.newton_rtol,
+                 options.max_newton_iterations, residual=residual, line_search_steps=6,
+                 min_step_length=0.05)
+    if out.converged:
+        trial, t_n, tau = out.data[1]
+        new_state = TransientState(t_new, state.step + 1, dt, out.x[:problem.n_u].copy(), trial,
+                                   t_n, tau)
+        return new_state, {"newton_iterations": out.iterations, "residual": out.residuals[-1],
+                           "outlet_open": outlet_open}
+    return None, {"newton_iterations": len(out.residuals) - 1, "residuals": out.residuals,
                   "outlet_open": outlet_open}
 
 
