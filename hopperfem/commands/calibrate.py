@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              "pressure [Pa], inertial_numbers, seeds",
     )
     parser.add_argument("--quick", action="store_true",
-                        help="reduced calibration (5 points, short windows, well under a minute)")
+                        help="reduced calibration (one seed, 5 points, short windows; about a minute of CPU)")
     parser.add_argument("--out", default="results/calibration", help="output folder")
     parser.add_argument("--threads", type=int, default=1, help="DEM threads (default 1)")
 
