@@ -113,16 +113,12 @@ def hopper_walls(geometry, walls: str = "analytic", mesh_size: float | None = No
 def hopper_interior(geometry, z_top: float | None = None):
     """The granular region of the hopper up to ``z_top`` (default: top of the bin) as an
     insertion region (RevolvedRegion / WedgeRegion)."""
-    a, b = 0.5 * geometry.outlet_size, 0.5 * geometry.bin_size
     zt, H = geometry.transition_height, geometry.top_height if z_top is None else float(z_top)
     if not H > 0:
         raise ValueError(f"z_top = {z_top!r} must be > 0")
-    if geometry.is_flat or zt <= 0:
-        z, w = [0.0, H], [b, b]
-    elif H <= zt:
-        z, w = [0.0, H], [a, a + H * math.tan(geometry.half_angle)]
-    else:
-        z, w = [0.0, zt, H], [a, b, b]
+    # the wall x_w(z) of the geometry is linear between these heights
+    z = [0.0, H] if geometry.is_flat or H <= zt else [0.0, zt, H]
+    w = [float(v) for v in geometry.wall_half_width(z)]
     if _is_conical(geometry):
         return RevolvedRegion(z, w)
     return WedgeRegion(z, w, 0.0, geometry.depth)
