@@ -274,13 +274,17 @@ class StaticResult:
     def section_vertical_stress(self, z: np.ndarray, n_points: int = 41) -> np.ndarray:
         """Mean vertical stress -sigma_zz [Pa] (compression positive) over horizontal sections.
 
-        z : (m,) [m] heights inside the filled domain. Plane: the average over the section
-        between the walls (assumed symmetric about x = 0); axisymmetric: the area (r-weighted)
+        z : (m,) [m] heights inside the filled domain. The section's half width is the geometry's
+        ``wall_half_width(z)`` (interpolated between the mesh's wall points when the result has
+        no geometry). Plane: the average over the section between the walls (assumed symmetric about x = 0); axisymmetric: the area (r-weighted)
         average over the disc of the wall radius.
         """
         z = np.asarray(z, dtype=float)
-        right = self.wall.x > 0
-        half_width = np.interp(z, self.wall.z[right], self.wall.x[right])
+        if self.geometry is not None:
+            half_width = self.geometry.wall_half_width(z)
+        else:  # the wall as the mesh has it
+            right = self.wall.x > 0
+            half_width = np.interp(z, self.wall.z[right], self.wall.x[right])
         s = np.linspace(0.0, 1.0, n_points + 1)
         s = 0.5 * (s[1:] + s[:-1])  # midpoints, away from the walls and the axis
         if self.axisymmetric:
