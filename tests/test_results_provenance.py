@@ -13,7 +13,7 @@ from hopperfem.provenance import markdown_line, provenance
 
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 FILES = sorted(p for p in RESULTS.rglob("*") if p.is_file() and p.suffix in (".json", ".md"))
-COMMIT = re.compile(r"^[0-9a-f]{7,40}(-dirty)?$")
+COMMIT = re.compile(r"^[0-9a-f]{7,40}([-+]dirty)?$")
 MD_LINE = re.compile(r"^Provenance: commit ([0-9a-f]{7,40}(?:-dirty)?), date (\S+?)[\s(]", re.M)
 
 
