@@ -30,16 +30,15 @@ from __future__ import annotations
 
 import argparse
 
+from hopperfem.commands import add_case_argument
+
 HELP = "Transient discharge (viscous elastic-plastic) from the filled state to steady flow."
 
 _OUTPUT_KEYS = ("snapshot_interval", "checkpoint_every")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "case", nargs="?", default="default",
-        help="standard case (wedge30, cone30, silo2d, siloaxi; default = wedge30) or a .toml file",
-    )
+    add_case_argument(parser)
     parser.add_argument("--out", help="result folder (default results/discharge/<case>)")
     parser.add_argument("--size", type=float, help="mesh size away from the outlet [m]")
     parser.add_argument("--end-time", type=float, help="simulated time to stop at [s]")

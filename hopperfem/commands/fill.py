@@ -32,14 +32,13 @@ from __future__ import annotations
 
 import argparse
 
+from hopperfem.commands import add_case_argument
+
 HELP = "Static filled state of a hopper (elastic-plastic Drucker-Prager): fields, wall stresses."
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "case", nargs="?", default="default",
-        help="standard case (wedge30, cone30, silo2d, siloaxi; default = wedge30) or a .toml file",
-    )
+    add_case_argument(parser)
     parser.add_argument("--out", help="result folder (default results/fill/<case>)")
     parser.add_argument("--layers", type=int, help="fill in this many layers (0 = gravity steps)")
     parser.add_argument("--load-steps", type=int, help="gravity load steps when not layered")

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import argparse
 
+from hopperfem.commands import add_case_argument
+
 EXPORT_HELP = "Write a hopper case as a LIGGGHTS 3.8 deck (walls, material, fill, discharge, dumps, run.sh)."
 IMPORT_HELP = "Read a finished LIGGGHTS hopper run back: discharge rate, bulk density, averaged fields."
 
@@ -32,7 +34,7 @@ _MATERIAL_KEYS = ("youngs_modulus", "poisson_ratio", "particle_density", "restit
 
 
 def add_export_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("case", help="standard case (wedge30, cone30, silo2d, siloaxi) or a .toml file")
+    add_case_argument(parser, optional=False)
     parser.add_argument("--out", required=True, help="deck folder to write")
     parser.add_argument("--particles", type=int, help="number of grains (default: the bin filled at solid fraction 0.6)")
     parser.add_argument("--processors", type=int, nargs="+", metavar="N",

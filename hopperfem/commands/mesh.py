@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from hopperfem.commands import add_case_argument
+
 HELP = "Mesh a hopper (standard case or TOML file), write .msh/.vtu and print a summary."
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "case", nargs="?", default="default",
-        help="standard case (wedge30, cone30, silo2d, siloaxi; default = wedge30) or a .toml file",
-    )
+    add_case_argument(parser)
     parser.add_argument("--size", type=float, help="element size away from the outlet [m]")
     parser.add_argument(
         "--outlet-size", type=float,

@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import argparse
 
+from hopperfem.commands import add_case_argument
+
 HELP = "Solve the steady granular discharge of a hopper (standard case or TOML) and write a result folder."
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("case", nargs="?", default="default",
-                        help="standard case (wedge30, cone30, silo2d, siloaxi) or a .toml file")
+    add_case_argument(parser)
     parser.add_argument("--out", help="result folder (default results/solve/<case>)")
     parser.add_argument("--wall", help="no_slip, free_slip or a friction coefficient (overrides [boundary])")
     parser.add_argument("--surcharge", type=float, help="top surcharge [Pa] (overrides [boundary])")
