@@ -15,6 +15,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable, Mapping
 
 import numpy as np
@@ -164,6 +165,12 @@ class SteadyResult:
 
         ws = wall_stresses(self)
         return wall_profile(ws["x"], ws["z"], ws["normal_stress"], ws["shear_stress"], self.geometry)
+
+    @cached_property
+    def problem(self) -> "FlowProblem":
+        """The discrete problem of this result (built on first use, then kept: post-processing
+        evaluates its fields)."""
+        return FlowProblem(self.mesh, self.material, self.boundary_conditions, self.options)
 
     @property
     def n_unknowns(self) -> int:

@@ -50,7 +50,7 @@ def quadrature_fields(result) -> dict:
     ``stress_xx/yy/xy/tt`` (tension positive) [Pa], ``tau_bar`` [Pa], ``inertial_number`` (mu(I)
     materials), ``x``, ``z`` [m].
     """
-    problem = _problem(result)
+    problem = result.problem
     f = problem.fields(np.concatenate([result.velocity, result.pressure]))
     eta, _, _ = problem.viscosity(f, result.regularization)
     d, pressure = problem.assembler.strain_rate(f), f[3]
@@ -70,16 +70,6 @@ def quadrature_fields(result) -> dict:
         out["inertial_number"] = inertial_number(gamma, pressure, material.grain_diameter,
                                                  material.particle_density)
     return out
-
-
-def _problem(result):
-    from hopperfem.flow import FlowProblem
-
-    cached = getattr(result, "_problem", None)
-    if cached is None:
-        cached = FlowProblem(result.mesh, result.material, result.boundary_conditions, result.options)
-        result._problem = cached
-    return cached
 
 
 def stagnant(speed, reference_speed, fraction: float) -> np.ndarray:
