@@ -500,7 +500,7 @@ def _fill(x, head, nxt, lo, h, dims):
 
 def check_overlaps(x, radii, tolerance: float = 1e-6, *, periodic=None, period=None) -> None:
     """Raise ValueError naming the pair when two spheres overlap by more than
-    ``tolerance`` × the smaller radius (the issue's "overlapping at insertion" check)."""
+    ``tolerance`` × the smaller radius (the check that insertion left no overlaps)."""
     if not (np.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance must be finite and >= 0, got {tolerance!r}")
     worst, i, j = worst_overlap(x, radii, periodic=periodic, period=period)

@@ -5,10 +5,6 @@ import math
 
 import pytest
 
-pytest.importorskip("dem.simulation", reason="the DEM engine (issue 3) is not in the tree yet")
-pytest.importorskip("dem.averaging", reason="the averaging module (issue 4) is not in the tree yet")
-pytest.importorskip("hopperfem.flow", reason="the steady flow solver (issue 5) is not in the tree yet")
-
 
 def _numbers(obj):
     if isinstance(obj, dict):
