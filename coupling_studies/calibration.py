@@ -507,15 +507,15 @@ class RheometerCalibrationOptions:
 
 
 def quick_options(**overrides) -> RheometerCalibrationOptions:
-    """A reduced calibration (about a minute of CPU): one seed, 5 points from I = 0.005 to 1.5
-    (three in the dense range of the linear Φ fit), short windows, one h_stop angle with two
-    layers."""
+    """A reduced calibration (about a minute of CPU): one seed, 5 points from I = 0.01 to 2, short
+    windows, one h_stop angle with two layers. Its dense range (I <= 0.3) has too few points for
+    the linear Φ fit, which it reports as a note."""
     from dem.rheometer import ShearProtocol
 
-    kw = dict(inertial_numbers=(0.005, 0.02, 0.08, 0.25, 1.5),
-              protocol=ShearProtocol(settle_strain=0.3, settle_inertial_times=40.0, compress_inertial_times=120.0,
-                                     window_strain=0.4, window_inertial_times=15.0, n_snapshots=8, n_batches=4),
-              seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(22.0,),
+    kw = dict(inertial_numbers=(0.01, 0.04, 0.15, 0.6, 2.0),
+              protocol=ShearProtocol(settle_strain=0.3, settle_inertial_times=60.0, compress_inertial_times=200.0,
+                                     window_strain=0.4, window_inertial_times=20.0, n_snapshots=8, n_batches=4),
+              seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(26.0,),
               h_stop_heights=(3.0, 6.0), h_stop_run_time=0.2)
     kw.update(overrides)
     return RheometerCalibrationOptions(**kw)
@@ -682,6 +682,8 @@ def rheometer_calibration(options: RheometerCalibrationOptions | None = None, pr
                                  + ", ".join(k for k, v in p["trends"].items() if not v["steady"]) + ")"
                                  for p in points if not p["steady"]))
     out = {"pressure": o.pressure, "points": [], "notes": notes}
+    for k in ("mu_s", "mu_2", "I_0", "phi_max", "phi_a", "phi_max_positive", "I_phi", "wall_friction"):
+        out[k] = out[k + "_err"] = None  # a fit or cell that fails stays None (and says why in notes)
     for p in points:
         out["points"].append({k: p[k] for k in ("I", "mu", "phi", "mu_err", "phi_err", "steady", "seed", "target_I",
                                                  "pressure", "mu_cell", "phi_cell", "strain", "seconds")})
@@ -757,15 +759,15 @@ def plot_rheometer_calibration(result: dict, path) -> None:
         a2.errorbar([p["I"] for p in sel], [p["phi"] for p in sel], yerr=[p["phi_err"] for p in sel], fmt=fmt,
                     label=lab, ms=4)
     i = np.geomspace(min(p["I"] for p in pts) * 0.7, max(p["I"] for p in pts) * 1.3, 200)
-    if "mu_s" in result:
+    if result.get("mu_s") is not None:
         a1.plot(i, mu_of_I(i, result["mu_s"], result["mu_2"], result["I_0"]), "k-",
                 label=f"μs={result['mu_s']:.3f}±{result['mu_s_err']:.2g}, μ2={result['mu_2']:.3f}±"
                       f"{result['mu_2_err']:.2g}, I0={result['I_0']:.3f}±{result['I_0_err']:.2g}")
-    if "phi_max" in result:
+    if result.get("phi_max") is not None:
         il = i[i <= result["phi_linear_I_range"][1]]
         a2.plot(il, phi_of_I_linear(il, result["phi_max"], result["phi_a"]), "k-",
                 label=f"φmax − a I: {result['phi_max']:.3f}, a = {result['phi_a']:.3f}")
-    if "I_phi" in result:
+    if result.get("I_phi") is not None:
         a2.plot(i, phi_of_I(i, result["phi_max_positive"], result["I_phi"]), "k--",
                 label=f"φmax/(1+I/Iφ): {result['phi_max_positive']:.3f}, Iφ = {result['I_phi']:.3g}")
     for a, lab in ((a1, "μ = τ̄ / p"), (a2, "φ")):

@@ -32,8 +32,8 @@ import numpy as np
 from coupling_studies import compare
 from coupling_studies.dem_side import (  # noqa: F401  (public names of the comparison's DEM side)
     DEFAULT_DEM_THREADS, DEM_SETUP_VERSION, DemHopperOptions, average_dem_onto_points, dem_discharge_rate,
-    dem_hopper_parameters, dem_threads, dem_wall_stress, free_surface_height, run_dem_hopper,
-    snapshots_from_arrays, wall_stations)
+    dem_hopper_parameters, dem_threads, dem_wall_stress, free_surface_height, liggghts_dem_side,
+    run_dem_hopper, snapshots_from_arrays, wall_stations)
 from coupling_studies.fem_side import FemOptions, fem_discharge_rate, fem_vertex_fields, fem_wall_stress, solve_fem
 from coupling_studies.mapping import GLASS_BEADS, DemMaterial, continuum_parameters
 from coupling_studies.metrics import TARGETS, metrics_and_results  # noqa: F401
@@ -60,6 +60,7 @@ class ComparisonOptions:
     use_cache: bool = True
     cache_dir: str | None = None
     progress: bool = True
+    dem_from: str | None = None  # a finished LIGGGHTS run (`hopperfem export-liggghts`) as the DEM side
 
     def __post_init__(self):
         if self.calibration not in ("shear", "design", "rheometer"):
@@ -68,8 +69,13 @@ class ComparisonOptions:
 
     @classmethod
     def for_mode(cls, quick: bool = False, calibration: str | None = None, seed: int = 1, use_cache: bool = True,
-                 cache_dir: str | None = None, progress: bool = True) -> "ComparisonOptions":
-        """The standard full run, or the quick smoke test (tiny DEM, coarse mesh)."""
+                 cache_dir: str | None = None, progress: bool = True,
+                 dem_from: str | None = None) -> "ComparisonOptions":
+        """The standard full run, or the quick smoke test (tiny DEM, coarse mesh). ``dem_from``: the
+        folder of a finished LIGGGHTS run whose results replace the project's DEM run."""
+        if dem_from is not None:
+            return dataclasses.replace(cls.for_mode(quick, calibration, seed, use_cache, cache_dir, progress),
+                                       dem_from=str(dem_from))
         if quick:
             dem = DemHopperOptions(diameter=3.5e-3, settle_time=0.15, transient_time=0.15, window_time=0.12,
                                    n_snapshots=4, seed=seed)
@@ -83,7 +89,7 @@ class ComparisonOptions:
 
     def to_dict(self):
         d = {k: getattr(self, k) for k in ("quick", "calibration", "geometry_overrides", "stagnant_fraction",
-                                           "beverloo_C", "beverloo_k", "use_cache", "cache_dir")}
+                                           "beverloo_C", "beverloo_k", "use_cache", "cache_dir", "dem_from")}
         d["dem"] = self.dem.to_dict()
         d["fem"] = self.fem.to_dict()
         co = self.calibration_options
@@ -237,8 +243,12 @@ def run_comparison(case, out_dir, options: ComparisonOptions = ComparisonOptions
         cache = RunCache(options.cache_dir, enabled=options.use_cache)
 
         stages.start("DEM hopper")
-        arrays, dem_meta, hit = cache.get_or_compute("dem_hopper", dem_hopper_parameters(geometry, do),
-                                                     lambda: run_dem_hopper(geometry, do, options.progress))
+        if options.dem_from is not None:
+            arrays, dem_meta, do = liggghts_dem_side(options.dem_from, geometry, do)
+            hit = False
+        else:
+            arrays, dem_meta, hit = cache.get_or_compute("dem_hopper", dem_hopper_parameters(geometry, do),
+                                                         lambda: run_dem_hopper(geometry, do, options.progress))
         snapshots = snapshots_from_arrays(arrays)
         window = dem_meta["window"]
         W_dem, W_dem_err = dem_discharge_rate(arrays["discharge_record"], window, depth)
@@ -246,7 +256,8 @@ def run_comparison(case, out_dir, options: ComparisonOptions = ComparisonOptions
         edges, s_mid, _ = wall_stations(geometry, 3 * do.diameter)
         wall_dem = dem_wall_stress(snapshots, geometry, edges, do.diameter, depth)
         notes.append(f"DEM: {dem_meta['n_particles']} particles, {dem_meta['n_snapshots']} snapshots over "
-                     f"t = {window[0]:.3f}..{window[1]:.3f} s" + (" (reused from the cache)" if hit else ""))
+                     f"t = {window[0]:.3f}..{window[1]:.3f} s" + (" (reused from the cache)" if hit else "")
+                     + (f" (LIGGGHTS run read from {options.dem_from})" if options.dem_from else ""))
         fem_geometry, mesh_opts, mesh = _fem_mesh(c, geometry, z_surface, options)
         points, triangles = mesh.p.T.copy(), mesh.t.T.copy()
         weights = compare.nodal_weights(points, triangles, axisymmetric=not plane)
@@ -333,7 +344,7 @@ def _rheometer_constants(options: ComparisonOptions, cache, progress):
                                        n_threads=dem_threads(do.n_threads))
     o = dataclasses.replace(base, wall=WallFrictionOptions(wall_friction=do.wall_friction))
     res, hit = cached_rheometer_calibration(o, cache, progress=(lambda m: print("  " + m)) if progress else None)
-    if "mu_s" not in res or "wall_friction" not in res:
+    if res.get("mu_s") is None or res.get("wall_friction") is None:
         raise ValueError(f"rheometer calibration without a μ(I) or wall-friction result: {res.get('notes')}")
     c = MuIConstants(mu_s=res["mu_s"], mu_2=res["mu_2"], I_0=res["I_0"], mu_s_err=res["mu_s_err"],
                      mu_2_err=res["mu_2_err"], I_0_err=res["I_0_err"], source="DEM Lees–Edwards rheometer")

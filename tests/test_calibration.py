@@ -142,7 +142,7 @@ def test_quick_calibration_command_writes_json_and_plot(tmp_path):
 
     assert main(["calibrate", "--quick", "--out", str(tmp_path)]) == 0
     res = json.loads((tmp_path / "calibration.json").read_text())
-    for k in ("mu_s", "mu_2", "I_0", "mu_s_err", "phi_max", "phi_a", "phi_max_err", "phi_a_err",
+    for k in ("mu_s", "mu_2", "I_0", "mu_s_err", "phi_max", "phi_a", "phi_max_err", "phi_a_err",  # None if a fit failed
               "wall_friction", "wall_friction_err", "points", "h_stop", "material", "cell", "commit"):
         assert k in res, k
     assert {"I", "mu", "phi", "mu_err", "phi_err", "steady"} <= set(res["points"][0])

@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
           f"P = {opts.pressure:g} Pa, {opts.cell.n_particles} grains", flush=True)
     res = rheometer_calibration(opts, progress=lambda msg: print("  " + msg, flush=True))
     pj, pp = write_calibration(res, args.out)
-    fmt = lambda k: f"{res[k]:.4g} ± {res[k + '_err']:.2g}" if k in res else "n/a"  # noqa: E731
+    fmt = lambda k: f"{res[k]:.4g} ± {res[k + '_err']:.2g}" if res.get(k) is not None else "n/a"  # noqa: E731
     print(f"mu_s {fmt('mu_s')}  mu_2 {fmt('mu_2')}  I_0 {fmt('I_0')}  phi_max {fmt('phi_max')}  "
           f"a {fmt('phi_a')}  mu_w {fmt('wall_friction')}")
     for note in res["notes"]:
