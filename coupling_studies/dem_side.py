@@ -271,3 +271,31 @@ def average_dem_onto_points(snapshots, points, geometry, diameter: float, width_
            "density": np.asarray(f["density"])}
     out["speed"] = np.hypot(vel[:, 0], vel[:, 1])
     return out, cg.metadata()
+
+
+def liggghts_dem_side(directory, geometry, options: DemHopperOptions):
+    """The DEM side from a finished LIGGGHTS run of a deck written by ``hopperfem export-liggghts``
+    (`dem.liggghts.results`): ``(arrays, meta, options)`` as `run_dem_hopper` gives them, with the
+    grain diameter and material of ``options`` replaced by the deck's (they set the averaging width,
+    the calibration and the mapping). Raises ValueError when the deck's hopper is not ``geometry``."""
+    from dem.liggghts.results import dem_side_arrays, read_run
+
+    run = read_run(directory)
+    deck = run.parameters
+    recorded = {k: v for k, v in deck["geometry"].items() if k != "kind"}
+    expected = dataclasses.asdict(geometry)
+    differ = sorted(k for k in set(recorded) | set(expected)
+                    if not np.isclose(float(recorded.get(k, np.nan)), float(expected.get(k, np.nan)), rtol=1e-9))
+    if differ:
+        raise ValueError(f"dem_from = {str(directory)!r}: the LIGGGHTS run's hopper differs from the case's in "
+                         + ", ".join(f"{k} ({recorded.get(k)!r} in deck.json, {expected.get(k)!r} in the case)"
+                                     for k in differ))
+    o = deck["options"]
+    grain, wall = o["grain"], o["wall"]
+    options = dataclasses.replace(options, diameter=float(o["diameter"]), particle_density=float(deck["grain_density"]),
+                                  youngs_modulus=float(grain["youngs_modulus"]),
+                                  poisson_ratio=float(grain["poisson_ratio"]),
+                                  restitution=float(grain["restitution"]), friction=float(grain["friction"]),
+                                  wall_friction=float(wall["friction"]))
+    arrays, meta = dem_side_arrays(run)
+    return arrays, meta, options

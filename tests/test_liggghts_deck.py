@@ -323,6 +323,19 @@ def test_reader_round_trip_on_a_synthetic_run(tmp_path):
     assert np.array_equal(back[1].wall_force, s1.wall_force) and back[0].time == run.snapshots[0].time
     assert np.array_equal(arrays["discharge_record"], run.discharge_record)
     assert arrays["series"].shape == (len(t), 4)
+    # the same run as the comparison's DEM side (hopperfem compare --dem-from): the deck's grains
+    import dataclasses
+
+    from coupling_studies.dem_side import DemHopperOptions, liggghts_dem_side
+
+    arrays2, meta2, used = liggghts_dem_side(deck.directory, geom, DemHopperOptions(diameter=1e-3, friction=0.1))
+    grain, wall = deck.parameters["options"]["grain"], deck.parameters["options"]["wall"]
+    assert used.diameter == deck.parameters["options"]["diameter"] and used.friction == grain["friction"]
+    assert used.wall_friction == wall["friction"] and used.particle_density == deck.parameters["grain_density"]
+    assert meta2["window"] == meta["window"] and np.array_equal(arrays2["discharge_record"], run.discharge_record)
+    with pytest.raises(ValueError, match="bin_height"):
+        liggghts_dem_side(deck.directory, dataclasses.replace(geom, bin_height=geom.bin_height + 0.01),
+                          DemHopperOptions())
 
 
 def test_reader_names_a_folder_that_is_not_a_deck(tmp_path):

@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "with --quick) or the Lees-Edwards rheometer and wall-friction cell "
                              "('rheometer', cached; mu_w then comes from the wall cell)")
     parser.add_argument("--seed", type=int, default=1, help="random seed of the DEM packing (default 1)")
+    parser.add_argument("--dem-from", default=None, metavar="DIR",
+                        help="use a finished LIGGGHTS run (a folder written by 'hopperfem export-liggghts' and "
+                             "run with its run.sh) as the DEM side instead of running the project's DEM")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -45,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         use_cache=not args.no_cache,
         cache_dir=args.cache_dir,
         progress=not args.no_progress,
+        dem_from=args.dem_from,
     )
     summary = run_comparison(case, out, options)
     print(summary.text())
