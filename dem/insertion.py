@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from dem.neighbors import _stencil, min_image
+from dem.neighbors import stencil_cell, min_image
 from dem.walls import WallSet, mesh_contacts, wall_contact, MESH
 
 RSA_MAX_FRACTION = 0.33  # refused above this (RSA jams at ~0.38; slow well before)
@@ -239,9 +239,9 @@ def _overlaps_any(x0, x1, x2, r, x, radius, head, nxt, lo, h, dims, periodic, pe
 def _neighbour_cell(c0, c1, c2, dims, periodic, d):
     """Flat index of the d-th cell (0..26; the first axis slowest) of the 3x3x3 stencil around
     cell (c0, c1, c2), or -1 where the stencil leaves a non-periodic grid."""
-    i = _stencil(c0, dims[0], periodic[0], d // 9)
-    j = _stencil(c1, dims[1], periodic[1], (d // 3) % 3)
-    k = _stencil(c2, dims[2], periodic[2], d % 3)
+    i = stencil_cell(c0, dims[0], periodic[0], d // 9)
+    j = stencil_cell(c1, dims[1], periodic[1], (d // 3) % 3)
+    k = stencil_cell(c2, dims[2], periodic[2], d % 3)
     if i < 0 or j < 0 or k < 0:
         return -1
     return (i * dims[1] + j) * dims[2] + k

@@ -63,7 +63,7 @@ def bin_particles(x, lo, h, dims, periodic, cell_of, cell_start, cell_items):
 
 
 @njit(cache=True, inline="always")
-def _stencil(c, n, periodic, k):
+def stencil_cell(c, n, periodic, k):
     """k-th neighbour cell coordinate (k = 0, 1, 2) of cell c along one axis, or -1."""
     if n < 3:  # every cell once
         return k if k < n else -1
@@ -91,11 +91,11 @@ def _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_sta
     pos = out_pos
     for a in range(3):
         for b in range(3):
-            by = _stencil(cy, dims[1], periodic[1], b)
+            by = stencil_cell(cy, dims[1], periodic[1], b)
             if by < 0:
                 continue
             for d in range(3):
-                dz = _stencil(cz, dims[2], periodic[2], d)
+                dz = stencil_cell(cz, dims[2], periodic[2], d)
                 if dz < 0:
                     continue
                 cxd = cx
@@ -105,7 +105,7 @@ def _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_sta
                         cxd = _cell_coord(x[i, 0] + shift, lo[0], h[0], dims[0], True)
                     elif across >= dims[2]:  # the row above: images at x_j + shift
                         cxd = _cell_coord(x[i, 0] - shift, lo[0], h[0], dims[0], True)
-                ax = _stencil(cxd, dims[0], periodic[0], a)
+                ax = stencil_cell(cxd, dims[0], periodic[0], a)
                 if ax < 0:
                     continue
                 cell = (ax * dims[1] + by) * dims[2] + dz
