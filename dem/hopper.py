@@ -33,6 +33,10 @@ The discharge run (one protocol for the sweeps and the DEM-vs-FEM comparison):
    series (grains above the outlet, mass discharged vs time) and optional snapshots, stop at
    the end time or below a number of grains left, and measure the rate once (`discharge_rate`).
    `measure_discharge` is the sweeps' one-call form.
+
+Length: about 610 lines, one module on purpose: the walls, the pour, the protocol and the rate
+measurement of one hopper discharge share its constants (outlet depth, plug, settle speed) and
+are the one pipeline the sweeps, the comparison and the LIGGGHTS reader import.
 """
 
 from __future__ import annotations

@@ -38,6 +38,10 @@ What the decks do (SI units throughout, ``units si``):
 
 Step counts are ``index`` variables, so ``-var nsettle 200 -var nbefore 100`` on the command
 line shortens a run without editing the decks.
+
+Length: about 640 lines in one module on purpose: the options, the three deck files and the run
+script are written by one function whose blocks share the box, the step counts and the material
+table; split apart, each part would need all of them passed in again.
 """
 
 from __future__ import annotations
