@@ -21,6 +21,10 @@ across the averaging window and is flagged steady below ``steady_tolerance``.
 
 Fit: μ(I) = μ_s + (μ_2 − μ_s) / (I_0/I + 1) by ``scipy.optimize.curve_fit`` weighted by the
 errors, with one-sigma uncertainties from the covariance (``absolute_sigma=False``).
+
+Length: about 810 lines in one module: the three cells (rheometer flow curve, wall-friction
+layer, inclined layers for h_stop) share the material options, the fits and the calibration.json
+writer, and `hopperfem calibrate` and the comparison read all of them through this one module.
 """
 
 from __future__ import annotations
