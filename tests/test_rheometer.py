@@ -66,6 +66,7 @@ def test_barostat_brings_a_static_packing_to_the_imposed_pressure():
     assert rc.solid_fraction() > 0.55
 
 
+@pytest.mark.slow
 def test_one_sheared_point_coarse_graining_matches_the_cell_virial():
     """At I = 0.1: μ in the range of frictional spheres (0.3-0.7), φ dense, the measured p near
     P, and the mid-plane coarse-grained μ, φ agree with the whole-cell virial/volume values."""
