@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from coupling_studies.dem_side import GrainOptions
 from coupling_studies.mapping import MuIConstants
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.material import mu_of_I, phi_of_I, phi_of_I_linear
@@ -50,7 +51,7 @@ def _req(name, value, ok, allowed):
 
 
 @dataclass(frozen=True)
-class InclinedLayerOptions:
+class InclinedLayerOptions(GrainOptions):
     """A DEM inclined-layer calibration (SI units, angles in degrees).
 
     diameter [m], particle_density [kg/m^3], youngs_modulus [Pa], poisson_ratio, restitution,
@@ -70,12 +71,6 @@ class InclinedLayerOptions:
         see `coupling_studies.hopper_comparison.DEFAULT_DEM_THREADS`); seed
     """
 
-    diameter: float = 3e-3
-    particle_density: float = 2500.0
-    youngs_modulus: float = 5e6
-    poisson_ratio: float = 0.3
-    restitution: float = 0.5
-    friction: float = 0.5
     length_x: float = 10.0
     length_y: float = 4.0
     layer_height: float = 10.0

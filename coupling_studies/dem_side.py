@@ -41,13 +41,29 @@ DEM_SETUP_VERSION = 4
 DEFAULT_DEM_THREADS = 1
 
 
-def _req(cls, name, value, ok, allowed):
+def check_range(cls, name, value, ok, allowed):
+    """Raise ValueError naming ``cls.name``, its value and the allowed range unless ``ok``."""
     if not ok:
         raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
 
 
+
 @dataclass(frozen=True)
-class DemHopperOptions:
+class GrainOptions:
+    """The comparison's DEM grains (``hertz_mindlin``), shared by the hopper run and the
+    calibration cells: diameter [m], particle_density [kg/m^3], youngs_modulus [Pa],
+    poisson_ratio, restitution, friction (particle–particle)."""
+
+    diameter: float = 3e-3
+    particle_density: float = 2500.0
+    youngs_modulus: float = 5e6
+    poisson_ratio: float = 0.3
+    restitution: float = 0.5
+    friction: float = 0.5
+
+
+@dataclass(frozen=True)
+class DemHopperOptions(GrainOptions):
     """The DEM side of a comparison (SI units).
 
     diameter [m], particle_density [kg/m^3], youngs_modulus [Pa], poisson_ratio, restitution,
@@ -66,12 +82,6 @@ class DemHopperOptions:
     kernel_width [diameters]: coarse-graining width (Gaussian, cut at 3 w)
     """
 
-    diameter: float = 3e-3
-    particle_density: float = 2500.0
-    youngs_modulus: float = 5e6
-    poisson_ratio: float = 0.3
-    restitution: float = 0.5
-    friction: float = 0.5
     wall_friction: float = 0.3
     settle_time: float = 0.25
     max_extra_settle_time: float = 1.0
@@ -87,11 +97,11 @@ class DemHopperOptions:
         c = "DemHopperOptions"
         for name in ("diameter", "particle_density", "youngs_modulus", "window_time", "kernel_width"):
             v = getattr(self, name)
-            _req(c, name, v, math.isfinite(v) and v > 0, "(0, inf)")
+            check_range(c, name, v, math.isfinite(v) and v > 0, "(0, inf)")
         for name in ("settle_time", "max_extra_settle_time", "transient_time", "friction", "wall_friction"):
             v = getattr(self, name)
-            _req(c, name, v, math.isfinite(v) and v >= 0, "[0, inf)")
-        _req(c, "n_snapshots", self.n_snapshots, int(self.n_snapshots) >= 2, ">= 2")
+            check_range(c, name, v, math.isfinite(v) and v >= 0, "[0, inf)")
+        check_range(c, "n_snapshots", self.n_snapshots, int(self.n_snapshots) >= 2, ">= 2")
 
     def to_dict(self):
         return asdict(self)

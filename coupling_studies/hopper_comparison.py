@@ -31,17 +31,12 @@ import numpy as np
 
 from coupling_studies import compare
 from coupling_studies.dem_side import (  # noqa: F401  (public names of the comparison's DEM side)
-    DEFAULT_DEM_THREADS, DEM_SETUP_VERSION, DemHopperOptions, average_dem_onto_points, dem_discharge_rate,
-    dem_hopper_parameters, dem_threads, dem_wall_stress, free_surface_height, liggghts_dem_side,
-    run_dem_hopper, snapshots_from_arrays, wall_stations)
+    DEFAULT_DEM_THREADS, DEM_SETUP_VERSION, DemHopperOptions, average_dem_onto_points, check_range,
+    dem_discharge_rate, dem_hopper_parameters, dem_threads, dem_wall_stress, free_surface_height,
+    liggghts_dem_side, run_dem_hopper, snapshots_from_arrays, wall_stations)
 from coupling_studies.fem_side import FemOptions, fem_discharge_rate, fem_vertex_fields, fem_wall_stress, solve_fem
 from coupling_studies.mapping import GLASS_BEADS, DemMaterial, continuum_parameters
 from coupling_studies.metrics import TARGETS, metrics_and_results  # noqa: F401
-
-
-def _req(cls, name, value, ok, allowed):
-    if not ok:
-        raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
 
 
 @dataclass(frozen=True)
@@ -65,7 +60,7 @@ class ComparisonOptions:
     def __post_init__(self):
         if self.calibration not in ("shear", "design", "rheometer"):
             raise ValueError(f"calibration = {self.calibration!r} is not one of ('shear', 'design', 'rheometer')")
-        _req("ComparisonOptions", "stagnant_fraction", self.stagnant_fraction, 0 < self.stagnant_fraction < 1, "(0, 1)")
+        check_range("ComparisonOptions", "stagnant_fraction", self.stagnant_fraction, 0 < self.stagnant_fraction < 1, "(0, 1)")
 
     @classmethod
     def for_mode(cls, quick: bool = False, calibration: str | None = None, seed: int = 1, use_cache: bool = True,
