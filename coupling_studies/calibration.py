@@ -37,17 +37,13 @@ import numpy as np
 
 from coupling_studies.dem_side import GrainOptions
 from coupling_studies.mapping import MuIConstants
+from dem.params import check_range
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.material import mu_of_I, phi_of_I, phi_of_I_linear
 
 
-def _require(cls, name, value, ok, allowed):
-    if not ok:
-        raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
-
-
 def _req(name, value, ok, allowed):
-    _require("InclinedLayerOptions", name, value, ok, allowed)
+    check_range("InclinedLayerOptions", name, value, ok, allowed)
 
 
 @dataclass(frozen=True)
@@ -460,8 +456,8 @@ class WallFrictionOptions:
     average_fraction: float = 0.5
 
     def __post_init__(self):
-        _require("WallFrictionOptions", "wall_friction", self.wall_friction, 0 <= self.wall_friction < 5, "[0, 5)")
-        _require("WallFrictionOptions", "angle_deg", self.angle_deg, 0 < self.angle_deg < 80, "(0, 80) deg")
+        check_range("WallFrictionOptions", "wall_friction", self.wall_friction, 0 <= self.wall_friction < 5, "[0, 5)")
+        check_range("WallFrictionOptions", "angle_deg", self.angle_deg, 0 < self.angle_deg < 80, "(0, 80) deg")
 
 
 @dataclass(frozen=True)
@@ -491,9 +487,9 @@ class RheometerCalibrationOptions:
             object.__setattr__(self, "protocol", ShearProtocol())
         for i in self.inertial_numbers:
             check_state(i, self.pressure)
-        _require("RheometerCalibrationOptions", "inertial_numbers", self.inertial_numbers,
+        check_range("RheometerCalibrationOptions", "inertial_numbers", self.inertial_numbers,
                  len(self.inertial_numbers) >= 3, "at least 3 values")
-        _require("RheometerCalibrationOptions", "seeds", self.seeds, len(self.seeds) >= 1, "at least one seed")
+        check_range("RheometerCalibrationOptions", "seeds", self.seeds, len(self.seeds) >= 1, "at least one seed")
         object.__setattr__(self, "inertial_numbers", tuple(float(i) for i in self.inertial_numbers))
 
     def to_dict(self) -> dict:

@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from dem.params import check_range
+
 #: Solid fraction of the bed the comparison pours (the hopper filled to the top of the bin).
 BED_FRACTION = 0.6
 #: Solid fraction of the loose random column the grains start from (below the RSA limit 0.33).
@@ -39,12 +41,6 @@ DEM_SETUP_VERSION = 4
 #: and compiles in every process (~10 s), and the default case's few thousand grains gain less
 #: than that from a second thread (wedge30 DEM, shortened run: 10.9 s on 1 thread, 23.7-29.6 s on 2).
 DEFAULT_DEM_THREADS = 1
-
-
-def check_range(cls, name, value, ok, allowed):
-    """Raise ValueError naming ``cls.name``, its value and the allowed range unless ``ok``."""
-    if not ok:
-        raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
 
 
 

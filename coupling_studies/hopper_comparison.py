@@ -31,11 +31,12 @@ import numpy as np
 
 from coupling_studies import compare
 from coupling_studies.dem_side import (  # noqa: F401  (public names of the comparison's DEM side)
-    DEFAULT_DEM_THREADS, DEM_SETUP_VERSION, DemHopperOptions, average_dem_onto_points, check_range,
-    dem_discharge_rate, dem_hopper_parameters, dem_threads, dem_wall_stress, free_surface_height,
+    DEFAULT_DEM_THREADS, DEM_SETUP_VERSION, DemHopperOptions, average_dem_onto_points, dem_discharge_rate,
+    dem_hopper_parameters, dem_threads, dem_wall_stress, free_surface_height,
     liggghts_dem_side, run_dem_hopper, snapshots_from_arrays, wall_stations)
 from coupling_studies.fem_side import FemOptions, fem_discharge_rate, fem_vertex_fields, fem_wall_stress, solve_fem
 from coupling_studies.mapping import GLASS_BEADS, DemMaterial, continuum_parameters
+from dem.params import check_range
 from coupling_studies.metrics import TARGETS, metrics_and_results  # noqa: F401
 
 

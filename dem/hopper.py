@@ -47,6 +47,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from dem.insertion import RSA_MAX_FRACTION, RevolvedRegion, WedgeRegion, random_packing
+from dem.params import check_range
 from dem.walls import Cone, Cylinder, Disk, Plane, Rectangle, TriangleMesh, WallSet
 from hopperfem.boundaries import WALL
 
@@ -455,21 +456,16 @@ class DischargeProtocol:
         c = "DischargeProtocol"
         for name in ("settle_time", "max_settle_time", "transient"):
             v = getattr(self, name)
-            _require(c, name, v, math.isfinite(v) and v >= 0, "[0, inf) s")
+            check_range(c, name, v, math.isfinite(v) and v >= 0, "[0, inf) s")
         for name, unit in (("settle_speed", "m/s"), ("window", "s"), ("record_interval", "s")):
             v = getattr(self, name)
-            _require(c, name, v, math.isfinite(v) and v > 0, f"(0, inf) {unit}")
+            check_range(c, name, v, math.isfinite(v) and v > 0, f"(0, inf) {unit}")
         for name, lo in (("n_snapshots", 0), ("min_grains", 0), ("n_batches", 2)):
             v = getattr(self, name)
-            _require(c, name, v, int(v) == v and v >= lo, f"integer >= {lo}")
+            check_range(c, name, v, int(v) == v and v >= lo, f"integer >= {lo}")
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def _require(cls, name, value, ok, allowed):
-    if not ok:
-        raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
 
 
 @dataclass

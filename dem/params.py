@@ -54,9 +54,10 @@ N_PAIR_COEFFS = 12
 # gamma_n = PC_GN sqrt(a m*), gamma_t = PC_GT sqrt(a m*) (one square root per contact).
 
 
-def _check(cls: str, name: str, value, ok: bool, allowed: str):
+def check_range(cls: str, name: str, value, ok: bool, allowed: str, error: type = ValueError) -> None:
+    """Raise ``error`` (ValueError) naming ``cls.name``, its value and the allowed range unless ``ok``."""
     if not ok:
-        raise ValueError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
+        raise error(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
 
 
 @dataclass(frozen=True)
@@ -94,17 +95,17 @@ class Material:
         c = "Material"
         if self.particle_density is None:
             raise ValueError("Material.particle_density is required (the grain density [kg/m^3])")
-        _check(c, "youngs_modulus", self.youngs_modulus, self.youngs_modulus > 0 and math.isfinite(self.youngs_modulus), "(0, inf) Pa")
-        _check(c, "poisson_ratio", self.poisson_ratio, 0.0 <= self.poisson_ratio < 0.5, "[0, 0.5)")
-        _check(c, "particle_density", self.particle_density,
+        check_range(c, "youngs_modulus", self.youngs_modulus, self.youngs_modulus > 0 and math.isfinite(self.youngs_modulus), "(0, inf) Pa")
+        check_range(c, "poisson_ratio", self.poisson_ratio, 0.0 <= self.poisson_ratio < 0.5, "[0, 0.5)")
+        check_range(c, "particle_density", self.particle_density,
                self.particle_density > 0 and math.isfinite(self.particle_density), "(0, inf) kg/m^3")
-        _check(c, "restitution", self.restitution, 0.0 < self.restitution <= 1.0, "(0, 1]")
-        _check(c, "friction", self.friction, self.friction >= 0 and math.isfinite(self.friction), "[0, inf)")
-        _check(c, "rolling_friction", self.rolling_friction, self.rolling_friction >= 0 and math.isfinite(self.rolling_friction), "[0, inf)")
-        _check(c, "normal_damping", self.normal_damping, self.normal_damping >= 0 and math.isfinite(self.normal_damping), "[0, inf)")
-        _check(c, "tangential_damping", self.tangential_damping, self.tangential_damping >= 0 and math.isfinite(self.tangential_damping), "[0, inf)")
-        _check(c, "rolling_viscous", self.rolling_viscous, self.rolling_viscous >= 0, "[0, inf]")
-        _check(c, "rolling_damping", self.rolling_damping, self.rolling_damping >= 0 and math.isfinite(self.rolling_damping), "[0, inf)")
+        check_range(c, "restitution", self.restitution, 0.0 < self.restitution <= 1.0, "(0, 1]")
+        check_range(c, "friction", self.friction, self.friction >= 0 and math.isfinite(self.friction), "[0, inf)")
+        check_range(c, "rolling_friction", self.rolling_friction, self.rolling_friction >= 0 and math.isfinite(self.rolling_friction), "[0, inf)")
+        check_range(c, "normal_damping", self.normal_damping, self.normal_damping >= 0 and math.isfinite(self.normal_damping), "[0, inf)")
+        check_range(c, "tangential_damping", self.tangential_damping, self.tangential_damping >= 0 and math.isfinite(self.tangential_damping), "[0, inf)")
+        check_range(c, "rolling_viscous", self.rolling_viscous, self.rolling_viscous >= 0, "[0, inf]")
+        check_range(c, "rolling_damping", self.rolling_damping, self.rolling_damping >= 0 and math.isfinite(self.rolling_damping), "[0, inf)")
 
     @property
     def shear_modulus(self) -> float:
@@ -149,14 +150,14 @@ class PairProperties:
 
     def __post_init__(self):
         c = "PairProperties"
-        _check(c, "material_a", self.material_a, self.material_a >= 0, "[0, n_materials)")
-        _check(c, "material_b", self.material_b, self.material_b >= 0, "[0, n_materials)")
+        check_range(c, "material_a", self.material_a, self.material_a >= 0, "[0, n_materials)")
+        check_range(c, "material_b", self.material_b, self.material_b >= 0, "[0, n_materials)")
         if self.restitution is not None:
-            _check(c, "restitution", self.restitution, 0.0 < self.restitution <= 1.0, "(0, 1]")
+            check_range(c, "restitution", self.restitution, 0.0 < self.restitution <= 1.0, "(0, 1]")
         if self.friction is not None:
-            _check(c, "friction", self.friction, self.friction >= 0, "[0, inf)")
+            check_range(c, "friction", self.friction, self.friction >= 0, "[0, inf)")
         if self.rolling_friction is not None:
-            _check(c, "rolling_friction", self.rolling_friction, self.rolling_friction >= 0, "[0, inf)")
+            check_range(c, "rolling_friction", self.rolling_friction, self.rolling_friction >= 0, "[0, inf)")
 
 
 def effective_youngs_modulus(a: Material, b: Material) -> float:
@@ -295,7 +296,7 @@ class SimulationParams:
     def __post_init__(self):
         c = "SimulationParams"
         if self.dt is not None:
-            _check(c, "dt", self.dt, self.dt > 0 and math.isfinite(self.dt), "(0, inf) s or None")
+            check_range(c, "dt", self.dt, self.dt > 0 and math.isfinite(self.dt), "(0, inf) s or None")
         object.__setattr__(self, "box_lo", _vec3("box_lo", self.box_lo))
         object.__setattr__(self, "box_hi", _vec3("box_hi", self.box_hi))
         object.__setattr__(self, "gravity", _vec3("gravity", self.gravity))
@@ -309,11 +310,11 @@ class SimulationParams:
         resolve(self.contact_model, CONTACT_MODELS, f"{c}.contact_model")
         resolve(self.rolling_model, ROLLING_MODELS, f"{c}.rolling_model")
         if self.skin is not None:
-            _check(c, "skin", self.skin, self.skin > 0 and math.isfinite(self.skin), "(0, inf) m")
-        _check(c, "rayleigh_fraction", self.rayleigh_fraction, 0 < self.rayleigh_fraction <= 1, "(0, 1]")
-        _check(c, "n_threads", self.n_threads, int(self.n_threads) == self.n_threads and self.n_threads >= 1, "integer >= 1")
-        _check(c, "sort_every", self.sort_every, int(self.sort_every) == self.sort_every and self.sort_every >= 0, "integer >= 0")
-        _check(c, "shear_rate", self.shear_rate, math.isfinite(self.shear_rate), "finite [1/s]")
+            check_range(c, "skin", self.skin, self.skin > 0 and math.isfinite(self.skin), "(0, inf) m")
+        check_range(c, "rayleigh_fraction", self.rayleigh_fraction, 0 < self.rayleigh_fraction <= 1, "(0, 1]")
+        check_range(c, "n_threads", self.n_threads, int(self.n_threads) == self.n_threads and self.n_threads >= 1, "integer >= 1")
+        check_range(c, "sort_every", self.sort_every, int(self.sort_every) == self.sort_every and self.sort_every >= 0, "integer >= 0")
+        check_range(c, "shear_rate", self.shear_rate, math.isfinite(self.shear_rate), "finite [1/s]")
         if self.shear_rate != 0.0 and not (per[0] and per[2]):
             raise ValueError(f"{c}.shear_rate = {self.shear_rate!r} (Lees–Edwards) needs periodic x and z; "
                              f"periodic = {per}")
@@ -397,4 +398,4 @@ class Discharge:
             object.__setattr__(self, "recycle_lo", lo)
             object.__setattr__(self, "recycle_hi", hi)
         if self.recycle_radius is not None:
-            _check("Discharge", "recycle_radius", self.recycle_radius, self.recycle_radius > 0, "(0, inf) m")
+            check_range("Discharge", "recycle_radius", self.recycle_radius, self.recycle_radius > 0, "(0, inf) m")

@@ -33,12 +33,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numba import njit
 
-from dem.params import Material, SimulationParams
+from dem.params import Material, SimulationParams, check_range
 from dem.space import pair_separation
 
 #: the project's default grain (the inclined-layer and hopper cases use it)
@@ -51,8 +51,7 @@ class RheometerError(ValueError):
 
 
 def _req(cls, name, value, ok, allowed):
-    if not ok:
-        raise RheometerError(f"{cls}.{name} = {value!r} is outside the allowed range {allowed}")
+    check_range(cls, name, value, ok, allowed, error=RheometerError)
 
 
 @dataclass(frozen=True)
