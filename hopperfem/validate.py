@@ -23,7 +23,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -38,7 +38,9 @@ class Measurement:
 
     quantity : what was measured, with its unit · measured, reference : values [that unit]
     source : where the reference comes from (paper, exact solution) · tolerance : allowed
-    |measured − reference| / |reference| [-]
+    |measured − reference| / |reference| [-] · conditions : {statement: held} that must all
+    hold besides (steadiness, no escapes, a second fitted constant in its published range) ·
+    details : further measured values kept in the record (fit intervals, per-run values)
     """
 
     quantity: str
@@ -46,6 +48,8 @@ class Measurement:
     reference: float
     source: str
     tolerance: float
+    conditions: dict = field(default_factory=dict)
+    details: dict = field(default_factory=dict)
 
     @property
     def relative_error(self) -> float:
@@ -53,7 +57,8 @@ class Measurement:
 
     @property
     def passed(self) -> bool:
-        return math.isfinite(self.measured) and self.relative_error <= self.tolerance
+        return (math.isfinite(self.measured) and self.relative_error <= self.tolerance
+                and all(bool(v) for v in self.conditions.values()))
 
 
 @dataclass(frozen=True)
@@ -582,6 +587,121 @@ def switch_stress_peak_wedge30_reduced() -> Measurement:
                        SWITCH_STRESS_SOURCE, 0.2)
 
 
+# ------------------------------------------------ DEM discharge against Beverloo (full: slow)
+
+BEVERLOO_GLASS = {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0, "restitution": 0.5,
+                  "friction": 0.5}
+"""The benchmark glass of the DEM discharge validations (hertz_mindlin, no rolling resistance;
+friction grain–grain and grain–wall) [Pa, -, kg/m^3, -, -]."""
+
+BEVERLOO_C, BEVERLOO_K_RANGE = 0.58, (1.0, 2.0)
+BEVERLOO_DEM_SOURCE = ("Beverloo, Leniger & van de Velde (1961): C = 0.58; review of Nedderman et al. "
+                       "(1982): 0.55 < C < 0.65, 1 < k < 2; condition: k's 95 % interval meets [1, 2]")
+
+
+def dem_discharge(geometry, n_particles: int, seed: int, *, particle_diameter: float = 0.004,
+                  dt: float = 3e-5, transient: float = 0.15, window: float = 0.5,
+                  n_threads: int = 1) -> dict:
+    """Pour ``n_particles`` glass spheres (:data:`BEVERLOO_GLASS`) into ``geometry`` in settled
+    layers, open the plug and discharge with recycling (constant head): the rate [kg/s] over
+    ``window`` [s] after ``transient`` [s] ("rate"), the rates of the window's two halves
+    ("halves"), the bulk density [kg/m^3] of the settled bin ("bulk_density", `dem.hopper.bulk_density`
+    in a slice 2 d clear of walls, transition and surface) and the grains that escaped ("escaped")."""
+    import numpy as np
+
+    from dem.hopper import PLUG, bulk_density, dem_hopper, discharge_rate, pour_in_layers
+    from dem.params import Material
+
+    glass = Material(**BEVERLOO_GLASS)
+    r = 0.5 * particle_diameter
+    hop = dem_hopper(geometry, particle_diameter)
+    sim = pour_in_layers(hop, glass, dt, np.full(n_particles, r), seed=seed, discharge="recycle",
+                         n_threads=n_threads)
+    zt, b = geometry.transition_height, 0.5 * geometry.bin_size
+    bed_top = float(np.percentile(sim.state.x[:, 2], 95))
+    rho_b = bulk_density(sim, zt + 4 * r, max(bed_top - 4 * r, zt + 8 * r), b - 4 * r)
+    sim.open_plug(PLUG)
+    t0 = sim.time + transient
+    sim.run(int(round((transient + window) / dt)))
+    record = sim.discharge_record()
+    t_mid = t0 + 0.5 * window
+    halves = discharge_rate(record, t0, t_mid)[0], discharge_rate(record, t_mid, sim.time)[0]
+    return {"outlet": geometry.outlet_size, "rate": float(discharge_rate(record, t0, sim.time)[0]),
+            "halves": [float(h) for h in halves], "bulk_density": float(rho_b),
+            "bed_top": bed_top, "escaped": int(sim.n_escaped)}
+
+
+def dem_beverloo(make_geometry, outlets, n_particles: int, *, particle_diameter: float = 0.004,
+                 transient: float = 0.15, window: float = 0.5, n_threads: int = 1,
+                 steady_tolerance: float = 0.25) -> dict:
+    """:func:`dem_discharge` for each outlet size in ``outlets`` [m] (``make_geometry(D)``; seed =
+    the outlet's index) and the Beverloo fit W = C rho_b sqrt(g) (D − k d)^(5/2)
+    (`coupling_studies.beverloo.fit_beverloo`, rho_b the mean measured bulk density), also with the
+    exponent free. Returns "runs", "fit", "free" (fit dicts) and "conditions": no escapes; the
+    window's halves agree within ``steady_tolerance`` of the rate (steady; at D/d = 5 counting
+    noise alone is ~8 %); rates increasing with D; the fit's k interval meets
+    :data:`BEVERLOO_K_RANGE`."""
+    import numpy as np
+
+    from coupling_studies.beverloo import fit_beverloo
+
+    runs = [dem_discharge(make_geometry(D), n_particles, k, particle_diameter=particle_diameter,
+                          transient=transient, window=window, n_threads=n_threads)
+            for k, D in enumerate(outlets)]
+    rates = np.array([run["rate"] for run in runs])
+    rho_b = float(np.mean([run["bulk_density"] for run in runs]))
+    fit = fit_beverloo(outlets, rates, particle_diameter, rho_b, outlet="circular")
+    try:
+        free = fit_beverloo(outlets, rates, particle_diameter, rho_b, outlet="circular",
+                            free_exponent=True).to_dict()
+    except (ValueError, RuntimeError) as exc:  # too few points for three parameters
+        free = {"error": str(exc)}
+    k_lo, k_hi = BEVERLOO_K_RANGE
+    conditions = {
+        "no grain escaped": all(run["escaped"] == 0 for run in runs),
+        f"steady: the window's halves agree within {steady_tolerance:g} of the rate":
+            all(abs(h1 - h0) < steady_tolerance * run["rate"] for run in runs for h0, h1 in [run["halves"]]),
+        "rates increase with D": bool(np.all(np.diff(rates) > 0)),
+        f"k's 95 % interval meets [{k_lo:g}, {k_hi:g}]": bool(fit.k_ci[1] >= k_lo and fit.k_ci[0] <= k_hi),
+    }
+    return {"runs": runs, "fit": fit.to_dict(), "free": free, "conditions": conditions}
+
+
+def beverloo_measurement(result: dict, tolerance: float) -> Measurement:
+    """The fitted Beverloo C of :func:`dem_beverloo` against Beverloo's 0.58, with its k and the
+    conditions in the record."""
+    fit = result["fit"]
+    details = {"k": fit["k"], "k_ci": fit["k_ci"], "C_ci": fit["C_ci"],
+               "free_exponent": result["free"].get("exponent"),
+               "free_exponent_ci": result["free"].get("exponent_ci"),
+               "bulk_density": fit["bulk_density"], "runs": result["runs"]}
+    return Measurement("Beverloo C, n = 5/2 [-]", fit["C"], BEVERLOO_C, BEVERLOO_DEM_SOURCE,
+                       tolerance, conditions=result["conditions"], details=details)
+
+
+CONE30_DEM_OUTLETS = (0.020, 0.024, 0.028, 0.032, 0.036, 0.040)  # D/d = 5 ... 10 for d = 4 mm
+SILO_DEM_OUTLETS = (0.020, 0.024, 0.028, 0.032)
+
+
+@validation("dem_beverloo_cone30", slow=True)
+def dem_beverloo_cone30() -> Measurement:
+    """DEM 30° cone, bin 80 × 70 mm, 5000 spheres d = 4 mm, D = 20–40 mm, 0.5 s windows: Beverloo C."""
+    from hopperfem.geometry import ConicalHopper
+
+    result = dem_beverloo(lambda D: ConicalHopper(30.0, D, 0.08, 0.07), CONE30_DEM_OUTLETS, 5000)
+    return beverloo_measurement(result, 0.12)
+
+
+@validation("dem_beverloo_flat_silo", slow=True)
+def dem_beverloo_flat_silo() -> Measurement:
+    """DEM flat-bottomed silo, bin 80 × 70 mm, 5000 spheres d = 4 mm, D = 20–32 mm, 0.3 s windows: Beverloo C."""
+    from hopperfem.geometry import ConicalHopper
+
+    result = dem_beverloo(lambda D: ConicalHopper.flat_silo(D, 0.08, 0.07), SILO_DEM_OUTLETS, 5000,
+                          transient=0.1, window=0.3)
+    return beverloo_measurement(result, 0.12)
+
+
 # ---------------------------------------------------------------------------------- runner
 
 
@@ -606,7 +726,7 @@ def run(entry: Validation, out_dir: str | Path = RESULTS_DIR) -> dict:
                   wall_time_s=time.perf_counter() - start)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"{entry.name}.json").write_text(json.dumps(record, indent=1) + "\n")
+    (out / f"{entry.name}.json").write_text(json.dumps(record, indent=1, default=float) + "\n")
     return record
 
 
