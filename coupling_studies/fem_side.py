@@ -1,5 +1,19 @@
-"""The FEM side of the DEM-vs-FEM comparison: the steady μ(I) flow on the comparison's mesh with
-the mapped parameters, read through `hopperfem.post` (vertex fields, wall stresses, discharge).
+"""The FEM side of the DEM-vs-FEM comparison: the steady flow of one continuum model on the
+comparison's mesh with the mapped parameters, read through `hopperfem.post` (vertex fields, wall
+stresses, discharge).
+
+Models (``FemOptions.model``, :data:`MODELS`):
+
+* ``"local"``: the incompressible local μ(I) law `hopperfem.material.MuI` at the bulk density
+  ``cp.bulk_density``;
+* ``"dilatant"``: the μ(I)–Φ(I) law `hopperfem.material.MuPhiI` with ``cp.phi_max`` and
+  ``cp.I_phi`` (Φ = φ_max/(1 + I/I_φ)); no Φ(I) in ``cp`` is an error;
+* ``"nonlocal"``: the nonlocal granular fluidity of `hopperfem.fluidity` on the local law, with
+  amplitude ``FemOptions.nonlocal_A`` (not calibrated: see docs/coupling.md), started from the
+  local solution when one is given.
+
+A model whose solve fails raises (the caller records the error); nothing falls back to another
+model.
 """
 
 from __future__ import annotations
@@ -9,53 +23,144 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 
+#: The continuum models of the comparison.
+MODELS = ("local", "dilatant", "nonlocal")
+
+#: Nonlocal amplitude A when none is given: the middle of the range DESIGN.md §7 quotes for glass
+#: beads (0.4–1, Kamrin & Henann 2015); not fitted to this DEM material.
+DEFAULT_NONLOCAL_A = 0.5
+
+
 @dataclass(frozen=True)
 class FemOptions:
-    """The FEM side: mesh sizes [m] (None = the case's), solver continuation."""
+    """The FEM side: mesh sizes [m] (None = the case's), solver continuation, the model
+    (:data:`MODELS`), the nonlocal amplitude A and the tolerances of its outer iteration."""
 
     mesh_size: float | None = None
     outlet_size: float | None = None
     epsilon_steps: int = 3
     rtol: float = 1e-8
+    model: str = "local"
+    nonlocal_A: float = DEFAULT_NONLOCAL_A
+    nonlocal_rtol: float = 1e-4
+    nonlocal_max_iterations: int = 100
+
+    def __post_init__(self):
+        if self.model not in MODELS:
+            raise ValueError(f"model = {self.model!r} is not one of {MODELS}")
+        if not (isinstance(self.nonlocal_A, (int, float)) and self.nonlocal_A >= 0):
+            raise ValueError(f"nonlocal_A = {self.nonlocal_A!r} is outside the allowed range [0, inf)")
 
     def to_dict(self):
         return asdict(self)
 
 
-def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False):
-    """Steady μ(I) flow with the mapped continuum parameters ``cp``
-    (`coupling_studies.mapping.ContinuumParameters`); Coulomb wall friction μ_w."""
-    from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
+@dataclass
+class FemSolution:
+    """One model's solve: ``flow`` (`hopperfem.flow.SteadyResult`, the last momentum solve for the
+    nonlocal model), ``model``, ``material`` (the law's parameters), ``nonlocal_result``
+    (`hopperfem.fluidity.NonlocalResult` or None) and ``info`` (iterations, A, ...)."""
+
+    flow: object
+    model: str
+    material: dict
+    nonlocal_result: object = None
+    info: dict = None
+
+    @property
+    def parameters(self) -> dict:
+        return dict(self.flow.parameters, model=self.model, model_info=self.info or {})
+
+
+def local_law(cp):
+    """`hopperfem.material.MuI` of the mapped parameters (bulk density ``cp.bulk_density``)."""
     from hopperfem.material import MuI
 
-    material = MuI(mu_s=cp.mu_I.mu_s, mu_2=cp.mu_I.mu_2, I_0=cp.mu_I.I_0, grain_diameter=cp.grain_diameter,
-                   particle_density=cp.particle_density, solid_fraction=cp.bulk_density / cp.particle_density)
+    return MuI(mu_s=cp.mu_I.mu_s, mu_2=cp.mu_I.mu_2, I_0=cp.mu_I.I_0, grain_diameter=cp.grain_diameter,
+               particle_density=cp.particle_density, solid_fraction=cp.bulk_density / cp.particle_density)
+
+
+def dilatant_law(cp):
+    """`hopperfem.material.MuPhiI` of the mapped parameters (Φ = φ_max/(1 + I/I_φ)); ValueError
+    when ``cp`` carries no Φ(I)."""
+    from hopperfem.material import MuPhiI
+
+    if cp.phi_max is None or cp.I_phi is None:
+        raise ValueError("model = 'dilatant' needs Phi(I) (phi_max, I_phi) in the continuum parameters; "
+                         "this calibration gives none")
+    return MuPhiI(mu_s=cp.mu_I.mu_s, mu_2=cp.mu_I.mu_2, I_0=cp.mu_I.I_0, grain_diameter=cp.grain_diameter,
+                  particle_density=cp.particle_density, phi_max=cp.phi_max, I_phi=cp.I_phi)
+
+
+def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: FemSolution | None = None):
+    """Steady flow of the model ``o.model`` with the mapped continuum parameters ``cp``
+    (`coupling_studies.mapping.ContinuumParameters`); Coulomb wall friction μ_w, traction-free
+    outlet and top. ``local``: a finished local solve on the same mesh (the nonlocal model
+    starts from it). Returns a :class:`FemSolution`; a failed solve raises."""
+    from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
+
     bcs = hopper_conditions(cp.wall_friction, axisymmetric=geometry.axisymmetric)
     options = SolverOptions(axisymmetric=geometry.axisymmetric, epsilon_steps=o.epsilon_steps, rtol=o.rtol,
                             progress=progress)
-    return solve_steady(mesh, material, bcs, options)
+    if o.model == "local":
+        law = local_law(cp)
+        return FemSolution(solve_steady(mesh, law, bcs, options, geometry=geometry), "local", law.parameters())
+    if o.model == "dilatant":
+        law = dilatant_law(cp)
+        flow = solve_steady(mesh, law, bcs, options, geometry=geometry)
+        return FemSolution(flow, "dilatant", law.parameters(), info={"phi_floor": law.phi_floor})
+    from hopperfem.fluidity import FluidityOptions, Nonlocal, solve_nonlocal
+
+    law = local_law(cp)
+    model = Nonlocal(A=float(o.nonlocal_A))
+    fo = FluidityOptions(rtol=o.nonlocal_rtol, change_rtol=o.nonlocal_rtol, max_iterations=o.nonlocal_max_iterations,
+                         progress=progress)
+    start = local.flow if local is not None and local.model == "local" else None
+    res = solve_nonlocal(mesh, law, model, bcs, options, fo, geometry=geometry, local_result=start)
+    info = {"A": model.A, "xi_max": model.length_cap(cp.grain_diameter), "outer_iterations": len(res.history),
+            "fluidity_changes_last": float(res.fluidity_changes[-1]) if res.fluidity_changes else None,
+            "A_source": "FemOptions.nonlocal_A (not calibrated against this DEM material)"}
+    return FemSolution(res.flow, "nonlocal", dict(law.parameters(), nonlocal_A=model.A), nonlocal_result=res,
+                       info=info)
+
+
+def _flow(result):
+    return result.flow if isinstance(result, FemSolution) else result
 
 
 def fem_discharge_rate(result) -> float:
-    """The FEM discharge rate through the outlet [kg/s, or kg/(s m) plane] (`hopperfem.post`)."""
+    """The FEM discharge rate through the outlet [kg/s, or kg/(s m) plane] (`hopperfem.post`;
+    ρ u·n with the law's density, Φ(I) for the dilatant one)."""
     from hopperfem import post
 
-    return float(post.discharge_rate(result))
+    return float(post.discharge_rate(_flow(result)))
 
 
 def fem_vertex_fields(result) -> dict:
     """FEM fields at the mesh vertices (`hopperfem.post.vertex_fields`) under the comparison's
     names: velocity (n, 2) [m/s], speed, pressure [Pa], shear_rate [1/s], shear_stress τ̄ [Pa],
-    friction τ̄/p (NaN where p <= 0) and, for μ(I), inertial_number."""
+    friction τ̄/p (NaN where p <= 0), for μ(I) inertial_number, the stress components
+    stress_xx, stress_yy, stress_xy [Pa] and solid_fraction (the law's Φ(I) for the dilatant
+    model, else the constant bulk density / particle density)."""
     from hopperfem import post
 
-    v = post.vertex_fields(result)
+    flow = _flow(result)
+    v = post.vertex_fields(flow)
     out = {"velocity": v["velocity"], "speed": v["speed"], "pressure": v["pressure"],
            "shear_rate": v["shear_rate"], "shear_stress": v["tau_bar"]}
     with np.errstate(divide="ignore", invalid="ignore"):
         out["friction"] = np.where(out["pressure"] > 0, out["shear_stress"] / out["pressure"], np.nan)
     if "inertial_number" in v:
         out["inertial_number"] = np.where(out["pressure"] > 0, v["inertial_number"], np.nan)
+    for k in ("stress_xx", "stress_yy", "stress_xy"):
+        if k in v:
+            out[k] = v[k]
+    if "solid_fraction" in v:
+        out["solid_fraction"] = v["solid_fraction"]
+    else:
+        m = flow.material
+        phi = m.bulk_density / m.particle_density if hasattr(m, "particle_density") else np.nan
+        out["solid_fraction"] = np.full(len(out["speed"]), phi)
     return out
 
 
@@ -64,14 +169,21 @@ def fem_wall_stress(result, geometry, s_stations):
     lengths ``s_stations`` [m]: `hopperfem.post.wall_stresses` at the wall's facet quadrature
     points, placed by arc length (``geometry.wall_coordinate``), interpolated per side and
     averaged over the two walls of a plane hopper. post's shear uses the tangent (-n_z, n_x),
-    which points up the right-hand wall and down the left one, so the left one's sign flips."""
+    which points up the right-hand wall and down the left one, so the left one's sign flips.
+
+    The nonlocal law is defined at the cell quadrature points only (`hopperfem.fluidity`), so
+    for it the wall stresses are those of the projected vertex stress at the wall vertices,
+    with the outward normal of the nearest wall piece."""
     from hopperfem import post
 
-    ws = post.wall_stresses(result)
-    x, z = np.asarray(ws["x"]), np.asarray(ws["z"])
+    if isinstance(result, FemSolution) and result.model == "nonlocal":
+        x, z, normal, shear = _vertex_wall_stress(result.flow, geometry)
+    else:
+        ws = post.wall_stresses(_flow(result))
+        x, z = np.asarray(ws["x"]), np.asarray(ws["z"])
+        normal = np.asarray(ws["normal_stress"])
+        shear = np.where(x < 0, -1.0, 1.0) * np.asarray(ws["shear_stress"])
     s = geometry.wall_coordinate(np.column_stack([x, z]))
-    normal = np.asarray(ws["normal_stress"])
-    shear = np.where(x < 0, -1.0, 1.0) * np.asarray(ws["shear_stress"])
     sides = [np.ones(len(x), bool)] if geometry.axisymmetric else [x > 0, x < 0]
     res_n, res_t = [], []
     for sel in sides:
@@ -79,3 +191,23 @@ def fem_wall_stress(result, geometry, s_stations):
         res_n.append(np.interp(s_stations, s[sel][order], normal[sel][order]))
         res_t.append(np.interp(s_stations, s[sel][order], shear[sel][order]))
     return np.mean(res_n, axis=0), np.mean(res_t, axis=0)
+
+
+def _vertex_wall_stress(flow, geometry):
+    """(x, z, normal, shear) at the wall vertices from the projected vertex stress: normal
+    ``-n·σ·n`` (compressive positive) and ``t·σ·n`` with ``t = (-n_z, n_x)`` as `post.wall_stresses`,
+    n the outward normal of the wall piece (``geometry.wall_frames``)."""
+    from hopperfem import post
+    from hopperfem.boundaries import WALL
+
+    v = post.vertex_fields(flow)
+    mesh = flow.mesh
+    nodes = np.unique(mesh.facets[:, mesh.boundaries[WALL]])
+    pts = mesh.p[:, nodes].T
+    sxx, szz, sxz = v["stress_xx"][nodes], v["stress_yy"][nodes], v["stress_xy"][nodes]
+    x = pts[:, 0]
+    _, n, _, _ = geometry.wall_frames(pts)  # the left wall's frame is mirrored there
+    tx, tz = sxx * n[:, 0] + sxz * n[:, 1], sxz * n[:, 0] + szz * n[:, 1]
+    normal = -(tx * n[:, 0] + tz * n[:, 1])
+    shear = tx * -n[:, 1] + tz * n[:, 0]
+    return x, pts[:, 1], normal, shear

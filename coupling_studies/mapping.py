@@ -1,24 +1,27 @@
 """DEM parameters become continuum parameters here, and only here.
 
 The DEM describes a material by its grains (diameter d, particle density rho_s, contact law
-constants, particle–particle and particle–wall sliding friction) plus what a DEM run measured
-(the packing solid fraction of the flowing bed, the μ(I) constants fitted to simple-shear data,
-the effective wall friction tau_w / sigma_n at the hopper wall). The continuum needs a bulk
-density, a grain size and particle density for the inertial number, μ(I) constants, the
-Drucker–Prager constants of the rate-independent limit, and a wall friction coefficient.
+constants, particle–particle and particle–wall sliding friction) plus what the DEM calibration
+cells measured (the solid fraction, the μ(I) and Φ(I) constants of the simple-shear rheometer,
+the effective wall friction tau_w / sigma_n of the wall-friction cell). The continuum needs a
+bulk density (and, for the dilatant law, Φ(I)), a grain size and particle density for the
+inertial number, μ(I) constants, the Drucker–Prager constants of the rate-independent limit, and
+a wall friction coefficient. Each number carries the sentence saying where it came from
+(``DemMaterial.solid_fraction_source``, ``wall_friction_source``; ``ContinuumParameters.provenance``).
 
 The choices made here (documented in docs/coupling.md):
 
-* bulk density ``rho_b = phi * rho_s`` with ``phi`` the solid fraction of the *flowing* DEM bed
-  (averaged over the steady window), not the loose or dense random packing limit;
+* bulk density ``rho_b = phi * rho_s`` with ``phi`` the solid fraction given (the comparison
+  passes the rheometer's phi_max, the I -> 0 limit of its Phi(I); ``solid_fraction_source`` says
+  which); the dilatant law gets Phi(I) itself (``phi_max``, ``I_phi``);
 * the inertial number uses the grain diameter and the particle (solid) density:
   ``I = |gamma_dot| d / sqrt(p / rho_s)`` (DESIGN.md section 3);
 * ``mu_dp = mu_s`` and ``k_dp = 0``: a friction coefficient measured in the DEM as
   ``tau_bar / p`` is a Drucker–Prager mu already (never ``tan(phi)``); the equivalent
   Mohr–Coulomb angle is reported as ``asin(mu_s)`` (the inverse of the plane-strain isochoric
   matching of ``hopperfem.drucker_prager``) for the wall-stress theory;
-* wall friction: the continuum wall friction is the macroscopic ``tau_w / sigma_n`` measured
-  at the DEM wall when a measurement is given; otherwise ``min(mu_pw, mu_s)`` — a flat wall
+* wall friction: the continuum wall friction is the macroscopic ``tau_w / sigma_n`` of a DEM
+  wall-friction cell when a measurement is given; otherwise ``min(mu_pw, mu_s)`` — a flat wall
   cannot transmit more shear than the particle–wall sliding limit, and a wall rougher than the
   material fails inside the material instead (the effective wall friction is then the internal
   one).
@@ -51,11 +54,14 @@ class DemMaterial:
 
     diameter : float [m]  grain diameter (mean diameter for a polydisperse sample), > 0
     particle_density : float [kg/m^3]  > 0
-    solid_fraction : float [-]  solid fraction of the flowing bed measured in the DEM, in (0, 0.74]
+    solid_fraction : float [-]  solid fraction of the bulk density, in (0, 0.74]
     particle_friction : float [-]  particle–particle sliding friction, >= 0
     wall_particle_friction : float [-]  particle–wall sliding friction, >= 0
-    measured_wall_friction : float | None [-]  macroscopic tau_w / sigma_n at the DEM wall
+    measured_wall_friction : float | None [-]  macroscopic tau_w / sigma_n of a DEM wall-friction cell
     youngs_modulus, poisson_ratio, restitution : contact-law constants (carried for the record)
+    phi_max, I_phi : float | None [-]  Phi(I) = phi_max / (1 + I / I_phi) of the rheometer (the
+        dilatant law's density); both or neither
+    solid_fraction_source, wall_friction_source, dilatancy_source : str  where those came from
     """
 
     diameter: float
@@ -67,6 +73,11 @@ class DemMaterial:
     youngs_modulus: float | None = None
     poisson_ratio: float | None = None
     restitution: float | None = None
+    phi_max: float | None = None
+    I_phi: float | None = None
+    solid_fraction_source: str = "given"
+    wall_friction_source: str = "tau_w/sigma_n of a DEM wall-friction cell"
+    dilatancy_source: str = "given"
 
     def __post_init__(self):
         _require("diameter", self.diameter, _finite(self.diameter) and self.diameter > 0, "(0, inf) m")
@@ -83,6 +94,12 @@ class DemMaterial:
             _require("measured_wall_friction", self.measured_wall_friction,
                      _finite(self.measured_wall_friction) and self.measured_wall_friction >= 0,
                      "[0, inf)")
+        if (self.phi_max is None) != (self.I_phi is None):
+            raise ValueError(f"give both phi_max and I_phi or neither; got phi_max = {self.phi_max!r}, "
+                             f"I_phi = {self.I_phi!r}")
+        if self.phi_max is not None:
+            _require("phi_max", self.phi_max, _finite(self.phi_max) and 0.0 < self.phi_max <= 0.7405, "(0, 0.7405]")
+            _require("I_phi", self.I_phi, _finite(self.I_phi) and self.I_phi > 0, "(0, inf)")
 
 
 @dataclass(frozen=True)
@@ -96,6 +113,7 @@ class ContinuumParameters:
     mu_dp, k_dp : float [-], [Pa]  Drucker–Prager constants of the rate-independent limit
     friction_angle : float [rad]  equivalent Mohr–Coulomb angle asin(mu_dp) (plane strain, isochoric)
     wall_friction : float [-]  continuum wall friction coefficient mu_w
+    phi_max, I_phi : float | None [-]  Phi(I) of the dilatant law (None: not available)
     provenance : dict[str, str]  one sentence per field
     """
 
@@ -107,6 +125,8 @@ class ContinuumParameters:
     k_dp: float
     friction_angle: float
     wall_friction: float
+    phi_max: float | None = None
+    I_phi: float | None = None
     provenance: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
@@ -130,6 +150,17 @@ class ContinuumParameters:
         d["wall_friction_angle_deg"] = math.degrees(self.wall_friction_angle)
         return d
 
+    def provenance_table(self) -> dict:
+        """``{input: {"value": ..., "source": sentence}}`` for every continuum input."""
+        values = {"bulk_density": self.bulk_density, "particle_density": self.particle_density,
+                  "grain_diameter": self.grain_diameter, "mu_s": self.mu_I.mu_s, "mu_2": self.mu_I.mu_2,
+                  "I_0": self.mu_I.I_0, "mu_dp": self.mu_dp, "k_dp": self.k_dp,
+                  "friction_angle_deg": math.degrees(self.friction_angle), "wall_friction": self.wall_friction,
+                  "phi_max": self.phi_max, "I_phi": self.I_phi}
+        keys = {"mu_s": "mu_I", "mu_2": "mu_I", "I_0": "mu_I", "friction_angle_deg": "friction_angle",
+                "phi_max": "dilatancy", "I_phi": "dilatancy"}
+        return {k: {"value": v, "source": self.provenance.get(keys.get(k, k), "")} for k, v in values.items()}
+
 
 def bulk_density(material: DemMaterial) -> float:
     """rho_b = phi * rho_s [kg/m^3]."""
@@ -139,7 +170,7 @@ def bulk_density(material: DemMaterial) -> float:
 def continuum_wall_friction(material: DemMaterial, mu_s: float) -> tuple[float, str]:
     """The continuum wall friction coefficient and a sentence saying how it was chosen."""
     if material.measured_wall_friction is not None:
-        return float(material.measured_wall_friction), "tau_w/sigma_n measured at the DEM hopper wall"
+        return float(material.measured_wall_friction), material.wall_friction_source
     mu_w = min(material.wall_particle_friction, mu_s)
     which = "particle-wall sliding friction" if mu_w == material.wall_particle_friction else "mu_s"
     return mu_w, f"min(particle-wall sliding friction, mu_s) = {which} (no DEM wall measurement)"
@@ -168,8 +199,11 @@ def continuum_parameters(material: DemMaterial, mu_I: MuIConstants) -> Continuum
         k_dp=k_dp,
         friction_angle=phi,
         wall_friction=mu_w,
+        phi_max=material.phi_max,
+        I_phi=material.I_phi,
         provenance={
-            "bulk_density": f"solid fraction {material.solid_fraction:.4f} of the flowing DEM bed x particle density",
+            "bulk_density": f"solid fraction {material.solid_fraction:.4f} ({material.solid_fraction_source}) "
+                            "x particle density",
             "particle_density": "DEM particle density",
             "grain_diameter": "DEM grain diameter",
             "mu_I": mu_I.source or "given",
@@ -177,6 +211,8 @@ def continuum_parameters(material: DemMaterial, mu_I: MuIConstants) -> Continuum
             "k_dp": "cohesionless grains",
             "friction_angle": "asin(mu_s), plane-strain isochoric matching inverted",
             "wall_friction": wall_note,
+            "dilatancy": (material.dilatancy_source if material.phi_max is not None
+                          else "no Phi(I) given (the dilatant law is not available)"),
         },
     )
 

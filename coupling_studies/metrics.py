@@ -12,9 +12,16 @@ import numpy as np
 
 from coupling_studies import compare
 
-#: Targets (relative): discharge rate, velocity over the flowing region, wall normal stress over
-#: the hopper section.
-TARGETS = {"discharge": 0.15, "velocity": 0.20, "wall_normal_stress": 0.25}
+#: Targets of issue 17 (relative, never adjusted): discharge rate within 10 % for outlets of
+#: D/d >= 10 and within 15 % below (``discharge_small``), velocity over the flowing region within
+#: 15 %, wall normal stress over the hopper section within 20 %.
+TARGETS = {"discharge": 0.10, "discharge_small": 0.15, "discharge_small_below_D_over_d": 10.0,
+           "velocity": 0.15, "wall_normal_stress": 0.20}
+
+
+def discharge_limit(D_over_d: float) -> float:
+    """The discharge target at an outlet of ``D_over_d`` grain diameters (`TARGETS`)."""
+    return TARGETS["discharge"] if D_over_d >= TARGETS["discharge_small_below_D_over_d"] else TARGETS["discharge_small"]
 
 
 def beverloo_estimate(geometry, cp, options):
@@ -30,10 +37,13 @@ def beverloo_estimate(geometry, cp, options):
 
 def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangles, weights, dem_fields,
                          fem_fields, W_dem, W_dem_err, W_fem, wall_dem, sn_fem, st_fem, s_mid, z_surface, arrays,
-                         window, depth, phi_flow, interior, calibration_data, notes):
+                         window, depth, phi_flow, interior, calibration_data, notes, z_fill=None, model="local"):
+    """All metrics and the report's results dict. ``z_surface``: the DEM bed surface (the DEM wall
+    stresses exist below it); ``z_fill``: the FEM's fill height (default ``z_surface``)."""
     from coupling_studies.wall_stress_theory import hopper_wall_stress
 
     plane = not geometry.axisymmetric
+    z_fill = z_surface if z_fill is None else z_fill
     units = "kg/(s m)" if plane else "kg/s"
     W_bev, bev_params = beverloo_estimate(geometry, cp, options)
     metrics = {}
@@ -51,13 +61,19 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
     vel["threshold_speed"] = threshold
     vel["mass_flow_bin_speed"] = bin_speed
     metrics["velocity"] = vel
+    # ---------------------------------------------------------------- solid fraction
+    flowing_all = compare.flowing_mask(dem_fields["speed"], threshold) & valid
+    phi_ok = flowing_all & np.isfinite(dem_fields["solid_fraction"]) & np.isfinite(fem_fields["solid_fraction"])
+    metrics["solid_fraction_relative_l2_flowing"] = (
+        compare.relative_l2(dem_fields["solid_fraction"], fem_fields["solid_fraction"], weights, phi_ok)
+        if phi_ok.any() else float("nan"))
     pmask = valid & interior & np.isfinite(dem_fields["pressure"])
     metrics["pressure_relative_l2_interior"] = compare.relative_l2(dem_fields["pressure"], fem_fields["pressure"],
                                                                    weights, pmask) if pmask.any() else float("nan")
     # ---------------------------------------------------------------- profiles
     D, zt = geometry.outlet_size, geometry.transition_height
     heights = [("across the outlet", 0.25 * D), ("mid-hopper", 0.5 * zt),
-               ("mid-bin", zt + 0.5 * (z_surface - zt))]
+               ("mid-bin", zt + 0.5 * (min(z_surface, z_fill) - zt))]
     profiles = []
     for label, z in heights:
         half = float(geometry.wall_half_width(z))
@@ -85,12 +101,12 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
                                      weights[valid], compare.flowing_mask(dem_fields["speed"][valid], threshold))
         metrics["velocity"]["velocity_relative_l2_flowing_fem_scaled_to_dem_rate"] = scaled
     # ---------------------------------------------------------------- wall stress
-    s_fill = fem_geometry.wall_coordinate(np.array([[0.5 * geometry.bin_size, z_surface]]))[0]
+    s_fill = fem_geometry.wall_coordinate(np.array([[0.5 * geometry.bin_size, min(z_surface, z_fill)]]))[0]
     pts_mid = geometry.wall_point(s_mid)
     below = pts_mid[:, 1] < z_surface - 2 * cp.grain_diameter
     in_hopper = s_mid < geometry.hopper_wall_length
-    theory = hopper_wall_stress(np.clip(pts_mid[:, 1], 0, z_surface), half_angle=geometry.half_angle,
-                                outlet_width=D, bin_width=geometry.bin_size, fill_height=z_surface,
+    theory = hopper_wall_stress(np.clip(pts_mid[:, 1], 0, z_fill), half_angle=geometry.half_angle,
+                                outlet_width=D, bin_width=geometry.bin_size, fill_height=z_fill,
                                 bulk_density=cp.bulk_density, wall_friction=cp.wall_friction,
                                 friction_angle=cp.friction_angle, axisymmetric=geometry.axisymmetric)
     wall_mask = in_hopper & below
@@ -102,7 +118,7 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
                        "shear_relative_l2_hopper": wt["relative_l2"],
                        "theory_normal_relative_l2_hopper": wth["relative_l2"],
                        "walker_stress_ratio": theory.stress_ratio_hopper, "janssen_stress_ratio": theory.stress_ratio_bin,
-                       "slice_exponent": theory.exponent, "measured_wall_friction": cp.wall_friction,
+                       "slice_exponent": theory.exponent, "fem_wall_friction": cp.wall_friction,
                        "wall_coordinate_of_free_surface": s_fill}
     # ---------------------------------------------------------------- mu(I) in the DEM hopper
     flowing = valid & interior & (dem_fields["speed"] > threshold) & np.isfinite(dem_fields["inertial_number"]) \
@@ -119,9 +135,10 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
     metrics["solid_fraction_flowing"] = phi_flow
     metrics["free_surface_height"] = z_surface
     # ---------------------------------------------------------------- targets
+    D_over_d = D / cp.grain_diameter
     targets = [
-        {"name": "discharge |W_FEM - W_DEM| / W_DEM", "value": abs(metrics["discharge"]["fem_vs_dem"]),
-         "limit": TARGETS["discharge"]},
+        {"name": f"discharge |W_FEM - W_DEM| / W_DEM (D/d = {D_over_d:.1f})",
+         "value": abs(metrics["discharge"]["fem_vs_dem"]), "limit": discharge_limit(D_over_d)},
         {"name": "velocity relative L2 over the flowing region", "value": vel["velocity_relative_l2_flowing"],
          "limit": TARGETS["velocity"]},
         {"name": "wall normal stress relative L2 over the hopper section", "value": wn["relative_l2"],
@@ -142,13 +159,15 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
                       "dem_error": wall_dem["shear_err"]}}
     fields = {"dem": {k: dem_fields[k] for k in ("velocity", "pressure", "speed", "solid_fraction", "friction",
                                                  "inertial_number")},
-              "fem": {k: fem_fields[k] for k in ("velocity", "pressure", "speed", "friction") if k in fem_fields}}
+              "fem": {k: fem_fields[k] for k in ("velocity", "pressure", "speed", "friction", "solid_fraction")
+                      if k in fem_fields}}
     if "inertial_number" in fem_fields:
         fields["fem"]["inertial_number"] = fem_fields["inertial_number"]
     law_d = {"mu_s": cp.mu_I.mu_s, "mu_2": cp.mu_I.mu_2, "I_0": cp.mu_I.I_0}
     return {
         "parameters": {"options": options.to_dict(), "continuum": cp.to_dict(), "beverloo": bev_params,
                        "targets": TARGETS},
+        "model": model,
         "metrics": metrics, "targets": targets, "notes": notes,
         "mesh": {"points": points, "triangles": triangles}, "fields": fields, "profiles": profiles,
         "wall": wall,

@@ -3,7 +3,8 @@
 ``write_report(results, out_dir)`` takes a plain results dictionary (built by
 ``coupling_studies.hopper_comparison``; any producer may fill it) with these keys:
 
-``title``, ``case``, ``mode`` : str
+``title``, ``case``, ``mode`` : str; optional ``model`` (the FEM's continuum model)
+``provenance`` : optional {input: {"value", "source"}}: every continuum input and where it came from
 ``parameters`` : nested dict of every parameter that made the results (JSON-serialisable)
 ``metrics`` : nested dict of floats
 ``targets`` : list of {"name", "value", "limit", "met", "note"}
@@ -259,7 +260,7 @@ def _mu_I_figure(results, path):
         plotted = True
     if cal.get("I") is not None and np.size(cal["I"]):
         ax.errorbar(cal["I"], cal["mu"], yerr=cal.get("mu_err"), fmt="s", color="C2", capsize=3,
-                    label="DEM inclined layer (calibration)")
+                    label="DEM calibration cell (steady points)")
         plotted = True
     if law:
         all_i = [np.asarray(x, float) for x in (mi.get("I"), cal.get("I")) if x is not None and np.size(x)]
@@ -336,6 +337,14 @@ def _summary_tables(results):
         if not cal:
             rows.append(("calibration", "none (constants given, see notes)"))
         tables.append(("μ(I) law", rows))
+    prov = results.get("provenance") or {}
+    if prov:
+        rows = [("continuum input", "value", "where it came from")]
+        for k, v in prov.items():
+            val = v.get("value")
+            rows.append((k, _fmt(val) if not isinstance(val, dict) else ", ".join(f"{a}={_fmt(b)}" for a, b in val.items()),
+                         v.get("source", "")))
+        tables.append((f"Continuum inputs (model: {results.get('model', '?')})", rows))
     metrics = results.get("metrics") or {}
     if metrics:
         tables.append(("Metrics", [("metric", "value")] + [(k, _fmt(v)) for k, v in _flatten(metrics)]))
@@ -421,8 +430,8 @@ def write_report(results: dict, out_dir) -> dict:
     _discharge_figure(results, out / "figures/discharge.png")
     _mu_I_figure(results, out / "figures/mu_I.png")
     _write_fields(results, out)
-    keep = ("title", "case", "mode", "parameters", "metrics", "targets", "notes", "timings", "discharge",
-            "profiles", "wall", "calibration", "mu_I_summary")
+    keep = ("title", "case", "mode", "model", "provenance", "parameters", "metrics", "targets", "notes", "timings",
+            "discharge", "profiles", "wall", "calibration", "mu_I_summary")
     json_data = {k: results[k] for k in keep if k in results}
     (out / "results.json").write_text(json.dumps(to_jsonable(json_data), indent=2))
     (out / "report.md").write_text(_markdown(results))

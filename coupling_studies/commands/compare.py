@@ -21,11 +21,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="do not reuse (or store) cached DEM runs")
     parser.add_argument("--cache-dir", default=None,
                         help="cache folder for DEM runs (default: $HOPPERFEM_CACHE or results/cache)")
-    parser.add_argument("--calibration", choices=("shear", "design", "rheometer"), default=None,
-                        help="mu(I) from a DEM inclined-layer (periodic shear flow) calibration ('shear', "
-                             "default of the full run), DESIGN.md's glass-bead values ('design', default "
-                             "with --quick) or the Lees-Edwards rheometer and wall-friction cell "
-                             "('rheometer', cached; mu_w then comes from the wall cell)")
+    parser.add_argument("--calibration", choices=("rheometer", "design"), default=None,
+                        help="continuum constants from the DEM Lees-Edwards rheometer and wall-friction cells of "
+                             "the same grains ('rheometer', default of the full run: the recorded "
+                             "benchmarks/results/calibration.json when its options match, else the run cache, "
+                             "else computed, ~25 min) or DESIGN.md's glass-bead values ('design', default with "
+                             "--quick)")
+    parser.add_argument("--calibration-file", default=None, metavar="FILE",
+                        help="use this calibration.json (written by 'hopperfem calibrate') as the rheometer "
+                             "calibration")
+    parser.add_argument("--model", choices=("local", "dilatant", "nonlocal"), default=None,
+                        help="continuum model: local mu(I), dilatant mu(I)-Phi(I), nonlocal fluidity "
+                             "(default: see docs/coupling.md)")
     parser.add_argument("--seed", type=int, default=1, help="random seed of the DEM packing (default 1)")
     parser.add_argument("--dem-from", default=None, metavar="DIR",
                         help="use a finished LIGGGHTS run (a folder written by 'hopperfem export-liggghts' and "
@@ -49,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         cache_dir=args.cache_dir,
         progress=not args.no_progress,
         dem_from=args.dem_from,
+        model=args.model,
+        calibration_file=args.calibration_file,
     )
     from hopperfem.commands import result_folder
 
