@@ -4,8 +4,12 @@ The bed of the DEM issue: N monodisperse spheres (d = 4 mm, rho = 2500 kg/m^3, E
 nu = 0.3, e = 0.5, mu = 0.5 particle and wall, no rolling friction, `hertz_mindlin`), resting
 in a box of five planar walls (open top, as the LIGGGHTS deck), gravity, dt = 1e-5 s. After a
 200-step untimed warm-up (which also compiles the kernels), ``--steps`` steps are timed; this is
-repeated ``--repeats`` times, interleaving our 1-thread run, our 2-thread run and a serial
-LIGGGHTS run so all three see the same machine load. Medians are reported.
+repeated ``--repeats`` times, interleaving our 1-thread run, our 2-thread run and serial LIGGGHTS
+runs so all see the same machine load. LIGGGHTS runs at each skin of ``--liggghts-skins`` (in
+particle diameters; the peer deck's own is 0.5 d, ours 0.25 d) and is credited with its faster
+one (the smaller median wall time). Medians are reported, and per repeat the ratio of our run to
+the credited LIGGGHTS run of the same repeat. ``--busy K`` keeps K extra processes spinning for
+the whole run (to measure threads with the other core busy).
 
 Both sides start from the same packing: N = 5000 from the peer file
 ``caseA_n5000_settled_xyz.csv.gz``; other N from the LIGGGHTS settle run's dump (the peer deck
@@ -75,11 +79,19 @@ def _children_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+NEIGHBOR_LINE = re.compile(r"^neighbor\s+\S+\s+bin\s*$", re.MULTILINE)
+
+
 def _prepare_scratch(scratch: Path) -> None:
+    """Copy the peer decks; the timed deck's skin becomes the variable ``skin`` [m]."""
     scratch.mkdir(parents=True, exist_ok=True)
     (scratch / "scratch").mkdir(exist_ok=True)
-    for name in ("caseA_settle.in", "caseA_time.in", "common_materials.in"):
+    for name in ("caseA_settle.in", "common_materials.in"):
         shutil.copyfile(PEER_DIR / name, scratch / name)
+    deck = (PEER_DIR / "caseA_time.in").read_text()
+    if len(NEIGHBOR_LINE.findall(deck)) != 1:
+        raise RuntimeError(f"{PEER_DIR / 'caseA_time.in'}: expected one 'neighbor <skin> bin' line")
+    (scratch / "caseA_time.in").write_text(NEIGHBOR_LINE.sub("neighbor        ${skin} bin", deck))
 
 
 def liggghts_settle(exe: str, scratch: Path, n: int, settle_steps: int) -> Path:
@@ -109,29 +121,33 @@ def read_liggghts_dump(path: Path) -> np.ndarray:
     return xyz[np.argsort(ids)]
 
 
-def liggghts_time(exe: str, scratch: Path, n: int, steps: int) -> dict:
-    """One serial timed run of the deck: loop wall time and net CPU time of the timed steps."""
+def liggghts_time(exe: str, scratch: Path, n: int, steps: int, skin: float) -> dict:
+    """One serial timed run of the deck with neighbour skin ``skin`` [m]: loop wall time, net CPU
+    time of the timed steps and the number of listed pairs at the end."""
     tag = f"n{n}"
     L = box_side(n)
 
     def run(nsteps):
-        log = scratch / "scratch" / f"log.time.{tag}.{nsteps}"
+        log = scratch / "scratch" / f"log.time.{tag}.{nsteps}.skin{skin:.6g}"
         c0 = _children_cpu()
         subprocess.run([exe, "-in", "caseA_time.in", "-var", "L", f"{L:.6g}", "-var", "rolling", "off",
                         "-var", "crf", "0.0", "-var", "tag", tag, "-var", "nsteps", str(nsteps),
+                        "-var", "skin", f"{skin:.6g}",
                         "-log", str(log.relative_to(scratch)), "-screen", "/dev/null"],
                        cwd=scratch, check=True)
         cpu = _children_cpu() - c0
-        loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms",
-                           log.read_text())
-        return cpu, loops
+        text = log.read_text()
+        loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", text)
+        pairs = re.findall(r"Total # of neighbors = (\d+)", text)
+        return cpu, loops, pairs
 
-    cpu_full, loops = run(steps)
-    cpu_zero, _ = run(0)
+    cpu_full, loops, pairs = run(steps)
+    cpu_zero, _, _ = run(0)
     loop_wall, procs, nsteps, natoms = loops[-1]
     if int(nsteps) != steps or int(natoms) != n:
         raise RuntimeError(f"LIGGGHTS timed run reports {nsteps} steps with {natoms} atoms, expected {steps}, {n}")
-    return {"wall_s": float(loop_wall), "cpu_s": max(cpu_full - cpu_zero, 1e-9), "atoms": int(natoms)}
+    return {"wall_s": float(loop_wall), "cpu_s": max(cpu_full - cpu_zero, 1e-9), "atoms": int(natoms),
+            "listed_pairs": int(pairs[-1]) if pairs else None}
 
 
 # ------------------------------------------------------------------------------------- our DEM
@@ -175,7 +191,8 @@ def ours_time(sim, steps: int) -> dict:
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     if sim.state.n_particles != n:
         raise RuntimeError(f"particles lost during the timed run: {n} -> {sim.state.n_particles}")
-    return {"wall_s": wall, "cpu_s": cpu, "contacts": int(sim.n_touching)}
+    return {"wall_s": wall, "cpu_s": cpu, "contacts": int(sim.n_touching),
+            "listed_pairs": int(sim.nlist.n_pairs)}
 
 
 def initial_packing(n: int, exe: str | None, scratch: Path, settle_steps: int) -> tuple[np.ndarray, str]:
@@ -201,22 +218,36 @@ def summarize(n, steps, runs):
         cpus = [r["cpu_s"] for r in recs]
         out[key] = {"wall_s": walls, "cpu_s": cpus,
                     "psps_wall": n * steps / median(walls), "psps_cpu": n * steps / median(cpus)}
-        if "contacts" in recs[0]:
-            out[key]["contacts"] = recs[-1]["contacts"]
+        for extra in ("contacts", "listed_pairs"):
+            if recs[-1].get(extra) is not None:
+                out[key][extra] = recs[-1][extra]
     return out
 
 
+def credit_liggghts(res):
+    """Name of the LIGGGHTS run (one per skin) with the smaller median wall time, or None."""
+    keys = [k for k in res if k.startswith("liggghts_serial_skin")]
+    if not keys:
+        return None
+    return min(keys, key=lambda k: median(res[k]["wall_s"]))
+
+
 def ratios(res):
-    r = {}
+    """Ratios of medians (throughputs), and per repeat the same ratio within that repeat."""
+    r, per = {}, {}
     if "ours_1" in res and "ours_2" in res:
         r["speedup_2_threads_wall"] = res["ours_2"]["psps_wall"] / res["ours_1"]["psps_wall"]
-    if "liggghts_serial" in res:
-        lig = res["liggghts_serial"]
+        per["speedup_2_threads_wall"] = [a / b for a, b in zip(res["ours_1"]["wall_s"], res["ours_2"]["wall_s"])]
+    best = credit_liggghts(res)
+    if best is not None:
+        lig = res[best]
         for key in ("ours_1", "ours_2"):
             if key in res:
                 r[f"{key}_over_liggghts_wall"] = res[key]["psps_wall"] / lig["psps_wall"]
                 r[f"{key}_over_liggghts_cpu"] = res[key]["psps_cpu"] / lig["psps_cpu"]
-    return r
+                per[f"{key}_over_liggghts_wall"] = [b / a for a, b in zip(res[key]["wall_s"], lig["wall_s"])]
+                per[f"{key}_over_liggghts_cpu"] = [b / a for a, b in zip(res[key]["cpu_s"], lig["cpu_s"])]
+    return r, per, best
 
 
 def markdown(report) -> str:
@@ -224,21 +255,25 @@ def markdown(report) -> str:
              f"Run {report['date_utc']} on {report['machine']['cpus']} CPUs; load average before/after "
              f"{report['machine']['load_before']} / {report['machine']['load_after']}; numba threading layer "
              f"{report['machine'].get('threading_layer')}. "
+             f"Extra spinning processes: {report['machine'].get('busy_processes', 0)}. "
              f"{report['params']['steps']} timed steps, median of {report['params']['repeats']}; "
              "particle-steps per second (wall = elapsed, cpu = process CPU time).", "",
              "| N | run | wall [p-steps/s] | cpu [p-steps/s] | contacts |",
              "|---|---|---|---|---|"]
+    lines[-2] = "| N | run | wall [p-steps/s] | cpu [p-steps/s] | contacts | listed pairs |"
+    lines[-1] = "|---|---|---|---|---|---|"
     for n, res in report["results"].items():
-        for key in ("ours_1", "ours_2", "liggghts_serial"):
-            if key in res["runs"]:
-                r = res["runs"][key]
-                lines.append(f"| {n} | {key} | {r['psps_wall']:.3g} | {r['psps_cpu']:.3g} | {r.get('contacts', '')} |")
-    lines += ["", "| N | ratio | value | target |", "|---|---|---|---|"]
-    targets = {"ours_1_over_liggghts_wall": "≥ 1.5", "ours_1_over_liggghts_cpu": "≥ 1.5",
-               "speedup_2_threads_wall": "≥ 1.8"}
+        for key, r in res["runs"].items():
+            mark = " (credited)" if key == res.get("liggghts_credited") else ""
+            lines.append(f"| {n} | {key}{mark} | {r['psps_wall']:.3g} | {r['psps_cpu']:.3g} | "
+                         f"{r.get('contacts', '')} | {r.get('listed_pairs', '')} |")
+    lines += ["", "| N | ratio | of medians | per repeat | target |", "|---|---|---|---|---|"]
+    targets = {"ours_1_over_liggghts_wall": "≥ 2.0", "ours_1_over_liggghts_cpu": "≥ 2.0",
+               "speedup_2_threads_wall": "≥ 1.8 idle, ≥ 1 busy"}
     for n, res in report["results"].items():
         for k, v in res["ratios"].items():
-            lines.append(f"| {n} | {k} | {v:.2f} | {targets.get(k, '')} |")
+            per = ", ".join(f"{p:.2f}" for p in res["ratios_per_repeat"].get(k, []))
+            lines.append(f"| {n} | {k} | {v:.2f} | {per} | {targets.get(k, '')} |")
     lines += ["", f"Packings: " + "; ".join(f"N={n}: {res['packing']}" for n, res in report["results"].items()), ""]
     return "\n".join(lines)
 
@@ -253,6 +288,10 @@ def main(argv=None) -> int:
     ap.add_argument("--scratch", type=Path, default=Path("/tmp/hopperfem_dem_bed"))
     ap.add_argument("--no-liggghts", action="store_true")
     ap.add_argument("--out", type=Path, default=RESULTS / "dem_bed")
+    ap.add_argument("--liggghts-skins", type=float, nargs="+", default=[0.5, 0.25],
+                    help="LIGGGHTS neighbour skins in particle diameters (credited with the faster)")
+    ap.add_argument("--busy", type=int, default=0,
+                    help="extra processes that spin for the whole run (the other core busy)")
     ap.add_argument("--threading-layer", choices=["default", "workqueue", "omp", "tbb"], default="default",
                     help="numba threading layer for the multi-thread runs (TBB spins badly on a loaded machine)")
     ap.add_argument("--omp-wait-policy", choices=["default", "passive", "active"], default="default",
@@ -267,6 +306,16 @@ def main(argv=None) -> int:
 
     import numba
 
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
+    try:
+        return _run(args, numba)
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+
+
+def _run(args, numba) -> int:
     exe = None if args.no_liggghts else liggghts_binary()
     if exe is not None:
         _prepare_scratch(args.scratch)
@@ -276,11 +325,13 @@ def main(argv=None) -> int:
                     "python": platform.python_version(), "numba": numba.__version__,
                     "numba_threads": numba.config.NUMBA_NUM_THREADS,
                     "load_before": [round(v, 2) for v in os.getloadavg()],
-                    "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY")},
+                    "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY"),
+                    "busy_processes": args.busy},
         "params": {"radius": RADIUS, "density": DENSITY, "youngs_modulus": 5e6, "poisson_ratio": 0.3,
                    "restitution": 0.5, "friction": 0.5, "rolling": "off", "model": "hertz_mindlin",
                    "dt": DT, "warmup_steps": WARMUP, "steps": args.steps, "repeats": args.repeats,
-                   "threads": args.threads, "box_height": HEIGHT, "liggghts": exe},
+                   "threads": args.threads, "box_height": HEIGHT, "liggghts": exe,
+                   "liggghts_skins_d": args.liggghts_skins, "our_skin_d": 0.25},
         "results": {},
     }
     for n in args.sizes:
@@ -292,20 +343,28 @@ def main(argv=None) -> int:
             sims[nt] = make_simulation(x0.copy(), nt)
             sims[nt].run(WARMUP)  # compile + warm-up, untimed
         runs: dict[str, list] = {f"ours_{nt}": [] for nt in args.threads}
+        skins = [(f"liggghts_serial_skin{s:g}d", s * 2 * RADIUS) for s in args.liggghts_skins]
         if exe is not None:
-            runs["liggghts_serial"] = []
+            for key, _ in skins:
+                runs[key] = []
         for rep in range(args.repeats):
             for nt in args.threads:
                 r = ours_time(sims[nt], args.steps)
                 runs[f"ours_{nt}"].append(r)
                 print(f"N={n} rep {rep} ours {nt} thread(s): wall {r['wall_s']:.2f} s, cpu {r['cpu_s']:.2f} s", flush=True)
             if exe is not None:
-                r = liggghts_time(exe, args.scratch, n, args.steps)
-                runs["liggghts_serial"].append(r)
-                print(f"N={n} rep {rep} LIGGGHTS serial: loop {r['wall_s']:.2f} s, cpu {r['cpu_s']:.2f} s", flush=True)
+                order = skins if rep % 2 == 0 else skins[::-1]  # alternate which skin runs first
+                for key, skin in order:
+                    r = liggghts_time(exe, args.scratch, n, args.steps, skin)
+                    runs[key].append(r)
+                    print(f"N={n} rep {rep} LIGGGHTS serial skin {skin:g} m: loop {r['wall_s']:.2f} s, "
+                          f"cpu {r['cpu_s']:.2f} s, {r['listed_pairs']} listed pairs", flush=True)
         res = summarize(n, args.steps, runs)
-        report["results"][str(n)] = {"packing": source, "box_side": box_side(n), "runs": res, "ratios": ratios(res)}
-        print(json.dumps(report["results"][str(n)]["ratios"], indent=1), flush=True)
+        rat, per, best = ratios(res)
+        report["results"][str(n)] = {"packing": source, "box_side": box_side(n), "runs": res, "ratios": rat,
+                                     "ratios_per_repeat": per, "liggghts_credited": best}
+        print(json.dumps({"ratios": rat, "per_repeat": per, "credited": best}, indent=1), flush=True)
+        report["machine"].setdefault("load_after_each_size", []).append([round(v, 2) for v in os.getloadavg()])
     report["machine"]["load_after"] = [round(v, 2) for v in os.getloadavg()]
     try:
         report["machine"]["threading_layer"] = numba.threading_layer()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Sequence
@@ -28,6 +29,7 @@ from typing import Callable, Sequence
 import numba
 import numpy as np
 
+from dem._threading import WorkerPace
 from dem.forces import N_WALL_HIST, candidates_chunk, pair_forces, wall_candidates
 from dem.integrate import (drift_chunk, drift_chunk_le, finish_chunk, finish_chunks, parallel_advance,
                            serial_advance)
@@ -132,6 +134,8 @@ class Simulation:
         r_max = float(state.radius.max()) if state.n_particles else 1e-3
         self.skin = skin if skin is not None else (params.skin if params.skin is not None else 0.5 * r_max)
         self.n_threads = int(params.n_threads)
+        # threads per block measured at run time (dem._threading.WorkerPace); None = always n_threads
+        self.pace = WorkerPace(self.n_threads) if self.n_threads > 1 else None
         self._box_lo = np.asarray(params.box_lo, np.float64)
         self._box_len = np.asarray(params.box_hi, np.float64) - self._box_lo
         self._periodic = np.asarray(params.periodic, np.bool_)
@@ -207,8 +211,11 @@ class Simulation:
         self.wkey, self.whist, self.wcap = key, hist, wcap
         self._used = np.zeros((self.n_threads, wcap), np.bool_)
 
-    def _set_threads(self):
-        numba.set_num_threads(max(1, min(self.n_threads, numba.config.NUMBA_NUM_THREADS)))
+    def _set_threads(self, k=None):
+        """numba threads for the next parallel kernels: ``k``, else the faster measured count."""
+        if k is None:
+            k = self.pace.best() if self.pace is not None else self.n_threads
+        numba.set_num_threads(max(1, min(k, numba.config.NUMBA_NUM_THREADS)))
 
     def _permute(self, perm):
         """Reorder every per-particle array in place (new index k holds old particle perm[k])."""
@@ -390,7 +397,15 @@ class Simulation:
                     block = min(block, every - self.step_count % every)
                 if bar is not None:
                     block = min(block, 500)
-                k, bad, n_esc, disp2, n_out = self._advance(block, disp2, n_out)
+                if self.pace is None:
+                    k, bad, n_esc, disp2, n_out = self._advance(block, disp2, n_out)
+                else:  # the chunks run on 1 or n_threads threads, whichever is measured faster
+                    workers, block = self.pace.choose(block)
+                    self._set_threads(workers)
+                    t0 = time.perf_counter()
+                    k, bad, n_esc, disp2, n_out = self._advance(block, disp2, n_out)
+                    self.pace.record(workers, k, time.perf_counter() - t0)
+                    self._set_threads()
                 for _ in range(k):
                     self.time += dt
                 self.step_count += k
