@@ -235,9 +235,10 @@ def credit_liggghts(res):
 def ratios(res):
     """Ratios of medians (throughputs), and per repeat the same ratio within that repeat."""
     r, per = {}, {}
-    if "ours_1" in res and "ours_2" in res:
-        r["speedup_2_threads_wall"] = res["ours_2"]["psps_wall"] / res["ours_1"]["psps_wall"]
-        per["speedup_2_threads_wall"] = [a / b for a, b in zip(res["ours_1"]["wall_s"], res["ours_2"]["wall_s"])]
+    for two, tag in (("ours_2", ""), ("ours_2_fixed", "_fixed")):
+        if "ours_1" in res and two in res:
+            r[f"speedup_2_threads{tag}_wall"] = res[two]["psps_wall"] / res["ours_1"]["psps_wall"]
+            per[f"speedup_2_threads{tag}_wall"] = [a / b for a, b in zip(res["ours_1"]["wall_s"], res[two]["wall_s"])]
     best = credit_liggghts(res)
     if best is not None:
         lig = res[best]
@@ -257,7 +258,10 @@ def markdown(report) -> str:
              f"{report['machine'].get('threading_layer')}. "
              f"Extra spinning processes: {report['machine'].get('busy_processes', 0)}. "
              f"{report['params']['steps']} timed steps, median of {report['params']['repeats']}; "
-             "particle-steps per second (wall = elapsed, cpu = process CPU time).", "",
+             "particle-steps per second (wall = elapsed, cpu = process CPU time). `ours_2`: n_threads = 2 "
+             "with the thread count of each block measured (`dem._threading.WorkerPace`: 1 or 2 threads, "
+             "the faster); `ours_2_fixed`: always 2 threads. Ratios per repeat compare runs of the same "
+             "repeat (interleaved).", "",
              "| N | run | wall [p-steps/s] | cpu [p-steps/s] | contacts |",
              "|---|---|---|---|---|"]
     lines[-2] = "| N | run | wall [p-steps/s] | cpu [p-steps/s] | contacts | listed pairs |"
@@ -290,6 +294,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS / "dem_bed")
     ap.add_argument("--liggghts-skins", type=float, nargs="+", default=[0.5, 0.25],
                     help="LIGGGHTS neighbour skins in particle diameters (credited with the faster)")
+    ap.add_argument("--fixed-threads", action="store_true",
+                    help="also time each multi-thread run with its thread count fixed (Simulation.pace = None)")
     ap.add_argument("--busy", type=int, default=0,
                     help="extra processes that spin for the whole run (the other core busy)")
     ap.add_argument("--threading-layer", choices=["default", "workqueue", "omp", "tbb"], default="default",
@@ -326,7 +332,7 @@ def _run(args, numba) -> int:
                     "numba_threads": numba.config.NUMBA_NUM_THREADS,
                     "load_before": [round(v, 2) for v in os.getloadavg()],
                     "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY"),
-                    "busy_processes": args.busy},
+                    "busy_processes": args.busy, "fixed_threads_also": args.fixed_threads},
         "params": {"radius": RADIUS, "density": DENSITY, "youngs_modulus": 5e6, "poisson_ratio": 0.3,
                    "restitution": 0.5, "friction": 0.5, "rolling": "off", "model": "hertz_mindlin",
                    "dt": DT, "warmup_steps": WARMUP, "steps": args.steps, "repeats": args.repeats,
@@ -340,18 +346,22 @@ def _run(args, numba) -> int:
             liggghts_settle(exe, args.scratch, n, args.settle_steps)  # the restart the timed deck reads
         sims = {}
         for nt in args.threads:
-            sims[nt] = make_simulation(x0.copy(), nt)
-            sims[nt].run(WARMUP)  # compile + warm-up, untimed
-        runs: dict[str, list] = {f"ours_{nt}": [] for nt in args.threads}
+            sims[f"ours_{nt}"] = make_simulation(x0.copy(), nt)
+            if args.fixed_threads and nt > 1:  # also without the measured thread choice
+                sims[f"ours_{nt}_fixed"] = make_simulation(x0.copy(), nt)
+                sims[f"ours_{nt}_fixed"].pace = None
+        for sim in sims.values():
+            sim.run(WARMUP)  # compile + warm-up, untimed
+        runs: dict[str, list] = {key: [] for key in sims}
         skins = [(f"liggghts_serial_skin{s:g}d", s * 2 * RADIUS) for s in args.liggghts_skins]
         if exe is not None:
             for key, _ in skins:
                 runs[key] = []
         for rep in range(args.repeats):
-            for nt in args.threads:
-                r = ours_time(sims[nt], args.steps)
-                runs[f"ours_{nt}"].append(r)
-                print(f"N={n} rep {rep} ours {nt} thread(s): wall {r['wall_s']:.2f} s, cpu {r['cpu_s']:.2f} s", flush=True)
+            for key, sim in sims.items():
+                r = ours_time(sim, args.steps)
+                runs[key].append(r)
+                print(f"N={n} rep {rep} {key}: wall {r['wall_s']:.2f} s, cpu {r['cpu_s']:.2f} s", flush=True)
             if exe is not None:
                 order = skins if rep % 2 == 0 else skins[::-1]  # alternate which skin runs first
                 for key, skin in order:
