@@ -68,23 +68,34 @@ class Validation:
     slow: bool
     description: str
     reduces: str | None = None  # the slow validation this one is the reduced twin of
+    requires: tuple[str, ...] = ()  # executables it needs on PATH (e.g. "liggghts")
+
+    def missing(self) -> list[str]:
+        """The required executables not on PATH."""
+        import shutil
+
+        return [exe for exe in self.requires if shutil.which(exe) is None]
 
 
 REGISTRY: dict[str, Validation] = {}
 
 
-def validation(name: str, slow: bool = False, reduces: str | None = None):
+def validation(name: str, slow: bool = False, reduces: str | None = None, requires: tuple[str, ...] = ()):
     """Decorator: register ``function() -> Measurement`` under ``name``; ``reduces`` names the
-    slow validation a fast one stands in for in the default run."""
+    slow validation a fast one stands in for in the default run; ``requires`` the executables it
+    needs (a slow validation only: the default set runs everywhere)."""
 
     def register(function):
         if name in REGISTRY:
             raise ValueError(f"validation {name!r} is registered twice")
         if reduces is not None and (slow or reduces not in REGISTRY or not REGISTRY[reduces].slow):
             raise ValueError(f"validation {name!r}: reduces = {reduces!r} must name a registered "
-                             "slow validation and {name!r} must be fast")
+                             f"slow validation and {name!r} must be fast")
+        if requires and not slow:
+            raise ValueError(f"validation {name!r}: requires = {requires!r} is allowed for a slow "
+                             "validation only")
         doc = (function.__doc__ or "").strip().splitlines()
-        REGISTRY[name] = Validation(name, function, slow, doc[0] if doc else "", reduces)
+        REGISTRY[name] = Validation(name, function, slow, doc[0] if doc else "", reduces, tuple(requires))
         return function
 
     return register
@@ -702,6 +713,234 @@ def dem_beverloo_flat_silo() -> Measurement:
     return beverloo_measurement(result, 0.12)
 
 
+def beverloo_band_measurement(geometry, n_particles: int, *, transient: float = 0.08,
+                              window: float = 0.2, tolerance: float = 0.35) -> Measurement:
+    """One DEM discharge (:func:`dem_discharge`, seed 0) against Beverloo's rate with the central
+    published constants C = 0.58, k = 1.5; conditions: no escapes, steady halves (25 %)."""
+    from coupling_studies.beverloo import beverloo_rate
+
+    run = dem_discharge(geometry, n_particles, 0, transient=transient, window=window)
+    d = 0.004
+    h0, h1 = run["halves"]
+    return Measurement(
+        "discharge rate [kg/s]", run["rate"],
+        float(beverloo_rate(geometry.outlet_size, BEVERLOO_C, 1.5, d, run["bulk_density"])),
+        "Beverloo et al. (1961) with C = 0.58, k = 1.5 and the measured rho_b; the published "
+        "ranges C 0.55-0.65, k 1-2 span -29 % ... +46 % about it at D/d = 6", tolerance,
+        conditions={"no grain escaped": run["escaped"] == 0,
+                    "steady: the window's halves agree within 0.25 of the rate":
+                        abs(h1 - h0) < 0.25 * run["rate"]},
+        details={"run": run})
+
+
+@validation("dem_beverloo_cone30_reduced", reduces="dem_beverloo_cone30")
+def dem_beverloo_cone30_reduced() -> Measurement:
+    """Reduced twin of dem_beverloo_cone30: one outlet D = 24 mm (D/d = 6), bin 48 × 40 mm, 1000 spheres, 0.2 s window."""
+    from hopperfem.geometry import ConicalHopper
+
+    return beverloo_band_measurement(ConicalHopper(30.0, 0.024, 0.048, 0.04), 1000)
+
+
+@validation("dem_beverloo_flat_silo_reduced", reduces="dem_beverloo_flat_silo")
+def dem_beverloo_flat_silo_reduced() -> Measurement:
+    """Reduced twin of dem_beverloo_flat_silo: one outlet D = 24 mm (D/d = 6), bin 48 × 40 mm, 1000 spheres, 0.2 s window."""
+    from hopperfem.geometry import ConicalHopper
+
+    return beverloo_band_measurement(ConicalHopper.flat_silo(0.024, 0.048, 0.04), 1000)
+
+
+# ------------------------------------- coarse-grained stress of a settled DEM column (full: slow)
+
+
+def settled_column_generator():
+    """`tests/data/make_averaging_settled_column.settled_column` (the generator of the stored
+    column, loaded from the checkout): ``settled_column(n, settle_time, seed) -> (snapshot, info)``."""
+    import importlib.util
+
+    path = ROOT / "tests" / "data" / "make_averaging_settled_column.py"
+    spec = importlib.util.spec_from_file_location("make_averaging_settled_column", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.settled_column
+
+
+def column_stress_balance(snapshot, diameter: float, g: float = 9.81, nx: int = 16) -> dict:
+    """Laterally averaged coarse-grained σ_zz (`dem.averaging.coarse_grain`, plane (x, z) fields,
+    Gaussian kernel of width one ``diameter``) of a settled column periodic in x and y, at heights
+    3 d above the floor to 4 d below the top grain, and the weight per unit area of the grains
+    whose centres lie above each height, g Σ m_i [z_i > z] / A, counted from the particles:
+    "z", "sigma_zz", "weight_above" [m, Pa, Pa]."""
+    import numpy as np
+
+    from dem.averaging import Kernel, coarse_grain
+
+    L = snapshot.box_hi[0] - snapshot.box_lo[0]
+    area = L * (snapshot.box_hi[1] - snapshot.box_lo[1])
+    top = float(snapshot.x[:, 2].max())
+    zs = np.arange(3 * diameter, top - 4 * diameter, diameter / 4)
+    xs = snapshot.box_lo[0] + (np.arange(nx) + 0.5) * L / nx
+    points = np.array([[x, z] for z in zs for x in xs])
+    r = coarse_grain(snapshot, points, "plane", Kernel("gaussian", diameter), fields=("stress",))
+    sigma_zz = r.fields["stress"][:, 2, 2].reshape(len(zs), nx).mean(axis=1)
+    weight = np.array([g * snapshot.mass[snapshot.x[:, 2] > z].sum() / area for z in zs])
+    return {"z": zs, "sigma_zz": sigma_zz, "weight_above": weight}
+
+
+COLUMN_SOURCE = ("static force balance on the grains above each plane (periodic column on a "
+                 "frictionless floor: the contacts across the plane carry their weight), "
+                 "g sum m_i [z_i > z] / A from the particle positions")
+
+
+def column_measurement(n: int, settle_time: float, seed: int, tolerance: float,
+                       lateral_d: float = 8.0) -> Measurement:
+    """Re-make the settled column of tests/data/averaging_settled_column.npz with the current DEM
+    (``n`` spheres d = 2 mm, ``settle_time`` [s], ``lateral_d`` × ``lateral_d`` diameters) and compare its bulk coarse-grained σ_zz with the
+    weight of the grains above (:func:`column_stress_balance`), both averaged over the bulk
+    heights; conditions: quasi-static (kinetic energy < 1e-5 M g d), every height within
+    2 × tolerance."""
+    import numpy as np
+
+    snapshot, info = settled_column_generator()(n=n, settle_time=settle_time, seed=seed,
+                                                  lateral_d=lateral_d, progress=False)
+    b = column_stress_balance(snapshot, info["diameter"])
+    worst = float(np.max(np.abs(b["sigma_zz"] - b["weight_above"]) / b["weight_above"]))
+    return Measurement(
+        "bulk sigma_zz, mean over 3 d < z < top - 4 d [Pa]", float(np.mean(b["sigma_zz"])),
+        float(np.mean(b["weight_above"])), COLUMN_SOURCE, tolerance,
+        conditions={"quasi-static: kinetic energy < 1e-5 M g d":
+                        info["kinetic_energy"] < 1e-5 * info["potential_scale"],
+                    f"every height within {2 * tolerance:g} of the weight above": worst <= 2 * tolerance},
+        details={"worst_relative_error": worst, "n_heights": int(len(b["z"])),
+                 "kinetic_energy": info["kinetic_energy"], "potential_scale": info["potential_scale"]})
+
+
+@validation("dem_column_stress_balance", slow=True)
+def dem_column_stress_balance() -> Measurement:
+    """Settled DEM column, 800 spheres d = 2 mm, 8 d × 8 d periodic, 0.6 s: bulk σ_zz against the weight above."""
+    return column_measurement(800, 0.6, 1, 0.01)
+
+
+@validation("dem_column_stress_balance_reduced", reduces="dem_column_stress_balance")
+def dem_column_stress_balance_reduced() -> Measurement:
+    """Reduced twin of dem_column_stress_balance: 300 spheres, 5 d × 5 d, 0.4 s settling."""
+    return column_measurement(300, 0.4, 3, 0.02, lateral_d=5.0)
+
+
+# ------------------------------- the project's DEM against LIGGGHTS 3.8 (full: slow, needs liggghts)
+
+
+def load_script(relative_path: str):
+    """A script of the checkout (``benchmarks/…``) as a module, for its public functions."""
+    import importlib.util
+
+    path = ROOT / relative_path
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@validation("liggghts_crosscheck_cone30", slow=True, requires=("liggghts",))
+def liggghts_crosscheck_cone30() -> Measurement:
+    """cone30, 4459 spheres d = 3 mm, removal, serial: the project's DEM rate against LIGGGHTS 3.8's."""
+    import tempfile
+
+    from dem.liggghts.crosscheck import cross_check
+
+    case, options = load_script("benchmarks/liggghts_crosscheck.py").crosscheck_options()
+    with tempfile.TemporaryDirectory(prefix="liggghts_crosscheck_") as scratch:
+        res = cross_check(case.geometry, options, scratch)
+    rate, density = res["rate_difference"], res["bulk_density_difference"]
+    return Measurement(
+        "discharge rate, project DEM [kg/s]", res["project"]["rate"], res["liggghts"]["rate"],
+        "LIGGGHTS 3.8 on the exported deck (same geometry, grains, hertz tangential history, dt); "
+        "tolerance 0.05: 2 combined batch-means errors were 4.1 % in benchmarks/results/"
+        "liggghts_crosscheck.json", 0.05,
+        conditions={"rate difference < 2 combined standard errors": rate["in_sigmas"] < 2.0,
+                    "bulk density difference < 2 combined standard errors": density["in_sigmas"] < 2.0,
+                    "no grain escaped (project)": res["project"]["n_escaped"] == 0},
+        details={"rate_difference": rate, "bulk_density_difference": density,
+                 "project": {k: res["project"][k] for k in ("rate", "rate_error", "bulk_density",
+                                                             "bulk_density_error", "cpu_per_particle_step")},
+                 "liggghts": {k: res["liggghts"][k] for k in ("rate", "rate_error", "bulk_density",
+                                                              "bulk_density_error", "cpu_per_particle_step")},
+                 "n_particles": res["n_particles"], "dt": res["dt"]})
+
+
+LIGGGHTS_COLUMN = ROOT / "tests" / "data" / "liggghts_column"
+"""A settled column run by LIGGGHTS 3.8 (column.in there: 800 spheres d = 2 mm, 8 d × 8 d periodic,
+frictionless mesh floor, 0.5 s), the final frame dumped."""
+
+
+def column_height_and_coordination(snapshot) -> tuple[float, float]:
+    """Mean centre height [m] and mean contacts per grain [-] of a settled column snapshot."""
+    return float(snapshot.x[:, 2].mean()), 2.0 * len(snapshot.pair_i) / snapshot.n_particles
+
+
+@validation("liggghts_settled_column_reduced", reduces="liggghts_crosscheck_cone30")
+def liggghts_settled_column_reduced() -> Measurement:
+    """Reduced twin of liggghts_crosscheck_cone30: the recorded LIGGGHTS column re-made by the project's DEM (800 spheres, 0.5 s): mean grain height."""
+    from dem.averaging.liggghts import read_liggghts
+
+    c = LIGGGHTS_COLUMN
+    (theirs,) = read_liggghts(c / "atoms.dump.gz", c / "pairs.dump.gz", c / "walls.dump.gz",
+                              pair_keywords=("pos", "vel", "id", "force", "contactPoint"),
+                              wall_keywords=("pos", "vel", "id", "force"), timestep_size=2e-5)
+    ours, info = settled_column_generator()(n=800, settle_time=0.5, seed=1, progress=False)
+    z_ours, contacts_ours = column_height_and_coordination(ours)
+    z_theirs, contacts_theirs = column_height_and_coordination(theirs)
+    return Measurement(
+        "mean grain centre height of the settled column [m]", z_ours, z_theirs,
+        "LIGGGHTS 3.8 run of the same column (tests/data/liggghts_column/column.in; its own random "
+        "insertion): tolerance 0.02, about the packing-to-packing spread of 800 grains", 0.02,
+        conditions={"contacts per grain within 10 % of LIGGGHTS'": abs(contacts_ours / contacts_theirs - 1) < 0.1,
+                    "quasi-static: kinetic energy < 1e-5 M g d":
+                        info["kinetic_energy"] < 1e-5 * info["potential_scale"]},
+        details={"contacts_per_grain": contacts_ours, "contacts_per_grain_liggghts": contacts_theirs})
+
+
+# --------------------------------------------------- the DEM rheometer against μ(I) (full: slow)
+
+RHEOMETER_SOURCE = ("mu(I) of glass beads, Jop, Forterre & Pouliquen (2006) constants "
+                    "(hopperfem.material.GLASS_BEADS), the dense-flow law compiled by GDR MiDi (2004); "
+                    "DEM frictional spheres (friction 0.5) are not glass beads: tolerance {tol:g}")
+
+
+def rheometer_measurement(points, tolerance: float) -> Measurement:
+    """The first `dem.rheometer.RheometerPoint` of ``points``: its coarse-grained μ against the
+    glass-bead μ(I) at the measured I; conditions: steady, the measured pressure within 25 % of
+    the imposed one."""
+    from hopperfem.material import GLASS_BEADS
+
+    point = points[0]
+    return Measurement(
+        "DEM rheometer friction mu = tau/p at I = 0.1 [-]", float(point.mu),
+        float(GLASS_BEADS.mu(point.I)), RHEOMETER_SOURCE.format(tol=tolerance), tolerance,
+        conditions={"steady (dem.rheometer's criterion)": bool(point.steady),
+                    "measured I within 10 % of the target": abs(point.I / point.target_I - 1) < 0.1},
+        details={k: v for k, v in point.to_dict().items() if isinstance(v, (int, float, bool))})
+
+
+@validation("dem_rheometer_mu_I01", slow=True)
+def dem_rheometer_mu_I01() -> Measurement:
+    """DEM Lees–Edwards rheometer, default cell (400 spheres) and protocol, P = 400 Pa, I = 0.1: μ."""
+    from dem.rheometer import ShearCell, flow_curve
+
+    return rheometer_measurement(flow_curve([0.1], 400.0, ShearCell()), 0.15)
+
+
+@validation("dem_rheometer_mu_I01_reduced", reduces="dem_rheometer_mu_I01")
+def dem_rheometer_mu_I01_reduced() -> Measurement:
+    """Reduced twin of dem_rheometer_mu_I01: 200 spheres in 5 × 3.5 d, short settling and window."""
+    from dem.rheometer import RheometerCell, ShearCell, ShearProtocol
+
+    protocol = ShearProtocol(settle_strain=0.2, settle_inertial_times=30.0, compress_inertial_times=120.0,
+                             window_strain=0.3, window_inertial_times=15.0, barostat_time=15.0,
+                             n_snapshots=6, n_batches=3)
+    cell = RheometerCell(ShearCell(length_x=5.0, length_y=3.5, n_particles=200), 400.0, protocol)
+    return rheometer_measurement([cell.measure(0.1)], 0.25)
+
+
 # ---------------------------------------------------------------------------------- runner
 
 
@@ -717,6 +956,8 @@ def select(names: list[str] | None = None, slow: bool = False) -> list[Validatio
 
 def run(entry: Validation, out_dir: str | Path = RESULTS_DIR) -> dict:
     """Run one validation and write ``<out_dir>/<name>.json``; returns the record."""
+    if entry.missing():
+        raise RuntimeError(f"validation {entry.name!r} needs {entry.missing()} on PATH")
     record = {"name": entry.name, "description": entry.description, "slow": entry.slow,
               "provenance": provenance()}
     start = time.perf_counter()
@@ -790,6 +1031,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     failed = 0
     for entry in chosen:
+        if entry.missing():
+            print(f"SKIP {entry.name}: needs {' '.join(entry.missing())} on PATH (its record is kept)")
+            continue
         r = run(entry, args.out)
         failed += not r["passed"]
         print(f"{'PASS' if r['passed'] else 'FAIL'} {entry.name}: {r['quantity']} {r['measured']:.6g} vs "

@@ -1,7 +1,7 @@
 """DEM hoppers from the foundation geometry: analytic walls agree with the triangulated wall
 surface, the plug closes the outlet, particles leave only through the outlet with the mass
-accounted for, recycling conserves the count; slow: Beverloo fits of a flat silo and of a
-30° cone discharge."""
+accounted for, recycling conserves the count, the discharge protocol's series and snapshots.
+(The Beverloo fits of a flat silo and of a 30° cone are validations: hopperfem.validate.)"""
 
 import math
 
@@ -194,75 +194,10 @@ def test_bad_hopper_input_raises_naming_the_field(make, field):
         make()
 
 
-@pytest.mark.slow
-def test_silo_discharge_follows_beverloo_with_published_constants():
-    from coupling_studies.studies.dem_beverloo import silo_beverloo_study
-
-    results, fit = silo_beverloo_study(n_threads=2)
-    for r in results:
-        assert r.n_escaped == 0
-        assert r.rate_se < 0.1 * r.rate  # a steady rate
-    rates = [r.rate for r in results]
-    assert np.all(np.diff(rates) > 0)
-    assert 0.5 <= fit.C <= 0.7, fit
-    assert 1.0 <= fit.k <= 3.0, fit
-
-
-CONE30_OUTLETS = (0.020, 0.024, 0.028, 0.032, 0.036, 0.040)  # D/d = 5 ... 10 for d = 4 mm
-
-
-def _cone30_discharge(outlet, seed, transient=0.15, window=0.5):
-    """Steady discharge of a 30° cone (bin 80 mm, 5000 grains, recycling): the rate over the
-    window after the transient, the rates of the window's two halves, the settled bulk density."""
-    from dem.hopper import bulk_density, pour_in_layers
-
-    geom = ConicalHopper(half_angle_deg=30, outlet_diameter=outlet, bin_diameter=0.08, bin_height=0.07)
-    r, dt = 0.002, 3e-5
-    hop = dem_hopper(geom, 2 * r)
-    sim = pour_in_layers(hop, GLASS, dt, np.full(5000, r), seed=seed, discharge="recycle", n_threads=1)
-    zt, b = geom.transition_height, 0.5 * geom.bin_size
-    bed_top = float(np.percentile(sim.state.x[:, 2], 95))
-    assert bed_top > zt + 12 * r  # the bed reaches into the bin, well above the outlet
-    rho_b = bulk_density(sim, zt + 4 * r, bed_top - 4 * r, b - 4 * r)
-    sim.open_plug(PLUG)
-    t0 = sim.time + transient
-    sim.run(int(round((transient + window) / dt)))
-    record = sim.discharge_record()
-    t_mid = t0 + 0.5 * window
-    halves = discharge_rate(record, t0, t_mid)[0], discharge_rate(record, t_mid, sim.time)[0]
-    return discharge_rate(record, t0, sim.time)[0], halves, rho_b, sim.n_escaped
-
-
-@pytest.mark.slow
-def test_cone_hopper_discharge_is_steady_and_follows_beverloo_with_published_constants():
-    from coupling_studies.beverloo import fit_beverloo
-
-    d = 0.004
-    runs = [_cone30_discharge(D, seed=k) for k, D in enumerate(CONE30_OUTLETS)]
-    rates = np.array([w for w, *_ in runs])
-    rho_b = float(np.mean([rho for _, _, rho, _ in runs]))
-    fit = fit_beverloo(CONE30_OUTLETS, rates, d, rho_b, outlet="circular")
-    free = fit_beverloo(CONE30_OUTLETS, rates, d, rho_b, outlet="circular", free_exponent=True)
-    print("\n30° cone, bin 80 mm, 5000 glass spheres d = 4 mm, window 0.15-0.65 s after opening")
-    print(" D [mm]  D/d   W [kg/s]  W 1st half  W 2nd half  rho_b [kg/m3]")
-    for D, (w, (w1, w2), rho, _) in zip(CONE30_OUTLETS, runs):
-        print(f" {D * 1e3:5.0f} {D / d:5.2f} {w:9.4f} {w1:11.4f} {w2:11.4f} {rho:10.0f}")
-    print(f"Beverloo n = 5/2: C = {fit.C:.3f} [{fit.C_ci[0]:.3f}, {fit.C_ci[1]:.3f}], "
-          f"k = {fit.k:.2f} [{fit.k_ci[0]:.2f}, {fit.k_ci[1]:.2f}] (95 %), rho_b = {rho_b:.0f} kg/m3, "
-          f"rms residual {fit.rms_residual:.2g} kg/s")
-    print(f"exponent free: n = {free.exponent:.2f} [{free.exponent_ci[0]:.2f}, {free.exponent_ci[1]:.2f}]")
-    for w, (w1, w2), _, escaped in runs:
-        assert escaped == 0
-        # steady: the two halves of the window agree (at D/d = 5 each half is ~270 grains, so
-        # counting noise alone makes them differ by ~8 %; a start-up ramp or a clog is far larger)
-        assert abs(w1 - w2) < 0.25 * w
-    assert np.all(np.diff(rates) > 0)
-    assert 0.5 <= fit.C <= 0.7, fit
-    # k (the zero of W^(2/5) against D) is set to about +-0.15 by the flow's own fluctuations, and
-    # smooth spheres without rolling resistance sit at the low end of the published 1-3 (k = 1.0-1.1
-    # in every design tried, see docs/dem.md): the check is that its 95 % interval reaches [1, 3]
-    # and the estimate is not clearly below it
-    assert fit.k_ci[1] >= 1.0 and fit.k_ci[0] <= 3.0 and fit.k >= 0.85, fit
+# The Beverloo fits of a flat silo and of the 30° cone (slow) are the validations
+# dem_beverloo_flat_silo and dem_beverloo_cone30 of hopperfem.validate (run by
+# tests/test_validation_slow.py, recorded in benchmarks/results/validation/); their reduced
+# twins run in the default set (tests/test_validate.py).
 
 
 def test_discharge_run_with_removal_stops_below_the_grain_count_and_its_series_adds_up():

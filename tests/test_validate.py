@@ -30,7 +30,8 @@ def test_every_validation_is_recorded_and_every_record_registered():
     assert recorded == set(REGISTRY)
     for name in recorded:
         r = json.loads((RESULTS_DIR / f"{name}.json").read_text())
-        assert r["passed"] is (r["relative_error"] <= r["tolerance"])
+        assert r["passed"] is (r["relative_error"] <= r["tolerance"]
+                               and all(r.get("conditions", {}).values())), name
         assert r["provenance"]["commit"] and r["provenance"]["date"] and r["wall_time_s"] > 0
 
 
@@ -38,6 +39,27 @@ def test_measurement_fails_outside_its_tolerance_and_on_nan():
     assert Measurement("q", 1.009, 1.0, "s", 0.01).passed
     assert not Measurement("q", 1.011, 1.0, "s", 0.01).passed
     assert not Measurement("q", math.nan, 1.0, "s", 0.01).passed
+
+
+def test_measurement_fails_when_a_condition_fails():
+    assert Measurement("q", 1.0, 1.0, "s", 0.01, conditions={"steady": True}).passed
+    assert not Measurement("q", 1.0, 1.0, "s", 0.01, conditions={"steady": True, "no escapes": False}).passed
+
+
+def test_a_validation_needing_a_missing_program_is_refused_by_run_and_skipped_by_main(tmp_path, capsys):
+    entry = validate.Validation("needs_nothing_real", lambda: Measurement("q", 1.0, 1.0, "s", 0.1), True, "",
+                                requires=("no_such_program_h4",))
+    with pytest.raises(RuntimeError, match="no_such_program_h4"):
+        validate.run(entry, tmp_path)
+    validate.REGISTRY[entry.name] = entry
+    try:
+        assert validate.main(["--only", entry.name, "--out", str(tmp_path)]) == 0
+    finally:
+        del validate.REGISTRY[entry.name]
+    assert "SKIP needs_nothing_real" in capsys.readouterr().out
+    assert not list(tmp_path.glob("*.json"))
+    with pytest.raises(ValueError, match="slow validation only"):
+        validate.validation("fast_needing_a_program", requires=("liggghts",))(lambda: None)
 
 
 def test_unknown_name_is_a_clear_error():

@@ -16,6 +16,8 @@ from hopperfem.validate import REGISTRY
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [v.name for v in REGISTRY.values() if v.slow])
 def test_slow_validation_passes(name, tmp_path):
+    if REGISTRY[name].missing():
+        pytest.skip(f"{name} needs {REGISTRY[name].missing()} on PATH")
     record = validate.run(REGISTRY[name], tmp_path)
     print(record)
     assert record["passed"], record
