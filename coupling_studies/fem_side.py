@@ -178,6 +178,7 @@ def fem_wall_stress(result, geometry, s_stations):
 
     if isinstance(result, FemSolution) and result.model == "nonlocal":
         x, z, normal, shear = _vertex_wall_stress(result.flow, geometry)
+        shear = np.where(x < 0, -1.0, 1.0) * shear
     else:
         ws = post.wall_stresses(_flow(result))
         x, z = np.asarray(ws["x"]), np.asarray(ws["z"])

@@ -1,0 +1,427 @@
+"""Outlet-size study (issue 17): DEM against the continuum over D/d, each case with three models.
+
+Each case is one hopper (the 30° wedge slab or the 30° cone of ``BASE_CASES``, outlet D, bin
+``max(bin_ratio D, D + bin_clearance d)``, bin height ``bin_height_factor`` x bin size) run once
+in the DEM (cached in the comparison's `coupling_studies.cache.RunCache`, so the main job and the
+study share DEM runs) and compared with every model of ``models``
+(`coupling_studies.hopper_comparison.compare_models`: the local μ(I), the dilatant μ(I)–Φ(I) and
+the nonlocal fluidity, all from the calibration cells, nothing from the DEM hopper). A model that
+fails gives a row with its error, never a silent fallback.
+
+`OutletStudy.analyse` writes ``outlet_study.json`` (a list of rows {geometry, D_over_d, model,
+W_dem, W_dem_err, W_fem, ratio, velocity_l2, wall_normal_l2, wall_shear_l2, phi_l2, stagnant_iou,
+...}), ``outlet_study.md`` (tables, the targets MET/MISSED, the Beverloo fits of FEM and DEM side
+by side with the DEM's 95 % intervals) and the figures ``ratio_vs_D.png`` and
+``fields_<geometry>.png`` (DEM | each model, for the smallest outlet of each geometry).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from coupling_studies.studies.common import as_subset, as_tuple, register
+
+#: The standard case each study geometry starts from (its half-angle, slab depth, mesh).
+BASE_CASES = {"wedge": "wedge30", "cone": "cone30"}
+
+MODELS = ("local", "dilatant", "nonlocal")
+
+#: Source files whose fingerprint keys the study's case cache (the DEM runs themselves are keyed
+#: by their parameters and `coupling_studies.dem_side.DEM_SETUP_VERSION` in the RunCache).
+CODE_MODULES = (
+    "coupling_studies.hopper_comparison", "coupling_studies.fem_side", "coupling_studies.dem_side",
+    "coupling_studies.mapping", "coupling_studies.metrics", "coupling_studies.compare",
+    "coupling_studies.studies.outlet_study", "hopperfem.flow", "hopperfem.material", "hopperfem.fluidity",
+    "hopperfem.nonlinear", "hopperfem.post", "hopperfem.geometry", "dem.averaging",
+)
+
+
+def study_geometry(geometry: str, outlet_size: float, bin_ratio: float, bin_clearance: float,
+                   bin_height_factor: float, diameter: float):
+    """The hopper of one study case: the base case's (``BASE_CASES``) with outlet ``outlet_size``
+    [m], bin width/diameter ``max(bin_ratio D, D + bin_clearance d)`` and bin height
+    ``bin_height_factor`` x bin size, both rounded to 0.1 mm (so that a case's cache key does not
+    depend on float round-off)."""
+    from hopperfem.cases import load_case
+
+    if geometry not in BASE_CASES:
+        raise ValueError(f"geometry = {geometry!r} must be one of {sorted(BASE_CASES)}")
+    base = load_case(BASE_CASES[geometry]).geometry
+    B = round(max(bin_ratio * outlet_size, outlet_size + bin_clearance * diameter), 4)
+    H = round(bin_height_factor * B, 4)
+    if geometry == "wedge":
+        return dataclasses.replace(base, outlet_width=float(outlet_size), bin_width=B, bin_height=H)
+    return dataclasses.replace(base, outlet_diameter=float(outlet_size), bin_diameter=B, bin_height=H)
+
+
+def _finite(x):
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
+def _row(geometry, D, d, model, res, W_dem, W_dem_err, extra):
+    row = {"geometry": geometry, "D_over_d": D / d, "outlet_size": D, "model": model, "W_dem": _finite(W_dem),
+           "W_dem_err": _finite(W_dem_err), **extra}
+    if "error" in res:
+        row.update(W_fem=None, ratio=None, velocity_l2=None, wall_normal_l2=None, wall_shear_l2=None, phi_l2=None,
+                   stagnant_iou=None, error=res["error"])
+        return row
+    m = res["metrics"]
+    W_fem = res["discharge"]["fem"]
+    row.update(W_fem=_finite(W_fem), ratio=_finite(W_fem / W_dem) if W_dem else None,
+               velocity_l2=_finite(m["velocity"]["velocity_relative_l2_flowing"]),
+               velocity_l2_scaled=_finite(m["velocity"].get("velocity_relative_l2_flowing_fem_scaled_to_dem_rate")),
+               wall_normal_l2=_finite(m["wall"]["normal_relative_l2_hopper"]),
+               wall_shear_l2=_finite(m["wall"]["shear_relative_l2_hopper"]),
+               phi_l2=_finite(m["solid_fraction_relative_l2_flowing"]),
+               stagnant_iou=_finite(m["velocity"]["stagnant_iou"]),
+               dem_solid_fraction_above_outlet=_finite(m["outlet"]["dem_solid_fraction_above_outlet"]),
+               fem_seconds=_finite(res.get("timings_fem")), error=None,
+               nonlocal_iterations=res["parameters"]["fem_solver"].get("model_info", {}).get("outer_iterations"))
+    return row
+
+
+def outlet_case(geometry: str, outlet_size: float, models: list, bin_ratio: float, bin_clearance: float,
+                bin_height_factor: float, quick: bool = False, calibration: str = "rheometer",
+                calibration_file: str = "", nonlocal_A: float = 0.5, nonlocal_rtol: float = 1e-4,
+                dem_cache: str = "", keep_fields: bool = False, seed: int = 1) -> dict:
+    """One study case: the DEM hopper (RunCache at ``dem_cache``, "" = the comparison's default)
+    against each model. Returns {"rows": [one per model], "inputs": provenance of the continuum
+    inputs, "geometry": the hopper, optional "fields"}."""
+    from coupling_studies.hopper_comparison import ComparisonOptions, compare_models
+
+    opts = ComparisonOptions.for_mode(quick=bool(quick), calibration=calibration or None, seed=int(seed),
+                                      progress=False, cache_dir=dem_cache or None,
+                                      calibration_file=calibration_file or None)
+    d = opts.dem.diameter
+    geom = study_geometry(geometry, outlet_size, bin_ratio, bin_clearance, bin_height_factor, d)
+    kind = "wedge" if geometry == "wedge" else "conical"
+    fields = {"outlet_width" if geometry == "wedge" else "outlet_diameter": geom.outlet_size,
+              "bin_width" if geometry == "wedge" else "bin_diameter": geom.bin_size, "bin_height": geom.bin_height}
+    fem = dataclasses.replace(opts.fem, nonlocal_A=float(nonlocal_A), nonlocal_rtol=float(nonlocal_rtol))
+    opts = dataclasses.replace(opts, geometry_overrides={kind: fields}, fem=fem)
+    results = compare_models(BASE_CASES[geometry], opts, models=tuple(models))
+    first = next((r for r in results.values() if "error" not in r), None)
+    W_dem = W_err = None
+    extra = {"bin_size": geom.bin_size, "bin_height": geom.bin_height,
+             "bin_meets_rule": bool(geom.bin_size >= max(2.5 * geom.outlet_size, geom.outlet_size + 30 * d) - 1e-9)}
+    out = {"geometry": dataclasses.asdict(geom), "rows": []}
+    if first is not None:
+        W_dem, W_err = first["discharge"]["dem"], first["discharge"]["dem_error"]
+        b = first["metrics"]["bed"]
+        extra.update(dem_bed_height=b["dem_surface_height"], fem_fill_height=b["fem_fill_height"],
+                     n_particles=first["parameters"]["dem_run"]["n_particles"],
+                     bulk_density=first["parameters"]["continuum"]["bulk_density"],
+                     dem_seconds=first["parameters"]["dem_run"].get("seconds"))
+        out["inputs"] = {m: r["provenance"] for m, r in results.items() if "error" not in r}
+        out["notes"] = first["notes"]
+    out["rows"] = [_row(geometry, geom.outlet_size, d, m, r, W_dem, W_err, extra) for m, r in results.items()]
+    if keep_fields and first is not None:
+        f = {"points": first["mesh"]["points"], "triangles": first["mesh"]["triangles"],
+             "dem_speed": first["fields"]["dem"]["speed"], "dem_solid_fraction": first["fields"]["dem"]["solid_fraction"]}
+        for m, r in results.items():
+            if "error" not in r:
+                f[f"{m}_speed"] = r["fields"]["fem"]["speed"]
+                f[f"{m}_solid_fraction"] = r["fields"]["fem"]["solid_fraction"]
+        out["fields"] = {k: np.where(np.isfinite(np.asarray(v, float)), v, -1.0) if k != "triangles" else v
+                         for k, v in f.items()}
+    return out
+
+
+@register
+@dataclasses.dataclass(frozen=True)
+class OutletStudy:
+    """DEM vs continuum over the outlet size (module docstring).
+
+    wedge_outlets, cone_outlets : outlet widths / diameters [m] (either may be empty)
+    models : subset of ("local", "dilatant", "nonlocal")
+    bin_ratio : bin >= bin_ratio D · wedge_bin_clearance, cone_bin_clearance : bin >= D + this many d
+    wedge_bin_height_factor, cone_bin_height_factor : bin height / bin size
+    quick : the comparison's quick mode (tiny DEM, coarse mesh, DESIGN.md constants)
+    calibration : "rheometer" | "design" ("" = the mode's default); calibration_file : a calibration.json
+    nonlocal_A, nonlocal_rtol : the nonlocal model's amplitude (not calibrated) and outer tolerance
+    dem_cache : RunCache root of the DEM runs ("" = $HOPPERFEM_CACHE or results/cache)
+    seed : DEM packing seed
+    """
+
+    name: ClassVar[str] = "outlet_study"
+
+    wedge_outlets: tuple = (0.02, 0.03, 0.045, 0.06, 0.09)
+    cone_outlets: tuple = (0.018, 0.024, 0.030, 0.036)
+    models: tuple = MODELS
+    bin_ratio: float = 2.5
+    wedge_bin_clearance: float = 30.0
+    cone_bin_clearance: float = 10.0
+    wedge_bin_height_factor: float = 0.4
+    cone_bin_height_factor: float = 0.8
+    quick: bool = False
+    calibration: str = ""
+    calibration_file: str = ""
+    nonlocal_A: float = 0.5
+    nonlocal_rtol: float = 1e-4
+    dem_cache: str = ""
+    seed: int = 1
+
+    def __post_init__(self):
+        w = as_tuple("wedge_outlets", self.wedge_outlets, float, minimum=0)
+        c = as_tuple("cone_outlets", self.cone_outlets, float, minimum=0)
+        if not w and not c:
+            raise ValueError("outlet_study: wedge_outlets and cone_outlets are both empty")
+        if any(not (0 < D < 1) for D in w + c):
+            raise ValueError(f"outlet sizes {w + c} must lie in (0, 1) m")
+        object.__setattr__(self, "wedge_outlets", w)
+        object.__setattr__(self, "cone_outlets", c)
+        object.__setattr__(self, "models", as_subset("models", self.models, MODELS))
+        for f in ("bin_ratio", "wedge_bin_height_factor", "cone_bin_height_factor", "nonlocal_rtol"):
+            if not getattr(self, f) > 0:
+                raise ValueError(f"{f} = {getattr(self, f)!r} must be > 0")
+        for f in ("wedge_bin_clearance", "cone_bin_clearance", "nonlocal_A"):
+            if not getattr(self, f) >= 0:
+                raise ValueError(f"{f} = {getattr(self, f)!r} must be >= 0")
+        if self.calibration not in ("", "rheometer", "design"):
+            raise ValueError(f"calibration = {self.calibration!r} must be '', 'rheometer' or 'design'")
+
+    @property
+    def case_function(self):
+        return outlet_case
+
+    @property
+    def code_modules(self):
+        return CODE_MODULES
+
+    def cases(self) -> list[dict]:
+        out = []
+        for geometry, outlets, clearance, hf in (("wedge", self.wedge_outlets, self.wedge_bin_clearance,
+                                                  self.wedge_bin_height_factor),
+                                                 ("cone", self.cone_outlets, self.cone_bin_clearance,
+                                                  self.cone_bin_height_factor)):
+            for k, D in enumerate(outlets):
+                out.append(dict(geometry=geometry, outlet_size=D, models=list(self.models), bin_ratio=self.bin_ratio,
+                                bin_clearance=clearance, bin_height_factor=hf, quick=self.quick,
+                                calibration=self.calibration, calibration_file=self.calibration_file,
+                                nonlocal_A=self.nonlocal_A, nonlocal_rtol=self.nonlocal_rtol,
+                                dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed))
+        return out
+
+    def analyse(self, sweep, out: Path) -> dict:
+        out = Path(out)
+        rows, fields, failed, inputs = [], {}, [], {}
+        for r in sweep.results:
+            p = r.parameters
+            if not r.ok:
+                failed.append({"geometry": p["geometry"], "outlet_size": p["outlet_size"], "error": r.error})
+                continue
+            rows += r.value["rows"]
+            if "fields" in r.value:
+                fields[p["geometry"]] = (p["outlet_size"], r.value["fields"])
+            if "inputs" in r.value and p["geometry"] not in inputs:
+                inputs[p["geometry"]] = r.value["inputs"]
+        for row in rows:
+            row.update(targets(row))
+        rows.sort(key=lambda q: (q["geometry"], q["D_over_d"], MODELS.index(q["model"])))
+        (out / "outlet_study.json").write_text(json.dumps(rows, indent=1, allow_nan=False))
+        fits = beverloo_fits(rows)
+        figs = []
+        if rows:
+            plot_ratio(rows, out / "figures" / "ratio_vs_D.png")
+            figs.append("figures/ratio_vs_D.png")
+        for g, (D, f) in sorted(fields.items()):
+            name = f"figures/fields_{g}.png"
+            plot_fields(g, D, f, self.models, out / name)
+            figs.append(name)
+        summary = {"rows": rows, "beverloo": fits, "failed_cases": failed, "figures": figs, "inputs": inputs,
+                   "model_summary": model_summary(rows)}
+        (out / "outlet_study.md").write_text(markdown(self, summary))
+        return {k: v for k, v in summary.items() if k != "rows"}
+
+
+# ----------------------------------------------------------------------------- analysis
+
+def targets(row: dict) -> dict:
+    """MET/MISSED of one row against the issue's targets (`coupling_studies.metrics.TARGETS`)."""
+    from coupling_studies.metrics import TARGETS, discharge_limit
+
+    def met(v, lim):
+        return None if v is None else bool(v <= lim)
+
+    dis = abs(row["ratio"] - 1) if row.get("ratio") is not None else None
+    return {"discharge_limit": discharge_limit(row["D_over_d"]),
+            "discharge_met": met(dis, discharge_limit(row["D_over_d"])),
+            "velocity_met": met(row.get("velocity_l2"), TARGETS["velocity"]),
+            "wall_normal_met": met(row.get("wall_normal_l2"), TARGETS["wall_normal_stress"])}
+
+
+def model_summary(rows) -> dict:
+    """Per model: cases run, solved, targets met, mean |ratio − 1|."""
+    out = {}
+    for m in MODELS:
+        mr = [r for r in rows if r["model"] == m]
+        if not mr:
+            continue
+        ok = [r for r in mr if r.get("error") is None]
+        out[m] = {"cases": len(mr), "solved": len(ok),
+                  "discharge_met": sum(bool(r["discharge_met"]) for r in ok),
+                  "velocity_met": sum(bool(r["velocity_met"]) for r in ok),
+                  "wall_normal_met": sum(bool(r["wall_normal_met"]) for r in ok),
+                  "mean_abs_discharge_error": (float(np.mean([abs(r["ratio"] - 1) for r in ok if r["ratio"]]))
+                                               if any(r["ratio"] for r in ok) else None)}
+    return out
+
+
+def beverloo_fits(rows) -> list[dict]:
+    """Fixed-exponent Beverloo fits (C, k with 95 % intervals) of the DEM and of each model's FEM
+    rates per geometry, all with the same bulk density (the calibration's ρ_s φ_max) so that C
+    compares; a geometry with fewer than 3 outlets says so."""
+    from coupling_studies.beverloo import fit_beverloo
+
+    out = []
+    for g in ("wedge", "cone"):
+        gr = [r for r in rows if r["geometry"] == g]
+        if not gr:
+            continue
+        d = gr[0]["outlet_size"] / gr[0]["D_over_d"]
+        rho = gr[0].get("bulk_density")
+        outlet = "plane" if g == "wedge" else "circular"
+        series = {"DEM": {}}
+        for r in gr:
+            if r.get("W_dem"):
+                series["DEM"][r["outlet_size"]] = r["W_dem"]
+            if r.get("W_fem"):
+                series.setdefault(f"FEM {r['model']}", {})[r["outlet_size"]] = r["W_fem"]
+        for name, pts in series.items():
+            D = sorted(pts)
+            entry = {"geometry": g, "source": name, "n_points": len(D), "outlet_sizes": D,
+                     "rates": [pts[x] for x in D]}
+            try:
+                entry.update(fit_beverloo(D, [pts[x] for x in D], d, rho, outlet=outlet).to_dict())
+            except (ValueError, RuntimeError, TypeError) as exc:
+                entry["error"] = str(exc)
+            out.append(entry)
+        dem = next((e for e in out if e["geometry"] == g and e["source"] == "DEM" and "C" in e), None)
+        for e in out:
+            if e["geometry"] == g and e["source"] != "DEM" and "C" in e and dem is not None:
+                e["C_in_dem_interval"] = bool(dem["C_ci"][0] <= e["C"] <= dem["C_ci"][1])
+                e["k_in_dem_interval"] = bool(dem["k_ci"][0] <= e["k"] <= dem["k_ci"][1])
+    return out
+
+
+def plot_ratio(rows, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    geoms = [g for g in ("wedge", "cone") if any(r["geometry"] == g for r in rows)]
+    fig, axes = plt.subplots(1, len(geoms), figsize=(5.2 * len(geoms), 4), squeeze=False)
+    for ax, g in zip(axes[0], geoms):
+        for m, mk in zip(MODELS, "osd"):
+            pts = sorted((r["D_over_d"], r["ratio"], (r["W_dem_err"] or 0) / r["W_dem"] * r["ratio"])
+                         for r in rows if r["geometry"] == g and r["model"] == m and r.get("ratio"))
+            if pts:
+                x, y, e = zip(*pts)
+                ax.errorbar(x, y, yerr=e, marker=mk, label=m, capsize=3)
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.axhspan(0.9, 1.1, color="g", alpha=0.12, label="±10 %")
+        ax.set_xlabel("D / d")
+        ax.set_ylabel("W_FEM / W_DEM")
+        ax.set_title(f"30° {g}")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_fields(geometry, D, f, models, path: Path) -> None:
+    """Speed (top row) and solid fraction (bottom row): DEM | each model, same colour scale."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.tri import Triangulation
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pts, tri = np.asarray(f["points"], float), np.asarray(f["triangles"], int)
+    t = Triangulation(pts[:, 0], pts[:, 1], tri)
+    cols = ["dem"] + [m for m in models if f"{m}_speed" in f]
+    fig, axes = plt.subplots(2, len(cols), figsize=(2.6 * len(cols) + 1, 7), squeeze=False)
+    vmax = float(np.nanmax(np.asarray(f["dem_speed"], float)))
+    for j, c in enumerate(cols):
+        for i, (q, lo, hi, lab) in enumerate((("speed", 0, vmax, "speed [m/s]"), ("solid_fraction", 0.4, 0.62, "φ"))):
+            v = np.asarray(f[f"{c}_{q}"], float)
+            v = np.where(v < 0, np.nan, v)
+            ax = axes[i, j]
+            im = ax.tripcolor(t, np.nan_to_num(v, nan=lo), vmin=lo, vmax=hi, shading="gouraud", cmap="viridis")
+            ax.set_aspect("equal")
+            ax.set_title(f"{c.upper() if c == 'dem' else c}: {lab}", fontsize=9)
+            ax.set_xticks([])
+            if j == len(cols) - 1:
+                fig.colorbar(im, ax=ax, shrink=0.7)
+    fig.suptitle(f"30° {geometry}, D = {D * 1e3:.1f} mm: DEM (coarse-grained) | FEM models")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _f(x, nd=3):
+    return "—" if x is None else (f"{x:.{nd}f}" if isinstance(x, float) else str(x))
+
+
+def _mm(flag):
+    return "—" if flag is None else ("MET" if flag else "MISSED")
+
+
+def markdown(study: OutletStudy, summary: dict) -> str:
+    from coupling_studies.metrics import TARGETS
+
+    rows = summary["rows"]
+    lines = ["# Outlet-size study: DEM vs continuum (issue 17)", "",
+             f"Models: {', '.join(study.models)}. Targets (never adjusted): discharge within "
+             f"{TARGETS['discharge']:.0%} for D/d >= {TARGETS['discharge_small_below_D_over_d']:g} and "
+             f"{TARGETS['discharge_small']:.0%} below, velocity relative L2 <= {TARGETS['velocity']:.0%} over the "
+             f"flowing region, wall normal stress relative L2 <= {TARGETS['wall_normal_stress']:.0%} over the hopper "
+             "section.", "",
+             "| geometry | D/d | bin [mm] | model | W_DEM ± err | W_FEM | ratio | discharge | velocity L2 | wall normal L2 "
+             "| wall shear L2 | φ L2 | stagnant IoU | error |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['geometry']} | {r['D_over_d']:.1f} | {r['bin_size'] * 1e3:.0f}{'' if r['bin_meets_rule'] else ' *'} "
+            f"| {r['model']} | {_f(r['W_dem'], 4)} ± {_f(r['W_dem_err'], 3)} | {_f(r['W_fem'], 4)} | {_f(r['ratio'])} "
+            f"| {_mm(r['discharge_met'])} | {_f(r['velocity_l2'])} {_mm(r['velocity_met'])} "
+            f"| {_f(r['wall_normal_l2'])} {_mm(r['wall_normal_met'])} | {_f(r['wall_shear_l2'])} | {_f(r['phi_l2'])} "
+            f"| {_f(r['stagnant_iou'])} | {(r.get('error') or '').splitlines()[0][:200] if r.get('error') else ''} |")
+    lines += ["", "Rates: kg/(s m) for the wedge slab (per unit depth), kg/s for the cone. * bin narrower than "
+              "max(2.5 D, D + 30 d) (the cone: D + 10 d, to keep the 3D DEM affordable).", ""]
+    bed = sorted({(r["geometry"], round(r["D_over_d"], 2), r.get("dem_bed_height"), r.get("fem_fill_height"))
+                  for r in rows if r.get("dem_bed_height") is not None})
+    if bed:
+        lines += ["Fill height: FEM top = top of the bin (the geometry); DEM recycled bed surface measured:", "",
+                  "| geometry | D/d | DEM bed [mm] | FEM fill [mm] |", "|---|---|---|---|"]
+        lines += [f"| {g} | {D:.1f} | {b * 1e3:.1f} | {h * 1e3:.1f} |" for g, D, b, h in bed]
+        lines.append("")
+    lines += ["## Per model", "", "| model | cases | solved | discharge MET | velocity MET | wall normal MET | "
+              "mean abs discharge error |", "|---|---|---|---|---|---|---|"]
+    for m, s in summary["model_summary"].items():
+        lines.append(f"| {m} | {s['cases']} | {s['solved']} | {s['discharge_met']} | {s['velocity_met']} | "
+                     f"{s['wall_normal_met']} | {_f(s['mean_abs_discharge_error'])} |")
+    lines += ["", "## Beverloo fits (n fixed: 3/2 plane, 5/2 circular; 95 % intervals; same ρ_b for all)", "",
+              "| geometry | source | points | C [95 %] | k [95 %] | C in DEM interval | k in DEM interval |",
+              "|---|---|---|---|---|---|---|"]
+    for e in summary["beverloo"]:
+        if "C" in e:
+            lines.append(f"| {e['geometry']} | {e['source']} | {e['n_points']} | {e['C']:.3f} [{e['C_ci'][0]:.3f}, "
+                         f"{e['C_ci'][1]:.3f}] | {e['k']:.2f} [{e['k_ci'][0]:.2f}, {e['k_ci'][1]:.2f}] | "
+                         f"{_mm(e.get('C_in_dem_interval'))} | {_mm(e.get('k_in_dem_interval'))} |")
+        else:
+            lines.append(f"| {e['geometry']} | {e['source']} | {e['n_points']} | — | — | — | {e.get('error', '')} |")
+    if summary["failed_cases"]:
+        lines += ["", "## Cases that failed", ""] + [f"- {c['geometry']} D = {c['outlet_size']} m: {c['error']}"
+                                                     for c in summary["failed_cases"]]
+    lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in summary["figures"]] + [""]
+    return "\n".join(lines)
