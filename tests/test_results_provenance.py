@@ -50,3 +50,32 @@ def test_provenance_of_a_run_is_the_checkout():
 def record_of_line(line: str) -> dict:
     match = MD_LINE.search(line + "\n")
     return {"commit": match.group(1), "date": match.group(2)}
+
+
+def test_every_results_file_is_one_that_carries_its_provenance():
+    """Only JSON and Markdown files live in benchmarks/results/ (the two formats whose provenance
+    the test above reads); anything else would escape the check."""
+    others = sorted(str(p.relative_to(RESULTS)) for p in RESULTS.rglob("*") if p.is_file()
+                    and p.suffix not in (".json", ".md"))
+    assert not others, f"results files without a provenance check: {others}"
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(RESULTS)))
+def test_results_file_commit_is_a_commit_of_this_repository(path):
+    """The recorded commit (without a -dirty/+uncommitted mark) is one git knows, so `git show`
+    finds the code that made the file."""
+    import subprocess
+
+    commit = re.split(r"[-+]", str(record_of(path).get("commit")))[0]
+    found = subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=RESULTS,
+                           capture_output=True)
+    assert found.returncode == 0, f"{path.name}: commit {commit!r} is not in this repository"
+
+
+@pytest.mark.parametrize("path", [p for p in FILES if p.suffix == ".json"],
+                         ids=lambda p: str(p.relative_to(RESULTS)))
+def test_a_superseded_result_names_an_existing_successor(path):
+    record = record_of(path)
+    if record.get("status") == "superseded":
+        successor = record.get("superseded_by")
+        assert successor and (path.parent / successor).exists(), f"{path.name}: superseded_by {successor!r}"
