@@ -91,8 +91,10 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
     # diagnostics for the closing notes: the outlet region and the shape of the velocity field
     outlet_line = np.column_stack([profiles[0]["coordinate"], np.full(len(profiles[0]["coordinate"]), profiles[0]["z"])])
     phi_out = compare.interpolate(points[valid], dem_fields["solid_fraction"][valid], outlet_line)
+    phi_out_fem = compare.interpolate(points[valid], fem_fields["solid_fraction"][valid], outlet_line)
     metrics["outlet"] = {
         "dem_solid_fraction_above_outlet": float(np.nanmean(phi_out)),
+        "fem_solid_fraction_above_outlet": float(np.nanmean(phi_out_fem)),
         "dem_mean_u_z_above_outlet": float(np.nanmean(profiles[0]["dem"])),
         "fem_mean_u_z_above_outlet": float(np.nanmean(profiles[0]["fem"])),
     }
@@ -147,7 +149,7 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
     for t in targets:
         t["met"] = bool(np.isfinite(t["value"]) and t["value"] <= t["limit"])
         t["note"] = "" if t["met"] else "see closing notes"
-    explain_targets(targets, metrics, options, notes)
+    explain_targets(targets, metrics, options, notes, model)
     # ---------------------------------------------------------------- results dict for the report
     rec = np.asarray(arrays["discharge_record"], float).reshape(-1, 3)
     hist = {"time": rec[:, 0], "mass": rec[:, 1] / (depth if plane else 1.0), "window": list(window),
@@ -180,7 +182,7 @@ def metrics_and_results(*, geometry, fem_geometry, cp, options, points, triangle
     }
 
 
-def explain_targets(targets, metrics, options, notes):
+def explain_targets(targets, metrics, options, notes, model="local"):
     """Closing notes: why a target was missed, from the numbers themselves (never a fixed text)."""
     if options.quick:
         notes.append("quick mode: tiny DEM (few snapshots, short window), coarse mesh; the numbers show that "
@@ -196,7 +198,9 @@ def explain_targets(targets, metrics, options, notes):
         notes.append(
             f"discharge: FEM/DEM = {1 + d['fem_vs_dem']:.2f}. Just above the outlet (z = D/4) the DEM solid "
             f"fraction is {o['dem_solid_fraction_above_outlet']:.3f} against {metrics['solid_fraction_flowing']:.3f} "
-            "in the bulk, while the incompressible FEM carries the bulk density through the outlet; the mean u_z "
+            f"in the bulk, and the {model} FEM's is {o['fem_solid_fraction_above_outlet']:.3f}"
+            + (" (Φ(I) of the dilatant law)" if model == "dilatant" else " (incompressible: the bulk density)")
+            + "; the mean u_z "
             f"there is {o['fem_mean_u_z_above_outlet']:.3f} m/s (FEM) vs {o['dem_mean_u_z_above_outlet']:.3f} m/s "
             "(DEM). The continuum's traction-free outlet (no free-fall arch) is the other likely contributor; the "
             "two are not separated here. The flat-bottomed Beverloo estimate is "

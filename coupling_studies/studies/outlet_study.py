@@ -60,6 +60,18 @@ def study_geometry(geometry: str, outlet_size: float, bin_ratio: float, bin_clea
     return dataclasses.replace(base, outlet_diameter=float(outlet_size), bin_diameter=B, bin_height=H)
 
 
+def _file_sha(path: str) -> str:
+    """sha256 (16 hex digits) of a file's bytes, "" for no file; ValueError for a missing one."""
+    if not path:
+        return ""
+    import hashlib
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"calibration_file = {path!r} is not a file")
+    return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+
+
 def _finite(x):
     return float(x) if x is not None and np.isfinite(x) else None
 
@@ -89,10 +101,11 @@ def _row(geometry, D, d, model, res, W_dem, W_dem_err, extra):
 def outlet_case(geometry: str, outlet_size: float, models: list, bin_ratio: float, bin_clearance: float,
                 bin_height_factor: float, quick: bool = False, calibration: str = "rheometer",
                 calibration_file: str = "", nonlocal_A: float = 0.5, nonlocal_rtol: float = 1e-4,
-                dem_cache: str = "", keep_fields: bool = False, seed: int = 1) -> dict:
+                dem_cache: str = "", keep_fields: bool = False, seed: int = 1, calibration_sha: str = "") -> dict:
     """One study case: the DEM hopper (RunCache at ``dem_cache``, "" = the comparison's default)
     against each model. Returns {"rows": [one per model], "inputs": provenance of the continuum
-    inputs, "geometry": the hopper, optional "fields"}."""
+    inputs, "geometry": the hopper, optional "fields"}. ``calibration_sha``: the sha256 of
+    ``calibration_file`` (only in the cache key: a re-recorded file gives new keys)."""
     from coupling_studies.hopper_comparison import ComparisonOptions, compare_models
 
     opts = ComparisonOptions.for_mode(quick=bool(quick), calibration=calibration or None, seed=int(seed),
@@ -205,7 +218,8 @@ class OutletStudy:
                                 bin_clearance=clearance, bin_height_factor=hf, quick=self.quick,
                                 calibration=self.calibration, calibration_file=self.calibration_file,
                                 nonlocal_A=self.nonlocal_A, nonlocal_rtol=self.nonlocal_rtol,
-                                dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed))
+                                dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed,
+                                calibration_sha=_file_sha(self.calibration_file)))
         return out
 
     def analyse(self, sweep, out: Path) -> dict:
