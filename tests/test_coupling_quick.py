@@ -14,6 +14,14 @@ def _numbers(obj):
         yield obj
 
 
+def _top(data):
+    """Top of the bin of the FEM geometry: transition height + bin height."""
+    import math as m
+
+    g = data["parameters"]["fem_geometry"]
+    return 0.5 * (g["bin_width"] - g["outlet_width"]) / m.tan(m.radians(g["half_angle_deg"])) + g["bin_height"]
+
+
 def test_quick_compare_writes_every_report_file_with_finite_metrics(tmp_path):
     from coupling_studies.report import REPORT_FILES
     from hopperfem.cli import main
@@ -35,6 +43,14 @@ def test_quick_compare_writes_every_report_file_with_finite_metrics(tmp_path):
     for t in data["targets"]:
         assert math.isfinite(t["value"]) and isinstance(t["met"], bool)
     assert data["parameters"]["continuum"]["bulk_density"] > 0
+    # the model and where every continuum input came from (issue 17)
+    assert data["model"] == "local"
+    prov = data["provenance"]
+    for key in ("bulk_density", "mu_s", "mu_2", "I_0", "wall_friction", "fill_height", "grain_diameter"):
+        assert prov[key]["source"], key
+    assert "hopper wall" not in prov["wall_friction"]["source"]  # never the DEM hopper it is compared with
+    assert prov["fill_height"]["value"] == pytest.approx(_top(data), rel=1e-12)  # the geometry, not the DEM bed
+    assert data["metrics"]["bed"]["dem_surface_height"] > 0
 
     # a rerun reuses the cached DEM run (same parameters -> same cache entry)
     rc = main(["compare", "--quick", "--out", str(out), "--cache-dir", str(tmp_path / "cache"), "--no-progress"])
