@@ -316,6 +316,10 @@ def phi_of_I_linear_slope(inertial_number: np.ndarray, phi_max: float, a: float)
     return np.full(np.shape(inertial_number), -float(a))
 
 
+DENSITY_PRESSURE_FLOOR_FACTOR = 1.0
+"""Default ``p_0 = DENSITY_PRESSURE_FLOOR_FACTOR rho_s phi_max g d`` of :class:`MuPhiI`'s density
+(the weight of one grain layer; :attr:`MuPhiI.density_pressure_floor`)."""
+
 DILATANCY_CAP_EXPONENT = 4
 """Exponent ``n`` of the smooth cap :func:`capped_inertial_number`."""
 
@@ -558,9 +562,13 @@ class MuPhiI:
     I_phi: float | None = None
     phi_slope: float | None = None
     I_max: float = 2.0
-    bulk_friction: float = 0.0
+    bulk_friction: float = 1.0
+    pressure_floor: float | None = None
 
     def __post_init__(self):
+        if self.pressure_floor is not None:
+            _require(_finite(self.pressure_floor) and self.pressure_floor >= 0, "pressure_floor",
+                     self.pressure_floor, "[0, inf) [Pa] or None (the default rho_s phi_max g d)")
         _require(_finite(self.phi_max) and 0 < self.phi_max < 1, "phi_max", self.phi_max, "(0, 1)")
         _require(_finite(self.bulk_friction) and self.bulk_friction >= 0, "bulk_friction",
                  self.bulk_friction, "[0, inf)")
@@ -593,6 +601,16 @@ class MuPhiI:
     def bulk_density(self) -> float:
         """Static bulk density ``rho_s phi_max`` [kg/m^3]."""
         return self.phi_max * self.particle_density
+
+    @property
+    def density_pressure_floor(self) -> float:
+        """[Pa] ``p_0`` of the density's confinement ``p_eff`` (:meth:`density`):
+        ``pressure_floor``, or by default ``DENSITY_PRESSURE_FLOOR_FACTOR rho_s phi_max g d``
+        (standard gravity), the weight of one grain layer."""
+        if self.pressure_floor is not None:
+            return float(self.pressure_floor)
+        return (DENSITY_PRESSURE_FLOOR_FACTOR * self.particle_density * self.phi_max
+                * STANDARD_GRAVITY * self.grain_diameter)
 
     @property
     def phi_floor(self) -> float:
@@ -632,32 +650,46 @@ class MuPhiI:
     def viscosity(self, gamma_sq, pressure, reg):
         return self.mu_law.viscosity(gamma_sq, pressure, reg)
 
+    def confinement(self, pressure) -> tuple[np.ndarray, np.ndarray]:
+        """``(p_eff, d p_eff / d p)`` [Pa, -]: the confinement of the density and the bulk stress,
+        ``p_eff = (p + sqrt(p^2 + 4 p_0^2)) / 2`` with ``p_0`` = :attr:`density_pressure_floor`
+        (smooth, ``p_0`` at ``p = 0``, ``p + p_0^2 / p`` for ``p >> p_0``, positive for every p);
+        ``p_0 = 0`` gives ``p+``."""
+        pressure = np.asarray(pressure, dtype=float)
+        p0 = self.density_pressure_floor
+        if p0 == 0:
+            return np.maximum(pressure, 0.0), (pressure > 0).astype(float)
+        root = np.sqrt(pressure**2 + 4.0 * p0**2)
+        p_eff = 0.5 * (pressure + root)
+        return p_eff, p_eff / root
+
     def bulk_viscosity(self, gamma_sq, pressure, reg) -> Viscosity:
-        """``zeta = mu_b p+ / g`` [Pa s] of the bulk stress ``zeta (tr D) I`` and its derivatives,
-        bounded by ``reg`` as the viscosity: the floor ``eta_min`` keeps volume changes
-        dissipative also at ``mu_b = 0`` and ``p = 0`` (measured: without it the small wedge's
-        dilatancy path with ``I_phi = 5`` stalls at 1/64 of the law, with it it converges)."""
+        """``zeta = mu_b p_eff / g`` [Pa s] (:meth:`confinement`) of the bulk stress
+        ``zeta (tr D) I`` and its derivatives, bounded by ``reg`` as the viscosity: the floor
+        ``eta_min`` keeps volume changes dissipative also at ``mu_b = 0`` and ``p = 0``
+        (measured: without it the small wedge's dilatancy path with ``I_phi = 5`` stalls at
+        1/64 of the law, with it it converges)."""
         g = _rate(gamma_sq, reg)
-        p_plus = np.maximum(pressure, 0.0)
-        zeta = self.bulk_friction * p_plus / g
+        p_eff, dp_eff = self.confinement(pressure)
+        zeta = self.bulk_friction * p_eff / g
         d_g = -0.5 * zeta / g**2
-        d_p = np.where(np.asarray(pressure) > 0, self.bulk_friction / g, 0.0)
+        d_p = self.bulk_friction * dp_eff / g
         return bound_viscosity(Viscosity(zeta, d_g, d_p), reg)
 
     def density(self, gamma_sq, pressure, reg) -> Density:
-        """``rho = rho_s Phi(I_c(I))`` [kg/m^3] and its derivatives in ``gamma_sq`` and ``p``."""
+        """``rho = rho_s Phi(I_c(I))`` [kg/m^3] and its derivatives in ``gamma_sq`` and ``p``,
+        with ``I = g d / sqrt(p_eff / rho_s)``, ``p_eff`` of :meth:`confinement`."""
         g = _rate(gamma_sq, reg)
-        pressure = np.asarray(pressure, dtype=float)
-        confined = pressure > 0
-        I = inertial_number(g, np.maximum(pressure, 0.0), self.grain_diameter,
-                            self.particle_density)  # inf at p <= 0
+        p_eff, dp_eff = self.confinement(pressure)
+        confined = p_eff > 0
+        I = inertial_number(g, p_eff, self.grain_diameter, self.particle_density)  # inf at p_eff = 0
         capped, cap_slope = capped_inertial_number(I, self.I_max)
         rho = self.particle_density * self._phi(capped)
-        # dI/d gamma_sq = I / (2 g^2), dI/dp = -I / (2 p); I_c' I -> 0 as I -> inf
+        # dI/d gamma_sq = I / (2 g^2), dI/dp = -I dp_eff/dp / (2 p_eff); I_c' I -> 0 as I -> inf
         with np.errstate(invalid="ignore"):
             dI = np.where(confined, self.particle_density * self._phi_slope(capped) * cap_slope * I, 0.0)
-        safe_p = np.where(confined, pressure, 1.0)
-        return Density(rho, dI / (2.0 * g**2), np.where(confined, -dI / (2.0 * safe_p), 0.0))
+        safe_p = np.where(confined, p_eff, 1.0)
+        return Density(rho, dI / (2.0 * g**2), np.where(confined, -dI * dp_eff / (2.0 * safe_p), 0.0))
 
     def default_regularization(self, gravity=STANDARD_GRAVITY):
         """That of :attr:`mu_law` (same grains, bulk density ``rho_s phi_max``)."""
@@ -679,6 +711,8 @@ class MuPhiI:
             "phi_slope": self.phi_slope,
             "I_max": self.I_max,
             "bulk_friction": self.bulk_friction,
+            "pressure_floor": self.pressure_floor,
+            "density_pressure_floor": self.density_pressure_floor,
             "dilatancy": self.dilatancy,
             "phi_floor": self.phi_floor,
             "bulk_density": self.bulk_density,
@@ -686,7 +720,7 @@ class MuPhiI:
 
 
 _DERIVED_KEYS = {"mu_of_I": ("bulk_density",), "glass_beads": ("bulk_density",),
-                 "mu_phi_of_I": ("bulk_density", "dilatancy", "phi_floor")}
+                 "mu_phi_of_I": ("bulk_density", "dilatancy", "phi_floor", "density_pressure_floor")}
 """Keys that :meth:`parameters` writes but :func:`material_from_dict` derives (round trip)."""
 
 
@@ -716,7 +750,8 @@ def material_from_dict(spec: dict) -> Material:
         if expected:
             raise ValueError(f"material law {law!r}: {key} = {value!r} must be {expected}")
     if law == "mu_phi_of_I":
-        spec = {k: v for k, v in spec.items() if not (k in ("I_phi", "phi_slope") and v is None)}
+        spec = {k: v for k, v in spec.items()
+                if not (k in ("I_phi", "phi_slope", "pressure_floor") and v is None)}
     if law == "drucker_prager":
         if "friction_angle_deg" in spec:
             return _call(DruckerPrager.from_friction_angle, spec, law)

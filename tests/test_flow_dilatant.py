@@ -27,7 +27,7 @@ GLASS = dict(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=1e-3, particle_dens
 
 
 def test_solid_fraction_is_phi_max_when_static_and_the_floor_without_confinement():
-    m = MuPhiI(**GLASS, phi_max=0.6, I_phi=1.5, I_max=2.0)
+    m = MuPhiI(**GLASS, phi_max=0.6, I_phi=1.5, I_max=2.0, pressure_floor=0.0)  # the raw law
     reg = Regularization(epsilon=1e-9)
     rate = np.array([1e-6, 1.0, 10.0, 1.0, 1.0])
     p = np.array([1e4, 1e3, 1e3, 0.0, -10.0])
@@ -42,9 +42,31 @@ def test_solid_fraction_is_phi_max_when_static_and_the_floor_without_confinement
     assert m.solid_fraction(i_half)[0] == pytest.approx(0.6 / 1.2, rel=2e-4)
 
 
+def test_the_density_pressure_floor_confines_like_p0_at_zero_pressure_and_vanishes_at_depth():
+    m = MuPhiI(**GLASS, phi_max=0.6, I_phi=1.5)  # the default floor: the weight of one grain layer
+    from hopperfem.constants import STANDARD_GRAVITY
+    p0 = 2500.0 * 0.6 * STANDARD_GRAVITY * 1e-3
+    assert m.density_pressure_floor == pytest.approx(p0)
+    raw = dataclasses.replace(m, pressure_floor=0.0)
+    reg = Regularization(epsilon=1e-9)
+    rate_sq = np.full(4, 30.0**2)
+    # p_eff(0) = p0 and p_eff(p0 (1 + sqrt 5) / 2) ... the hyperbola through (0, p0) with p_eff -> p
+    p_eff = np.array([p0, p0 * 1.618033988749895])
+    at = m.density(rate_sq[:2], np.array([0.0, p0]), reg).rho
+    np.testing.assert_allclose(at, raw.density(rate_sq[:2], p_eff, reg).rho, rtol=1e-9)
+    deep = np.array([100.0 * p0, 1000.0 * p0])  # I changes by (p0 / p)^2 / 2 there
+    np.testing.assert_allclose(m.density(rate_sq[2:], deep, reg).rho, raw.density(rate_sq[2:], deep, reg).rho,
+                               rtol=1e-4)
+    # in tension the solid fraction keeps falling smoothly towards phi_floor, never below
+    tension = m.density(np.full(3, 30.0**2), np.array([-p0, -10 * p0, -1e4 * p0]), reg).rho
+    assert np.all(np.diff(tension) < 0) and tension[-1] >= 2500.0 * m.phi_floor
+    assert m.bulk_friction == 1.0  # the default bulk stress zeta = p_eff / g (Heyman et al. 2017)
+
+
+@pytest.mark.parametrize("floor", [None, 0.0], ids=["floor", "raw"])
 @pytest.mark.parametrize("kw", [dict(I_phi=0.8), dict(phi_slope=0.25)], ids=["positive", "linear"])
-def test_density_derivatives_match_finite_differences(kw):
-    m = MuPhiI(**GLASS, phi_max=0.6, **kw)
+def test_density_derivatives_match_finite_differences(kw, floor):
+    m = MuPhiI(**GLASS, phi_max=0.6, pressure_floor=floor, **kw)
     reg = Regularization(epsilon=0.1)
     rng = np.random.default_rng(3)
     gsq, p = rng.uniform(0.1, 400.0, 20), rng.uniform(0.5, 3000.0, 20)
@@ -56,7 +78,13 @@ def test_density_derivatives_match_finite_differences(kw):
     fd_p = (m.density(gsq, p + dp, reg).rho - m.density(gsq, p - dp, reg).rho) / (2 * dp)
     np.testing.assert_allclose(d.d_gamma_sq, fd_g, rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(d.d_pressure[2:], fd_p[2:], rtol=1e-5)
-    assert np.all(d.d_pressure[:2] == 0.0) and np.all(d.d_gamma_sq[:2] == 0.0)
+    if floor == 0.0:  # unconfined: the floor Phi(I_max), constant
+        assert np.all(d.d_pressure[:2] == 0.0) and np.all(d.d_gamma_sq[:2] == 0.0)
+    else:  # p_eff > 0 everywhere: smooth through p = 0
+        np.testing.assert_allclose(d.d_pressure[:2], fd_p[:2], rtol=1e-5)
+    zeta, h_p = m.bulk_viscosity(gsq, p, reg), 1e-6 * np.maximum(np.abs(p), 1.0)
+    fd_zeta = (m.bulk_viscosity(gsq, p + h_p, reg).eta - m.bulk_viscosity(gsq, p - h_p, reg).eta) / (2 * h_p)
+    np.testing.assert_allclose(zeta.d_pressure[2:], fd_zeta[2:], rtol=1e-5)
 
 
 @pytest.mark.parametrize("kwargs, name", [
@@ -147,8 +175,13 @@ def test_constant_solid_fraction_reproduces_the_incompressible_mu_of_i_solution(
 def dilatant_layer():
     """The dilatant layer solved from the incompressible Bagnold state at the analytic density
     (the inclined layer's ParallelFlow ends fix the pressure, so the constant-density start of
-    the dilatancy path would be an inconsistent layer)."""
-    material = MuPhiI(**GLASS, phi_max=0.6, phi_slope=0.4, I_max=1.0)
+    the dilatancy path would be an inconsistent layer). The law is the raw one
+    (``pressure_floor=0``, ``bulk_friction=0``; with the bulk stress this layer's Newton falls back to
+    pseudo-time steps, which diverge): the analytic layer has a uniform Phi(I_theta) up to its free surface,
+    where p -> 0; with the default floor p0 the density of the top p < 5 p0 (a fifth of this
+    layer) is that of p_eff, and the ends' hydrostatic pressure of a uniform Phi no longer holds."""
+    material = MuPhiI(**GLASS, phi_max=0.6, phi_slope=0.4, I_max=1.0, pressure_floor=0.0,
+                      bulk_friction=0.0)
     mu = math.tan(THETA)
     inertial = material.I_0 * (mu - material.mu_s) / (material.mu_2 - mu)  # mu(I) = tan(theta)
     phi = 0.6 - 0.4 * inertial  # Phi(I) linear, uniform in depth
@@ -332,17 +365,43 @@ def test_dilatant_wedge_discharges_less_than_the_incompressible_one_and_dilates_
     assert abs(net) < 1e-8 * result.discharge_rate
     # the walls carry a small flux of the local density (no-penetration holds in the mean)
     assert result.discharge_rate == pytest.approx(-post.discharge_rate(result, TOP), rel=1e-4)
-    # measured 12.40 against 18.87 kg/(m s): the dilated outlet region carries less mass
-    assert result.discharge_rate < 0.8 * incompressible.discharge_rate
+    # measured 13.39 against 18.87 kg/(m s): the dilated outlet region carries less mass
+    assert result.discharge_rate < 0.75 * incompressible.discharge_rate
     vf = post.vertex_fields(result)
     outlet = np.unique(mesh.facets[:, mesh.boundaries[OUTLET]])
-    assert np.max(vf["solid_fraction"][outlet]) < 0.5 < 0.59 < np.max(vf["solid_fraction"])
+    # measured 0.496-0.527 on the outlet (the floor p0 confines it: 0.43 without)
+    assert np.max(vf["solid_fraction"][outlet]) < 0.55 < 0.59 < np.max(vf["solid_fraction"])
+
+
+CALIBRATED = dict(mu_s=0.398, mu_2=2.778, I_0=6.153, grain_diameter=3e-3, particle_density=2500.0)
+"""The DEM rheometer calibration (benchmarks/results/calibration.json): mu(I) and Phi(I)."""
+
+
+def test_calibrated_dilatant_wedge_converges_conserves_mass_and_discharges_less_than_phi_max():
+    from hopperfem.flow import hopper_conditions
+    mesh, bcs = small_wedge(), hopper_conditions(0.288)
+    material = MuPhiI(**CALIBRATED, phi_max=0.597, I_phi=2.92)
+    result = solve_steady(mesh, material, bcs, SolverOptions())
+    local = solve_steady(mesh, MuI(**CALIBRATED, solid_fraction=0.597), bcs, SolverOptions())
+    assert result.converged and result.history[-1].relative_residual <= 1e-8
+    # the fill enters through the free top: what leaves through the outlet came in there
+    inflow = -post.discharge_rate(result, TOP)
+    assert result.discharge_rate == pytest.approx(inflow, rel=1e-4)
+    assert abs(sum(post.discharge_rate(result, name) for name in mesh.boundaries)) < 1e-8 * inflow
+    # lower density at the outlet: less mass than the local law at phi_max
+    q = post.quadrature_fields(result)
+    outlet_phi = np.mean(q["solid_fraction"][q["z"] < 0.1 * 0.02])
+    print("W", result.discharge_rate, local.discharge_rate, "outlet phi", outlet_phi)
+    assert result.discharge_rate < 0.85 * local.discharge_rate
+    assert outlet_phi < 0.9 * 0.597
 
 
 @pytest.mark.xfail(strict=True, raises=SolveDivergedError, reason=(
-    "measured: on the small 30° wedge Newton along the dilatancy path stalls for a strong "
-    "dilatancy (I_phi = 1: at 0.41 of the law; I_phi = 3: at 0.8; I_phi = 5 converges): the "
-    "density's steep dependence on p near p = 0 (free top, outlet)"))
+    "measured: on the small 30° wedge (glass beads, mu_2 = 0.64) Newton along the dilatancy path "
+    "stalls for a strong dilatancy, I_phi = 1, at 0.36 of the law with the default floor p0 and "
+    "bulk stress (the calibrated I_phi = 2.92 with mu_2 = 2.78 converges, test above): Newton "
+    "stagnates at |R|/R_ref ~ 1e-3 at the outlet centre, where lower density, faster outflow and "
+    "higher shear feed each other"))
 def test_strongly_dilatant_wedge_reaches_a_steady_state():
     from hopperfem.flow import hopper_conditions
     material = MuPhiI(**{**GLASS, "grain_diameter": 3e-3}, phi_max=0.6, I_phi=1.0)
