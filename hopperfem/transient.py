@@ -101,6 +101,7 @@ from hopperfem.elastoplastic import (
     return_map,
 )
 from hopperfem.linalg import superlu_solver
+from hopperfem.material import is_dilatant
 from hopperfem.nonlinear import newton
 from hopperfem.profiles import WallProfile, wall_profile
 from hopperfem.transient_history import (  # noqa: F401  (History, record, is_steady: this API)
@@ -197,6 +198,12 @@ class TransientOptions:
               ">= 0 [m/s^2] or None")
 
 
+class DilatantLawNotSupported(ValueError):
+    """The transient solver was given a dilatant law (:func:`hopperfem.material.is_dilatant`,
+    e.g. ``MuPhiI``) as its viscous part: its density ``rho_s Phi(I)`` is not a transient
+    unknown here (docs/transient.md, "Dilatant laws", says what is missing)."""
+
+
 class TransientSolveError(RuntimeError):
     """A time step failed after ``max_step_cuts`` cuts; ``history`` holds the step records and
     ``state`` the last committed state."""
@@ -271,6 +278,12 @@ class TransientProblem:
         if viscous is not None:
             if not hasattr(viscous, "viscosity") or not hasattr(viscous, "yield_stress"):
                 raise ValueError(f"viscous = {viscous!r} is not a hopperfem.material law")
+            if is_dilatant(viscous):
+                raise DilatantLawNotSupported(
+                    f"viscous = {type(viscous).__name__} (law {viscous.parameters().get('law')!r}) has a "
+                    "flow-dependent density, which the transient solver does not carry (one "
+                    "bulk_density, no mass equation for rho); use its mu_law (MuPhiI.mu_law, constant "
+                    "density rho_s phi_max) or the steady solver (docs/transient.md)")
             if abs(viscous.bulk_density - material.bulk_density) > 1e-6 * material.bulk_density:
                 raise ValueError(f"viscous law bulk_density {viscous.bulk_density!r} kg/m^3 differs from the "
                                  f"material density {material.bulk_density!r} kg/m^3")

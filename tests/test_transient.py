@@ -197,3 +197,17 @@ def test_solve_transient_equals_from_static_and_march(small_filled_wedge):
     with pytest.raises(ValueError, match="options.axisymmetric"):
         tr.solve_transient(static.mesh, static.material, None,
                            tr.TransientOptions(axisymmetric=True), initial=static)
+
+
+def test_a_dilatant_viscous_law_is_refused_with_a_named_error():
+    """MuPhiI's density rho_s Phi(I) is not a transient unknown: a clear refusal, not a silent
+    constant density (the same bulk density, so only the dilatancy is refused)."""
+    from hopperfem.material import MuPhiI
+    material = ElastoPlasticMaterial(youngs_modulus=1e6, poisson_ratio=0.3, friction_angle_deg=30.0,
+                                     bulk_density=0.6 * 2500.0)
+    law = MuPhiI(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=3e-3, particle_density=2500.0,
+                 phi_max=0.6, I_phi=2.0)
+    mesh = _column(0.02, 0.1, 4)
+    with pytest.raises(tr.DilatantLawNotSupported, match="mu_phi_of_I"):
+        tr.TransientProblem(mesh, material, law, WallContact(0.0))
+    tr.TransientProblem(mesh, material, law.mu_law, WallContact(0.0))  # its constant-density part runs
