@@ -538,8 +538,9 @@ def compare_models(case, options: ComparisonOptions, models=MODELS, out_dir=None
             raise ValueError(f"model = {model!r} is not one of {MODELS}")
         try:
             results, sol = model_results(pre, model, local=local)
-        except (SolveDivergedError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            out[model] = {"error": f"{type(exc).__name__}: {exc}", "model": model}
+        except Exception as exc:  # noqa: BLE001 - one model's failure is its row, the other models go on
+            kind = "did not converge" if isinstance(exc, SolveDivergedError) else "failed"
+            out[model] = {"error": f"{type(exc).__name__}: {exc}", "model": model, "status": kind}
             continue
         if model == "local":
             local = sol

@@ -439,3 +439,75 @@ def markdown(study: OutletStudy, summary: dict) -> str:
                                                      for c in summary["failed_cases"]]
     lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in summary["figures"]] + [""]
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- recording
+
+def dem_is_cached(params: dict) -> bool:
+    """Whether the DEM hopper of one case (`OutletStudy.cases` parameters) is in its RunCache."""
+    from coupling_studies.cache import RunCache
+    from coupling_studies.dem_side import dem_hopper_parameters
+    from coupling_studies.hopper_comparison import ComparisonOptions
+
+    o = ComparisonOptions.for_mode(quick=bool(params["quick"]), seed=int(params["seed"]))
+    geom = study_geometry(params["geometry"], params["outlet_size"], params["bin_ratio"], params["bin_clearance"],
+                          params["bin_height_factor"], o.dem.diameter)
+    cache = RunCache(params["dem_cache"] or None)
+    return (cache.entry("dem_hopper", dem_hopper_parameters(geom, o.dem)) / "meta.json").is_file()
+
+
+def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None) -> dict:
+    """Run the cases of ``config`` whose DEM hopper is already cached (the others are listed as
+    not run), on one worker, and write ``<stem>.json`` (commit, date, rows, Beverloo fits, cases
+    not run) and ``<stem>.md`` (the report with that header)."""
+    import time
+    import tomllib
+
+    from coupling_studies.studies.common import run_study, study_from_dict
+    from coupling_studies.sweep import ClusterOptions
+    from hopperfem.provenance import git_commit
+
+    cfg = tomllib.loads(Path(config).read_text())
+    study = study_from_dict({"study": cfg["study"], **cfg.get("parameters", {})})
+    ready = [p for p in study.cases() if dem_is_cached(p)]
+    missing = [p for p in study.cases() if p not in ready]
+    sub = dataclasses.replace(study, wedge_outlets=tuple(p["outlet_size"] for p in ready if p["geometry"] == "wedge"),
+                              cone_outlets=tuple(p["outlet_size"] for p in ready if p["geometry"] == "cone"))
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    summary = run_study(sub, out_dir, cluster=ClusterOptions(n_workers=1),
+                        cache_dir=cache_dir or cfg.get("cache"), progress=False)
+    rows = json.loads((Path(out_dir) / "outlet_study.json").read_text())
+    d = {"command": f"python -m coupling_studies.studies.outlet_study {config} --record {stem}",
+         "config": config, "commit": git_commit(), "started": started,
+         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_time_s": summary["wall_time_s"],
+         "not_run": [{"geometry": p["geometry"], "outlet_size": p["outlet_size"],
+                      "reason": "DEM hopper not run (not affordable on the shared 2-core machine before the deadline)"}
+                     for p in missing],
+         "failed_cases": summary["failed_cases"], "rows": rows, "beverloo": summary["beverloo"],
+         "model_summary": summary["model_summary"]}
+    Path(stem + ".json").write_text(json.dumps(d, indent=1, allow_nan=False))
+    md = (Path(out_dir) / "outlet_study.md").read_text()
+    head = (f"Recorded at commit {d['commit']}, {d['finished']} ({config}, {summary['wall_time_s']:.0f} s for the "
+            f"FEM side and the cases not yet cached). Not run: "
+            + (", ".join(f"{p['geometry']} D = {p['outlet_size'] * 1e3:.0f} mm" for p in missing) or "none") + ".\n\n")
+    Path(stem + ".md").write_text(md.replace("\n\n", "\n\n" + head, 1))
+    return d
+
+
+def main(argv=None) -> int:
+    """``python -m coupling_studies.studies.outlet_study CONFIG --record STEM [--out DIR]``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description="record the outlet study's cases whose DEM runs are cached")
+    ap.add_argument("config")
+    ap.add_argument("--record", required=True, metavar="STEM", help="write STEM.json and STEM.md")
+    ap.add_argument("--out", default="results/outlet_study", help="report folder")
+    ap.add_argument("--cache", default=None, help="case cache (default: the config's)")
+    a = ap.parse_args(argv)
+    d = record(a.config, a.out, a.record, a.cache)
+    print(f"{len(d['rows'])} rows, {len(d['not_run'])} cases not run -> {a.record}.json/.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
