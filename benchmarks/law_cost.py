@@ -1,0 +1,171 @@
+"""Cost of each continuum law against the local one, side by side in one run.
+
+Laws: the local ``MuI`` (``solve_steady``), the dilatant ``MuPhiI`` (``solve_steady`` along its
+dilatancy path) and the nonlocal fluidity ``solve_nonlocal`` (``Nonlocal(A)`` on the local law),
+with the DEM rheometer calibration (benchmarks/results/calibration.json: mu_s 0.398, mu_2 2.778,
+I_0 6.153, phi_max 0.597, I_phi 2.92; d 3 mm, rho_s 2500) and the Coulomb wall mu_w = 0.288, on
+the standard wedge30 and cone30 at the element sizes given (outlet refinement ratio of the case
+kept). Each solve runs in a fresh subprocess (wall and CPU time, peak memory, unknowns,
+iterations, discharge, or the error); ``--repeats`` runs each several times and the tables give
+medians. Writes benchmarks/results/law_cost.json and .md with the commit and date.
+
+    python benchmarks/law_cost.py [--sizes wedge30=0.002,0.0011 cone30=0.001,0.00055]
+        [--laws local dilatant nonlocal] [--repeats 1] [--timeout 1800] [--A 0.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import platform
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CALIBRATED = dict(mu_s=0.398, mu_2=2.778, I_0=6.153, grain_diameter=3e-3, particle_density=2500.0)
+PHI_MAX, I_PHI, LOCAL_SOLID_FRACTION, WALL_FRICTION = 0.597, 2.92, 0.574, 0.288
+DEFAULT_SIZES = {"wedge30": (0.002, 0.0011), "cone30": (0.001, 0.00055)}
+
+
+def _one(case_name, size, law, A, queue):
+    try:
+        queue.put(_measure(case_name, size, law, A))
+    except Exception as exc:  # report the failure instead of hanging the parent
+        queue.put({"error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"})
+
+
+def _measure(case_name, size, law, A):
+    from hopperfem.cases import load_case
+    from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
+    from hopperfem.fluidity import Nonlocal, solve_nonlocal
+    from hopperfem.material import MuI, MuPhiI
+
+    case = load_case(case_name)
+    old = case.mesh_options
+    case = case.with_mesh_options(element_size=size,
+                                  outlet_element_size=old.outlet_element_size / old.element_size * size,
+                                  refinement_distance=None)
+    axi = bool(case.geometry.axisymmetric)
+    mesh = case.geometry.mesh(case.mesh_options)
+    bcs = hopper_conditions(WALL_FRICTION, axisymmetric=axi)
+    options = SolverOptions(axisymmetric=axi)
+    t0, c0 = time.perf_counter(), time.process_time()
+    row = {}
+    try:
+        if law == "local":
+            result = solve_steady(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION), bcs, options)
+        elif law == "dilatant":
+            result = solve_steady(mesh, MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI), bcs, options)
+        else:
+            result = solve_nonlocal(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION),
+                                    Nonlocal(A=A), bcs, options)
+            result = getattr(result, "flow", result)
+        row.update(converged=True, discharge_rate=float(result.discharge_rate),
+                   n_unknowns=int(result.n_unknowns), iterations=len(result.history))
+    except Exception as exc:
+        row.update(converged=False, error=f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}")
+        from skfem import Basis, ElementTriP2, ElementVector
+        row["n_unknowns"] = int(Basis(mesh, ElementVector(ElementTriP2())).N + mesh.p.shape[1])
+    row.update(wall_seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
+               peak_memory_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    return row
+
+
+def run(case_name, size, law, A, timeout):
+    queue = mp.get_context("spawn").Queue()
+    proc = mp.get_context("spawn").Process(target=_one, args=(case_name, size, law, A, queue))
+    proc.start()
+    try:
+        row = queue.get(timeout=timeout)
+    except Exception:
+        proc.terminate()
+        row = {"converged": False, "error": f"timeout after {timeout} s"}
+    proc.join(10)
+    return {"case": case_name, "size": size, "law": law, **row}
+
+
+def _median(rows, key):
+    values = [r[key] for r in rows if r.get(key) is not None]
+    return statistics.median(values) if values else None
+
+
+def summarize(rows):
+    """One line per (case, size, law): medians over the repeats and the ratio to the local law."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["case"], r["size"], r["law"]), []).append(r)
+    lines = []
+    for (case, size, law), rs in groups.items():
+        local = groups.get((case, size, "local"), [])
+        wall, local_wall = _median(rs, "wall_seconds"), _median(local, "wall_seconds")
+        lines.append({
+            "case": case, "size": size, "law": law, "repeats": len(rs),
+            "n_unknowns": _median(rs, "n_unknowns"), "converged": all(r.get("converged") for r in rs),
+            "wall_seconds": wall, "cpu_seconds": _median(rs, "cpu_seconds"),
+            "cost_vs_local": wall / local_wall if wall and local_wall else None,
+            "discharge_rate": _median(rs, "discharge_rate"),
+            "error": next((r["error"] for r in rs if r.get("error")), None),
+        })
+    return lines
+
+
+def markdown(summary, record, args):
+    from hopperfem.provenance import markdown_line
+
+    out = ["# Cost of each law against the local mu(I)", "", markdown_line(record), "",
+           f"Machine: {platform.node()} ({platform.processor() or platform.machine()}), shared; "
+           f"repeats {args.repeats} (medians); nonlocal A = {args.A}; Coulomb wall mu_w = {WALL_FRICTION}; "
+           "calibrated constants (module docstring).", "",
+           "| case | element size [m] | unknowns | law | converged | wall [s] | CPU [s] | x local | W |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        def f(v, fmt):
+            return "—" if v is None else format(v, fmt)
+        out.append(f"| {s['case']} | {s['size']} | {f(s['n_unknowns'], '.0f')} | {s['law']} | "
+                   f"{'yes' if s['converged'] else 'no: ' + (s['error'] or '')[:90]} | "
+                   f"{f(s['wall_seconds'], '.1f')} | {f(s['cpu_seconds'], '.1f')} | "
+                   f"{f(s['cost_vs_local'], '.2f')} | {f(s['discharge_rate'], '.4g')} |")
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", nargs="+", default=None,
+                        help="case=size,size,... [m] (default wedge30=0.002,0.0011 cone30=0.001,0.00055)")
+    parser.add_argument("--laws", nargs="+", default=["local", "dilatant", "nonlocal"],
+                        choices=["local", "dilatant", "nonlocal"])
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--timeout", type=float, default=1800.0, help="[s] per solve")
+    parser.add_argument("--A", type=float, default=0.5, help="nonlocal amplitude")
+    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "law_cost"))
+    args = parser.parse_args(argv)
+    sizes = DEFAULT_SIZES if args.sizes is None else {
+        item.split("=")[0]: tuple(float(v) for v in item.split("=")[1].split(",")) for item in args.sizes}
+    from hopperfem.provenance import provenance
+
+    record = provenance()
+    rows = []
+    for case_name, case_sizes in sizes.items():
+        for size in case_sizes:
+            for _ in range(args.repeats):
+                for law in args.laws:  # side by side: every law at this size before the next
+                    row = run(case_name, size, law, args.A, args.timeout)
+                    print(json.dumps(row), flush=True)
+                    rows.append(row)
+    summary = summarize(rows)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(
+        {"provenance": record, "arguments": vars(args), "rows": rows, "summary": summary}, indent=1))
+    out.with_suffix(".md").write_text(markdown(summary, record, args))
+    print(markdown(summary, record, args))
+
+
+if __name__ == "__main__":
+    main()
