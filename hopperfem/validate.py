@@ -10,10 +10,16 @@ the reference comes from, and the tolerance. The runner times it and writes
 checked against those files by ``tests/test_validate.py``.
 
 The default run holds the fast validations (seconds each); ``--slow`` adds the long ones. Every
-slow hopper validation has a ``<name>_reduced`` twin in the default set (coarser mesh, smaller bin
-or fewer frictions, its tolerance stated in its record), so the default test run
+slow validation has a ``<name>_reduced`` twin in the default set (coarser mesh, smaller bin,
+fewer frictions or fewer grains, its tolerance stated in its record), so the default test run
 (``tests/test_validate.py``) fails when the slow check would; ``tests/test_validation_slow.py``
-runs the full ones (``pytest -m slow``).
+runs the full ones (``pytest -m slow``). A measurement may carry ``conditions`` that must hold
+besides its tolerance (steadiness, no escaped grains, a second fitted constant in its published
+range) and ``details`` kept in the record. A slow validation may ``require`` a program (LIGGGHTS):
+without it the runner skips it and keeps its record.
+
+The DEM validations run their simulations with ``n_threads = 1`` (a DEM result depends on the
+thread count, never on scheduling), whatever the machine's core count.
 """
 
 from __future__ import annotations
@@ -971,6 +977,17 @@ def run(entry: Validation, out_dir: str | Path = RESULTS_DIR) -> dict:
     return record
 
 
+def source_label(source: str) -> str:
+    """The part of a record's source before its first colon outside parentheses (the table's
+    short form)."""
+    depth = 0
+    for i, ch in enumerate(source):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if ch == ":" and depth == 0:
+            return source[:i]
+    return source
+
+
 def table_rows(out_dir: str | Path = RESULTS_DIR) -> list[str]:
     """The README's validation table rows, one per recorded ``<name>.json``, sorted by name."""
     rows = []
@@ -978,7 +995,7 @@ def table_rows(out_dir: str | Path = RESULTS_DIR) -> list[str]:
         r = json.loads(path.read_text())
         commit = (r["provenance"]["commit"] or "unknown")[:7]
         rows.append(f"| `{r['name']}` | {r['quantity']} | {r['measured']:.6g} | {r['reference']:.6g} "
-                    f"({r['source'].split(':')[0]}) | {r['tolerance']:g} | "
+                    f"({source_label(r['source'])}) | {r['tolerance']:g} | "
                     f"{'PASS' if r['passed'] else 'FAIL'} ({commit}, {r['provenance']['date'][:10]}) |")
     return rows
 
