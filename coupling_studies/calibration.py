@@ -1,15 +1,18 @@
 """Calibration of the continuum's constants from DEM cells (DESIGN §7).
 
 * **μ(I) and Φ(I)** from the Lees–Edwards simple-shear rheometer at imposed pressure
-  (`dem.rheometer`): I from 10⁻³ to 2, two seeds; fits of the Jop law (`hopperfem.material.mu_of_I`),
+  (`dem.rheometer`): I from 10⁻³ to 2, two seeds; fits of the Jop law (`hopperfem.material.mu_of_I`,
+  over the widest range from the lowest I where it fits within the errors, `fit_mu_I_range`),
   the dense-range line φ_max − a I (`phi_of_I_linear`, I ≤ ``dense_I_max``) and the positive form
-  φ_max/(1 + I/I_φ) (`phi_of_I`) over the whole range, each with the curve_fit covariance errors
-  and the spread of the per-seed fits beside them. Points that fail the rheometer's steady-state
-  check are listed with ``steady: false`` and left out of the fits (the note says how many).
+  φ_max/(1 + I/I_φ) (`phi_of_I`) over the whole range. The points' errors are widened to the
+  scatter between seeds (`include_seed_spread`); each constant's error is the larger of its
+  covariance error and the spread of the per-seed fits / √(seeds). Points that fail the
+  rheometer's steady-state check are listed with ``steady: false`` and left out of the fits (the
+  note says how many).
 * **Wall friction μ_w**: a layer on a flat wall of the wall material, pressed by the normal part
-  of a tilted body force and driven along x by its tangential part, inclined beyond the sliding
-  threshold: μ_w = Σ F_t / Σ F_n of the wall contacts over the window while the layer slides
-  over the wall (`wall_friction`).
+  of a tilted body force and driven along x by its tangential part, at several tilts beyond the
+  sliding threshold (driving levels, `wall_friction_levels`): μ_w = Σ F_t / Σ F_n of the wall
+  contacts over the window while the layer slides over the wall.
 * **h_stop(θ)**: the thinnest inclined layer on the rough base that still flows at θ
   (`h_stop`), from the inclined-layer set-up below.
 
@@ -22,7 +25,7 @@ across the averaging window and is flagged steady below ``steady_tolerance``.
 Fit: μ(I) = μ_s + (μ_2 − μ_s) / (I_0/I + 1) by ``scipy.optimize.curve_fit`` weighted by the
 errors, with one-sigma uncertainties from the covariance (``absolute_sigma=False``).
 
-Length: about 810 lines in one module: the three cells (rheometer flow curve, wall-friction
+Length: about 1100 lines in one module: the three cells (rheometer flow curve, wall-friction
 layer, inclined layers for h_stop) share the material options, the fits and the calibration.json
 writer, and `hopperfem calibrate` and the comparison read all of them through this one module.
 """
@@ -110,12 +113,23 @@ class MuIFit:
     covariance: tuple
     n_points: int
     rms_residual: float
+    I_range: tuple = ()
+    chi2_reduced: float = math.nan  # with the data's errors as absolute (nan without errors)
 
     def to_dict(self) -> dict:
         c = self.constants
         return {"mu_s": c.mu_s, "mu_2": c.mu_2, "I_0": c.I_0, "mu_s_err": c.mu_s_err, "mu_2_err": c.mu_2_err,
                 "I_0_err": c.I_0_err, "covariance": [list(r) for r in self.covariance],
-                "n_points": self.n_points, "rms_residual": self.rms_residual, "source": c.source}
+                "n_points": self.n_points, "rms_residual": self.rms_residual, "source": c.source,
+                "I_range": list(self.I_range), "chi2_reduced": self.chi2_reduced}
+
+    def initial_slope(self) -> tuple[float, float]:
+        """(b, its one-sigma error) with b = dμ/dI at I → 0 = (μ_2 − μ_s)/I_0 of the fitted law."""
+        c = self.constants
+        b = (c.mu_2 - c.mu_s) / c.I_0
+        g = np.array([-1.0 / c.I_0, 1.0 / c.I_0, -b / c.I_0])
+        var = float(g @ np.asarray(self.covariance) @ g)
+        return b, math.sqrt(max(var, 0.0)) if math.isfinite(var) else 1e9
 
 
 def fit_mu_I(I, mu, mu_err=None, source: str = "fit") -> MuIFit:
@@ -153,10 +167,45 @@ def fit_mu_I(I, mu, mu_err=None, source: str = "fit") -> MuIFit:
     err = np.sqrt(np.clip(np.diag(cov), 0, np.inf)) if np.all(np.isfinite(cov)) else np.full(3, np.inf)
     err = np.where(np.isfinite(err), err, 1e9)  # undetermined parameter: a huge, finite error
     resid = mu - model(I, *popt)
+    chi2 = float(np.sum((resid / sig) ** 2) / max(1, I.size - 3)) if sig is not None else math.nan
     consts = MuIConstants(mu_s=float(mu_s), mu_2=float(mu_s + delta), I_0=float(math.exp(log_i0)),
                           mu_s_err=float(err[0]), mu_2_err=float(err[1]), I_0_err=float(err[2]), source=source)
     return MuIFit(constants=consts, covariance=tuple(tuple(float(v) for v in r) for r in cov),
-                  n_points=int(I.size), rms_residual=float(np.sqrt(np.mean(resid**2))))
+                  n_points=int(I.size), rms_residual=float(np.sqrt(np.mean(resid**2))),
+                  I_range=(float(I.min()), float(I.max())), chi2_reduced=chi2)
+
+
+#: a Jop fit "fits" its range when χ² with the points' errors has a p-value of at least this
+MU_FIT_P_VALUE = 1e-3
+
+
+def fit_mu_I_range(I, mu, mu_err, source: str = "fit", min_points: int = 5) -> tuple[MuIFit, str]:
+    """The Jop fit over the widest range from the lowest I where it fits the data within their
+    errors: all points first, then dropping the highest-I point while χ² (errors absolute) has a
+    p-value below `MU_FIT_P_VALUE` and more than ``min_points`` remain. Returns (fit, note: "" if
+    all points fit, else what was dropped or that no range fits)."""
+    from scipy.stats import chi2
+
+    I = np.asarray(I, float)
+    order = np.argsort(I)
+    I, mu, err = I[order], np.asarray(mu, float)[order], np.asarray(mu_err, float)[order]
+    full = fit_mu_I(I, mu, err, source)
+    n = I.size
+    fit = full
+    while True:
+        dof = max(1, fit.n_points - 3)
+        if chi2.sf(fit.chi2_reduced * dof, dof) >= MU_FIT_P_VALUE:
+            break
+        if n - 1 < min_points:
+            return full, (f"the Jop form does not fit within the errors on any range of >= {min_points} points "
+                          f"from the lowest I (chi2/dof = {full.chi2_reduced:.2f} on all points); fitted to all")
+        n -= 1
+        fit = fit_mu_I(I[:n], mu[:n], err[:n], source)
+    if n < I.size:
+        return fit, (f"the Jop form fits I <= {I[n - 1]:.3g} (chi2/dof = {fit.chi2_reduced:.2f}); the "
+                     f"{I.size - n} points above are left out of the mu(I) fit (chi2/dof on all: "
+                     f"{full.chi2_reduced:.2f})")
+    return fit, ""
 
 
 # ----------------------------------------------------------------------------- the DEM runs
@@ -444,8 +493,10 @@ def _default_inertial_numbers():
 class WallFrictionOptions:
     """The wall-friction cell: a layer of ``layer_height`` d on a flat wall (wall material: the
     grain material with ``wall_friction`` as its friction; the pair friction is set explicitly),
-    body force of magnitude g tilted by ``angle_deg`` (beyond the sliding threshold, so the layer
-    slides), ``run_time`` [s] of which the last ``average_fraction`` is averaged."""
+    body force of magnitude g tilted beyond the sliding threshold, so the layer slides; one run
+    of ``run_time`` [s] per driving level (tilt) in ``angles_deg``, each from the same settled
+    layer, the last ``average_fraction`` averaged. ``angle_deg`` is the tilt of the single-level
+    `wall_friction`."""
 
     wall_friction: float = 0.3
     layer_height: float = 6.0
@@ -454,10 +505,15 @@ class WallFrictionOptions:
     angle_deg: float = 35.0
     run_time: float = 0.25
     average_fraction: float = 0.5
+    angles_deg: tuple = (25.0, 35.0, 45.0)
 
     def __post_init__(self):
         check_range("WallFrictionOptions", "wall_friction", self.wall_friction, 0 <= self.wall_friction < 5, "[0, 5)")
         check_range("WallFrictionOptions", "angle_deg", self.angle_deg, 0 < self.angle_deg < 80, "(0, 80) deg")
+        check_range("WallFrictionOptions", "angles_deg", self.angles_deg,
+                    len(self.angles_deg) >= 1 and all(0 < a < 80 for a in self.angles_deg),
+                    "non-empty, each in (0, 80) deg")
+        object.__setattr__(self, "angles_deg", tuple(float(a) for a in self.angles_deg))
 
 
 @dataclass(frozen=True)
@@ -508,19 +564,18 @@ def quick_options(**overrides) -> RheometerCalibrationOptions:
     from dem.rheometer import ShearProtocol
 
     kw = dict(inertial_numbers=(0.01, 0.04, 0.15, 0.6, 2.0),
-              protocol=ShearProtocol(settle_strain=0.3, settle_inertial_times=60.0, compress_inertial_times=200.0,
-                                     window_strain=0.4, window_inertial_times=20.0, n_snapshots=8, n_batches=4),
+              protocol=ShearProtocol(settle_strain=0.2, settle_inertial_times=15.0, compress_inertial_times=60.0,
+                                     window_strain=0.4, window_inertial_times=15.0, settle_max_inertial_times=30.0,
+                                     window_max_inertial_times=40.0, max_window_factor=2.0, n_snapshots=8,
+                                     n_batches=4),
               seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(26.0,),
               h_stop_heights=(3.0, 6.0), h_stop_run_time=0.2)
     kw.update(overrides)
     return RheometerCalibrationOptions(**kw)
 
 
-def wall_friction(options: WallFrictionOptions, cell, n_threads: int = 1, seed: int = 1) -> dict:
-    """μ_w = Σ F_t / Σ F_n of the wall contacts while the layer slides (see the module doc).
-    Returns {"mu_w", "mu_w_err" (batch means), "slip_velocity" [m/s], "sliding", "normal_stress" [Pa]}."""
-    import dataclasses
-
+def _wall_layer(options: WallFrictionOptions, cell, n_threads: int, seed: int):
+    """The settled layer on the flat wall: (simulation, materials, params, walls, pairs, box)."""
     from dem.insertion import Box, random_packing
     from dem.params import PairProperties, SimulationParams
     from dem.simulation import Simulation
@@ -535,19 +590,32 @@ def wall_friction(options: WallFrictionOptions, cell, n_threads: int = 1, seed: 
     walls = WallSet.box((0.0, 0.0, 0.0), (Lx, Ly, top), open_faces=("x-", "x+", "y-", "y+", "z+"), material=1)
     x = random_packing(Box((0.0, 0.0, 0.55 * d), (Lx, Ly, fill_h)), np.full(n, 0.5 * d), seed=seed, walls=walls,
                        periodic=(True, True, False), period=(Lx, Ly, 1.0))
+    import dataclasses
+
     wall_mat = dataclasses.replace(mat, friction=options.wall_friction)
-    g = STANDARD_GRAVITY
-    t = math.radians(options.angle_deg)
     dt = cell.rayleigh_fraction * mat.rayleigh_time(0.5 * d) * 0.999
     params = SimulationParams(dt=dt, box_lo=(0.0, 0.0, -d), box_hi=(Lx, Ly, top), periodic=(True, True, False),
-                              gravity=(0.0, 0.0, -g), rayleigh_fraction=cell.rayleigh_fraction, n_threads=n_threads,
-                              contact_model=cell.contact_model)
+                              gravity=(0.0, 0.0, -STANDARD_GRAVITY), rayleigh_fraction=cell.rayleigh_fraction,
+                              n_threads=n_threads, contact_model=cell.contact_model)
     pairs = [PairProperties(0, 1, friction=options.wall_friction)]
     sim = Simulation(ParticleState.monodisperse(x, 0.5 * d, mat.density), [mat, wall_mat], params, walls=walls,
                      pairs=pairs)
     sim.run(int(round(0.1 / dt)))  # settle under vertical gravity
-    sim = Simulation(sim.state.copy(), [mat, wall_mat], dataclasses.replace(
+    return sim, [mat, wall_mat], params, walls, pairs, (Lx, Ly)
+
+
+def _wall_level(options: WallFrictionOptions, cell, layer, angle_deg: float) -> dict:
+    """One driving level of the wall cell: the settled layer under g tilted by ``angle_deg``."""
+    import dataclasses
+
+    from dem.simulation import Simulation
+
+    sim0, mats, params, walls, pairs, (Lx, Ly) = layer
+    d, g = cell.diameter, STANDARD_GRAVITY
+    t = math.radians(angle_deg)
+    sim = Simulation(sim0.state.copy(), mats, dataclasses.replace(
         params, gravity=(g * math.sin(t), 0.0, -g * math.cos(t))), walls=walls, pairs=pairs)
+    dt = params.dt
     n_total = int(round(options.run_time / dt))
     n_win = int(round(options.average_fraction * n_total))
     sim.run(n_total - n_win)
@@ -566,12 +634,46 @@ def wall_friction(options: WallFrictionOptions, cell, n_threads: int = 1, seed: 
     batches = np.array_split(np.arange(len(r)), 6)
     rb = np.array([np.abs(r[b, 0]).sum() / r[b, 1].sum() for b in batches])
     slip = float(np.mean(r[:, 2]))
+    sigma_n = float(np.mean(r[:, 1]) / (Lx * Ly))
     # sliding: the grains touching the wall move along it faster than 0.1 sqrt(g d) at the end
     sliding = bool(r[-1, 2] > 0.1 * math.sqrt(g * d))
     return {"mu_w": float(np.abs(r[:, 0]).sum() / r[:, 1].sum()), "mu_w_err": float(np.std(rb, ddof=1) / math.sqrt(len(rb))),
-            "mu_w_spread": float(np.std(ratio)), "slip_velocity": slip, "sliding": sliding,
-            "normal_stress": float(np.mean(r[:, 1]) / (Lx * Ly)), "angle_deg": options.angle_deg,
+            "mu_w_spread": float(np.std(ratio)), "slip_velocity": slip,
+            "slip_velocity_range": [float(r[0, 2]), float(r[-1, 2])],
+            "slip_number": slip / math.sqrt(max(sigma_n, 1e-300) / cell.material.density),
+            "sliding": sliding, "normal_stress": sigma_n, "angle_deg": float(angle_deg),
             "wall_particle_friction": options.wall_friction}
+
+
+def wall_friction(options: WallFrictionOptions, cell, n_threads: int = 1, seed: int = 1) -> dict:
+    """μ_w = Σ F_t / Σ F_n of the wall contacts while the layer slides at one tilt
+    (``options.angle_deg``; see the module doc). Returns {"mu_w", "mu_w_err" (batch means),
+    "slip_velocity" [m/s], "sliding", "normal_stress" [Pa], ...}."""
+    return _wall_level(options, cell, _wall_layer(options, cell, n_threads, seed), options.angle_deg)
+
+
+def wall_friction_levels(options: WallFrictionOptions, cell, n_threads: int = 1, seed: int = 1) -> dict:
+    """μ_w at every driving level of ``options.angles_deg`` (one settled layer, a run per tilt;
+    the layer slides faster the steeper the tilt) and the value the continuum uses: the mean over
+    the sliding levels, its error the larger of the mean's error and the standard deviation of
+    the levels (the continuum's wall law has one μ_w for all slip velocities, so the spread over
+    the driving levels is part of its uncertainty). Returns the summary dict with ``levels``."""
+    layer = _wall_layer(options, cell, n_threads, seed)
+    levels = [_wall_level(options, cell, layer, a) for a in options.angles_deg]
+    use = [lv for lv in levels if lv["sliding"]] or levels
+    m = np.array([lv["mu_w"] for lv in use])
+    e = np.array([lv["mu_w_err"] for lv in use])
+    mean = float(np.mean(m))
+    err = float(math.sqrt(np.sum(e**2)) / len(use))
+    if len(use) > 1:
+        err = max(err, float(np.std(m, ddof=1)))
+    slips = [lv["slip_velocity"] for lv in use]
+    return {"mu_w": mean, "mu_w_err": err, "levels": levels, "n_levels_used": len(use),
+            "slip_velocity": float(np.mean(slips)), "slip_velocity_span": [float(min(slips)), float(max(slips))],
+            "sliding": all(lv["sliding"] for lv in levels),
+            "normal_stress": float(np.mean([lv["normal_stress"] for lv in use])),
+            "wall_particle_friction": options.wall_friction,
+            "value": "mean over the sliding levels; error max(error of the mean, standard deviation of the levels)"}
 
 
 def h_stop(angles_deg, heights, cell, run_time: float = 0.3, n_threads: int = 1, seed: int = 3) -> list[dict]:
@@ -630,13 +732,21 @@ def _git_commit() -> str:
 
 
 def _fit_all(points, dense_I_max):
-    """(μ fit, linear Φ fit, positive Φ fit, notes) on the steady points; failures become notes."""
+    """(μ fit, linear Φ fit, positive Φ fit, notes) on the steady points; failures become notes.
+    The μ fit is `fit_mu_I_range` (the widest range from the lowest I where the Jop form fits)."""
     st = [p for p in points if p["steady"]]
     notes = []
     I = np.array([p["I"] for p in st])
     fits = {}
-    for name, fn in (("mu", lambda: fit_mu_I(I, [p["mu"] for p in st], [max(p["mu_err"], 1e-4) for p in st],
-                                              source="DEM Lees–Edwards rheometer")),
+
+    def mu_fit():
+        fit, note = fit_mu_I_range(I, [p["mu"] for p in st], [max(p["mu_err"], 1e-4) for p in st],
+                                   source="DEM Lees–Edwards rheometer")
+        if note:
+            notes.append("mu(I): " + note)
+        return fit
+
+    for name, fn in (("mu", mu_fit),
                      ("phi_linear", lambda: fit_phi(I, [p["phi"] for p in st], [max(p["phi_err"], 1e-4) for p in st],
                                                     "linear", dense_I_max)),
                      ("phi_positive", lambda: fit_phi(I, [p["phi"] for p in st], [max(p["phi_err"], 1e-4) for p in st],
@@ -649,26 +759,110 @@ def _fit_all(points, dense_I_max):
     return fits, notes
 
 
-def rheometer_calibration(options: RheometerCalibrationOptions | None = None, progress=None) -> dict:
-    """Run the calibration; returns the ``calibration.json`` dict (schema in docs/calibration.md).
-    ``progress(message)`` is called with a line per finished point/cell."""
+def _fit_constants(fits) -> dict:
+    """The fitted constants of `_fit_all` as a flat dict (None where a fit failed)."""
+    out = {}
+    mu, lin, pos = fits["mu"], fits["phi_linear"], fits["phi_positive"]
+    if mu is not None:
+        c = mu.constants
+        b, b_err = mu.initial_slope()
+        out.update(mu_s=c.mu_s, mu_2=c.mu_2, I_0=c.I_0, mu_s_err=c.mu_s_err, mu_2_err=c.mu_2_err, I_0_err=c.I_0_err,
+                   mu_b=b, mu_b_err=b_err, mu_I_range=list(mu.I_range), mu_chi2_reduced=mu.chi2_reduced,
+                   mu_rms_residual=mu.rms_residual, mu_n_points=mu.n_points)
+    if lin is not None:
+        out.update(phi_max=lin.phi_max, phi_max_err=lin.phi_max_err, phi_a=lin.second, phi_a_err=lin.second_err,
+                   phi_linear_I_range=list(lin.I_range))
+    if pos is not None:
+        out.update(phi_max_positive=pos.phi_max, phi_max_positive_err=pos.phi_max_err, I_phi=pos.second,
+                   I_phi_err=pos.second_err, phi_positive_I_range=list(pos.I_range))
+    return out
+
+
+#: the fitted constants whose error is max(fit covariance error, seed spread / sqrt(n seeds))
+FITTED = ("mu_s", "mu_2", "I_0", "mu_b", "phi_max", "phi_a", "phi_max_positive", "I_phi")
+
+
+def _seed_flow_curve(args, say=None):
+    """One seed's flow curve as point dicts (a top-level function: it runs in a worker process,
+    where the point lines are printed if ``verbose``; in-process they go to ``say``)."""
     from dem.rheometer import flow_curve
 
+    o, seed, verbose = args
+    cell = replace(o.cell, seed=int(seed))
+
+    def tick(k, n, pt):
+        if say is not None:
+            say(f"seed {seed}: point {k}/{n}: I = {pt.I:.3g} mu = {pt.mu:.3f} ± {pt.mu_err:.3f} "
+                  f"phi = {pt.phi:.4f} ± {pt.phi_err:.4f} {'steady' if pt.steady else 'NOT STEADY'} "
+                  f"(strain {pt.recorded_strain:.2g}, {pt.seconds:.1f} s)")
+        elif verbose:
+            print(f"  seed {seed}: point {k}/{n}: I = {pt.I:.3g} mu = {pt.mu:.3f} ± {pt.mu_err:.3f} "
+                  f"phi = {pt.phi:.4f} ± {pt.phi_err:.4f} {'steady' if pt.steady else 'NOT STEADY'} "
+                  f"(strain {pt.recorded_strain:.2g}, {pt.seconds:.1f} s)", flush=True)
+
+    pts = flow_curve(o.inertial_numbers, o.pressure, cell, o.protocol, o.n_threads, tick)
+    return [dict(p.to_dict(), seed=int(seed)) for p in pts]
+
+
+def include_seed_spread(points: list) -> None:
+    """Widen each point's errors to cover the scatter between seeds, in place: per target I the
+    standard deviation over the steady points of the seeds (``mu_seed_spread``,
+    ``phi_seed_spread``); ``mu_err``, ``phi_err`` become the larger of the point's own error
+    (kept as ``mu_own_err``, ``phi_own_err``) and that spread. With one seed nothing changes but
+    the keys. (In the quasi-static range a cell keeps its packing over the affordable windows, so
+    the seeds differ by more than the window's own fluctuations say.)"""
+    groups: dict = {}
+    for p in points:
+        groups.setdefault(float(p["target_I"]), []).append(p)
+    for group in groups.values():
+        st = [p for p in group if p["steady"]]
+        for key in ("mu", "phi"):
+            spread = float(np.std([p[key] for p in st], ddof=1)) if len(st) > 1 else None
+            for p in group:
+                p.setdefault(key + "_own_err", p[key + "_err"])
+                p[key + "_seed_spread"] = spread
+                p[key + "_err"] = max(p[key + "_own_err"], spread) if spread is not None else p[key + "_own_err"]
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and its finished children [s]."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+def rheometer_calibration(options: RheometerCalibrationOptions | None = None, progress=None,
+                          processes: int = 1) -> dict:
+    """Run the calibration; returns the ``calibration.json`` dict (schema in docs/calibration.md).
+    ``progress(message)`` is called with a line per finished point/cell (in worker processes the
+    point lines are printed by the worker). ``processes`` > 1 runs the seeds' flow curves in that
+    many worker processes (the same numbers: each seed is its own cell)."""
+    if int(processes) != processes or processes < 1:
+        raise ValueError(f"processes = {processes!r} must be an integer >= 1")
     o = options if options is not None else RheometerCalibrationOptions()
     say = progress if progress is not None else (lambda msg: None)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_seconds()
+    jobs = [(o, int(seed), progress is not None) for seed in o.seeds]
+    if processes > 1 and len(jobs) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=min(int(processes), len(jobs)),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            per_seed_rows = list(pool.map(_seed_flow_curve, jobs))
+    else:
+        per_seed_rows = [_seed_flow_curve(j, say) for j in jobs]
+    t_rheo, c_rheo = time.perf_counter() - t0, _cpu_seconds() - c0
     points, per_seed = [], {}
-    for seed in o.seeds:
-        cell = replace(o.cell, seed=int(seed))
-
-        def tick(k, n, pt, seed=seed):
-            say(f"seed {seed}: point {k}/{n}: I = {pt.I:.3g} mu = {pt.mu:.3f} ± {pt.mu_err:.3f} "
-                f"phi = {pt.phi:.3f} {'steady' if pt.steady else 'NOT STEADY'} ({pt.seconds:.1f} s)")
-
-        pts = flow_curve(o.inertial_numbers, o.pressure, cell, o.protocol, o.n_threads, tick)
-        rows = [dict(p.to_dict(), seed=int(seed)) for p in pts]
+    for rows in per_seed_rows:
         points += rows
-        per_seed[int(seed)], _ = _fit_all(rows, o.dense_I_max)
+    include_seed_spread(points)
+    for (_, seed, _), rows in zip(jobs, per_seed_rows):
+        f, seed_notes = _fit_all(rows, o.dense_I_max)
+        per_seed[seed] = _fit_constants(f) | {
+            "n_steady": sum(p["steady"] for p in rows), "n_points": len(rows),
+            "notes": seed_notes}
     fits, notes = _fit_all(points, o.dense_I_max)
     n_unsteady = sum(not p["steady"] for p in points)
     if n_unsteady:
@@ -679,46 +873,51 @@ def rheometer_calibration(options: RheometerCalibrationOptions | None = None, pr
     out = {"pressure": o.pressure, "points": [], "notes": notes}
     for k in ("mu_s", "mu_2", "I_0", "phi_max", "phi_a", "phi_max_positive", "I_phi", "wall_friction"):
         out[k] = out[k + "_err"] = None  # a fit or cell that fails stays None (and says why in notes)
+    keys = ("I", "mu", "phi", "mu_err", "phi_err", "mu_own_err", "phi_own_err", "mu_seed_spread", "phi_seed_spread",
+            "steady", "seed", "target_I", "pressure", "pressure_err",
+            "mu_cell", "phi_cell", "mu_cg", "mu_cg_err", "phi_cg", "phi_cg_err", "pressure_cg", "mu_correlation_strain",
+            "phi_correlation_strain", "strain", "recorded_strain", "seconds", "trends")
     for p in points:
-        out["points"].append({k: p[k] for k in ("I", "mu", "phi", "mu_err", "phi_err", "steady", "seed", "target_I",
-                                                 "pressure", "mu_cell", "phi_cell", "strain", "seconds")})
-    mu = fits["mu"]
-
-    def spread(key, get):
-        vals = [get(f[key]) for f in per_seed.values() if f.get(key) is not None]
-        return float(np.std(vals, ddof=1)) if len(vals) > 1 else None
-
-    if mu is not None:
-        c = mu.constants
-        out.update(mu_s=c.mu_s, mu_2=c.mu_2, I_0=c.I_0, mu_s_err=c.mu_s_err, mu_2_err=c.mu_2_err, I_0_err=c.I_0_err,
-                   mu_rms_residual=mu.rms_residual,
-                   mu_s_seed_spread=spread("mu", lambda f: f.constants.mu_s),
-                   mu_2_seed_spread=spread("mu", lambda f: f.constants.mu_2),
-                   I_0_seed_spread=spread("mu", lambda f: f.constants.I_0))
-    lin, pos = fits["phi_linear"], fits["phi_positive"]
-    if lin is not None:
-        out.update(phi_max=lin.phi_max, phi_max_err=lin.phi_max_err, phi_a=lin.second, phi_a_err=lin.second_err,
-                   phi_linear_I_range=list(lin.I_range),
-                   phi_max_seed_spread=spread("phi_linear", lambda f: f.phi_max),
-                   phi_a_seed_spread=spread("phi_linear", lambda f: f.second))
-    if pos is not None:
-        out.update(phi_max_positive=pos.phi_max, phi_max_positive_err=pos.phi_max_err, I_phi=pos.second,
-                   I_phi_err=pos.second_err, phi_positive_I_range=list(pos.I_range),
-                   I_phi_seed_spread=spread("phi_positive", lambda f: f.second))
+        out["points"].append({k: p[k] for k in keys})
+    out.update(_fit_constants(fits))
+    n_seeds = len(per_seed)
+    for k in FITTED:
+        vals = [f[k] for f in per_seed.values() if f.get(k) is not None]
+        spread = float(np.std(vals, ddof=1)) if len(vals) > 1 else None
+        out[k + "_seed_spread"] = spread
+        if out.get(k) is not None:
+            out[k + "_fit_err"] = out[k + "_err"]
+            if spread is not None:
+                out[k + "_err"] = max(out[k + "_err"], spread / math.sqrt(n_seeds))
+    out["per_seed"] = {str(k): v for k, v in per_seed.items()}
+    n_st = sum(p["steady"] for p in points)
+    out["steady_points"] = {"steady": n_st, "total": len(points)}
+    t1, c1 = time.perf_counter(), _cpu_seconds()
     if o.wall is not None:
-        w = wall_friction(o.wall, o.cell, o.n_threads)
+        w = wall_friction_levels(o.wall, o.cell, o.n_threads)
         out.update(wall_friction=w["mu_w"], wall_friction_err=w["mu_w_err"], wall_cell=w)
-        say(f"wall: mu_w = {w['mu_w']:.3f} ± {w['mu_w_err']:.3f} ({'sliding' if w['sliding'] else 'NOT SLIDING'})")
-        if not w["sliding"]:
-            notes.append("wall cell: the layer did not slide; mu_w is a lower bound of the sliding friction")
+        say("wall: " + "; ".join(f"{lv['angle_deg']:g} deg: mu_w = {lv['mu_w']:.3f} ± {lv['mu_w_err']:.3f} at "
+                                 f"{lv['slip_velocity']:.2f} m/s{'' if lv['sliding'] else ' NOT SLIDING'}"
+                                 for lv in w["levels"])
+            + f" -> mu_w = {w['mu_w']:.3f} ± {w['mu_w_err']:.3f}")
+        if not all(lv["sliding"] for lv in w["levels"]):
+            notes.append("wall cell: a level did not slide; its mu_w is a lower bound of the sliding friction "
+                         "and is left out of wall_friction")
+    t2, c2 = time.perf_counter(), _cpu_seconds()
     if o.h_stop_angles_deg:
         out["h_stop"] = h_stop(o.h_stop_angles_deg, o.h_stop_heights, o.cell, o.h_stop_run_time, o.n_threads)
         say("h_stop: " + ", ".join(f"{r['theta_deg']:g} deg -> {r['h_over_d']}" for r in out["h_stop"]))
     else:
         out["h_stop"] = []
+    t3, c3 = time.perf_counter(), _cpu_seconds()
     out.update(material=asdict(o.cell.material), cell=o.cell.to_dict(), options=o.to_dict(),
                commit=_git_commit(), date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-               seconds=time.perf_counter() - t0)
+               seconds=t3 - t0,
+               timing={"wall_seconds": t3 - t0, "cpu_seconds": c3 - c0, "processes": int(processes),
+                       "threads": int(o.n_threads),
+                       "stages": {"rheometer": {"wall_seconds": t_rheo, "cpu_seconds": c_rheo},
+                                  "wall_cell": {"wall_seconds": t2 - t1, "cpu_seconds": c2 - c1},
+                                  "h_stop": {"wall_seconds": t3 - t2, "cpu_seconds": c3 - c2}}})
     return out
 
 
@@ -734,6 +933,93 @@ def cached_rheometer_calibration(options: RheometerCalibrationOptions | None = N
     _, meta, hit = cache.get_or_compute("rheometer_calibration", o.to_dict(),
                                         lambda: ({}, rheometer_calibration(o, progress)))
     return meta, hit
+
+
+#: the recorded default calibration (``hopperfem calibrate`` at a commit, plus a benchmark block)
+RECORDED_CALIBRATION = "benchmarks/results/calibration.json"
+
+
+def _options_key(d: dict) -> dict:
+    """An options dict in its JSON form without the thread count (it changes the run's round-off,
+    not what is measured)."""
+    import json
+
+    from coupling_studies.report import to_jsonable
+
+    out = json.loads(json.dumps(to_jsonable(d)))
+    out.pop("n_threads", None)
+    return out
+
+
+def recorded_calibration(options: RheometerCalibrationOptions | None = None, path=None) -> dict | None:
+    """The recorded calibration (`RECORDED_CALIBRATION` in the repository, or ``path``) if its
+    recorded options (material, cell, protocol, pressure, I values, seeds, wall and h_stop cells)
+    equal ``options`` ignoring the thread count; else None (also when the file is absent or
+    unreadable). A caller then uses it instead of re-running the calibration."""
+    import json
+    from pathlib import Path
+
+    o = options if options is not None else RheometerCalibrationOptions()
+    f = Path(path) if path is not None else Path(__file__).resolve().parents[1] / RECORDED_CALIBRATION
+    try:
+        rec = json.loads(f.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(rec, dict) or not isinstance(rec.get("options"), dict):
+        return None
+    return rec if _options_key(rec["options"]) == _options_key(o.to_dict()) else None
+
+
+#: the issue's reproducibility targets: absolute for mu_s, phi_max; relative for mu_2, I_0
+REPRODUCIBILITY_TARGETS = {"mu_s": ("abs", 0.01), "mu_2": ("rel", 0.2), "I_0": ("rel", 0.2),
+                           "phi_max": ("abs", 0.005)}
+
+
+def _compare(label, a, a_err, b, b_err, kind, tol) -> dict:
+    diff = b - a
+    allowed = tol if kind == "abs" else tol * 0.5 * (abs(a) + abs(b))
+    comb = math.hypot(a_err, b_err)
+    within_tol = abs(diff) <= allowed
+    within_err = abs(diff) <= 2.0 * comb
+    return {"compared": label, "a": a, "a_err": a_err, "b": b, "b_err": b_err, "difference": diff,
+            "target": allowed, "combined_err": comb, "within_target": bool(within_tol),
+            "within_errors": bool(within_err), "verdict": "MET" if within_tol and within_err else "MISSED"}
+
+
+def reproducibility(result: dict, other: dict | None = None, other_label: str = "threads 2") -> dict:
+    """The issue's reproducibility check of a calibration: its per-seed fits against each other
+    and (with ``other``, the same protocol on another thread count) its combined fit against
+    other's. A constant MEETS the target when the difference is within the issue's tolerance
+    (`REPRODUCIBILITY_TARGETS`) and within 2 combined one-sigma errors (the per-seed fits'
+    covariance errors; the combined fits' ``*_err``)."""
+    out = {"targets": {k: f"{'±' if kind == 'abs' else '±'}{tol:g}{'' if kind == 'abs' else ' (relative)'}"
+                       for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items()},
+           "rule": "MET = |difference| <= target and <= 2 combined one-sigma errors", "checks": []}
+    seeds = sorted(result.get("per_seed", {}))
+    if len(seeds) >= 2:
+        s1, s2 = result["per_seed"][seeds[0]], result["per_seed"][seeds[1]]
+        for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
+            if s1.get(k) is not None and s2.get(k) is not None:
+                out["checks"].append(_compare(f"{k}: seed {seeds[0]} vs seed {seeds[1]}", s1[k], s1[k + "_err"],
+                                              s2[k], s2[k + "_err"], kind, tol))
+    if other is not None:
+        out["other"] = {"label": other_label, "commit": other.get("commit"), "date": other.get("date"),
+                        "threads": other.get("options", {}).get("n_threads"),
+                        "steady_points": other.get("steady_points"), "timing": other.get("timing"),
+                        "constants": {k: other.get(k) for k in ("mu_s", "mu_2", "I_0", "mu_b", "phi_max", "phi_a",
+                                                                 "I_phi", "phi_max_positive", "wall_friction")},
+                        "errors": {k: other.get(k + "_err") for k in ("mu_s", "mu_2", "I_0", "mu_b", "phi_max",
+                                                                       "phi_a", "I_phi", "phi_max_positive",
+                                                                       "wall_friction")},
+                        "per_seed": other.get("per_seed")}
+        for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
+            if result.get(k) is not None and other.get(k) is not None:
+                out["checks"].append(_compare(f"{k}: threads {result['options'].get('n_threads')} vs {other_label}",
+                                              result[k], result[k + "_err"], other[k], other[k + "_err"], kind, tol))
+    out["summary"] = {k: ("MET" if all(c["verdict"] == "MET" for c in out["checks"] if c["compared"].startswith(k + ":"))
+                          and any(c["compared"].startswith(k + ":") for c in out["checks"]) else "MISSED")
+                      for k in REPRODUCIBILITY_TARGETS}
+    return out
 
 
 def plot_rheometer_calibration(result: dict, path) -> None:
@@ -791,13 +1077,30 @@ def write_calibration(result: dict, out_dir) -> tuple:
 
 
 def main(argv=None) -> int:
-    """``python -m coupling_studies.calibration [--out DIR] [--quick]``: the rheometer calibration."""
+    """``python -m coupling_studies.calibration [--out DIR] [--quick]``: the rheometer calibration;
+    ``--reproducibility A.json B.json``: add the reproducibility check of A (its seeds, and A vs
+    B: the same protocol on another thread count) to A.json."""
     import argparse
+    import json
+    from pathlib import Path
+
+    from coupling_studies.report import to_jsonable
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/calibration")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--reproducibility", nargs=2, metavar=("A", "B"))
     a = ap.parse_args(argv)
+    if a.reproducibility:
+        pa, pb = (Path(x) for x in a.reproducibility)
+        ra, rb = json.loads(pa.read_text()), json.loads(pb.read_text())
+        label = f"threads {rb.get('options', {}).get('n_threads')}"
+        ra["reproducibility"] = reproducibility(ra, rb, label)
+        pa.write_text(json.dumps(to_jsonable(ra), indent=1))
+        for c in ra["reproducibility"]["checks"]:
+            print(f"{c['compared']}: {c['a']:.4g} ± {c['a_err']:.2g} vs {c['b']:.4g} ± {c['b_err']:.2g} "
+                  f"(diff {c['difference']:+.3g}, target {c['target']:.3g}) {c['verdict']}")
+        return 0
     res = rheometer_calibration(quick_options() if a.quick else None, progress=print)
     pj, _ = write_calibration(res, a.out)
     print(f"wrote {pj}")

@@ -1,32 +1,52 @@
 """DEM rheometer: steady simple shear at imposed normal stress in a Lees–Edwards cell.
 
 A fully periodic cell (flow x, gradient z, vorticity y) with Lees–Edwards boundaries
-(``dem.space``) is sheared at the rate γ̇ = I √(P/ρ_s) / d while a slow barostat moves its height
-so that the normal stress σ_zz follows the imposed P. At steady state the coarse-grained stress
-(``dem.averaging``) gives μ = τ̄/p (the continuum's τ̄ = √(½ s:s), p = −tr σ/3, DESIGN §3) and the
-solid fraction φ; I is reported from the measured p: I = γ̇ d / √(p/ρ_s) (σ_zz and p differ by the
-normal-stress differences).
+(``dem.space``) is sheared at the rate γ̇ = I √(P/ρ_s) / d while a barostat moves its height so
+that the normal stress σ_zz follows the imposed P. At steady state the window-mean virial stress
+of the whole cell gives μ = τ̄/p (the continuum's τ̄ = √(½ s:s), p = −tr σ/3, DESIGN §3) and the
+cell volume the solid fraction φ; I is reported from the measured p: I = γ̇ d / √(p/ρ_s) (σ_zz
+and p differ by the normal-stress differences). The project's coarse-graining
+(``dem.averaging``) at the mid-plane is reported beside them as a check.
 
 Barostat. Every ``barostat_every`` steps the cell height is scaled by
 1 + clip((σ_zz − P)/P, −1, 1) × barostat_every dt / τ_p (affine in z, `Simulation.scale_box`),
-σ_zz the instantaneous cell virial stress (cheap; the coarse-graining is kept for the reported
-averages). τ_p = ``barostat_time`` × t_i with the inertial time t_i = d / √(P/ρ_s); the default
-100 t_i is slow enough for the stiffness of the packing: a static packing's stress responds to
-a height change with a modulus K ~ P / (δ/d) (several hundred P at κ = E*/P ~ 10⁴), and the loop
-gain K/P × barostat_every dt / τ_p stays below one.
+σ_zz the instantaneous cell virial stress. τ_p = ``barostat_time`` × t_i with the inertial time
+t_i = d / √(P/ρ_s) (default 25 t_i, ≫ t_i). A static packing's stress responds to a height
+change with a modulus K ~ P / (δ/d) (several hundred P at κ = E*/P ~ 10⁴), so the loop gain
+K/P × barostat_every dt / τ_p must stay below one: the default update every 3 steps gives
+≈ 0.5 at the default grain (dt ≈ t_i / 116). Where the packing is soft (sheared, dilated, high I)
+the height relaxes in ~τ_p P/K, a few τ_p at most.
 
-Steady state. The run has a settling part and an averaging window. Over the window the series
-of μ (cell virial), φ (cell) and the kinetic energy of the motion relative to the mean shear
-flow are cut into ``n_batches`` batch means; a straight line fitted through them must change
-by less than max(3 × its standard error, tolerance) across the window (tolerances: 0.02 in μ,
-0.003 in φ, 25 % of the mean kinetic energy). A point failing any of the three is returned with
-``steady = False`` and the failing series named; the fits leave it out and say so.
+Protocol. A point settles for max(settle_inertial_times, min(settle_strain/γ̇,
+settle_max_inertial_times)) (in t_i; the first point of a cell adds ``compress_inertial_times``),
+then records a window of W = max(window_inertial_times, min(window_strain/γ̇,
+window_max_inertial_times)): a window in strain where that is affordable and in inertial times at
+low I, where a fixed strain costs ~1/I steps. If the window is not steady it is extended in
+chunks of ``extend_fraction`` W and the criterion re-evaluated on the last W (the earlier part
+becomes settling), until it is steady or the recorded time reaches ``max_window_factor`` W; a
+point that is still not steady is returned flagged. Changing I keeps the grains' motion relative
+to the mean flow and sets the new mean shear profile (`RheometerCell.set_inertial_number`).
 
-Averaging. ``n_snapshots`` snapshots in the window are coarse-grained (Gaussian kernel of width
-one mean diameter) at a 3 × 3 grid of points in the mid-plane z = L_z/2, far from the sliding
-faces (the snapshot's branch vectors are Lees–Edwards minimum images, `dem.output`, and its z axis
-non-periodic, so no contact is seen through a sliding image). The batch-means error over the
-snapshots is the error bar; the cell virial values are reported beside them as a check.
+Steady state. Over the window the series of μ (cell virial), φ (cell volume) and the kinetic
+energy of the motion relative to the mean shear flow, sampled every barostat update, must show
+(a) no trend: a straight line fitted to the series changes across the window by less than
+max(3 × its standard error, tolerance) (tolerances 0.02 in μ, 0.003 in φ, 25 % of the mean
+energy); the standard error accounts for the correlation of the samples (ordinary least-squares
+error × √(2 τ_int), τ_int the integrated autocorrelation time of the detrended series, Sokal's
+window c = 5); and (b) enough independent data: the window holds at least ``min_independent``
+independent samples n / (2 τ_int) of μ and of φ (so that neither the trend test nor the error
+bar rests on one slow fluctuation). A point failing either for any series is ``steady = False``
+with the failing series named; the fits leave it out and say so.
+
+Errors. A point's ``mu_err``, ``phi_err`` are the errors of the means of the correlated series,
+σ √(2 τ_int / n) over the n samples of the window.
+
+Coarse-grained check. ``n_snapshots`` snapshots in the window are coarse-grained (Gaussian kernel
+of width one mean diameter) at a 3 × 3 grid of points in the mid-plane z = L_z/2, far from the
+sliding faces (the snapshot's branch vectors are Lees–Edwards minimum images, `dem.output`, and
+its z axis non-periodic, so no contact is seen through a sliding image): ``mu_cg``, ``phi_cg``
+with batch-means errors over ``n_batches`` batches of snapshots. They sample one plane of the
+cell, so they fluctuate more than the cell values.
 """
 
 from __future__ import annotations
@@ -104,42 +124,76 @@ class ShearCell:
 
 @dataclass(frozen=True)
 class ShearProtocol:
-    """How long one rheometer point runs and how it is averaged (times in inertial times t_i or
-    shear strains; the longer of the two applies).
+    """How long one rheometer point runs and how it is averaged (times in inertial times t_i,
+    lengths of a run in shear strain; see the module docstring for how they combine).
 
-    settle_strain, settle_inertial_times - settling before the window (the first point of a
-        sequence adds ``compress_inertial_times`` for the barostat to compress the loose packing);
-    window_strain, window_inertial_times - the averaging window;
+    settle_strain, settle_inertial_times, settle_max_inertial_times - settling before the window:
+        max(settle_inertial_times, min(settle_strain/γ̇, settle_max_inertial_times)) (the first
+        point of a cell adds ``compress_inertial_times`` for the barostat to compress the loose
+        packing); None as a cap = no cap;
+    window_strain, window_inertial_times, window_max_inertial_times - the averaging window W,
+        the same way;
+    extend_fraction, max_window_factor - a window that is not steady is extended in chunks of
+        extend_fraction W, the criterion re-evaluated on the last W, up to max_window_factor W
+        recorded (1 = no extension);
+    min_independent - the window must span min_independent × 2 τ_int of μ and φ;
     barostat_time - τ_p [t_i]; barostat_every - steps between barostat updates;
-    n_snapshots - coarse-grained snapshots in the window; n_batches - batch means (errors, trend);
-    mu_tolerance, phi_tolerance, energy_tolerance - the steady-state tolerances (see module doc).
+    n_snapshots - coarse-grained snapshots in W; n_batches - their batch means (errors);
+    mu_tolerance, phi_tolerance, energy_tolerance - the trend tolerances (module docstring).
     """
 
     settle_strain: float = 0.3
-    settle_inertial_times: float = 80.0
-    compress_inertial_times: float = 200.0
+    settle_inertial_times: float = 20.0
+    compress_inertial_times: float = 30.0
     window_strain: float = 0.6
-    window_inertial_times: float = 30.0
-    barostat_time: float = 100.0
-    barostat_every: int = 10
+    window_inertial_times: float = 20.0
+    barostat_time: float = 25.0
+    barostat_every: int = 3
     n_snapshots: int = 12
     n_batches: int = 6
     mu_tolerance: float = 0.02
     phi_tolerance: float = 0.003
     energy_tolerance: float = 0.25
+    settle_max_inertial_times: float | None = 60.0
+    window_max_inertial_times: float | None = 120.0
+    extend_fraction: float = 0.5
+    max_window_factor: float = 3.0
+    min_independent: float = 5.0
 
     def __post_init__(self):
         c = "ShearProtocol"
         for name in ("settle_strain", "settle_inertial_times", "compress_inertial_times", "window_strain",
-                     "window_inertial_times", "mu_tolerance", "phi_tolerance", "energy_tolerance"):
+                     "window_inertial_times", "mu_tolerance", "phi_tolerance", "energy_tolerance",
+                     "min_independent"):
             v = getattr(self, name)
             _req(c, name, v, math.isfinite(v) and v >= 0, "[0, inf)")
+        for name in ("settle_max_inertial_times", "window_max_inertial_times"):
+            v = getattr(self, name)
+            _req(c, name, v, v is None or (math.isfinite(v) and v > 0), "None or (0, inf) inertial times")
+        _req(c, "window_inertial_times", self.window_inertial_times,
+             self.window_inertial_times > 0 or self.window_strain > 0, "> 0 when window_strain = 0")
+        _req(c, "extend_fraction", self.extend_fraction, 0 < self.extend_fraction <= 1, "(0, 1]")
+        _req(c, "max_window_factor", self.max_window_factor, 1 <= self.max_window_factor <= 20, "[1, 20]")
         _req(c, "barostat_time", self.barostat_time, self.barostat_time >= 10, "[10, inf) inertial times "
              "(the barostat must be slow: τ_p ≫ d / √(P/ρ_s))")
         _req(c, "barostat_every", self.barostat_every, int(self.barostat_every) == self.barostat_every
              and self.barostat_every >= 1, "integer >= 1")
         _req(c, "n_snapshots", self.n_snapshots, self.n_snapshots >= 4, "[4, inf)")
         _req(c, "n_batches", self.n_batches, 3 <= self.n_batches <= self.n_snapshots, "[3, n_snapshots]")
+
+    def settle_time(self, shear_rate: float, t_i: float) -> float:
+        """Settling time [s] at γ̇ [1/s] (without the first point's compression)."""
+        return _capped(self.settle_strain / shear_rate, self.settle_inertial_times * t_i,
+                       self.settle_max_inertial_times, t_i)
+
+    def window_time(self, shear_rate: float, t_i: float) -> float:
+        """Averaging window W [s] at γ̇ [1/s]."""
+        return _capped(self.window_strain / shear_rate, self.window_inertial_times * t_i,
+                       self.window_max_inertial_times, t_i)
+
+
+def _capped(strain_time, floor, cap, t_i):
+    return max(floor, strain_time if cap is None else min(strain_time, cap * t_i))
 
 
 def inertial_time(diameter: float, pressure: float, particle_density: float) -> float:
@@ -281,14 +335,23 @@ class RheometerCell:
 
     # -- driving
     def set_inertial_number(self, inertial_number: float) -> float:
-        """Impose γ̇ = I √(P/ρ_s)/d; the grains keep their velocities. Returns γ̇ [1/s]."""
+        """Impose γ̇ = I √(P/ρ_s)/d. The grains keep their motion relative to the mean flow: their
+        x velocities change by (γ̇ − γ̇_old)(z − z_mid) and their spins about y by (γ̇ − γ̇_old)/2
+        (the mean shear profile and the mean spin of simple shear), so the new profile does not
+        have to diffuse in from the sliding images. Returns γ̇ [1/s]."""
         rate = shear_rate_for(inertial_number, self.pressure, self.cell.diameter, self.cell.material.density)
+        change = rate - self.sim.params.shear_rate
+        s = self.sim.state
+        zc = self.sim.params.box_lo[2] + 0.5 * self.sim.box_length[2]
+        s.v[:, 0] += change * (s.x[:, 2] - zc)
+        s.omega[:, 1] += 0.5 * change
         self.sim.set_shear_rate(rate)
         return rate
 
     def run(self, duration: float, record=None, snapshots=None, n_snapshots: int = 0):
-        """Advance ``duration`` [s] with the barostat; optionally append (t, μ, φ, E_fluct, σ_zz)
-        rows to ``record`` every barostat update and ``n_snapshots`` evenly spaced snapshots."""
+        """Advance ``duration`` [s] with the barostat; optionally append (t, μ, φ, E_fluct, σ_zz,
+        p, σ_xx, σ_yy, σ_xy, σ_xz, σ_yz) rows (cell virial stress, compression positive) to
+        ``record`` every barostat update and ``n_snapshots`` evenly spaced snapshots."""
         pr = self.protocol
         every = int(pr.barostat_every)
         n_updates = max(1, int(round(duration / (every * self.dt))))
@@ -303,7 +366,8 @@ class RheometerCell:
             if record is not None:
                 p, tau = stress_invariants(sig)
                 record.append((self.sim.time, tau / p if p > 0 else np.nan, self.solid_fraction(),
-                               self.fluctuation_energy(), sig[2, 2], p))
+                               self.fluctuation_energy(), sig[2, 2], p, sig[0, 0], sig[1, 1], sig[0, 1],
+                               sig[0, 2], sig[1, 2]))
             if u in snap_at:
                 snapshots.append(self.snapshot())
             self.sim.scale_box(2, 1.0 + err * gain)
@@ -316,37 +380,58 @@ class RheometerCell:
         return snap
 
     def measure(self, inertial_number: float, progress=None) -> "RheometerPoint":
-        """Settle at I, average over the window, check steadiness: one `RheometerPoint`."""
+        """Settle at I, record the window (extended while not steady, up to the cap), average,
+        check steadiness: one `RheometerPoint`."""
         pr = self.protocol
         t0 = time.perf_counter()
         rate = self.set_inertial_number(inertial_number)
-        settle = max(pr.settle_strain / rate, pr.settle_inertial_times * self.t_i)
+        settle = pr.settle_time(rate, self.t_i)
         if not self.compressed:
             settle += pr.compress_inertial_times * self.t_i
             self.compressed = True
         self.run(settle)
-        window = max(pr.window_strain / rate, pr.window_inertial_times * self.t_i)
-        record, snaps = [], []
-        self.run(window, record=record, snapshots=snaps, n_snapshots=pr.n_snapshots)
-        return self._point(inertial_number, rate, np.array(record), snaps, time.perf_counter() - t0)
+        window = pr.window_time(rate, self.t_i)
+        spacing = window / pr.n_snapshots  # one snapshot per spacing, at its end
+        chunk = max(1, int(round(pr.extend_fraction * pr.n_snapshots)))
+        cap = int(math.floor(pr.max_window_factor * pr.n_snapshots + 1e-9))
+        record, snaps, bounds = [], [], []  # bounds: index into record where each spacing starts
 
-    def _point(self, target, rate, rec, snaps, seconds) -> "RheometerPoint":
+        def advance(n_spacings):
+            for _ in range(n_spacings):
+                bounds.append(len(record))
+                self.run(spacing, record=record)
+                snaps.append(self.snapshot())
+
+        advance(pr.n_snapshots)
+        while True:
+            first = len(snaps) - pr.n_snapshots
+            rec = np.array(record[bounds[first]:])
+            steady, trends = self._steadiness(rec)
+            if steady or len(snaps) + chunk > cap:
+                break
+            advance(chunk)
+        return self._point(inertial_number, rate, rec, snaps[first:], time.perf_counter() - t0, steady, trends,
+                           recorded=float(rate * len(snaps) * spacing))
+
+    def _steadiness(self, rec):
+        pr = self.protocol
+        return steadiness(rec[:, 0], {"mu": rec[:, 1], "phi": rec[:, 2], "energy": rec[:, 3]},
+                          {"mu": pr.mu_tolerance, "phi": pr.phi_tolerance}, {"energy": pr.energy_tolerance},
+                          {"mu": pr.min_independent, "phi": pr.min_independent})
+
+    def _point(self, target, rate, rec, snaps, seconds, steady, trends, recorded) -> "RheometerPoint":
         from dem.averaging import coarse_grain
         from hopperfem.material import inertial_number
 
         pr = self.protocol
-        steady, trends = steadiness(rec[:, 0], {"mu": rec[:, 1], "phi": rec[:, 2], "energy": rec[:, 3]},
-                                    pr.n_batches, {"mu": pr.mu_tolerance, "phi": pr.phi_tolerance},
-                                    {"energy": pr.energy_tolerance})
         L = self.sim.box_length
         d = self.cell.diameter
         gx, gy = np.meshgrid((np.arange(3) + 0.5) / 3 * L[0], (np.arange(3) + 0.5) / 3 * L[1])
         z_mid = self.sim.params.box_lo[2] + 0.5 * L[2]
         pts = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, z_mid)])
-        cg = coarse_grain(snaps, pts, coordinates="cartesian", kernel="gaussian",
-                          fields=("stress", "solid_fraction"), n_batches=pr.n_batches)
-        # one averaged stress per batch of snapshots -> mu, p per batch -> batch-means errors
-        mu_b, phi_b, p_b = [], [], []
+        # one averaged stress per batch of snapshots -> mu, p per batch -> batch-means errors;
+        # the whole-window average is the mean of the batch sums (equal batches)
+        mu_b, phi_b, p_b, sig_b = [], [], [], []
         for k in range(pr.n_batches):
             part = snaps[k * len(snaps) // pr.n_batches:(k + 1) * len(snaps) // pr.n_batches]
             cgk = coarse_grain(part, pts, coordinates="cartesian", kernel="gaussian",
@@ -356,25 +441,43 @@ class RheometerCell:
             mu_b.append(tau / p)
             p_b.append(p)
             phi_b.append(float(cgk.fields["solid_fraction"].mean()))
-        sig = cg.fields["stress"].mean(axis=0)
-        p, tau = stress_invariants(sig)
+            sig_b.append(sig * len(part))
+        sig_cg = np.sum(sig_b, axis=0) / len(snaps)
+        p_cg, tau_cg = stress_invariants(sig_cg)
         nb = pr.n_batches
         err = lambda a: float(np.std(a, ddof=1) / math.sqrt(nb))  # noqa: E731
+        w = np.array([len(snaps[k * len(snaps) // nb:(k + 1) * len(snaps) // nb]) for k in range(nb)], float)
+        phi_cg = float(np.dot(w, phi_b) / w.sum())
+        # the cell values: the window-mean virial stress of the whole cell, φ from its volume
+        S = rec[:, [6, 8, 9, 8, 7, 10, 9, 10, 4]].mean(axis=0).reshape(3, 3)
+        p, tau = stress_invariants(S)
+        _, mu_err, tau_mu = mean_and_error(rec[:, 1])
+        phi, phi_err, tau_phi = mean_and_error(rec[:, 2])
+        _, p_err, _ = mean_and_error(rec[:, 5])
+        dt_rec = float(np.mean(np.diff(rec[:, 0]))) if len(rec) > 1 else 0.0
         mat = self.cell.material
         return RheometerPoint(
             target_I=float(target), I=float(inertial_number(rate, p, d, mat.density)), shear_rate=rate,
-            mu=tau / p, mu_err=err(mu_b), phi=float(cg.fields["solid_fraction"].mean()), phi_err=err(phi_b),
-            pressure=p, pressure_err=err(p_b), sigma_zz=float(sig[2, 2]),
-            mu_cell=float(np.mean(rec[:, 1])), phi_cell=float(np.mean(rec[:, 2])), steady=steady,
+            mu=tau / p, mu_err=mu_err, phi=phi, phi_err=phi_err,
+            pressure=p, pressure_err=p_err, sigma_zz=float(S[2, 2]),
+            mu_cell=tau / p, phi_cell=phi, steady=steady,
             trends=trends, strain=float(rate * (rec[-1, 0] - rec[0, 0])), seconds=seconds,
-            n_particles=self.cell.n_particles)
+            n_particles=self.cell.n_particles, mu_cg=tau_cg / p_cg, mu_cg_err=err(mu_b), phi_cg=phi_cg,
+            phi_cg_err=err(phi_b), pressure_cg=p_cg,
+            mu_correlation_strain=float(tau_mu * dt_rec * rate), phi_correlation_strain=float(tau_phi * dt_rec * rate),
+            recorded_strain=recorded)
 
 
 @dataclass
 class RheometerPoint:
-    """One steady-shear measurement. μ, φ, p from the coarse-graining (batch-means errors);
-    mu_cell, phi_cell the cell virial / volume averages over the window; I from the measured p;
-    trends: per series the (change across the window, allowed change)."""
+    """One steady-shear measurement. μ = τ̄/p of the window-mean virial stress of the whole cell,
+    φ its mean solid fraction (grain volume / cell volume), p, I = γ̇ d/√(p/ρ_s) from the measured
+    p; mu_err, phi_err, pressure_err the errors of the means of the correlated series
+    (σ √(2 τ_int / n)); mu_cell, phi_cell the same values (kept for older readers); ``*_cg`` the
+    project's coarse-graining at the mid-plane (check; batch-means errors); trends: per series the
+    change across the window, the allowed change, τ_int [samples] and the number of independent
+    samples; ``*_correlation_strain`` = τ_int as a strain; strain = the window's,
+    recorded_strain = all recorded (window plus extensions)."""
 
     target_I: float
     I: float
@@ -393,33 +496,75 @@ class RheometerPoint:
     strain: float
     seconds: float
     n_particles: int
+    mu_cg: float = math.nan
+    mu_cg_err: float = math.nan
+    phi_cg: float = math.nan
+    phi_cg_err: float = math.nan
+    pressure_cg: float = math.nan
+    mu_correlation_strain: float = math.nan
+    phi_correlation_strain: float = math.nan
+    recorded_strain: float = math.nan
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def steadiness(t, series: dict, n_batches: int, abs_tol: dict, rel_tol: dict) -> tuple[bool, dict]:
-    """The steady-state criterion (module docstring): per series the change of a straight line
-    through ``n_batches`` batch means across the window, against max(3 × its standard error,
-    tolerance). Returns (all steady, {name: {"change", "allowed", "steady"}})."""
+def autocorrelation_time(y) -> float:
+    """Integrated autocorrelation time τ_int [samples] of a series with its straight-line trend
+    removed: τ_int = 1/2 + Σ_{k=1..M} ρ(k), M the first lag with M ≥ 5 τ_int(M) (Sokal's
+    automatic window); 1/2 for uncorrelated samples, at most n/2."""
+    y = np.asarray(y, float)
+    n = y.size
+    if n < 4:
+        return 0.5
+    t = np.arange(n) - 0.5 * (n - 1)
+    r = y - y.mean() - t * (np.dot(t, y) / np.dot(t, t))
+    var = float(np.dot(r, r)) / n
+    if not var > 0:
+        return 0.5
+    f = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n] / (n * var)
+    tau = 0.5 + np.cumsum(acf[1:])
+    lags = np.arange(1, n)
+    stop = np.nonzero(lags >= 5.0 * tau)[0]
+    m = int(stop[0]) if stop.size else n - 2
+    return float(min(max(tau[m], 0.5), 0.5 * n))
+
+
+def mean_and_error(y) -> tuple[float, float, float]:
+    """(mean, its standard error σ √(2 τ_int / n), τ_int [samples]) of a correlated series."""
+    y = np.asarray(y, float)
+    tau = autocorrelation_time(y)
+    return float(np.mean(y)), float(np.std(y) * math.sqrt(2.0 * tau / max(y.size, 1))), tau
+
+
+def steadiness(t, series: dict, abs_tol: dict, rel_tol: dict, min_independent: dict | None = None
+               ) -> tuple[bool, dict]:
+    """The steady-state criterion (module docstring): per series a straight line through the
+    samples, its change across the window against max(3 × its standard error, tolerance), the
+    standard error corrected for correlated samples (× √(2 τ_int)); and, for the series named in
+    ``min_independent``, at least that many independent samples n / (2 τ_int).
+    Returns (all steady, {name: {"change", "allowed", "tau", "independent", "steady"}})."""
     t = np.asarray(t, float)
+    need = min_independent or {}
     out, ok_all = {}, True
     for name, y in series.items():
         y = np.asarray(y, float)
-        idx = np.array_split(np.arange(len(y)), n_batches)
-        tb = np.array([t[i].mean() for i in idx])
-        yb = np.array([y[i].mean() for i in idx])
-        A = np.column_stack([np.ones_like(tb), tb - tb.mean()])
-        coef, res, *_ = np.linalg.lstsq(A, yb, rcond=None)
-        dof = max(1, len(tb) - 2)
-        s2 = float(np.sum((yb - A @ coef) ** 2) / dof)
-        se_slope = math.sqrt(s2 / max(np.sum((tb - tb.mean()) ** 2), 1e-300))
-        span = float(tb[-1] - tb[0])
-        change = float(coef[1] * span)
-        tol = abs_tol.get(name, 0.0) + rel_tol.get(name, 0.0) * abs(float(np.mean(yb)))
+        n = y.size
+        tc = t - t.mean()
+        sxx = max(float(np.dot(tc, tc)), 1e-300)
+        slope = float(np.dot(tc, y - y.mean()) / sxx)
+        resid = y - y.mean() - slope * tc
+        s2 = float(np.dot(resid, resid)) / max(1, n - 2)
+        tau = autocorrelation_time(y)
+        se_slope = math.sqrt(s2 * 2.0 * tau / sxx)
+        span = float(t[-1] - t[0]) if n else 0.0
+        change = slope * span
+        tol = abs_tol.get(name, 0.0) + rel_tol.get(name, 0.0) * abs(float(np.mean(y)))
         allowed = max(3.0 * se_slope * span, tol)
-        ok = bool(np.isfinite(change) and abs(change) <= allowed)
-        out[name] = {"change": change, "allowed": allowed, "steady": ok}
+        independent = n / (2.0 * tau)
+        ok = bool(np.isfinite(change) and abs(change) <= allowed and independent >= need.get(name, 0.0))
+        out[name] = {"change": change, "allowed": allowed, "tau": tau, "independent": independent, "steady": ok}
         ok_all &= ok
     return ok_all, out
 

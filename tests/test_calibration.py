@@ -161,3 +161,87 @@ def test_cached_calibration_is_keyed_by_the_parameters(tmp_path, monkeypatch):
     assert cal.cached_rheometer_calibration(o, cache) == ({"mu_s": 0.4}, True)
     cal.cached_rheometer_calibration(RheometerCalibrationOptions(pressure=250.0), cache)
     assert len(calls) == 2
+
+
+def test_mu_fit_range_stops_where_the_jop_form_departs_from_the_data():
+    """Exact Jop data (μ_s 0.38, μ_2 0.64, I_0 0.279) up to I = 0.5 and a straight rise beyond
+    (0.2 per unit I above the law at I = 0.5, errors 0.003): the fit range ends at 0.5 and
+    recovers the constants; exact data over the whole range fit everywhere (no note)."""
+    from coupling_studies.calibration import fit_mu_I_range
+
+    I = np.geomspace(1e-3, 2.0, 14)
+    mu = mu_of_I(I, 0.38, 0.64, 0.279)
+    err = np.full(I.size, 3e-3)
+    fit, note = fit_mu_I_range(I, mu, err)
+    assert note == "" and fit.I_range == pytest.approx((I[0], I[-1]))
+    bent = np.where(I > 0.5, mu + 0.2 * (I - 0.5) + 0.02, mu)
+    fit, note = fit_mu_I_range(I, bent, err)
+    assert fit.I_range[1] == pytest.approx(I[I <= 0.5].max())
+    assert "fits I <=" in note
+    c = fit.constants
+    assert c.mu_s == pytest.approx(0.38, abs=1e-3) and c.mu_2 == pytest.approx(0.64, abs=0.02)
+    b, b_err = fit.initial_slope()
+    assert b == pytest.approx((0.64 - 0.38) / 0.279, rel=0.05)
+
+
+def _synthetic_result(values: dict, per_seed: dict, threads=1):
+    out = {"options": {"n_threads": threads}, "per_seed": per_seed}
+    for k, (v, e) in values.items():
+        out[k], out[k + "_err"] = v, e
+    return out
+
+
+def test_reproducibility_verdicts():
+    from coupling_studies.calibration import reproducibility
+
+    seed_a = {"mu_s": 0.400, "mu_s_err": 0.005, "mu_2": 1.0, "mu_2_err": 0.1, "I_0": 1.0, "I_0_err": 0.1,
+              "phi_max": 0.590, "phi_max_err": 0.002}
+    seed_b = dict(seed_a, mu_s=0.415, phi_max=0.592, mu_2=1.1)  # mu_s 0.015 apart: beyond ± 0.01
+    res = _synthetic_result({"mu_s": (0.407, 0.006), "mu_2": (1.05, 0.1), "I_0": (1.0, 0.1),
+                             "phi_max": (0.591, 0.002)}, {"1": seed_a, "2": seed_b})
+    other = _synthetic_result({"mu_s": (0.409, 0.006), "mu_2": (1.06, 0.1), "I_0": (1.5, 0.1),
+                               "phi_max": (0.5905, 0.002)}, {}, threads=2)
+    r = reproducibility(res, other)
+    by = {c["compared"]: c for c in r["checks"]}
+    assert by["mu_s: seed 1 vs seed 2"]["verdict"] == "MISSED"
+    assert by["phi_max: seed 1 vs seed 2"]["verdict"] == "MET"
+    assert by["mu_s: threads 1 vs threads 2"]["verdict"] == "MET"
+    assert by["I_0: threads 1 vs threads 2"]["verdict"] == "MISSED"  # 40 % apart
+    assert r["summary"] == {"mu_s": "MISSED", "mu_2": "MET", "I_0": "MISSED", "phi_max": "MET"}
+
+
+def test_recorded_calibration_matches_its_options_ignoring_threads(tmp_path):
+    import dataclasses
+    import json
+
+    from coupling_studies.calibration import recorded_calibration
+    from coupling_studies.report import to_jsonable
+    from dem.params import Material
+    from dem.rheometer import ShearCell
+
+    o = RheometerCalibrationOptions()
+    f = tmp_path / "calibration.json"
+    f.write_text(json.dumps(to_jsonable({"mu_s": 0.4, "options": o.to_dict()})))
+    assert recorded_calibration(o, f)["mu_s"] == 0.4
+    assert recorded_calibration(dataclasses.replace(o, n_threads=2), f)["mu_s"] == 0.4
+    other = dataclasses.replace(o, cell=ShearCell(material=Material(youngs_modulus=5e6, poisson_ratio=0.3,
+                                                                     density=2500.0, restitution=0.5, friction=0.4)))
+    assert recorded_calibration(other, f) is None
+    assert recorded_calibration(dataclasses.replace(o, seeds=(1,)), f) is None
+    assert recorded_calibration(o, tmp_path / "absent.json") is None
+
+
+def test_the_recorded_calibration_is_the_default_protocol():
+    """benchmarks/results/calibration.json was recorded with the default options: the lookup
+    finds it for them (any thread count) and not for another grain material."""
+    import dataclasses
+
+    from coupling_studies.calibration import recorded_calibration
+    from dem.params import Material
+    from dem.rheometer import ShearCell
+
+    rec = recorded_calibration(RheometerCalibrationOptions())
+    assert rec is not None and rec["mu_s"] is not None and "benchmark" in rec
+    assert recorded_calibration(RheometerCalibrationOptions(n_threads=2)) is not None
+    mat = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0, restitution=0.5, friction=0.4)
+    assert recorded_calibration(dataclasses.replace(RheometerCalibrationOptions(), cell=ShearCell(material=mat))) is None

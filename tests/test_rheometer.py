@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from dem.rheometer import (RheometerCell, RheometerError, ShearCell, ShearProtocol, flow_curve,
-                           shear_rate_for, steadiness)
+from dem.rheometer import (RheometerCell, RheometerError, ShearCell, ShearProtocol, autocorrelation_time,
+                           flow_curve, mean_and_error, shear_rate_for, steadiness)
 
 
 def test_bad_state_and_cell_get_named_errors():
@@ -37,14 +37,96 @@ def test_steadiness_flags_a_trend_and_passes_noise():
     rng = np.random.default_rng(0)
     t = np.linspace(0, 1, 400)
     flat = 0.4 + 0.01 * rng.standard_normal(t.size)
-    ok, tr = steadiness(t, {"mu": flat}, 6, {"mu": 0.02}, {})
+    ok, tr = steadiness(t, {"mu": flat}, {"mu": 0.02}, {})
     assert ok and tr["mu"]["steady"]
+    assert tr["mu"]["tau"] == pytest.approx(0.5, abs=0.3)  # white noise: τ_int = 1/2
     ramp = 0.4 + 0.1 * t + 0.002 * rng.standard_normal(t.size)  # +0.1 across the window
-    ok, tr = steadiness(t, {"mu": ramp}, 6, {"mu": 0.02}, {})
-    assert not ok and tr["mu"]["change"] == pytest.approx(0.1 * (5 / 6), rel=0.1)
+    ok, tr = steadiness(t, {"mu": ramp}, {"mu": 0.02}, {})
+    assert not ok and tr["mu"]["change"] == pytest.approx(0.1, rel=0.05)
     # a relative tolerance: the energy may drift by 25 %
     e = 1.0 + 0.1 * t
-    assert steadiness(t, {"energy": e}, 6, {}, {"energy": 0.25})[0]
+    assert steadiness(t, {"energy": e}, {}, {"energy": 0.25})[0]
+    # too few independent samples: white noise of 400 samples has 400 independent ones
+    assert not steadiness(t, {"mu": flat}, {"mu": 0.02}, {}, {"mu": 1000.0})[0]
+
+
+def ar1(rng, n, a, size=None):
+    """AR(1) series x_k = a x_{k-1} + noise (stationary start): τ_int = (1 + a) / (2 (1 - a))."""
+    shape = (size, n) if size else (n,)
+    e = rng.standard_normal(shape)
+    x = np.empty(shape)
+    x[..., 0] = e[..., 0] / math.sqrt(1 - a * a)
+    for k in range(1, n):
+        x[..., k] = a * x[..., k - 1] + e[..., k]
+    return x
+
+
+def test_autocorrelation_time_of_an_ar1_series():
+    rng = np.random.default_rng(1)
+    a = 0.95
+    exact = (1 + a) / (2 * (1 - a))  # 19.5 samples
+    taus = [autocorrelation_time(ar1(rng, 20000, a)) for _ in range(4)]
+    assert np.mean(taus) == pytest.approx(exact, rel=0.15)
+    # a straight-line trend is removed before τ_int is estimated
+    x = ar1(rng, 20000, a)
+    assert autocorrelation_time(x + np.linspace(0, 50, x.size)) == pytest.approx(autocorrelation_time(x), rel=1e-6)
+
+
+def test_correlated_errors_cover_the_truth_and_trends_are_not_false_alarms():
+    """200 AR(1) series (τ_int = 19.5 samples, 2000 samples, zero mean, no trend): the mean lies
+    within 2 errors in ~95 % of them and the trend test flags few; with the samples' correlation
+    ignored (τ_int = 1/2) the error would be ~6 times too small and most series 'drift'."""
+    rng = np.random.default_rng(2)
+    xs = ar1(rng, 2000, 0.95, size=200)
+    t = np.arange(2000.0)
+    inside, flagged, naive_inside = 0, 0, 0
+    for x in xs:
+        m, err, tau = mean_and_error(x)
+        inside += abs(m) <= 2 * err
+        naive_inside += abs(m) <= 2 * np.std(x) / math.sqrt(x.size)
+        flagged += not steadiness(t, {"x": x}, {}, {})[0]
+    assert 0.88 <= inside / 200 <= 0.99
+    assert naive_inside / 200 < 0.6  # the uncorrected error does not cover the truth
+    assert flagged / 200 <= 0.06
+
+
+def test_protocol_windows_in_strain_capped_in_inertial_times():
+    pr = ShearProtocol(settle_strain=0.3, settle_inertial_times=20.0, settle_max_inertial_times=60.0,
+                       window_strain=0.6, window_inertial_times=20.0, window_max_inertial_times=120.0)
+    t_i = 2e-3
+    # I = 0.1 (rate 0.1 / t_i): 0.6 strain = 6 t_i < the floor 20 t_i
+    assert pr.window_time(0.1 / t_i, t_i) == pytest.approx(20 * t_i)
+    # I = 0.01: 0.6 strain = 60 t_i (in strain); settle 0.3 strain = 30 t_i
+    assert pr.window_time(0.01 / t_i, t_i) == pytest.approx(60 * t_i)
+    assert pr.settle_time(0.01 / t_i, t_i) == pytest.approx(30 * t_i)
+    # I = 0.001: 600 t_i in strain, capped at 120 t_i (settle 300 -> 60 t_i)
+    assert pr.window_time(0.001 / t_i, t_i) == pytest.approx(120 * t_i)
+    assert pr.settle_time(0.001 / t_i, t_i) == pytest.approx(60 * t_i)
+    # no cap: the strain window
+    assert ShearProtocol(window_max_inertial_times=None).window_time(0.001 / t_i, t_i) == pytest.approx(600 * t_i)
+    with pytest.raises(RheometerError, match="max_window_factor"):
+        ShearProtocol(max_window_factor=0.5)
+    with pytest.raises(RheometerError, match="window_max_inertial_times"):
+        ShearProtocol(window_max_inertial_times=-1.0)
+
+
+def test_a_point_that_cannot_become_steady_is_extended_to_the_cap_and_flagged():
+    """A criterion no run meets (100 000 independent samples of μ and φ): the window is extended
+    in chunks until max_window_factor windows are recorded, then the point is flagged with the
+    failing series named; a criterion met at once records one window."""
+    base = dict(settle_strain=0.0, settle_inertial_times=2.0, compress_inertial_times=25.0, window_strain=0.0,
+                window_inertial_times=2.0, barostat_time=15.0, n_snapshots=4, n_batches=3,
+                extend_fraction=0.5, max_window_factor=2.0)
+    rc = RheometerCell(ShearCell(), 400.0, ShearProtocol(**base, min_independent=1e5))
+    pt = rc.measure(0.5)
+    assert not pt.steady and not pt.trends["mu"]["steady"] and not pt.trends["phi"]["steady"]
+    window_strain = 0.5 * 2.0  # I x window in t_i
+    assert pt.recorded_strain == pytest.approx(2.0 * window_strain, rel=1e-6)
+    assert pt.strain == pytest.approx(window_strain, rel=0.05)
+    rc.protocol = ShearProtocol(**base, min_independent=0.0, mu_tolerance=10.0, phi_tolerance=10.0,
+                                energy_tolerance=100.0)
+    pt = rc.measure(0.5)
+    assert pt.steady and pt.recorded_strain == pytest.approx(window_strain, rel=1e-6)
 
 
 FAST = ShearProtocol(settle_strain=0.2, settle_inertial_times=30.0, compress_inertial_times=120.0,
@@ -54,13 +136,13 @@ FAST = ShearProtocol(settle_strain=0.2, settle_inertial_times=30.0, compress_ine
 
 def test_barostat_brings_a_static_packing_to_the_imposed_pressure():
     """No shear: from the loose random start the barostat compresses the cell until the virial
-    σ_zz equals P; after 8 relaxation times it is within 5 % of P (time-averaged), and the
-    packing is dense (φ > 0.55)."""
+    σ_zz equals P; after 4 relaxation times it is within 5 % of P (time-averaged over one more),
+    and the packing is dense (φ > 0.55)."""
     P = 400.0
     rc = RheometerCell(ShearCell(n_particles=400), P, FAST)
-    rc.run(8 * FAST.barostat_time * rc.t_i)
+    rc.run(4 * FAST.barostat_time * rc.t_i)
     rec = []
-    rc.run(2 * FAST.barostat_time * rc.t_i, record=rec)
+    rc.run(1 * FAST.barostat_time * rc.t_i, record=rec)
     szz = np.array([r[4] for r in rec])
     assert np.mean(szz) == pytest.approx(P, rel=0.05)
     assert rc.solid_fraction() > 0.55
@@ -69,15 +151,17 @@ def test_barostat_brings_a_static_packing_to_the_imposed_pressure():
 @pytest.mark.slow
 def test_one_sheared_point_coarse_graining_matches_the_cell_virial():
     """At I = 0.1: μ in the range of frictional spheres (0.3-0.7), φ dense, the measured p near
-    P, and the mid-plane coarse-grained μ, φ agree with the whole-cell virial/volume values."""
+    P, and the mid-plane coarse-grained μ, φ (the project's averaging) agree with the whole-cell
+    virial/volume values."""
     P = 400.0
     rc = RheometerCell(ShearCell(n_particles=400), P, FAST)
     pt = rc.measure(0.1)
     assert 0.3 < pt.mu < 0.7
     assert 0.5 < pt.phi < 0.64
     assert pt.pressure == pytest.approx(P, rel=0.25)
-    assert pt.mu == pytest.approx(pt.mu_cell, abs=max(4 * pt.mu_err, 0.05))
-    assert pt.phi == pytest.approx(pt.phi_cell, abs=max(4 * pt.phi_err, 0.02))
+    assert pt.mu_cg == pytest.approx(pt.mu, abs=max(4 * math.hypot(pt.mu_err, pt.mu_cg_err), 0.05))
+    assert pt.phi_cg == pytest.approx(pt.phi, abs=max(4 * math.hypot(pt.phi_err, pt.phi_cg_err), 0.02))
+    assert pt.pressure_cg == pytest.approx(pt.pressure, rel=0.25)
     assert pt.I == pytest.approx(0.1 * math.sqrt(P / pt.pressure), rel=1e-9)
     assert set(pt.trends) == {"mu", "phi", "energy"}
 

@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reduced calibration (one seed, 5 points, short windows; about a minute of CPU)")
     parser.add_argument("--out", default="results/calibration", help="output folder")
     parser.add_argument("--threads", type=int, default=1, help="DEM threads (default 1)")
+    parser.add_argument("--processes", type=int, default=1,
+                        help="run the seeds' flow curves in this many processes (default 1; the same numbers, "
+                             "less wall time on a machine with free cores)")
 
 
 def _case_tables(case: str) -> tuple[dict, dict]:
@@ -94,17 +97,44 @@ def run(args: argparse.Namespace) -> int:
 
     if args.threads < 1:
         raise ValueError(f"--threads = {args.threads} must be >= 1")
+    if args.processes < 1:
+        raise ValueError(f"--processes = {args.processes} must be >= 1")
     opts = options_for(args.case, args.quick, args.threads)
     t0 = time.perf_counter()
     print(f"calibrate: {len(opts.inertial_numbers)} inertial numbers x {len(opts.seeds)} seeds at "
           f"P = {opts.pressure:g} Pa, {opts.cell.n_particles} grains", flush=True)
     with result_folder(args.out):  # writable before the cells run; no empty folder left on failure
-        res = rheometer_calibration(opts, progress=lambda msg: print("  " + msg, flush=True))
+        res = rheometer_calibration(opts, progress=lambda msg: print("  " + msg, flush=True),
+                                    processes=args.processes)
+        res["benchmark"] = benchmark_block(res, args)
         pj, pp = write_calibration(res, args.out)
     fmt = lambda k: f"{res[k]:.4g} ± {res[k + '_err']:.2g}" if res.get(k) is not None else "n/a"  # noqa: E731
     print(f"mu_s {fmt('mu_s')}  mu_2 {fmt('mu_2')}  I_0 {fmt('I_0')}  phi_max {fmt('phi_max')}  "
           f"a {fmt('phi_a')}  mu_w {fmt('wall_friction')}")
     for note in res["notes"]:
         print("note: " + note)
+    t = res["timing"]
+    print(f"{res['steady_points']['steady']} of {res['steady_points']['total']} points steady; "
+          f"{t['cpu_seconds']:.0f} s CPU, {t['wall_seconds']:.0f} s wall")
     print(f"wrote {pj} and {pp} ({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+def benchmark_block(res: dict, args: argparse.Namespace) -> dict:
+    """The run's cost as recorded in benchmarks/results/calibration.json: command, CPU (this
+    process and its worker processes) and wall time, commit, date, load of the machine."""
+    import os
+
+    t = res["timing"]
+    cmd = "hopperfem calibrate" + (" --quick" if args.quick else "") + (
+        f" --case {args.case}" if args.case != "default" else "") + (
+        f" --threads {args.threads}" if args.threads != 1 else "") + (
+        f" --processes {args.processes}" if args.processes != 1 else "")
+    try:
+        load = list(os.getloadavg())
+    except OSError:
+        load = None
+    return {"command": cmd, "cpu_seconds": round(t["cpu_seconds"], 2), "wall_seconds": round(t["wall_seconds"], 2),
+            "threads": args.threads, "processes": args.processes, "stages": t["stages"],
+            "commit": res.get("commit"), "date": res.get("date"), "load_average_at_end": load,
+            "cpus": os.cpu_count()}
