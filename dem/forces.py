@@ -19,7 +19,7 @@ from numba import njit, prange
 from dem.contact import contact_force, rolling_torque
 from dem.params import HERTZ_MINDLIN, ROLL_OFF
 from dem.space import BOX_SHEAR_VELOCITY, lees_edwards, min_image, pair_separation
-from dem.walls import MESH, mesh_contacts, particle_wall_contacts, wall_contact_xyz
+from dem.walls import MESH, listed_mesh_contacts, mesh_candidates, particle_wall_contacts, wall_contact_xyz
 
 N_WALL_HIST = 12  # wall-slot columns: [0:6] history, [6:9] force on particle, [9:12] contact point
 
@@ -260,15 +260,18 @@ def finish_loop(lo, hi, f_buf, t_buf, f, t, x, v, omega, radius, mass, inertia, 
                 mb_feat, mb_delta, mb_normal, mb_point, hist_tmp, escaped):
     """Particles [lo, hi): f = sum of pair buffers + m g + wall forces, t likewise.
 
-    Walls tested: the candidates ``wcand[i, :]`` (-1 terminated) found at the last list build;
-    wall arrays as `dem.walls.WallSet.arrays`, ``mb_*`` the mesh-contact buffers of
-    `dem.wall_grid.mesh_contacts`. Wall history is keyed by (wall, triangle) in ``wkey[i, :]``
+    Walls tested: the candidates ``wcand[i, :]`` (-1 terminated) found at the last list build
+    (`candidates_chunk`: a mesh wall is followed by its listed triangles); wall arrays as
+    `dem.walls.WallSet.arrays`, ``mb_*`` the mesh-contact buffers of
+    `dem.wall_grid.listed_mesh_contacts`. Wall history is keyed by (wall, triangle) in ``wkey[i, :]``
     (-1 = free; freed when the contact ends). Sets escaped[i] when the centre crossed an
     analytic wall (overlap > radius; no force then). Returns the number of contacts that got no
     slot or buffer (the driver enlarges them)."""
     n_chunks = f_buf.shape[0]
     key_base = wall_tri.shape[0] + 1
     wcap = wkey.shape[1]
+    code = wall_kind.shape[0]  # wcand entries >= code are triangles (code + t) of the mesh before
+    ncand = wcand.shape[1]
     lost = 0
     for i in range(lo, hi):
         sfx = 0.0
@@ -291,15 +294,19 @@ def finish_loop(lo, hi, f_buf, t_buf, f, t, x, v, omega, radius, mass, inertia, 
         if wcand[i, 0] >= 0:
             for s in range(wcap):
                 used[s] = False
-            for q in range(wcand.shape[1]):
+            for q in range(ncand):
                 w = wcand[i, q]
                 if w < 0:
                     break
-                if not wall_active[w]:
+                if w >= code or not wall_active[w]:
                     continue
                 if wall_kind[w] == MESH:
-                    got = mesh_contacts(wall_params, wall_tri, grid_start, grid_items, w, x[i],
-                                        radius[i], 0.0, mb_tri, mb_feat, mb_delta, mb_normal, mb_point)
+                    q1 = q + 1
+                    while q1 < ncand and wcand[i, q1] >= code:
+                        q1 += 1
+                    got = listed_mesh_contacts(wall_tri, wcand[i], q + 1, q1, code, x[i, 0], x[i, 1],
+                                               x[i, 2], radius[i], mb_tri, mb_feat, mb_delta,
+                                               mb_normal, mb_point)
                     if got < 0:
                         got = mb_tri.shape[0]
                         lost += 1
@@ -376,10 +383,13 @@ def finish_loop(lo, hi, f_buf, t_buf, f, t, x, v, omega, radius, mass, inertia, 
 def candidates_chunk(lo, hi, x, radius, skin, wall_kind, wall_params, wall_tri, wall_active,
                      grid_start, grid_items, cb_wall, cb_tri, cb_feat, cb_delta, cb_normal, cb_point,
                      wcand):
-    """wcand[i, :] = the distinct walls within radius + skin of particle i (-1 padded).
-    Returns the largest number of wall contacts of one particle, or -1 (a buffer too small)."""
+    """wcand[i, :] = the distinct walls within radius + skin of particle i, in ascending order,
+    each mesh wall followed by its triangles within that reach as ``n_walls + t``
+    (`dem.wall_grid.mesh_candidates`; -1 padded). Returns the largest number of wall contacts of
+    one particle, or -1 (a buffer too small)."""
     most = 0
     ccap = wcand.shape[1]
+    code = wall_kind.shape[0]
     for i in range(lo, hi):
         for q in range(ccap):
             wcand[i, q] = -1
@@ -389,18 +399,21 @@ def candidates_chunk(lo, hi, x, radius, skin, wall_kind, wall_params, wall_tri, 
         if got < 0:
             return -1
         n_w = 0
-        for a in range(got):
+        prev = -1
+        for a in range(got):  # the contacts come wall by wall, walls ascending
             w = cb_wall[a]
-            seen = False
-            for q in range(n_w):
-                if wcand[i, q] == w:
-                    seen = True
-                    break
-            if not seen:
-                if n_w >= ccap:
+            if w == prev:
+                continue
+            prev = w
+            if n_w >= ccap:
+                return -1
+            wcand[i, n_w] = w
+            n_w += 1
+            if wall_kind[w] == MESH:
+                n_w = mesh_candidates(wall_params, wall_tri, grid_start, grid_items, w, x[i, 0],
+                                      x[i, 1], x[i, 2], radius[i], skin, wcand[i], n_w, code)
+                if n_w < 0:
                     return -1
-                wcand[i, n_w] = w
-                n_w += 1
         most = max(most, got)
     return most
 

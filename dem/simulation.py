@@ -40,7 +40,7 @@ from dem.params import Discharge, Material, PairProperties, SimulationParams, pa
 from dem.snapshot import Snapshot
 from dem.space import BOX_SHEAR_VELOCITY, BOX_SHIFT, BOX_STRAIN_SINCE_BUILD, advance_shift
 from dem.state import ParticleState
-from dem.walls import WallArrays, min_clearance
+from dem.walls import MESH, WallArrays, min_clearance
 
 log = logging.getLogger(__name__)
 
@@ -253,7 +253,13 @@ class Simulation:
         n = s.n_particles
         if self._f_buf is None or self._f_buf.shape[1] != n:
             self._alloc_force_buffers()
-        wa = self.wall_arrays
+        self._find_wall_candidates()
+
+    def _find_wall_candidates(self):
+        """Each particle's walls (and mesh triangles) within its radius + skin
+        (`dem.forces.candidates_chunk`); enlarges the buffers as needed."""
+        s, wa = self.state, self.wall_arrays
+        n = s.n_particles
         if self._wcand.shape[0] != n:
             self._wcand = np.full((n, self.ccap), -1, np.int64)
         while True:
@@ -672,7 +678,7 @@ class Simulation:
             time=self.time, step_count=self.step_count, n_escaped=self.n_escaped,
             escape_log=self.escape_log, discharged_mass=self.discharged_mass,
             n_discharged=self.n_discharged, nl_builds=nl.n_builds, skin=self.skin, wcap=self.wcap,
-            cb_cap=self._cb_cap, ccap=self.ccap, wall_names=self.wall_names,
+            cb_cap=self._cb_cap, ccap=self.ccap, wcand_triangles=True, wall_names=self.wall_names,
             params=asdict(self.params), materials=[asdict(mat) for mat in self.materials],
             pairs=[asdict(p) for p in self.pairs],
             discharge=asdict(self.discharge) if self.discharge is not None else None,
@@ -729,6 +735,8 @@ class Simulation:
         sim.ccap = meta["ccap"]
         sim._cb_cap = meta["cb_cap"]
         sim._alloc_contact_buffers()
+        if not meta.get("wcand_triangles", False) and np.any(sim.wall_arrays.kind == MESH):
+            sim._find_wall_candidates()  # older restarts list mesh walls without their triangles
         sim.time = meta["time"]
         sim.step_count = meta["step_count"]
         sim.n_escaped = meta["n_escaped"]

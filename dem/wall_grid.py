@@ -183,6 +183,99 @@ def mesh_contacts(params, tri, grid_start, grid_items, w, x, radius, skin,
 
 
 @njit(cache=True)
+def mesh_candidates(params, tri, grid_start, grid_items, w, x0, x1, x2, radius, skin, out, n0, code):
+    """Append to ``out[n0:]`` the triangles of mesh wall ``w`` within the skin of the sphere
+    (overlap > -skin), each as ``code + t`` (t its index in ``tri``), in ascending order; returns
+    the new length, or -1 when ``out`` is full. Used at list builds: until the next build no
+    other triangle can touch the sphere (it moves less than skin/2)."""
+    P = params
+    reach = radius + skin
+    ok, i0, i1, j0, j1, m0, m1 = _query_cells(P, w, x0, x1, x2, reach)
+    if not ok:
+        return n0
+    ny, nz = int(P[w, 7]), int(P[w, 8])
+    offset = int(P[w, 9])
+    lo0, lo1, lo2 = x0 - reach, x1 - reach, x2 - reach
+    n = n0
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            for m in range(m0, m1 + 1):
+                c = offset + (i * ny + j) * nz + m
+                for s in range(grid_start[c], grid_start[c + 1]):
+                    t = grid_items[s]
+                    if not _first_visit(P, w, tri, t, i, j, m, lo0, lo1, lo2):
+                        continue
+                    d = triangle_contact(tri, t, x0, x1, x2, radius)[0]
+                    if d <= -skin:
+                        continue
+                    if n >= out.shape[0]:
+                        return -1
+                    k = n  # insertion into the sorted run out[n0:n]
+                    while k > n0 and out[k - 1] > code + t:
+                        out[k] = out[k - 1]
+                        k -= 1
+                    out[k] = code + t
+                    n += 1
+    return n
+
+
+@njit(cache=True)
+def _listed_not_a_local_minimum(tri, cand, q0, q1, code, t_self, x0, x1, x2, qx, qy, qz, tol):
+    """Rule (b) of `mesh_contacts` over the listed triangles ``cand[q0:q1]`` instead of the grid:
+    every triangle that holds an edge/vertex point Q of a touching contact is within the skin
+    of the sphere since the last list build, so it is listed."""
+    for q in range(q0, q1):
+        t = cand[q] - code
+        if t == t_self:
+            continue
+        sx, sy, sz, _ = closest_point_on_triangle(qx, qy, qz, tri, t)
+        if (qx - sx) ** 2 + (qy - sy) ** 2 + (qz - sz) ** 2 > tol * tol:
+            continue  # Q is not on triangle t
+        sx, sy, sz, _ = closest_point_on_triangle(x0, x1, x2, tri, t)
+        if (qx - sx) ** 2 + (qy - sy) ** 2 + (qz - sz) ** 2 > tol * tol:
+            return True  # t's own closest point differs from Q (and is closer)
+    return False
+
+
+@njit(cache=True)
+def listed_mesh_contacts(tri, cand, q0, q1, code, x0, x1, x2, radius,
+                         out_tri, out_feature, out_delta, out_normal, out_point):
+    """The touching contacts (overlap > 0) of a sphere with one mesh, from its triangles listed
+    at the last list build (``cand[q0:q1]``, entries ``code + t`` ascending, `mesh_candidates`):
+    the deduplication of `mesh_contacts` (rules (a), (b)) on the listed triangles only, so the
+    same contacts, in ascending triangle order (rule (a) keeps the lowest triangle). Output
+    buffers and return value as `mesh_contacts`."""
+    tol = 1e-8 * radius
+    capacity = out_tri.shape[0]
+    n = 0
+    for q in range(q0, q1):
+        t = cand[q] - code
+        d, vx, vy, vz, qx, qy, qz, feature = triangle_contact(tri, t, x0, x1, x2, radius)
+        if d <= 0.0:
+            continue
+        if feature != FEATURE_FACE and _listed_not_a_local_minimum(
+                tri, cand, q0, q1, code, t, x0, x1, x2, qx, qy, qz, tol):
+            continue
+        duplicate = False  # rule (a): same point already reported by a neighbour
+        for a in range(n):
+            if ((qx - out_point[a, 0]) ** 2 + (qy - out_point[a, 1]) ** 2
+                    + (qz - out_point[a, 2]) ** 2) <= tol * tol:
+                duplicate = True
+                break
+        if duplicate:
+            continue
+        if n >= capacity:
+            return -1
+        out_tri[n] = t
+        out_feature[n] = feature
+        out_delta[n] = d
+        out_normal[n, 0], out_normal[n, 1], out_normal[n, 2] = vx, vy, vz
+        out_point[n, 0], out_point[n, 1], out_point[n, 2] = qx, qy, qz
+        n += 1
+    return n
+
+
+@njit(cache=True)
 def particle_wall_contacts(kind, params, tri, active, grid_start, grid_items, x, radius, skin,
                            out_wall, out_tri, out_feature, out_delta, out_normal, out_point):
     """Every contact (``delta > -skin``) of one sphere with every active wall.

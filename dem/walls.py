@@ -27,7 +27,8 @@ from typing import NamedTuple
 import numpy as np
 
 from dem.wall_grid import (  # noqa: F401  (the kernels' public names, importable from dem.walls)
-    build_grid, contact_buffers, mesh_contacts, min_clearance, particle_wall_contacts)
+    build_grid, contact_buffers, listed_mesh_contacts, mesh_candidates, mesh_contacts, min_clearance,
+    particle_wall_contacts)
 from dem.wall_kernels import (  # noqa: F401
     CONE, CYLINDER, EXTENT_DISK, EXTENT_NONE, EXTENT_RECTANGLE, FEATURE_FACE, KIND_NAMES, MAX_MESH_CONTACTS, MESH,
     N_PARAMS, PLANE, closest_point_on_triangle, perpendicular, wall_contact, wall_contact_xyz)

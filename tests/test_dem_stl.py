@@ -59,3 +59,80 @@ def test_stl_that_is_neither_binary_nor_ascii_is_refused(tmp_path):
                     "endsolid x\n" + " " * 80)
     with pytest.raises(ValueError, match="bad.stl"):
         read_stl(path)
+
+
+# --------------------------------------- an STL cone against the analytic cone, in the engine
+N_AROUND = 48  # facets a ring, as the hopper benchmark's STL
+R0, T_CONE = 0.01, 0.05
+R1 = R0 + T_CONE * np.tan(np.radians(30.0))
+
+
+def _faceted_cone_stl(path):
+    """The 30° cone frustum r(t) = R0 .. R1 over t in [0, T_CONE] as an STL: one ring of
+    N_AROUND planar trapezoids (two triangles each), vertices on the cone."""
+    theta = 2.0 * np.pi * np.arange(N_AROUND) / N_AROUND
+    v = np.vstack([np.column_stack([r * np.cos(theta), r * np.sin(theta), np.full(N_AROUND, z)])
+                   for r, z in ((R0, 0.0), (R1, T_CONE))])
+    t = []
+    for k in range(N_AROUND):
+        a, b = k, (k + 1) % N_AROUND
+        t += [[a, b, N_AROUND + b], [a, N_AROUND + b, N_AROUND + a]]
+    meshio.write(path, meshio.Mesh(v, [("triangle", np.array(t))]), binary=False)
+
+
+def _cone_bed(walls, x, v, omega):
+    from dem.params import Material, SimulationParams
+    from dem.simulation import Simulation
+    from dem.state import ParticleState
+
+    glass = Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500.0,
+                     restitution=0.5, friction=0.5)
+    state = ParticleState.monodisperse(x.copy(), radius=0.002, density=glass.particle_density)
+    state.v[:] = v
+    state.omega[:] = omega
+    params = SimulationParams(dt=1e-5, box_lo=(-0.05, -0.05, -0.01), box_hi=(0.05, 0.05, 0.06),
+                              n_threads=1)
+    return Simulation(state, [glass], params, walls=walls)
+
+
+def test_stl_cone_gives_the_forces_of_the_analytic_cone_its_facets_are_tangent_to(tmp_path):
+    """Spheres pressed (overlap 50 µm) on the centre lines of STL facets, sliding and spinning:
+    the facet plane is tangent, along that line, to the analytic cone of radius r(t) cos(π/n),
+    so the engine's mesh path (listed triangles, deduplication, history) must give that cone's
+    force and torque: to round-off at once (ASCII STL: the vertices in full precision), and
+    close after 50 steps (the spheres drift by a few µm off the tangent line)."""
+    path = tmp_path / "cone.stl"
+    _faceted_cone_stl(path)
+    stl = WallSet()
+    stl.add_mesh_file(path, name="cone")
+    c = np.cos(np.pi / N_AROUND)
+    analytic = WallSet()
+    analytic.add(__import__("dem.walls", fromlist=["Cone"]).Cone(
+        (0, 0, 0), (0, 0, 1), 0.0, T_CONE, c * R0, c * R1), name="cone")
+    radius, delta = 0.002, 5e-5
+    length = np.hypot(c * (R1 - R0), T_CONE)
+    m_rho, m_z = -T_CONE / length, c * (R1 - R0) / length  # unit normal into the cone's interior
+    rng = np.random.default_rng(7)
+    x = []
+    for k, t_c in ((0, 0.015), (7, 0.025), (19, 0.035), (30, 0.02), (41, 0.03)):
+        th = 2.0 * np.pi * (k + 0.5) / N_AROUND
+        rho = c * (R0 + (R1 - R0) * t_c / T_CONE) + (radius - delta) * m_rho
+        x.append([rho * np.cos(th), rho * np.sin(th), t_c + (radius - delta) * m_z])
+    x = np.array(x)
+    v = rng.normal(0.0, 0.01, x.shape)
+    omega = rng.normal(0.0, 1.0, x.shape)
+    sims = [_cone_bed(w, x, v, omega) for w in (analytic, stl)]
+    f0 = [s.f.copy() for s in sims]
+    t0 = [s.t.copy() for s in sims]
+    wall_f = np.linalg.norm(f0[0] - sims[0].state.mass[:, None] * np.array([0, 0, -9.81]), axis=1)
+    assert np.all(wall_f > 1e-3)  # every sphere is pressed on the wall (not just its weight)
+    np.testing.assert_allclose(f0[1], f0[0], rtol=0, atol=1e-10 * np.abs(f0[0]).max())
+    np.testing.assert_allclose(t0[1], t0[0], rtol=0, atol=1e-10 * np.abs(t0[0]).max() + 1e-18)
+    for s in sims:
+        s.run(50)
+    np.testing.assert_allclose(sims[1].f, sims[0].f, rtol=0, atol=1e-4 * np.abs(sims[0].f).max())
+    # the cone's normal turns by |v_t| t / r ~ 2e-4 rad as a sphere slides round it, a facet's
+    # does not: the friction torques (arm x tangential force) differ by that order
+    np.testing.assert_allclose(sims[1].t, sims[0].t, rtol=0, atol=1e-2 * np.abs(sims[0].t).max())
+    np.testing.assert_allclose(sims[1].state.x, sims[0].state.x, rtol=0, atol=1e-8)  # moved ~5 µm
+    assert sims[1].n_escaped == sims[0].n_escaped == 0
