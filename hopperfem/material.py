@@ -536,19 +536,29 @@ class MuPhiI:
                                    (:func:`capped_inertial_number`, default 2: the DEM rheometer
                                    calibrates Phi up to I ~ 2); the linear form needs
                                    ``phi_slope I_max < phi_max``
-    bulk_friction : float [-] >= 0 mu_b of an optional bulk viscous stress ``zeta (tr D) I``,
-                                   ``zeta = mu_b p+ / g`` (bounded as the viscosity): the
+    bulk_friction : float [-] >= 0 mu_b of the bulk viscous stress ``zeta (tr D) I``,
+                                   ``zeta = mu_b p_eff / g`` (bounded as the viscosity): the
                                    dissipation of volume changes that, by Heyman et al. (2017,
                                    JFM 830), makes the compressible mu(I) equations well posed
-                                   for ``mu_b > 1 - 7 mu / 6`` (``mu_b = 1`` meets it for every
-                                   mu > 0). Default 0: ``sigma = -p I + 2 eta D'`` of DESIGN.md
-                                   section 7 plus the floor ``eta_min (tr D) I`` (on the small
-                                   wedge mu_b = 1 converged no better than 0)
+                                   for ``mu_b > 1 - 7 mu / 6``; default 1, which meets it for
+                                   every mu > 0 (0: ``sigma = -p I + 2 eta D'`` of DESIGN.md
+                                   section 7 plus the floor ``eta_min (tr D) I``)
+    pressure_floor : float [Pa] >= 0 or None  ``p_0`` of the confinement
+                                   ``p_eff = (p + sqrt(p^2 + 4 p_0^2)) / 2`` (:meth:`confinement`)
+                                   that every pressure dependence of this law uses (the
+                                   inertial number of mu and Phi, the shear and bulk stresses);
+                                   None: ``DENSITY_PRESSURE_FLOOR_FACTOR rho_s phi_max g d``, the
+                                   weight of one grain layer (:attr:`density_pressure_floor`);
+                                   0: the raw law with ``p+``
 
-    Both forms give ``Phi <= phi_max`` (``= phi_max`` at I = 0, the cap in static zones) and
-    ``Phi >= phi_floor = Phi(I_max) > 0`` (the floor where ``p -> 0`` and ``I -> inf``). The
-    inertial number is that of the viscosity, ``I = g d / sqrt(p+ / rho_s)`` with the regularized
-    rate ``g = sqrt(gamma_sq + eps^2)``; the flow solver passes the deviatoric rate
+    Regularization at small pressure (docs/flow.md): a continuum pressure below the weight of
+    one grain layer is not resolved, and with ``p+`` the density falls from ``rho_s phi_max`` to
+    its floor within ~1e-4 Pa at the free top and the outlet (``I = inf`` at ``p <= 0``), which
+    stalls Newton; ``p_eff`` is smooth, ``p_0`` at ``p = 0``, ``p + p_0^2 / p`` for
+    ``p >> p_0`` and positive in tension. Both forms of Phi give ``Phi <= phi_max`` (``=
+    phi_max`` at I = 0, the cap in static zones) and ``Phi >= phi_floor = Phi(I_max) > 0``. The
+    inertial number is that of the viscosity, ``I = g d / sqrt(p_eff / rho_s)`` with the
+    regularized rate ``g = sqrt(gamma_sq + eps^2)``; the flow solver passes the deviatoric rate
     ``gamma_sq = 2 D':D'``. ``bulk_density`` (pseudo-time mass, default regularization scale) is
     the static ``rho_s phi_max``.
     """
@@ -648,7 +658,11 @@ class MuPhiI:
         return mu_of_I(inertial_number_value, self.mu_s, self.mu_2, self.I_0)
 
     def viscosity(self, gamma_sq, pressure, reg):
-        return self.mu_law.viscosity(gamma_sq, pressure, reg)
+        """The viscosity of :attr:`mu_law` at the confinement ``p_eff`` (:meth:`confinement`):
+        ``eta = mu(I) p_eff / g``, ``I = g d / sqrt(p_eff / rho_s)``, bounded by ``reg``."""
+        p_eff, dp_eff = self.confinement(pressure)
+        visc = self.mu_law.viscosity(gamma_sq, p_eff, reg)
+        return Viscosity(visc.eta, visc.d_gamma_sq, visc.d_pressure * dp_eff)
 
     def confinement(self, pressure) -> tuple[np.ndarray, np.ndarray]:
         """``(p_eff, d p_eff / d p)`` [Pa, -]: the confinement of the density and the bulk stress,
@@ -696,7 +710,8 @@ class MuPhiI:
         return self.mu_law.default_regularization(gravity)
 
     def yield_stress(self, pressure):
-        return self.mu_law.yield_stress(pressure)
+        """``mu_s p_eff`` [Pa] (:meth:`confinement`)."""
+        return self.mu_s * self.confinement(pressure)[0]
 
     def parameters(self):
         return {

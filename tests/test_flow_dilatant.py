@@ -162,7 +162,9 @@ def velocity_x(result):
 
 
 def test_constant_solid_fraction_reproduces_the_incompressible_mu_of_i_solution():
-    material = MuPhiI(**GLASS, phi_max=0.6, phi_slope=0.0)  # Phi = phi_max: no dilatancy
+    # Phi = phi_max: no dilatancy; the raw law (p+, no bulk stress) is MuI's (the floor p0
+    # would confine the layer's free surface, where MuI has p+)
+    material = MuPhiI(**GLASS, phi_max=0.6, phi_slope=0.0, pressure_floor=0.0, bulk_friction=0.0)
     mesh, bcs = layer(0.6)
     reference = solve_steady(mesh, MuI(**GLASS, solid_fraction=0.6), bcs, LAYER_OPTIONS)
     result = solve_steady(mesh, material, bcs, LAYER_OPTIONS)
@@ -396,17 +398,12 @@ def test_calibrated_dilatant_wedge_converges_conserves_mass_and_discharges_less_
     assert outlet_phi < 0.9 * 0.597
 
 
-@pytest.mark.xfail(strict=True, raises=SolveDivergedError, reason=(
-    "measured: on the small 30° wedge (glass beads, mu_2 = 0.64) Newton along the dilatancy path "
-    "stalls for a strong dilatancy, I_phi = 1, at 0.36 of the law with the default floor p0 and "
-    "bulk stress (the calibrated I_phi = 2.92 with mu_2 = 2.78 converges, test above): Newton "
-    "stagnates at |R|/R_ref ~ 1e-3 at the outlet centre, where lower density, faster outflow and "
-    "higher shear feed each other"))
 def test_strongly_dilatant_wedge_reaches_a_steady_state():
     from hopperfem.flow import hopper_conditions
     material = MuPhiI(**{**GLASS, "grain_diameter": 3e-3}, phi_max=0.6, I_phi=1.0)
     result = solve_steady(small_wedge(), material, hopper_conditions(0.3), SolverOptions())
-    assert result.converged
+    assert result.converged and result.history[-1].relative_residual <= 1e-8
+    assert 0.0 < result.discharge_rate == pytest.approx(-post.discharge_rate(result, TOP), rel=1e-4)
 
 
 @pytest.mark.parametrize("axisymmetric", [False, True], ids=["plane", "axisymmetric"])
