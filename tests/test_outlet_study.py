@@ -106,7 +106,7 @@ def test_quick_study_rerun_from_the_cache_gives_the_same_numbers(quick_run):
     study, root, _ = quick_run
     again = run_study(study, root / "out2", cluster=ClusterOptions(serial=True), cache_dir=root / "cache",
                       progress=False)
-    assert again["n_cached"] == 1 and again["n_computed"] == 0
+    assert again["n_cached"] == 3 and again["n_computed"] == 0
     a = json.loads((root / "out" / "outlet_study.json").read_text())
     b = json.loads((root / "out2" / "outlet_study.json").read_text())
     assert [[r[k] for k in NUMBERS] for r in a] == [[r[k] for k in NUMBERS] for r in b]

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from pathlib import Path
 from typing import ClassVar
 
@@ -27,123 +26,8 @@ import numpy as np
 
 from coupling_studies.studies.common import as_subset, as_tuple, register
 
-#: The standard case each study geometry starts from (its half-angle, slab depth, mesh).
-BASE_CASES = {"wedge": "wedge30", "cone": "cone30"}
-
-MODELS = ("local", "dilatant", "nonlocal")
-
-#: Source files whose fingerprint keys the study's case cache (the DEM runs themselves are keyed
-#: by their parameters and `coupling_studies.dem_side.DEM_SETUP_VERSION` in the RunCache).
-CODE_MODULES = (
-    "coupling_studies.hopper_comparison", "coupling_studies.fem_side", "coupling_studies.dem_side",
-    "coupling_studies.mapping", "coupling_studies.metrics", "coupling_studies.compare",
-    "coupling_studies.studies.outlet_study", "hopperfem.flow", "hopperfem.material", "hopperfem.fluidity",
-    "hopperfem.nonlinear", "hopperfem.post", "hopperfem.geometry", "dem.averaging",
-)
-
-
-def study_geometry(geometry: str, outlet_size: float, bin_ratio: float, bin_clearance: float,
-                   bin_height_factor: float, diameter: float):
-    """The hopper of one study case: the base case's (``BASE_CASES``) with outlet ``outlet_size``
-    [m], bin width/diameter ``max(bin_ratio D, D + bin_clearance d)`` and bin height
-    ``bin_height_factor`` x bin size, both rounded to 0.1 mm (so that a case's cache key does not
-    depend on float round-off)."""
-    from hopperfem.cases import load_case
-
-    if geometry not in BASE_CASES:
-        raise ValueError(f"geometry = {geometry!r} must be one of {sorted(BASE_CASES)}")
-    base = load_case(BASE_CASES[geometry]).geometry
-    B = round(max(bin_ratio * outlet_size, outlet_size + bin_clearance * diameter), 4)
-    H = round(bin_height_factor * B, 4)
-    if geometry == "wedge":
-        return dataclasses.replace(base, outlet_width=float(outlet_size), bin_width=B, bin_height=H)
-    return dataclasses.replace(base, outlet_diameter=float(outlet_size), bin_diameter=B, bin_height=H)
-
-
-def _file_sha(path: str) -> str:
-    """sha256 (16 hex digits) of a file's bytes, "" for no file; ValueError for a missing one."""
-    if not path:
-        return ""
-    import hashlib
-
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"calibration_file = {path!r} is not a file")
-    return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
-
-
-def _finite(x):
-    return float(x) if x is not None and np.isfinite(x) else None
-
-
-def _row(geometry, D, d, model, res, W_dem, W_dem_err, extra):
-    row = {"geometry": geometry, "D_over_d": D / d, "outlet_size": D, "model": model, "W_dem": _finite(W_dem),
-           "W_dem_err": _finite(W_dem_err), **extra}
-    if "error" in res:
-        row.update(W_fem=None, ratio=None, velocity_l2=None, wall_normal_l2=None, wall_shear_l2=None, phi_l2=None,
-                   stagnant_iou=None, error=res["error"])
-        return row
-    m = res["metrics"]
-    W_fem = res["discharge"]["fem"]
-    row.update(W_fem=_finite(W_fem), ratio=_finite(W_fem / W_dem) if W_dem else None,
-               velocity_l2=_finite(m["velocity"]["velocity_relative_l2_flowing"]),
-               velocity_l2_scaled=_finite(m["velocity"].get("velocity_relative_l2_flowing_fem_scaled_to_dem_rate")),
-               wall_normal_l2=_finite(m["wall"]["normal_relative_l2_hopper"]),
-               wall_shear_l2=_finite(m["wall"]["shear_relative_l2_hopper"]),
-               phi_l2=_finite(m["solid_fraction_relative_l2_flowing"]),
-               stagnant_iou=_finite(m["velocity"]["stagnant_iou"]),
-               dem_solid_fraction_above_outlet=_finite(m["outlet"]["dem_solid_fraction_above_outlet"]),
-               fem_seconds=_finite(res.get("timings_fem")), error=None,
-               nonlocal_iterations=res["parameters"]["fem_solver"].get("model_info", {}).get("outer_iterations"))
-    return row
-
-
-def outlet_case(geometry: str, outlet_size: float, models: list, bin_ratio: float, bin_clearance: float,
-                bin_height_factor: float, quick: bool = False, calibration: str = "rheometer",
-                calibration_file: str = "", nonlocal_A: float = 0.5, nonlocal_rtol: float = 1e-4,
-                dem_cache: str = "", keep_fields: bool = False, seed: int = 1, calibration_sha: str = "") -> dict:
-    """One study case: the DEM hopper (RunCache at ``dem_cache``, "" = the comparison's default)
-    against each model. Returns {"rows": [one per model], "inputs": provenance of the continuum
-    inputs, "geometry": the hopper, optional "fields"}. ``calibration_sha``: the sha256 of
-    ``calibration_file`` (only in the cache key: a re-recorded file gives new keys)."""
-    from coupling_studies.hopper_comparison import ComparisonOptions, compare_models
-
-    opts = ComparisonOptions.for_mode(quick=bool(quick), calibration=calibration or None, seed=int(seed),
-                                      progress=False, cache_dir=dem_cache or None,
-                                      calibration_file=calibration_file or None)
-    d = opts.dem.diameter
-    geom = study_geometry(geometry, outlet_size, bin_ratio, bin_clearance, bin_height_factor, d)
-    kind = "wedge" if geometry == "wedge" else "conical"
-    fields = {"outlet_width" if geometry == "wedge" else "outlet_diameter": geom.outlet_size,
-              "bin_width" if geometry == "wedge" else "bin_diameter": geom.bin_size, "bin_height": geom.bin_height}
-    fem = dataclasses.replace(opts.fem, nonlocal_A=float(nonlocal_A), nonlocal_rtol=float(nonlocal_rtol))
-    opts = dataclasses.replace(opts, geometry_overrides={kind: fields}, fem=fem)
-    results = compare_models(BASE_CASES[geometry], opts, models=tuple(models))
-    first = next((r for r in results.values() if "error" not in r), None)
-    W_dem = W_err = None
-    extra = {"bin_size": geom.bin_size, "bin_height": geom.bin_height,
-             "bin_meets_rule": bool(geom.bin_size >= max(2.5 * geom.outlet_size, geom.outlet_size + 30 * d) - 1e-9)}
-    out = {"geometry": dataclasses.asdict(geom), "rows": []}
-    if first is not None:
-        W_dem, W_err = first["discharge"]["dem"], first["discharge"]["dem_error"]
-        b = first["metrics"]["bed"]
-        extra.update(dem_bed_height=b["dem_surface_height"], fem_fill_height=b["fem_fill_height"],
-                     n_particles=first["parameters"]["dem_run"]["n_particles"],
-                     bulk_density=first["parameters"]["continuum"]["bulk_density"],
-                     dem_seconds=first["parameters"]["dem_run"].get("seconds"))
-        out["inputs"] = {m: r["provenance"] for m, r in results.items() if "error" not in r}
-        out["notes"] = first["notes"]
-    out["rows"] = [_row(geometry, geom.outlet_size, d, m, r, W_dem, W_err, extra) for m, r in results.items()]
-    if keep_fields and first is not None:
-        f = {"points": first["mesh"]["points"], "triangles": first["mesh"]["triangles"],
-             "dem_speed": first["fields"]["dem"]["speed"], "dem_solid_fraction": first["fields"]["dem"]["solid_fraction"]}
-        for m, r in results.items():
-            if "error" not in r:
-                f[f"{m}_speed"] = r["fields"]["fem"]["speed"]
-                f[f"{m}_solid_fraction"] = r["fields"]["fem"]["solid_fraction"]
-        out["fields"] = {k: np.where(np.isfinite(np.asarray(v, float)), v, -1.0) if k != "triangles" else v
-                         for k, v in f.items()}
-    return out
+from coupling_studies.studies.outlet_cases import (  # noqa: F401  (the study's case function and names)
+    BASE_CASES, CODE_MODULES, MODELS, file_sha, outlet_case, study_geometry)
 
 
 @register
@@ -214,13 +98,16 @@ class OutletStudy:
                                                  ("cone", self.cone_outlets, self.cone_bin_clearance,
                                                   self.cone_bin_height_factor)):
             for k, D in enumerate(outlets):
-                out.append(dict(geometry=geometry, outlet_size=D, models=list(self.models), bin_ratio=self.bin_ratio,
-                                bin_clearance=clearance, bin_height_factor=hf, quick=self.quick,
-                                calibration=self.calibration, calibration_file=self.calibration_file,
-                                nonlocal_A=self.nonlocal_A, nonlocal_rtol=self.nonlocal_rtol,
-                                dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed,
-                                calibration_sha=_file_sha(self.calibration_file)))
-        return out
+                for model in self.models:
+                    out.append(dict(geometry=geometry, outlet_size=D, model=model, bin_ratio=self.bin_ratio,
+                                    bin_clearance=clearance, bin_height_factor=hf, quick=self.quick,
+                                    calibration=self.calibration, calibration_file=self.calibration_file,
+                                    nonlocal_A=self.nonlocal_A, nonlocal_rtol=self.nonlocal_rtol,
+                                    dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed,
+                                    calibration_sha=file_sha(self.calibration_file)))
+        # the cheap local solves first, the nonlocal ones (tens of outer iterations) last
+        order = {m: i for i, m in enumerate(("local", "dilatant", "nonlocal"))}
+        return sorted(out, key=lambda p: order[p["model"]])
 
     def analyse(self, sweep, out: Path) -> dict:
         out = Path(out)
@@ -228,11 +115,12 @@ class OutletStudy:
         for r in sweep.results:
             p = r.parameters
             if not r.ok:
-                failed.append({"geometry": p["geometry"], "outlet_size": p["outlet_size"], "error": r.error})
+                failed.append({"geometry": p["geometry"], "outlet_size": p["outlet_size"], "model": p["model"],
+                               "error": r.error})
                 continue
             rows += r.value["rows"]
             if "fields" in r.value:
-                fields[p["geometry"]] = (p["outlet_size"], r.value["fields"])
+                fields.setdefault(p["geometry"], (p["outlet_size"], {}))[1].update(r.value["fields"])
             if "inputs" in r.value and p["geometry"] not in inputs:
                 inputs[p["geometry"]] = r.value["inputs"]
         for row in rows:
@@ -435,7 +323,7 @@ def markdown(study: OutletStudy, summary: dict) -> str:
         else:
             lines.append(f"| {e['geometry']} | {e['source']} | {e['n_points']} | — | — | — | {e.get('error', '')} |")
     if summary["failed_cases"]:
-        lines += ["", "## Cases that failed", ""] + [f"- {c['geometry']} D = {c['outlet_size']} m: {c['error']}"
+        lines += ["", "## Cases that failed", ""] + [f"- {c['geometry']} D = {c['outlet_size']} m, {c['model']}: {c['error']}"
                                                      for c in summary["failed_cases"]]
     lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in summary["figures"]] + [""]
     return "\n".join(lines)
@@ -471,8 +359,9 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None) -
     study = study_from_dict({"study": cfg["study"], **cfg.get("parameters", {})})
     ready = [p for p in study.cases() if dem_is_cached(p)]
     missing = [p for p in study.cases() if p not in ready]
-    sub = dataclasses.replace(study, wedge_outlets=tuple(p["outlet_size"] for p in ready if p["geometry"] == "wedge"),
-                              cone_outlets=tuple(p["outlet_size"] for p in ready if p["geometry"] == "cone"))
+    sub = dataclasses.replace(study, wedge_outlets=tuple(dict.fromkeys(p["outlet_size"] for p in ready
+                                                                       if p["geometry"] == "wedge")),
+                              cone_outlets=tuple(dict.fromkeys(p["outlet_size"] for p in ready if p["geometry"] == "cone")))
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     summary = run_study(sub, out_dir, cluster=ClusterOptions(n_workers=1),
                         cache_dir=cache_dir or cfg.get("cache"), progress=False)
@@ -480,7 +369,7 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None) -
     d = {"command": f"python -m coupling_studies.studies.outlet_study {config} --record {stem}",
          "config": config, "commit": git_commit(), "started": started,
          "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_time_s": summary["wall_time_s"],
-         "not_run": [{"geometry": p["geometry"], "outlet_size": p["outlet_size"],
+         "not_run": [{"geometry": p["geometry"], "outlet_size": p["outlet_size"], "model": p["model"],
                       "reason": "DEM hopper not run (not affordable on the shared 2-core machine before the deadline)"}
                      for p in missing],
          "failed_cases": summary["failed_cases"], "rows": rows, "beverloo": summary["beverloo"],
@@ -489,7 +378,8 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None) -
     md = (Path(out_dir) / "outlet_study.md").read_text()
     head = (f"Recorded at commit {d['commit']}, {d['finished']} ({config}, {summary['wall_time_s']:.0f} s for the "
             f"FEM side and the cases not yet cached). Not run: "
-            + (", ".join(f"{p['geometry']} D = {p['outlet_size'] * 1e3:.0f} mm" for p in missing) or "none") + ".\n\n")
+            + (", ".join(sorted({f"{p['geometry']} D = {p['outlet_size'] * 1e3:.0f} mm" for p in missing})) or "none")
+            + " (all models).\n\n")
     Path(stem + ".md").write_text(md.replace("\n\n", "\n\n" + head, 1))
     return d
 
