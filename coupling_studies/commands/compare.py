@@ -61,7 +61,16 @@ def run(args: argparse.Namespace) -> int:
     )
     from hopperfem.commands import result_folder
 
-    with result_folder(out):  # writable before the DEM runs; no empty folder left on failure
-        summary = run_comparison(case, out, options)
+    import sys
+
+    from hopperfem.nonlinear import SolveDivergedError
+
+    try:
+        with result_folder(out):  # writable before the DEM runs; no empty folder left on failure
+            summary = run_comparison(case, out, options)
+    except SolveDivergedError as exc:  # the model did not converge: said so, no fallback to another model
+        first = str(exc).splitlines()[0]
+        print(f"hopperfem compare: the {options.model} model did not converge on {name}: {first}", file=sys.stderr)
+        return 1
     print(summary.text())
     return 0
