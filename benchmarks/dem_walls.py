@@ -9,7 +9,8 @@ A 30° conical hopper (outlet ``--outlet``, bin ``--bin`` x ``--height``) is fil
 triangle mesh (same analytic plug). After ``--warmup`` untimed steps (the mesh copy re-settles
 against its facets, which are inscribed in the cone), ``--repeats`` segments of ``--steps``
 steps alternate between the two so both see the same machine load; medians and per-repeat
-ratios are reported, with the wall contacts of each.
+ratios are reported, of wall-clock time and of the process's CPU time (the robust figure on a
+shared machine: one thread), with the wall contacts and list builds of each.
 
 Usage::
 
@@ -113,22 +114,30 @@ def main(argv=None) -> int:
     for sim in sims.values():
         sim.run(args.warmup)
     rows: dict[str, list] = {k: [] for k in sims}
+    cpu: dict[str, list] = {k: [] for k in sims}
+    builds = {k: s.n_rebuilds for k, s in sims.items()}
     for rep in range(args.repeats):
         for kind, sim in sims.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sim.run(args.steps)
             rows[kind].append(1e3 * (time.perf_counter() - t0) / args.steps)
-        print(f"repeat {rep + 1}/{args.repeats}: " + ", ".join(f"{k} {v[-1]:.3f} ms/step" for k, v in rows.items()),
-              flush=True)
+            cpu[kind].append(1e3 * (time.process_time() - c0) / args.steps)
+        print(f"repeat {rep + 1}/{args.repeats}: " + ", ".join(
+            f"{k} {rows[k][-1]:.3f} ms/step (cpu {cpu[k][-1]:.3f})" for k in rows), flush=True)
+    builds = {k: s.n_rebuilds - builds[k] for k, s in sims.items()}
     med = {k: statistics.median(v) for k, v in rows.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     per = [m / a for a, m in zip(rows["analytic"], rows["mesh"])]
+    per_cpu = [m / a for a, m in zip(cpu["analytic"], cpu["mesh"])]
     contacts = {k: wall_contacts(s) for k, s in sims.items()}
     n_tri = int(sum(len(t) for t in [sims["mesh"].wall_arrays.tri]))
     report = {"date_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime()), "cpus": os.cpu_count(),
               "load_before": load_before, "load_after": [round(v, 2) for v in os.getloadavg()],
               "params": vars(args), "n_particles": int(sims["mesh"].state.n_particles), "triangles": n_tri,
               "ms_per_step": rows, "median_ms_per_step": med, "ratio_mesh_to_analytic": med["mesh"] / med["analytic"],
-              "ratio_per_repeat": per, "wall_contacts": contacts}
+              "ratio_per_repeat": per, "cpu_ms_per_step": cpu, "median_cpu_ms_per_step": med_cpu,
+              "ratio_mesh_to_analytic_cpu": med_cpu["mesh"] / med_cpu["analytic"], "ratio_per_repeat_cpu": per_cpu,
+              "wall_contacts": contacts, "list_builds_timed": builds}
     from hopperfem.provenance import markdown_line, provenance
 
     prov = provenance()
@@ -141,11 +150,15 @@ def main(argv=None) -> int:
              f"{n_tri} triangles ({args.n_around} facets a ring); {args.repeats} interleaved segments of "
              f"{args.steps} steps after {args.warmup}; load average before/after {load_before} / "
              f"{report['load_after']} on {report['cpus']} CPUs.", "",
-             "| walls | median [ms/step] | per repeat [ms/step] | wall contacts |", "|---|---|---|---|"]
+             "| walls | median wall [ms/step] | per repeat | median CPU [ms/step] | per repeat | wall contacts | list builds (timed) |",
+             "|---|---|---|---|---|---|---|"]
     for k in rows:
-        lines.append(f"| {k} | {med[k]:.3f} | {', '.join(f'{v:.3f}' for v in rows[k])} | {contacts[k]} |")
-    lines += ["", f"mesh / analytic: **{report['ratio_mesh_to_analytic']:.2f}** (ratio of medians); per repeat "
-              + ", ".join(f"{p:.2f}" for p in per) + " (target ≤ 1.3)", "", markdown_line(prov), ""]
+        lines.append(f"| {k} | {med[k]:.3f} | {', '.join(f'{v:.3f}' for v in rows[k])} | {med_cpu[k]:.3f} | "
+                     f"{', '.join(f'{v:.3f}' for v in cpu[k])} | {contacts[k]} | {builds[k]} |")
+    lines += ["", f"mesh / analytic, CPU time: **{report['ratio_mesh_to_analytic_cpu']:.2f}** (ratio of medians); "
+              "per repeat " + ", ".join(f"{p:.2f}" for p in per_cpu) + "; wall-clock: "
+              f"{report['ratio_mesh_to_analytic']:.2f}, per repeat " + ", ".join(f"{p:.2f}" for p in per)
+              + " (target ≤ 1.3)", "", markdown_line(prov), ""]
     out.with_suffix(".md").write_text("\n".join(lines))
     print("\n".join(lines))
     return 0

@@ -19,7 +19,7 @@ from numba import njit, prange
 from dem.contact import contact_force, rolling_torque
 from dem.params import HERTZ_MINDLIN, ROLL_OFF
 from dem.space import BOX_SHEAR_VELOCITY, lees_edwards, min_image, pair_separation
-from dem.walls import MESH, listed_mesh_contacts, mesh_candidates, particle_wall_contacts, wall_contact_xyz
+from dem.walls import MESH, listed_mesh_contacts, mesh_candidates, wall_contact_xyz
 
 N_WALL_HIST = 12  # wall-slot columns: [0:6] history, [6:9] force on particle, [9:12] contact point
 
@@ -305,7 +305,7 @@ def finish_loop(lo, hi, f_buf, t_buf, f, t, x, v, omega, radius, mass, inertia, 
                     while q1 < ncand and wcand[i, q1] >= code:
                         q1 += 1
                     got = listed_mesh_contacts(wall_tri, wcand[i], q + 1, q1, code, x[i, 0], x[i, 1],
-                                               x[i, 2], radius[i], mb_tri, mb_feat, mb_delta,
+                                               x[i, 2], radius[i], 0.0, mb_tri, mb_feat, mb_delta,
                                                mb_normal, mb_point)
                     if got < 0:
                         got = mb_tri.shape[0]
@@ -383,38 +383,47 @@ def finish_loop(lo, hi, f_buf, t_buf, f, t, x, v, omega, radius, mass, inertia, 
 def candidates_chunk(lo, hi, x, radius, skin, wall_kind, wall_params, wall_tri, wall_active,
                      grid_start, grid_items, cb_wall, cb_tri, cb_feat, cb_delta, cb_normal, cb_point,
                      wcand):
-    """wcand[i, :] = the distinct walls within radius + skin of particle i, in ascending order,
-    each mesh wall followed by its triangles within that reach as ``n_walls + t``
-    (`dem.wall_grid.mesh_candidates`; -1 padded). Returns the largest number of wall contacts of
-    one particle, or -1 (a buffer too small)."""
+    """wcand[i, :] = the walls within radius + skin of particle i, in ascending order, each mesh
+    wall followed by its triangles within that reach as ``n_walls + t``
+    (`dem.wall_grid.mesh_candidates`; -1 padded). Returns the largest number of wall contacts
+    of one particle within the skin (meshes deduplicated, `dem.wall_grid.listed_mesh_contacts`),
+    or -1 (a buffer too small). ``cb_wall`` is not used (the buffers of
+    `dem.wall_grid.particle_wall_contacts`, which this equals for the walls listed)."""
     most = 0
     ccap = wcand.shape[1]
     code = wall_kind.shape[0]
     for i in range(lo, hi):
         for q in range(ccap):
             wcand[i, q] = -1
-        got = particle_wall_contacts(wall_kind, wall_params, wall_tri, wall_active, grid_start,
-                                     grid_items, x[i], radius[i], skin, cb_wall, cb_tri, cb_feat,
-                                     cb_delta, cb_normal, cb_point)
-        if got < 0:
-            return -1
+        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
         n_w = 0
-        prev = -1
-        for a in range(got):  # the contacts come wall by wall, walls ascending
-            w = cb_wall[a]
-            if w == prev:
+        count = 0
+        for w in range(code):
+            if not wall_active[w]:
                 continue
-            prev = w
             if n_w >= ccap:
                 return -1
-            wcand[i, n_w] = w
-            n_w += 1
             if wall_kind[w] == MESH:
-                n_w = mesh_candidates(wall_params, wall_tri, grid_start, grid_items, w, x[i, 0],
-                                      x[i, 1], x[i, 2], radius[i], skin, wcand[i], n_w, code)
-                if n_w < 0:
+                n_new = mesh_candidates(wall_params, wall_tri, grid_start, grid_items, w, x0, x1, x2,
+                                        radius[i], skin, wcand[i], n_w + 1, code)
+                if n_new < 0:
                     return -1
-        most = max(most, got)
+                if n_new > n_w + 1:
+                    got = listed_mesh_contacts(wall_tri, wcand[i], n_w + 1, n_new, code, x0, x1, x2,
+                                               radius[i], skin, cb_tri, cb_feat, cb_delta, cb_normal,
+                                               cb_point)
+                    if got < 0:
+                        return -1
+                    wcand[i, n_w] = w
+                    n_w = n_new
+                    count += got
+            else:
+                d = wall_contact_xyz(wall_kind, wall_params, wall_tri, w, x0, x1, x2, radius[i])[0]
+                if d > -skin:
+                    wcand[i, n_w] = w
+                    n_w += 1
+                    count += 1
+        most = max(most, count)
     return most
 
 

@@ -220,57 +220,77 @@ def mesh_candidates(params, tri, grid_start, grid_items, w, x0, x1, x2, radius, 
 
 
 @njit(cache=True)
-def _listed_not_a_local_minimum(tri, cand, q0, q1, code, t_self, x0, x1, x2, qx, qy, qz, tol):
-    """Rule (b) of `mesh_contacts` over the listed triangles ``cand[q0:q1]`` instead of the grid:
-    every triangle that holds an edge/vertex point Q of a touching contact is within the skin
-    of the sphere since the last list build, so it is listed."""
-    for q in range(q0, q1):
-        t = cand[q] - code
-        if t == t_self:
-            continue
-        sx, sy, sz, _ = closest_point_on_triangle(qx, qy, qz, tri, t)
-        if (qx - sx) ** 2 + (qy - sy) ** 2 + (qz - sz) ** 2 > tol * tol:
-            continue  # Q is not on triangle t
-        sx, sy, sz, _ = closest_point_on_triangle(x0, x1, x2, tri, t)
-        if (qx - sx) ** 2 + (qy - sy) ** 2 + (qz - sz) ** 2 > tol * tol:
-            return True  # t's own closest point differs from Q (and is closer)
-    return False
-
-
-@njit(cache=True)
-def listed_mesh_contacts(tri, cand, q0, q1, code, x0, x1, x2, radius,
+def listed_mesh_contacts(tri, cand, q0, q1, code, x0, x1, x2, radius, skin,
                          out_tri, out_feature, out_delta, out_normal, out_point):
-    """The touching contacts (overlap > 0) of a sphere with one mesh, from its triangles listed
-    at the last list build (``cand[q0:q1]``, entries ``code + t`` ascending, `mesh_candidates`):
-    the deduplication of `mesh_contacts` (rules (a), (b)) on the listed triangles only, so the
-    same contacts, in ascending triangle order (rule (a) keeps the lowest triangle). Output
-    buffers and return value as `mesh_contacts`."""
-    tol = 1e-8 * radius
-    capacity = out_tri.shape[0]
-    n = 0
-    for q in range(q0, q1):
-        t = cand[q] - code
+    """The contacts (overlap > -skin) of a sphere with one mesh, from its triangles listed at the
+    last list build (``cand[q0:q1]``, entries ``code + t`` ascending, `mesh_candidates`): the
+    deduplication of `mesh_contacts` (rules (a), (b)) on the listed triangles only. Every
+    triangle that holds a contact point Q lies within the skin of the sphere since that build,
+    so it is listed, and the contacts are those of `mesh_contacts`, in ascending triangle order
+    (rule (a) keeps the lowest triangle). Output buffers and return value as `mesh_contacts`;
+    the buffers must hold every listed triangle (-1 otherwise).
+
+    Pass 1 puts every listed triangle's closest point in the buffers; pass 2 marks the rejected
+    rows (feature set negative); pass 3 packs the kept rows to the front. Rule (b) then reads
+    each other triangle's closest point from pass 1 and tests "Q lies on triangle s" only when
+    Q is inside s's bounding box."""
+    m = q1 - q0
+    if m > out_tri.shape[0]:
+        return -1
+    tol = 1e-8 * (radius + skin)
+    tol2 = tol * tol
+    for a in range(m):
+        t = cand[q0 + a] - code
         d, vx, vy, vz, qx, qy, qz, feature = triangle_contact(tri, t, x0, x1, x2, radius)
-        if d <= 0.0:
+        out_tri[a] = t
+        out_feature[a] = feature
+        out_delta[a] = d
+        out_normal[a, 0], out_normal[a, 1], out_normal[a, 2] = vx, vy, vz
+        out_point[a, 0], out_point[a, 1], out_point[a, 2] = qx, qy, qz
+    for a in range(m):
+        if out_delta[a] <= -skin:
+            out_feature[a] = -1 - out_feature[a]
             continue
-        if feature != FEATURE_FACE and _listed_not_a_local_minimum(
-                tri, cand, q0, q1, code, t, x0, x1, x2, qx, qy, qz, tol):
+        qx, qy, qz = out_point[a, 0], out_point[a, 1], out_point[a, 2]
+        reject = False
+        if out_feature[a] != FEATURE_FACE:  # rule (b)
+            for b in range(m):
+                if b == a:
+                    continue
+                if ((qx - out_point[b, 0]) ** 2 + (qy - out_point[b, 1]) ** 2
+                        + (qz - out_point[b, 2]) ** 2) <= tol2:
+                    continue  # s's own closest point is Q: no objection from s
+                s = out_tri[b]
+                if (qx < min(tri[s, 0, 0], tri[s, 1, 0], tri[s, 2, 0]) - tol
+                        or qx > max(tri[s, 0, 0], tri[s, 1, 0], tri[s, 2, 0]) + tol
+                        or qy < min(tri[s, 0, 1], tri[s, 1, 1], tri[s, 2, 1]) - tol
+                        or qy > max(tri[s, 0, 1], tri[s, 1, 1], tri[s, 2, 1]) + tol
+                        or qz < min(tri[s, 0, 2], tri[s, 1, 2], tri[s, 2, 2]) - tol
+                        or qz > max(tri[s, 0, 2], tri[s, 1, 2], tri[s, 2, 2]) + tol):
+                    continue  # Q is not on triangle s
+                sx, sy, sz, _ = closest_point_on_triangle(qx, qy, qz, tri, s)
+                if (qx - sx) ** 2 + (qy - sy) ** 2 + (qz - sz) ** 2 <= tol2:
+                    reject = True  # Q on s, whose own closest point differs (and is closer)
+                    break
+        if not reject:  # rule (a): the same point kept already for an earlier triangle
+            for b in range(a):
+                if out_feature[b] >= 0 and ((qx - out_point[b, 0]) ** 2 + (qy - out_point[b, 1]) ** 2
+                                            + (qz - out_point[b, 2]) ** 2) <= tol2:
+                    reject = True
+                    break
+        if reject:
+            out_feature[a] = -1 - out_feature[a]
+    n = 0
+    for a in range(m):
+        if out_feature[a] < 0:
             continue
-        duplicate = False  # rule (a): same point already reported by a neighbour
-        for a in range(n):
-            if ((qx - out_point[a, 0]) ** 2 + (qy - out_point[a, 1]) ** 2
-                    + (qz - out_point[a, 2]) ** 2) <= tol * tol:
-                duplicate = True
-                break
-        if duplicate:
-            continue
-        if n >= capacity:
-            return -1
-        out_tri[n] = t
-        out_feature[n] = feature
-        out_delta[n] = d
-        out_normal[n, 0], out_normal[n, 1], out_normal[n, 2] = vx, vy, vz
-        out_point[n, 0], out_point[n, 1], out_point[n, 2] = qx, qy, qz
+        if n < a:
+            out_tri[n] = out_tri[a]
+            out_feature[n] = out_feature[a]
+            out_delta[n] = out_delta[a]
+            for k in range(3):
+                out_normal[n, k] = out_normal[a, k]
+                out_point[n, k] = out_point[a, k]
         n += 1
     return n
 

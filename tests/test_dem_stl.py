@@ -136,3 +136,66 @@ def test_stl_cone_gives_the_forces_of_the_analytic_cone_its_facets_are_tangent_t
     np.testing.assert_allclose(sims[1].t, sims[0].t, rtol=0, atol=1e-2 * np.abs(sims[0].t).max())
     np.testing.assert_allclose(sims[1].state.x, sims[0].state.x, rtol=0, atol=1e-8)  # moved ~5 µm
     assert sims[1].n_escaped == sims[0].n_escaped == 0
+
+
+def _box_and_cone_walls(tmp_path):
+    """A closed box (concave and convex corners and edges, coplanar diagonals) and the faceted
+    cone (concave creases), as two mesh walls of one WallSet."""
+    lo, hi = np.array([0.1, 0.1, 0.0]), np.array([0.13, 0.12, 0.02])
+    corners = np.array([[hi[0] if i & 1 else lo[0], hi[1] if i & 2 else lo[1], hi[2] if i & 4 else lo[2]]
+                        for i in range(8)])
+    tris = []
+    for a, b, c, d in [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]:
+        tris += [[a, b, c], [a, c, d]]
+    walls = WallSet()
+    walls.add(TriangleMesh(corners, np.array(tris)), name="box")
+    path = tmp_path / "cone.stl"
+    _faceted_cone_stl(path)
+    walls.add_mesh_file(path, name="cone")
+    return walls
+
+
+def test_listed_triangles_give_the_contacts_of_the_grid_query(tmp_path):
+    """`listed_mesh_contacts` on the triangles `mesh_candidates` listed at a build position equals
+    the grid query `mesh_contacts` (the oracle) at any position within half a skin of it: the
+    same contact points, overlaps and normals, for spheres at faces, edges, vertices and creases,
+    on both sides of the sheets."""
+    from dem.walls import contact_buffers, listed_mesh_contacts, mesh_candidates, mesh_contacts
+
+    walls = _box_and_cone_walls(tmp_path)
+    wa = walls.arrays()
+    rng = np.random.default_rng(11)
+    radius, skin = 0.002, 0.001
+    code = len(wa.kind)
+    cand = np.full(64, -1, np.int64)
+    grid_buf, listed_buf = contact_buffers(64)[1:], contact_buffers(64)[1:]
+    n_checked = n_multi = 0
+    for trial in range(3000):
+        w = trial % 2
+        first, count = int(wa.params[w, 0]), int(wa.params[w, 1])
+        t = first + rng.integers(count)
+        bary = rng.dirichlet([1.0, 1.0, 1.0]) if trial % 3 else np.eye(3)[rng.integers(3)]  # faces, vertices
+        p = bary @ wa.tri[t]
+        u = rng.normal(size=3)
+        x_ref = p + u / np.linalg.norm(u) * rng.uniform(0.0, radius + 0.5 * skin)
+        step = rng.normal(size=3)
+        x = x_ref + step / np.linalg.norm(step) * rng.uniform(0.0, 0.5 * skin)  # moved since the build
+        n_c = mesh_candidates(wa.params, wa.tri, wa.grid_start, wa.grid_items, w, *x_ref, radius, skin,
+                              cand, 0, code)
+        assert n_c >= 0 and np.all(np.diff(cand[:n_c]) > 0)  # ascending, no repeats
+        for probe_skin in (0.0, 0.5 * skin):
+            n_g = mesh_contacts(wa.params, wa.tri, wa.grid_start, wa.grid_items, w, x, radius, probe_skin,
+                                *grid_buf)
+            n_l = listed_mesh_contacts(wa.tri, cand, 0, n_c, code, *x, radius, probe_skin, *listed_buf)
+            assert n_g == n_l >= 0, (trial, n_g, n_l)
+            if probe_skin > 0:
+                continue  # the listed triangles cover what can touch until the next build (skin 0)
+            got = []
+            for buf, n in ((grid_buf, n_g), (listed_buf, n_l)):
+                _, _, delta, normal, point = (b[:n] for b in buf)
+                order = np.lexsort(point.T)
+                got.append(np.column_stack([point[order], normal[order], delta[order]]))
+            np.testing.assert_allclose(got[1], got[0], rtol=0, atol=1e-12)
+            n_checked += n_l > 0
+            n_multi += n_l > 1
+    assert n_checked > 1000 and n_multi > 50  # touching spheres, some with several contacts
