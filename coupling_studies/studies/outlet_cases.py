@@ -94,6 +94,10 @@ def outlet_case(geometry: str, outlet_size: float, model: str, bin_ratio: float,
     ``calibration_file`` (only in the cache key: a re-recorded file gives new keys)."""
     from coupling_studies.hopper_comparison import ComparisonOptions, compare_models
 
+    if calibration_sha and file_sha(calibration_file) != calibration_sha:
+        raise ValueError(f"calibration_file = {calibration_file!r} changed since the study was set up "
+                         f"(sha {file_sha(calibration_file)} != {calibration_sha}): rerun the study")
+
     opts = ComparisonOptions.for_mode(quick=bool(quick), calibration=calibration or None, seed=int(seed),
                                       progress=False, cache_dir=dem_cache or None,
                                       calibration_file=calibration_file or None)

@@ -344,42 +344,53 @@ def dem_is_cached(params: dict) -> bool:
     return (cache.entry("dem_hopper", dem_hopper_parameters(geom, o.dem)) / "meta.json").is_file()
 
 
-def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None) -> dict:
-    """Run the cases of ``config`` whose DEM hopper is already cached (the others are listed as
-    not run), on one worker, and write ``<stem>.json`` (commit, date, rows, Beverloo fits, cases
-    not run) and ``<stem>.md`` (the report with that header)."""
+def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None, fingerprint: str | None = None) -> dict:
+    """Record what the study of ``config`` has finished: the cases found in its case cache (keys of
+    the current code, as `hopperfem sweep` computes them), analysed into ``out_dir``; the others
+    are listed as not run, with why (DEM hopper not run, or its FEM side not finished). Writes
+    ``<stem>.json`` (commit, date, rows, Beverloo fits, cases not run) and ``<stem>.md``. Nothing
+    is computed: ``hopperfem sweep <config>`` computes the missing cases. ``fingerprint``: the code
+    fingerprint the runs used (default: that of the current sources, `CODE_MODULES`)."""
     import time
     import tomllib
 
-    from coupling_studies.studies.common import run_study, study_from_dict
-    from coupling_studies.sweep import ClusterOptions
+    from coupling_studies.studies.common import study_from_dict
+    from coupling_studies.sweep import ResultCache, SweepResult, case_key, code_fingerprint, function_name, to_jsonable
     from hopperfem.provenance import git_commit
 
     cfg = tomllib.loads(Path(config).read_text())
     study = study_from_dict({"study": cfg["study"], **cfg.get("parameters", {})})
-    ready = [p for p in study.cases() if dem_is_cached(p)]
-    missing = [p for p in study.cases() if p not in ready]
-    sub = dataclasses.replace(study, wedge_outlets=tuple(dict.fromkeys(p["outlet_size"] for p in ready
-                                                                       if p["geometry"] == "wedge")),
-                              cone_outlets=tuple(dict.fromkeys(p["outlet_size"] for p in ready if p["geometry"] == "cone")))
-    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    summary = run_study(sub, out_dir, cluster=ClusterOptions(n_workers=1),
-                        cache_dir=cache_dir or cfg.get("cache"), progress=False)
-    rows = json.loads((Path(out_dir) / "outlet_study.json").read_text())
+    version = fingerprint or code_fingerprint(CODE_MODULES)
+    cache = ResultCache(cache_dir or cfg.get("cache") or Path(out_dir) / "cache")
+    name = function_name(outlet_case)
+    found, missing = [], []
+    for p in study.cases():
+        r = cache.load(case_key(name, to_jsonable(p), version))
+        if r is not None:
+            found.append(r)
+        else:
+            missing.append(p)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = study.analyse(SweepResult(tuple(found)), out)
+    rows = json.loads((out / "outlet_study.json").read_text())
     d = {"command": f"python -m coupling_studies.studies.outlet_study {config} --record {stem}",
-         "config": config, "commit": git_commit(), "started": started,
-         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_time_s": summary["wall_time_s"],
+         "reproduce": f"hopperfem sweep {config}", "config": config, "code_fingerprint": version,
+         "commit": git_commit(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+         "case_seconds": {f"{r.parameters['geometry']} {r.parameters['outlet_size']} {r.parameters['model']}":
+                          r.elapsed_s for r in found},
          "not_run": [{"geometry": p["geometry"], "outlet_size": p["outlet_size"], "model": p["model"],
-                      "reason": "DEM hopper not run (not affordable on the shared 2-core machine before the deadline)"}
+                      "reason": ("FEM side not finished before the deadline" if dem_is_cached(p) else
+                                 "DEM hopper not run (not affordable on the shared 2-core machine before the deadline)")}
                      for p in missing],
          "failed_cases": summary["failed_cases"], "rows": rows, "beverloo": summary["beverloo"],
          "model_summary": summary["model_summary"]}
     Path(stem + ".json").write_text(json.dumps(d, indent=1, allow_nan=False))
-    md = (Path(out_dir) / "outlet_study.md").read_text()
-    head = (f"Recorded at commit {d['commit']}, {d['finished']} ({config}, {summary['wall_time_s']:.0f} s for the "
-            f"FEM side and the cases not yet cached). Not run: "
-            + (", ".join(sorted({f"{p['geometry']} D = {p['outlet_size'] * 1e3:.0f} mm" for p in missing})) or "none")
-            + " (all models).\n\n")
+    md = (out / "outlet_study.md").read_text()
+    head = (f"Recorded at commit {d['commit']}, {d['date']} from the case cache of `{config}` (code fingerprint "
+            f"{version}); reproduce with `{d['reproduce']}`. Not run: "
+            + ("; ".join(f"{q['geometry']} D = {q['outlet_size'] * 1e3:.0f} mm {q['model']} ({q['reason']})"
+                         for q in d["not_run"]) or "none") + ".\n\n")
     Path(stem + ".md").write_text(md.replace("\n\n", "\n\n" + head, 1))
     return d
 
@@ -393,8 +404,9 @@ def main(argv=None) -> int:
     ap.add_argument("--record", required=True, metavar="STEM", help="write STEM.json and STEM.md")
     ap.add_argument("--out", default="results/outlet_study", help="report folder")
     ap.add_argument("--cache", default=None, help="case cache (default: the config's)")
+    ap.add_argument("--fingerprint", default=None, help="code fingerprint of the runs (default: the current sources')")
     a = ap.parse_args(argv)
-    d = record(a.config, a.out, a.record, a.cache)
+    d = record(a.config, a.out, a.record, a.cache, a.fingerprint)
     print(f"{len(d['rows'])} rows, {len(d['not_run'])} cases not run -> {a.record}.json/.md")
     return 0
 
