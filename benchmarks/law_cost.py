@@ -144,27 +144,45 @@ def main(argv=None):
     parser.add_argument("--timeout", type=float, default=1800.0, help="[s] per solve")
     parser.add_argument("--A", type=float, default=0.5, help="nonlocal amplitude")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "law_cost"))
+    parser.add_argument("--merge", nargs="*", default=[],
+                        help="JSON files of earlier runs (this script's output, or its printed rows one "
+                             "per line) whose rows are kept beside this run's, each with its provenance")
     args = parser.parse_args(argv)
     sizes = DEFAULT_SIZES if args.sizes is None else {
         item.split("=")[0]: tuple(float(v) for v in item.split("=")[1].split(",")) for item in args.sizes}
     from hopperfem.provenance import provenance
 
     record = provenance()
+    earlier = [row for path in args.merge for row in _rows_of(Path(path))]
     rows = []
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     for case_name, case_sizes in sizes.items():
         for size in case_sizes:
             for _ in range(args.repeats):
                 for law in args.laws:  # side by side: every law at this size before the next
-                    row = run(case_name, size, law, args.A, args.timeout)
+                    row = {**run(case_name, size, law, args.A, args.timeout), "provenance": record}
                     print(json.dumps(row), flush=True)
                     rows.append(row)
+                    _write(out, record, args, earlier + rows)  # after every solve: a partial record
+    print(markdown(summarize(earlier + rows), record, args))
+
+
+def _rows_of(path):
+    """Rows of an earlier run: this script's JSON output, or its printed rows (one JSON per line)."""
+    text = path.read_text()
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+    return data["rows"] if isinstance(data, dict) else data
+
+
+def _write(out, record, args, rows):
     summary = summarize(rows)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(
         {"provenance": record, "arguments": vars(args), "rows": rows, "summary": summary}, indent=1))
     out.with_suffix(".md").write_text(markdown(summary, record, args))
-    print(markdown(summary, record, args))
 
 
 if __name__ == "__main__":
