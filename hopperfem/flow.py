@@ -514,18 +514,13 @@ def solve_steady(
 
 
 _MIN_DILATANCY_STEP = 1.0 / 64
-_LOOSE_DILATANCY_FACTOR = 10.0
-"""An intermediate dilatancy step whose Newton stalls within this factor of its tolerance
-(``intermediate_rtol``) is accepted: the path goes on from there (the final step still needs
-``rtol``)."""
 
 
 def _follow_dilatancy(driver, problem, material, y, step, reg, inertia):
     """Newton along ``material.dilatancy_path(s)``, ``s`` from 0 (solved) to 1 in
     ``options.dilatancy_steps`` equal steps; a step whose Newton line search fails or that does
-    not converge is halved (down to :data:`_MIN_DILATANCY_STEP`), except an intermediate step
-    that stalled within :data:`_LOOSE_DILATANCY_FACTOR` of its tolerance, which is accepted.
-    Leaves ``problem.material`` the full law."""
+    not converge is halved (down to :data:`_MIN_DILATANCY_STEP`). Leaves ``problem.material``
+    the full law."""
     options = problem.options
     targets = list(np.linspace(0.0, 1.0, options.dilatancy_steps + 1)[1:])
     done = 0.0
@@ -536,11 +531,6 @@ def _follow_dilatancy(driver, problem, material, y, step, reg, inertia):
         try:
             y = driver.converge(y, step, reg, inertia, rtol, newton_first=True, stall=True)
         except (NewtonStall, SolveDivergedError) as exc:
-            if (isinstance(exc, NewtonStall) and fraction < 1.0
-                    and exc.relative_residual <= _LOOSE_DILATANCY_FACTOR * rtol):
-                y = exc.state  # an intermediate step near its tolerance: on to the next
-                done = targets.pop(0)
-                continue
             if fraction - done <= _MIN_DILATANCY_STEP:
                 problem.material = material
                 raise SolveDivergedError(

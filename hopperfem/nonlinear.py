@@ -353,7 +353,7 @@ class ContinuationDriver:
                     if y_new is None:  # line search failed: back to pseudo-time steps
                         self._record(step, reg, inertia, "newton", it, res, math.inf, 0.0, ta, ts)
                         if stall:
-                            raise NewtonStall(y, res / self.r_ref)
+                            raise NewtonStall()
                         stage, it = "ptc", 0
                         switch = min(switch, 0.1 * res)
                         dtau = self.dtau0  # restart pseudo-time cautiously
@@ -375,12 +375,7 @@ class _LinearFailure(Exception):
 
 class NewtonStall(Exception):
     """A Newton line search failed in a step that may be split (``ContinuationDriver.continue_to``,
-    the dilatancy path of :func:`hopperfem.flow.solve_steady`); ``state`` is the reduced iterate
-    where it failed and ``relative_residual`` its ``|R| / R_ref``."""
-
-    def __init__(self, state=None, relative_residual=math.inf):
-        super().__init__(f"Newton line search failed at |R|/R_ref = {relative_residual:.3e}")
-        self.state, self.relative_residual = state, relative_residual
+    the dilatancy path of :func:`hopperfem.flow.solve_steady`)."""
 
 
 _MAX_SPLITS = 2  # levels of continuation-step splitting before the pseudo-time fallback
