@@ -175,7 +175,9 @@ def _rows_of(path):
         data = json.loads(text)
     except json.JSONDecodeError:
         return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
-    return data["rows"] if isinstance(data, dict) else data
+    if isinstance(data, list):
+        return data
+    return [{"provenance": data.get("provenance"), **row} for row in data["rows"]]
 
 
 def _write(out, record, args, rows):
