@@ -375,6 +375,14 @@ def _run(args, numba) -> int:
                                      "ratios_per_repeat": per, "liggghts_credited": best}
         print(json.dumps({"ratios": rat, "per_repeat": per, "credited": best}, indent=1), flush=True)
         report["machine"].setdefault("load_after_each_size", []).append([round(v, 2) for v in os.getloadavg()])
+        write_report(args, numba, report)
+    write_report(args, numba, report)
+    print(markdown(report))
+    return 0
+
+
+def write_report(args, numba, report) -> None:
+    """Write the JSON and Markdown results (after each size, so a long run keeps what it did)."""
     report["machine"]["load_after"] = [round(v, 2) for v in os.getloadavg()]
     try:
         report["machine"]["threading_layer"] = numba.threading_layer()
@@ -386,8 +394,6 @@ def _run(args, numba) -> int:
     prov = provenance()
     args.out.with_suffix(".json").write_text(json.dumps({"provenance": prov, **report}, indent=1))
     args.out.with_suffix(".md").write_text(markdown(report) + "\n" + markdown_line(prov) + "\n")
-    print(markdown(report))
-    return 0
 
 
 if __name__ == "__main__":
