@@ -51,7 +51,7 @@ from dem.params import check_range
 from coupling_studies.metrics import TARGETS, discharge_limit, metrics_and_results  # noqa: F401
 
 #: The model of ``hopperfem compare`` when none is asked for (docs/coupling.md says why).
-DEFAULT_MODEL = "local"
+DEFAULT_MODEL = "dilatant"
 
 #: Φ(I) of DESIGN.md §7's literature values for frictional spheres (GDR MiDi 2004, da Cruz et al.
 #: 2005): φ_max = 0.60, slope a = 0.25 at small I, in the positive form φ_max/(1 + I/I_φ) with
