@@ -758,16 +758,22 @@ def dem_beverloo_flat_silo_reduced() -> Measurement:
 # ------------------------------------- coarse-grained stress of a settled DEM column (full: slow)
 
 
+def load_script(relative_path: str):
+    """A script of the checkout (``benchmarks/…``, ``tests/data/…``) as a module, for its public
+    functions."""
+    import importlib.util
+
+    path = ROOT / relative_path
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def settled_column_generator():
     """`tests/data/make_averaging_settled_column.settled_column` (the generator of the stored
     column, loaded from the checkout): ``settled_column(n, settle_time, seed) -> (snapshot, info)``."""
-    import importlib.util
-
-    path = ROOT / "tests" / "data" / "make_averaging_settled_column.py"
-    spec = importlib.util.spec_from_file_location("make_averaging_settled_column", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.settled_column
+    return load_script("tests/data/make_averaging_settled_column.py").settled_column
 
 
 def column_stress_balance(snapshot, diameter: float, g: float = 9.81, nx: int = 16) -> dict:
@@ -833,17 +839,6 @@ def dem_column_stress_balance_reduced() -> Measurement:
 
 
 # ------------------------------- the project's DEM against LIGGGHTS 3.8 (full: slow, needs liggghts)
-
-
-def load_script(relative_path: str):
-    """A script of the checkout (``benchmarks/…``) as a module, for its public functions."""
-    import importlib.util
-
-    path = ROOT / relative_path
-    spec = importlib.util.spec_from_file_location(path.stem, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @validation("liggghts_crosscheck_cone30", slow=True, requires=("liggghts",))
