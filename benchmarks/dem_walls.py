@@ -54,10 +54,29 @@ def glass():
 
 
 def filled_state(args) -> dict:
-    """The poured and settled hopper (analytic walls) as a state dict, cached on disk."""
+    """The poured and settled hopper (analytic walls) as a state dict, cached on disk; then
+    ``--extra-settle`` seconds more with the plug closed (pouring stops when the rms speed is
+    low, while the last grains may still be falling onto the bed), also cached."""
+    stem = f"cone_n{args.grains}_D{args.outlet:g}_B{args.bin:g}_H{args.height:g}"
+    cache = Path(args.cache) / f"{stem}_extra{args.extra_settle:g}.npz"
+    if cache.is_file():
+        with np.load(cache, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    poured = poured_state(args, Path(args.cache) / f"{stem}.npz")
+    if args.extra_settle > 0:
+        sim = simulation(args, poured, "analytic")
+        print(f"settling {args.extra_settle:g} s more ...", flush=True)
+        sim.run(int(round(args.extra_settle / DT)))
+        s = sim.state
+        poured = {"x": s.x.copy(), "v": s.v.copy(), "omega": s.omega.copy()}
+    np.savez(cache, **poured)
+    return poured
+
+
+def poured_state(args, cache: Path) -> dict:
+    """The hopper filled by `dem.hopper.pour_in_layers` (analytic walls), cached on disk."""
     from dem.hopper import dem_hopper, pour_in_layers
 
-    cache = Path(args.cache) / (f"cone_n{args.grains}_D{args.outlet:g}_B{args.bin:g}_H{args.height:g}.npz")
     if cache.is_file():
         with np.load(cache, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
@@ -101,6 +120,7 @@ def main(argv=None) -> int:
     ap.add_argument("--height", type=float, default=0.10, help="bin height [m]")
     ap.add_argument("--n-around", type=int, default=48, help="mesh facets a ring")
     ap.add_argument("--settle-time", type=float, default=0.25, help="settling per poured layer [s]")
+    ap.add_argument("--extra-settle", type=float, default=0.3, help="settling after the pour [s]")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--warmup", type=int, default=1000)
     ap.add_argument("--steps", type=int, default=500)
@@ -109,6 +129,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(RESULTS / "dem_walls"))
     args = ap.parse_args(argv)
     filled = filled_state(args)
+    speed = np.linalg.norm(filled["v"], axis=1)
+    print(f"bed: rms speed {np.sqrt(np.mean(speed ** 2)):.2g} m/s, max {speed.max():.2g} m/s", flush=True)
     load_before = [round(v, 2) for v in os.getloadavg()]
     sims = {kind: simulation(args, filled, kind) for kind in ("analytic", "mesh")}
     for sim in sims.values():
@@ -137,7 +159,7 @@ def main(argv=None) -> int:
               "ms_per_step": rows, "median_ms_per_step": med, "ratio_mesh_to_analytic": med["mesh"] / med["analytic"],
               "ratio_per_repeat": per, "cpu_ms_per_step": cpu, "median_cpu_ms_per_step": med_cpu,
               "ratio_mesh_to_analytic_cpu": med_cpu["mesh"] / med_cpu["analytic"], "ratio_per_repeat_cpu": per_cpu,
-              "wall_contacts": contacts, "list_builds_timed": builds}
+              "wall_contacts": contacts, "list_builds_timed": builds, "max_speed_m_s": float(speed.max())}
     from hopperfem.provenance import markdown_line, provenance
 
     prov = provenance()
@@ -146,7 +168,8 @@ def main(argv=None) -> int:
     out.with_suffix(".json").write_text(json.dumps({"provenance": prov, **report}, indent=1))
     lines = [f"# Triangle-mesh vs analytic hopper walls ({report['date_utc']} UTC)", "",
              f"30° cone, outlet {args.outlet * 1e3:g} mm, bin {args.bin * 1e3:g} mm x {args.height * 1e3:g} mm, "
-             f"{report['n_particles']} settled spheres d = 4 mm, dt = {DT:g} s, {args.threads} thread(s); mesh "
+             f"{report['n_particles']} settled spheres d = 4 mm (pour, then {args.extra_settle:g} s more; max speed "
+             f"{report['max_speed_m_s']:.2g} m/s), dt = {DT:g} s, {args.threads} thread(s); mesh "
              f"{n_tri} triangles ({args.n_around} facets a ring); {args.repeats} interleaved segments of "
              f"{args.steps} steps after {args.warmup}; load average before/after {load_before} / "
              f"{report['load_after']} on {report['cpus']} CPUs.", "",
