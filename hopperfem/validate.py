@@ -758,6 +758,10 @@ def dem_beverloo_flat_silo_reduced() -> Measurement:
 # ------------------------------------- coarse-grained stress of a settled DEM column (full: slow)
 
 
+LOADED_SCRIPTS: set[Path] = set()
+"""The checkout scripts :func:`load_script` has loaded in this process (part of a record's code)."""
+
+
 def load_script(relative_path: str):
     """A script of the checkout (``benchmarks/…``, ``tests/data/…``) as a module, for its public
     functions."""
@@ -767,6 +771,7 @@ def load_script(relative_path: str):
     spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    LOADED_SCRIPTS.add(path.resolve())
     return module
 
 
@@ -963,6 +968,7 @@ def run(entry: Validation, out_dir: str | Path = RESULTS_DIR) -> dict:
               "provenance": provenance()}
     start = time.perf_counter()
     m = entry.function()
+    record["code"] = code_fingerprint()
     record.update(asdict(m), measured=float(m.measured), reference=float(m.reference),
                   relative_error=float(m.relative_error), passed=bool(m.passed),
                   wall_time_s=time.perf_counter() - start)
@@ -999,15 +1005,50 @@ CHECKED_CODE = ("hopperfem", "dem", "coupling_studies")
 """The packages whose changes can move a recorded validation (``stale_records``)."""
 
 
+def file_sha(path: Path) -> str:
+    """sha256 of a file's bytes (hex), or ``"missing"``."""
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+
+
+def code_fingerprint(root: str | Path = ROOT) -> dict[str, str]:
+    """The checkout's source files this process has run so far -> their sha256: every imported
+    module of :data:`CHECKED_CODE` and every script :func:`load_script` loaded. Recorded with a
+    validation (``"code"``) as the code that made it; it may hold files an earlier validation of
+    the same process imported (it errs towards listing too much, never too little, except for code
+    run in child processes, which the validations do not use)."""
+    root = Path(root).resolve()
+    packages = tuple(root / name for name in CHECKED_CODE)
+    files = set(LOADED_SCRIPTS)
+    for module in list(sys.modules.values()):
+        name = getattr(module, "__file__", None)
+        if name and name.endswith(".py"):
+            path = Path(name).resolve()
+            if any(path.is_relative_to(pkg) for pkg in packages):
+                files.add(path)
+    return {str(p.relative_to(root)): file_sha(p) for p in sorted(files) if p.is_relative_to(root)}
+
+
 def stale_records(out_dir: str | Path = RESULTS_DIR, root: str | Path = ROOT) -> dict[str, list[str]]:
-    """Records whose commit is older than a change to :data:`CHECKED_CODE`: name -> the commits
-    (short hashes) since the record that touch that code. A record of a dirty tree counts from
-    its base commit; one whose commit git does not know is listed with ``["unknown commit"]``."""
+    """Records older than a change to the code they check: name -> what changed since.
+
+    A record with a ``"code"`` fingerprint (:func:`code_fingerprint`) is stale when one of its
+    files differs from the checkout now (listed as ``changed <path>``); an older record without
+    one is stale when a commit since its own touches :data:`CHECKED_CODE` (the commits' short
+    hashes; a record of a dirty tree counts from its base commit; one whose commit git does not
+    know is listed with ``["unknown commit"]``)."""
     import subprocess
 
     stale = {}
     for path in sorted(Path(out_dir).glob("*.json")):
         record = json.loads(path.read_text())
+        if "code" in record:
+            changed = [f"changed {rel}" for rel, sha in record["code"].items()
+                       if file_sha(Path(root) / rel) != sha]
+            if changed:
+                stale[record["name"]] = changed
+            continue
         commit = str(record["provenance"]["commit"] or "").split("-")[0].split("+")[0]
         result = subprocess.run(["git", "log", "--format=%h", f"{commit}..HEAD", "--", *CHECKED_CODE],
                                 cwd=root, capture_output=True, text=True)
@@ -1031,7 +1072,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.stale:
         stale = stale_records(args.out)
         for name, commits in stale.items():
-            print(f"{name}: {len(commits)} commit(s) since its record: {' '.join(commits[:8])}")
+            print(f"{name}: {len(commits)} change(s) since its record: {' '.join(commits[:8])}")
         return 1 if stale else 0
     if args.table:
         print("\n".join(table_rows(args.out)))

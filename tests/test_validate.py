@@ -102,3 +102,32 @@ def test_stale_records_lists_a_record_older_than_a_change_and_not_one_at_head(tm
     assert "fresh" not in stale
     assert stale["old"][0] == changed[:len(stale["old"][0])]
     assert stale["bogus"] == ["unknown commit"]
+
+
+def test_a_record_with_a_code_fingerprint_is_stale_exactly_when_one_of_its_files_changes(tmp_path):
+    root = tmp_path / "checkout"
+    (root / "hopperfem").mkdir(parents=True)
+    used, unused = root / "hopperfem" / "used.py", root / "hopperfem" / "unused.py"
+    used.write_text("A = 1\n")
+    unused.write_text("B = 1\n")
+    records = tmp_path / "records"
+    records.mkdir()
+    code = {"hopperfem/used.py": validate.file_sha(used)}
+    (records / "r.json").write_text(json.dumps({"name": "r", "provenance": {"commit": "0" * 40}, "code": code}))
+    assert validate.stale_records(records, root) == {}  # no git needed, the commit not consulted
+    unused.write_text("B = 2\n")
+    assert validate.stale_records(records, root) == {}
+    used.write_text("A = 2\n")
+    assert validate.stale_records(records, root) == {"r": ["changed hopperfem/used.py"]}
+    used.unlink()
+    assert validate.stale_records(records, root) == {"r": ["changed hopperfem/used.py"]}
+
+
+def test_the_code_fingerprint_holds_the_imported_modules_and_loaded_scripts_of_the_checkout():
+    from hopperfem.provenance import ROOT
+
+    validate.load_script("tests/data/make_averaging_settled_column.py")
+    code = validate.code_fingerprint()
+    assert code["hopperfem/validate.py"] == validate.file_sha(ROOT / "hopperfem" / "validate.py")
+    assert "tests/data/make_averaging_settled_column.py" in code
+    assert not any(path.startswith(("/", "..")) for path in code)
