@@ -84,8 +84,10 @@ class InclinedLayerOptions(GrainOptions):
     min_inertial_number: float = 1e-3
     n_threads: int = 1
     seed: int = 3
+    polydispersity: float = 0.0  # diameters uniform in d (1 ± polydispersity/2); 0: monodisperse
 
     def __post_init__(self):
+        _req("polydispersity", self.polydispersity, 0 <= self.polydispersity < 1, "[0, 1)")
         for name in ("diameter", "particle_density", "youngs_modulus", "settle_time", "run_time"):
             v = getattr(self, name)
             _req(name, v, math.isfinite(v) and v > 0, "(0, inf)")
@@ -253,15 +255,20 @@ def _build_simulation(o: InclinedLayerOptions):
     region = Box((0.0, 0.0, z_lo), (Lx, Ly, z_lo + fill_height))
     walls = WallSet()
     walls.add(corrugated_base(Lx, Ly, d, rough), name="base")
-    radii = np.full(n, 0.5 * d)
+    if o.polydispersity > 0:  # diameters uniform in d (1 ± polydispersity/2), as the rheometer's cell
+        rng = np.random.default_rng(o.seed)
+        radii = 0.5 * d * (1.0 + o.polydispersity * (rng.random(n) - 0.5))
+    else:
+        radii = np.full(n, 0.5 * d)
     x = random_packing(region, radii, seed=o.seed, walls=walls, periodic=(True, True, False), period=(Lx, Ly, 1.0))
     mat = Material(youngs_modulus=o.youngs_modulus, poisson_ratio=o.poisson_ratio, density=o.particle_density,
                    restitution=o.restitution, friction=o.friction)
-    dt = o.rayleigh_fraction * mat.rayleigh_time(0.5 * d) * 0.999
+    dt = o.rayleigh_fraction * mat.rayleigh_time(float(radii.min())) * 0.999
     top = z_lo + fill_height + 20 * d
     params = SimulationParams(dt=dt, box_lo=(0.0, 0.0, -2 * d), box_hi=(Lx, Ly, top), periodic=(True, True, False),
                               rayleigh_fraction=o.rayleigh_fraction, n_threads=o.n_threads)
-    state = ParticleState.monodisperse(x, 0.5 * d, o.particle_density)
+    state = (ParticleState.polydisperse(x, radii, o.particle_density) if o.polydispersity > 0
+             else ParticleState.monodisperse(x, 0.5 * d, o.particle_density))
     return Simulation(state, [mat], params, walls=walls), dt, (mat, params, walls)
 
 
@@ -519,8 +526,10 @@ class WallFrictionOptions:
 @dataclass(frozen=True)
 class RheometerCalibrationOptions:
     """The calibration of one material: rheometer at ``pressure`` [Pa] and ``inertial_numbers``
-    over ``seeds``; Φ(I) line over I ≤ ``dense_I_max``; the wall cell; h_stop angles [deg] and
-    layer heights [d] (empty = skipped). Cell, protocol: see `dem.rheometer`."""
+    over ``seeds``; Φ(I) line over I ≤ ``dense_I_max``; the wall cell; h_stop: angles [deg]
+    (empty = skipped), layer heights [d] (with ``h_stop_bisections`` > 0 the range (h_min,
+    h_max) that is bisected), run time [s], launch tilt [deg] and time [s], base roughness
+    [d], polydispersity (None: the cell's), see `h_stop`. Cell, protocol: see `dem.rheometer`."""
 
     cell: object = None  # dem.rheometer.ShearCell; None = its defaults
     protocol: object = None  # dem.rheometer.ShearProtocol; None = its defaults
@@ -530,9 +539,14 @@ class RheometerCalibrationOptions:
     dense_I_max: float = 0.3
     n_threads: int = 1
     wall: WallFrictionOptions | None = WallFrictionOptions()
-    h_stop_angles_deg: tuple = (24.0, 28.0)
-    h_stop_heights: tuple = (3.0, 5.0, 8.0)
+    h_stop_angles_deg: tuple = (22.0, 23.0, 24.0, 25.0)
+    h_stop_heights: tuple = (3.0, 12.0)
     h_stop_run_time: float = 0.3
+    h_stop_bisections: int = 2
+    h_stop_launch_tilt_deg: float = 4.0
+    h_stop_launch_time: float = 0.1
+    h_stop_base_roughness: float = 1.0
+    h_stop_polydispersity: float | None = None  # None: the rheometer cell's
 
     def __post_init__(self):
         from dem.rheometer import ShearCell, ShearProtocol, check_state
@@ -546,6 +560,16 @@ class RheometerCalibrationOptions:
         check_range("RheometerCalibrationOptions", "inertial_numbers", self.inertial_numbers,
                  len(self.inertial_numbers) >= 3, "at least 3 values")
         check_range("RheometerCalibrationOptions", "seeds", self.seeds, len(self.seeds) >= 1, "at least one seed")
+        check_range("RheometerCalibrationOptions", "h_stop_bisections", self.h_stop_bisections,
+                    isinstance(self.h_stop_bisections, int) and self.h_stop_bisections >= 0, "an integer >= 0")
+        if self.h_stop_angles_deg and self.h_stop_bisections:
+            check_range("RheometerCalibrationOptions", "h_stop_heights", self.h_stop_heights,
+                        len(self.h_stop_heights) == 2 and 3 <= min(self.h_stop_heights) < max(self.h_stop_heights),
+                        "(h_min, h_max) with 3 <= h_min < h_max [d] when h_stop_bisections > 0")
+        check_range("RheometerCalibrationOptions", "h_stop_launch_tilt_deg", self.h_stop_launch_tilt_deg,
+                    0 <= self.h_stop_launch_tilt_deg < 30, "[0, 30) deg")
+        check_range("RheometerCalibrationOptions", "h_stop_base_roughness", self.h_stop_base_roughness,
+                    0 < self.h_stop_base_roughness <= 2, "(0, 2] d")
         object.__setattr__(self, "inertial_numbers", tuple(float(i) for i in self.inertial_numbers))
 
     def to_dict(self) -> dict:
@@ -554,12 +578,20 @@ class RheometerCalibrationOptions:
                 "dense_I_max": self.dense_I_max, "n_threads": self.n_threads,
                 "wall": asdict(self.wall) if self.wall is not None else None,
                 "h_stop_angles_deg": list(self.h_stop_angles_deg), "h_stop_heights": list(self.h_stop_heights),
-                "h_stop_run_time": self.h_stop_run_time}
+                "h_stop_run_time": self.h_stop_run_time, "h_stop_bisections": self.h_stop_bisections,
+                "h_stop_launch_tilt_deg": self.h_stop_launch_tilt_deg, "h_stop_launch_time": self.h_stop_launch_time,
+                "h_stop_base_roughness": self.h_stop_base_roughness,
+                "h_stop_polydispersity": self.h_stop_polydispersity_value}
+
+    @property
+    def h_stop_polydispersity_value(self) -> float:
+        """The h_stop layers' polydispersity (``h_stop_polydispersity``, or the rheometer cell's)."""
+        return float(self.cell.polydispersity if self.h_stop_polydispersity is None else self.h_stop_polydispersity)
 
 
 def quick_options(**overrides) -> RheometerCalibrationOptions:
     """A reduced calibration (about a minute of CPU): one seed, 5 points from I = 0.01 to 2, short
-    windows, one h_stop angle with two layers. Its dense range (I <= 0.3) has too few points for
+    windows, one h_stop angle with two layers (no bisection). Its dense range (I <= 0.3) has too few points for
     the linear Φ fit, which it reports as a note."""
     from dem.rheometer import ShearProtocol
 
@@ -568,8 +600,8 @@ def quick_options(**overrides) -> RheometerCalibrationOptions:
                                      window_strain=0.4, window_inertial_times=15.0, settle_max_inertial_times=30.0,
                                      window_max_inertial_times=40.0, max_window_factor=2.0, n_snapshots=8,
                                      n_batches=4),
-              seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(26.0,),
-              h_stop_heights=(3.0, 6.0), h_stop_run_time=0.2)
+              seeds=(1,), wall=WallFrictionOptions(run_time=0.15), h_stop_angles_deg=(23.0,),
+              h_stop_heights=(3.0, 8.0), h_stop_run_time=0.2, h_stop_bisections=0)
     kw.update(overrides)
     return RheometerCalibrationOptions(**kw)
 
@@ -676,44 +708,187 @@ def wall_friction_levels(options: WallFrictionOptions, cell, n_threads: int = 1,
             "value": "mean over the sliding levels; error max(error of the mean, standard deviation of the levels)"}
 
 
-def h_stop(angles_deg, heights, cell, run_time: float = 0.3, n_threads: int = 1, seed: int = 3) -> list[dict]:
-    """h_stop(θ) [d]: for each θ the layers of the given heights (on the rough base, from rest
-    after settling) run ``run_time``; a layer flows if its mean speed at the end exceeds
-    0.1 √(g d) and is not decaying. h_stop is bracketed by the thickest stopped and the thinnest
-    flowing layer; ``h_over_d`` is the bracket's midpoint (None if all flow or all stop:
-    then ``below``/``above`` says which bound is known)."""
+def _h_stop_layer(angle: float, h: float, cell, run_time: float, n_threads: int, seed: int,
+                  launch_tilt_deg: float, launch_time: float, polydispersity: float = 0.0,
+                  base_roughness: float = 0.5) -> dict:
+    """One layer of `h_stop`: settle ``h`` d on the rough base, then (``launch_tilt_deg`` > 0) run
+    ``launch_time`` at θ + the launch tilt so that it flows, then ``run_time`` at θ. Speeds are
+    the mean |v_x| at half and at the end of the run at θ."""
     from dem.simulation import Simulation
 
     d, mat = cell.diameter, cell.material
+    o = InclinedLayerOptions(diameter=d, particle_density=mat.density, youngs_modulus=mat.youngs_modulus,
+                             poisson_ratio=mat.poisson_ratio, restitution=mat.restitution,
+                             friction=mat.friction, layer_height=h, angles_deg=(angle,), settle_time=0.1,
+                             run_time=run_time, rayleigh_fraction=cell.rayleigh_fraction,
+                             n_threads=n_threads, seed=seed, polydispersity=polydispersity,
+                             base_roughness=base_roughness)
+    sim, dt, (m, params, walls) = _build_simulation(o)
+    sim.run(int(round(o.settle_time / dt)))
+    state = sim.state.copy()
+    state.v[:] = 0.0
+    state.omega[:] = 0.0
+    launch_speed = None
+    if launch_tilt_deg > 0:
+        sim = Simulation(state, [m], _tilted(params, angle + launch_tilt_deg), walls=walls)
+        sim.run(int(round(launch_time / dt)))
+        state = sim.state.copy()
+        launch_speed = float(np.mean(np.abs(state.v[:, 0])))
+    sim = Simulation(state, [m], _tilted(params, angle), walls=walls)
+    n_total = int(round(run_time / dt))
+    sim.run(n_total // 2)
+    v1 = float(np.mean(np.abs(sim.state.v[:, 0])))
+    sim.run(n_total - n_total // 2)
+    v2 = float(np.mean(np.abs(sim.state.v[:, 0])))
+    v_min = 0.1 * math.sqrt(STANDARD_GRAVITY * d)
+    return {"h_over_d": float(h), "flows": bool(v2 > v_min and v2 >= 0.8 * v1), "mean_speed": v2,
+            "mean_speed_half": v1, "launch_speed": launch_speed}
+
+
+def h_stop(angles_deg, heights, cell, run_time: float = 0.3, n_threads: int = 1, seed: int = 3,
+           bisections: int = 0, launch_tilt_deg: float = 0.0, launch_time: float = 0.1,
+           base_roughness: float = 0.5, polydispersity: float = 0.0) -> list[dict]:
+    """h_stop(θ) [d], the thinnest inclined layer that keeps flowing at θ, bracketed for each θ.
+
+    A layer of height h (diameters uniform in d (1 ± ``polydispersity``/2), on the rough base of
+    pyramids of height ``base_roughness`` d, settled under vertical gravity, at rest) is launched
+    for ``launch_time`` at θ + ``launch_tilt_deg`` (0: no launch, the layer starts from rest at θ,
+    which measures the start height h_start >= h_stop), then runs ``run_time`` at θ; it flows if
+    its mean speed at the end exceeds 0.1 √(g d) and is at least 0.8 of the speed at half the
+    run (not decaying). With ``bisections`` = 0 every height of ``heights`` is run; with
+    ``bisections`` = n > 0, ``heights`` = (h_min, h_max): h_min is run, and if it stops h_max;
+    when h_min stops and h_max flows, the bracket is halved n times (a layer at the midpoint each
+    time; flowing is taken as monotone in h). The bracket is (``below``: the thickest stopped layer under the
+    thinnest flowing one, ``above``: the thinnest flowing); ``h_over_d`` its midpoint, None when
+    it is open (all flow or all stop; then ``below``/``above`` gives the known bound)."""
+    check_range("h_stop", "bisections", bisections, isinstance(bisections, int) and bisections >= 0,
+                "an integer >= 0")
+    if bisections:
+        check_range("h_stop", "heights", heights, len(heights) == 2 and 3 <= min(heights) < max(heights),
+                    "(h_min, h_max) with 3 <= h_min < h_max [d] when bisecting")
     out = []
     for angle in angles_deg:
-        flows = []
-        for h in sorted(heights):
-            o = InclinedLayerOptions(diameter=d, particle_density=mat.density, youngs_modulus=mat.youngs_modulus,
-                                     poisson_ratio=mat.poisson_ratio, restitution=mat.restitution,
-                                     friction=mat.friction, layer_height=h, angles_deg=(angle,), settle_time=0.1,
-                                     run_time=run_time, rayleigh_fraction=cell.rayleigh_fraction,
-                                     n_threads=n_threads, seed=seed)
-            sim, dt, (m, params, walls) = _build_simulation(o)
-            sim.run(int(round(o.settle_time / dt)))
-            state = sim.state.copy()
-            state.v[:] = 0.0
-            state.omega[:] = 0.0
-            sim = Simulation(state, [m], _tilted(params, angle), walls=walls)
-            n_total = int(round(run_time / dt))
-            sim.run(n_total // 2)
-            v1 = float(np.mean(np.abs(sim.state.v[:, 0])))
-            sim.run(n_total - n_total // 2)
-            v2 = float(np.mean(np.abs(sim.state.v[:, 0])))
-            flows.append((h, bool(v2 > 0.1 * math.sqrt(STANDARD_GRAVITY * d) and v2 >= 0.8 * v1), v2))
-        stopped = [h for h, f, _ in flows if not f]
-        flowing = [h for h, f, _ in flows if f]
+        def run(h):
+            return _h_stop_layer(float(angle), float(h), cell, run_time, n_threads, seed, launch_tilt_deg,
+                                 launch_time, polydispersity, base_roughness)
+
+        if bisections:
+            lo_h, hi_h = float(min(heights)), float(max(heights))
+            layers = [run(lo_h)]
+            if not layers[0]["flows"]:  # h_min flows: h_stop < h_min, nothing to bisect
+                layers.append(run(hi_h))
+            if not layers[0]["flows"] and layers[1]["flows"]:
+                for _ in range(bisections):
+                    mid = run(0.5 * (lo_h + hi_h))
+                    layers.append(mid)
+                    if mid["flows"]:
+                        hi_h = mid["h_over_d"]
+                    else:
+                        lo_h = mid["h_over_d"]
+        else:
+            layers = [run(h) for h in sorted(heights)]
+        layers.sort(key=lambda r: r["h_over_d"])
+        stopped = [r["h_over_d"] for r in layers if not r["flows"]]
         lo = max(stopped) if stopped else None
-        hi = min([h for h in flowing if lo is None or h > lo], default=None)
+        hi = min([r["h_over_d"] for r in layers if r["flows"] and (lo is None or r["h_over_d"] > lo)], default=None)
         mid = 0.5 * (lo + hi) if lo is not None and hi is not None else None
-        out.append({"theta_deg": float(angle), "h_over_d": mid, "below": lo, "above": hi,
-                    "layers": [{"h_over_d": h, "flows": f, "mean_speed": v} for h, f, v in flows]})
+        # monotone: no layer thinner than the thickest stopped one flows (else the bracket is not
+        # the only reading of the runs: flowing is then not monotone in h at this θ)
+        out.append({"theta_deg": float(angle), "h_over_d": mid, "below": lo, "above": hi, "layers": layers,
+                    "monotone": lo is None or not any(r["flows"] and r["h_over_d"] < lo for r in layers)})
     return out
+
+
+#: the relation `fit_nonlocal_amplitude` inverts (recorded in calibration.json)
+H_STOP_RELATION = ("h_stop/d = (pi/2) A / sqrt(tan(theta) - mu_s): the stopping height of the dynamic nonlocal "
+                   "fluidity form (Kamrin & Henann 2015, Soft Matter 11:179; g = 0 at the rough base, zero flux at "
+                   "the surface), hopperfem.fluidity.h_stop_over_d")
+
+
+def fit_nonlocal_amplitude(rows, mu_s: float, mu_s_err: float) -> dict:
+    """The nonlocal amplitude A from h_stop brackets (`h_stop` rows: ``theta_deg``, ``below`` the
+    thickest stopped and ``above`` the thinnest flowing layer [d], None where open) with the
+    relation of `hopperfem.fluidity.h_stop_over_d` (`H_STOP_RELATION`).
+
+    Each closed bracket maps to an interval of A (A is proportional to h_stop); its midpoint is
+    that angle's A_k with the standard deviation of a uniform distribution over the interval,
+    half-width / sqrt(3). A is their weighted mean; its error combines (in quadrature) the
+    statistical error of the mean (scaled up by sqrt(chi^2/dof) when the angles scatter more
+    than their brackets allow) and the error from mu_s (shifting mu_s by ``mu_s_err`` moves
+    every A_k together; the shift of the mean is taken), and is at least ``A_outside``, the
+    largest distance from A to an angle's interval (open brackets included) that A lies outside
+    of (angles that contradict each other widen the error). ``consistent_interval`` is the
+    intersection of every bracket's A interval, open ones included (None if empty: the brackets
+    contradict the relation). Angles with tan(theta) <= mu_s + 2 mu_s_err are left out (h_stop
+    is infinite or undetermined there). Returns a dict (``A`` None with a ``note`` when no closed
+    bracket is usable); ValueError for a negative ``mu_s_err`` or a bad ``mu_s``."""
+    from hopperfem.fluidity import nonlocal_amplitude_of_h_stop
+
+    check_range("fit_nonlocal_amplitude", "mu_s_err", mu_s_err,
+                isinstance(mu_s_err, (int, float)) and math.isfinite(mu_s_err) and mu_s_err >= 0, "[0, inf)")
+    check_range("fit_nonlocal_amplitude", "mu_s", mu_s,
+                isinstance(mu_s, (int, float)) and math.isfinite(mu_s) and mu_s > 0, "(0, inf)")
+
+    def amp(h, theta, m=mu_s):
+        return float(nonlocal_amplitude_of_h_stop(h, theta, m))
+
+    lo_all, hi_all, used, skipped = 0.0, math.inf, [], []
+    for r in rows:
+        theta, lo, hi = float(r["theta_deg"]), r.get("below"), r.get("above")
+        if math.tan(math.radians(theta)) <= mu_s + 2 * mu_s_err:
+            skipped.append(theta)
+            continue
+        if lo is not None:
+            lo_all = max(lo_all, amp(lo, theta))
+        if hi is not None:
+            hi_all = min(hi_all, amp(hi, theta))
+        if lo is not None and hi is not None:
+            a_lo, a_hi = amp(lo, theta), amp(hi, theta)
+            shift = 0.5 * (amp(lo, theta, mu_s + mu_s_err) + amp(hi, theta, mu_s + mu_s_err)) - 0.5 * (a_lo + a_hi)
+            used.append({"theta_deg": theta, "A": 0.5 * (a_lo + a_hi), "A_interval": [a_lo, a_hi],
+                         "A_err": max((a_hi - a_lo) / (2 * math.sqrt(3.0)), 1e-9), "mu_s_shift": shift})
+    interval = [lo_all, hi_all] if lo_all <= hi_all else None
+    out = {"relation": H_STOP_RELATION, "mu_s": mu_s, "mu_s_err": mu_s_err, "per_angle": used,
+           "consistent_interval": interval, "n_brackets": len(used), "skipped_angles_deg": skipped,
+           "A": None, "A_err": None, "chi2_reduced": None}
+    if not used:
+        out["note"] = "no closed bracket (thickest stopped < thinnest flowing) above the yield angle: A not fitted"
+        return out
+    a = np.array([u["A"] for u in used])
+    w = 1.0 / np.array([u["A_err"] for u in used]) ** 2
+    mean = float(np.sum(w * a) / np.sum(w))
+    stat = float(1.0 / math.sqrt(np.sum(w)))
+    chi2 = float(np.sum(w * (a - mean) ** 2) / (len(a) - 1)) if len(a) > 1 else None
+    if chi2 is not None and chi2 > 1:
+        stat *= math.sqrt(chi2)
+    from_mu_s = abs(float(np.sum(w * np.array([u["mu_s_shift"] for u in used])) / np.sum(w)))
+    # every angle's A interval (open ends included): the error covers the largest distance from A
+    # to an interval A lies outside of (angles whose brackets contradict the others)
+    outside = 0.0
+    for r in rows:
+        theta, lo, hi = float(r["theta_deg"]), r.get("below"), r.get("above")
+        if theta in skipped:
+            continue
+        if lo is not None:
+            outside = max(outside, amp(lo, theta) - mean)
+        if hi is not None:
+            outside = max(outside, mean - amp(hi, theta))
+    err = max(math.hypot(stat, from_mu_s), outside)
+    out.update(A=mean, A_err=err, A_stat_err=stat, A_mu_s_err=from_mu_s, A_outside=outside, chi2_reduced=chi2,
+               note=(f"A = {mean:.3f} ± {err:.3f} from {len(used)} closed h_stop brackets"
+                     + ("" if interval is not None else
+                        f"; the angles' brackets contradict each other under the relation (no common A): the error "
+                        f"is widened to {outside:.3f}, the distance to the farthest interval A lies outside of")))
+    return out
+
+
+def nonlocal_amplitude_block(result: dict) -> dict:
+    """`fit_nonlocal_amplitude` of a calibration's ``h_stop`` rows with its μ_s and μ_s_err (the
+    ``nonlocal_A`` block of calibration.json); a block with ``A`` None and a note when the
+    calibration has no μ_s."""
+    if result.get("mu_s") is None:
+        return {"A": None, "A_err": None, "relation": H_STOP_RELATION, "note": "no mu_s fit: A not fitted"}
+    return fit_nonlocal_amplitude(result.get("h_stop") or [], float(result["mu_s"]), float(result["mu_s_err"]))
 
 
 def _git_commit() -> str:
@@ -804,24 +979,115 @@ def _seed_flow_curve(args, say=None):
     return [dict(p.to_dict(), seed=int(seed)) for p in pts]
 
 
-def include_seed_spread(points: list) -> None:
-    """Widen each point's errors to cover the scatter between seeds, in place: per target I the
-    standard deviation over the steady points of the seeds (``mu_seed_spread``,
-    ``phi_seed_spread``); ``mu_err``, ``phi_err`` become the larger of the point's own error
-    (kept as ``mu_own_err``, ``phi_own_err``) and that spread. With one seed nothing changes but
-    the keys. (In the quasi-static range a cell keeps its packing over the affordable windows, so
-    the seeds differ by more than the window's own fluctuations say.)"""
+#: `include_seed_spread` pools the between-seed variance over this many neighbouring target I
+#: values on each side (in the order of I)
+SEED_SPREAD_POOL = 1
+
+
+def include_seed_spread(points: list, pool: int = SEED_SPREAD_POOL) -> None:
+    """Widen each point's errors to cover the scatter between seeds, in place.
+
+    Per target I the sample variance over the steady points of the seeds is computed; a point's
+    ``mu_seed_spread``, ``phi_seed_spread`` is the square root of that variance pooled (weighted
+    by degrees of freedom) over its own target I and the ``pool`` neighbouring target I values on
+    each side, and ``mu_err``, ``phi_err`` become the larger of the point's own error (kept as
+    ``mu_own_err``, ``phi_own_err``) and that spread; ``*_seed_spread_dof`` the pooled degrees
+    of freedom. (With two seeds the variance at one I has one degree of freedom: two seeds that
+    agree by chance gave a point an error ten times too small, which then dominated the weighted
+    fits; pooled over three I values it has three.) With one seed nothing changes but the keys.
+    In the quasi-static range a cell keeps its packing over the affordable windows, so the seeds
+    differ by more than the window's own fluctuations say."""
     groups: dict = {}
     for p in points:
         groups.setdefault(float(p["target_I"]), []).append(p)
-    for group in groups.values():
-        st = [p for p in group if p["steady"]]
+    keys = sorted(groups)
+    stats = {}
+    for key in ("mu", "phi"):
+        per = []
+        for t in keys:
+            st = [p[key] for p in groups[t] if p["steady"]]
+            per.append((float(np.var(st, ddof=1)), len(st) - 1) if len(st) > 1 else (0.0, 0))
+        stats[key] = per
+    for k, t in enumerate(keys):
         for key in ("mu", "phi"):
-            spread = float(np.std([p[key] for p in st], ddof=1)) if len(st) > 1 else None
-            for p in group:
+            near = stats[key][max(0, k - pool):k + pool + 1]
+            dof = sum(n for _, n in near)
+            spread = math.sqrt(sum(v * n for v, n in near) / dof) if dof > 0 else None
+            for p in groups[t]:
                 p.setdefault(key + "_own_err", p[key + "_err"])
                 p[key + "_seed_spread"] = spread
+                p[key + "_seed_spread_dof"] = dof
                 p[key + "_err"] = max(p[key + "_own_err"], spread) if spread is not None else p[key + "_own_err"]
+
+
+#: the keys of a point in calibration.json
+POINT_KEYS = ("I", "mu", "phi", "mu_err", "phi_err", "mu_own_err", "phi_own_err", "mu_seed_spread", "phi_seed_spread",
+              "mu_seed_spread_dof", "phi_seed_spread_dof", "steady", "seed", "target_I", "pressure", "pressure_err",
+              "mu_cell", "phi_cell", "mu_cg", "mu_cg_err", "phi_cg", "phi_cg_err", "pressure_cg",
+              "mu_correlation_strain", "phi_correlation_strain", "strain", "recorded_strain", "seconds", "trends")
+
+
+def analyse_points(points: list, dense_I_max: float) -> dict:
+    """The rheometer part of calibration.json from the points of all seeds (dicts with a ``seed``,
+    their own errors in ``mu_err``, ``phi_err``): the errors widened by `include_seed_spread`
+    (in place), the fits of every seed (``per_seed``) and of all points together, each
+    constant's ``*_err`` the larger of its covariance error (``*_fit_err``) and the spread of the
+    per-seed fits / √(seeds), ``points``, ``steady_points`` and ``notes``."""
+    include_seed_spread(points)
+    seeds = sorted({int(p["seed"]) for p in points})
+    per_seed = {}
+    for seed in seeds:
+        rows = [p for p in points if int(p["seed"]) == seed]
+        f, seed_notes = _fit_all(rows, dense_I_max)
+        per_seed[seed] = _fit_constants(f) | {"n_steady": sum(p["steady"] for p in rows), "n_points": len(rows),
+                                              "notes": seed_notes}
+    fits, notes = _fit_all(points, dense_I_max)
+    n_unsteady = sum(not p["steady"] for p in points)
+    if n_unsteady:
+        notes.append(f"{n_unsteady} of {len(points)} points not steady, left out of the fits: "
+                     + ", ".join(f"I = {p['target_I']:.3g} (seed {p['seed']}: "
+                                 + ", ".join(k for k, v in p["trends"].items() if not v["steady"]) + ")"
+                                 for p in points if not p["steady"]))
+    out = {"points": [{k: p.get(k) for k in POINT_KEYS} for p in points], "notes": notes}
+    for k in ("mu_s", "mu_2", "I_0", "phi_max", "phi_a", "phi_max_positive", "I_phi", "wall_friction"):
+        out[k] = out[k + "_err"] = None  # a fit or cell that fails stays None (and says why in notes)
+    out.update(_fit_constants(fits))
+    for k in FITTED:
+        vals = [f[k] for f in per_seed.values() if f.get(k) is not None]
+        spread = float(np.std(vals, ddof=1)) if len(vals) > 1 else None
+        out[k + "_seed_spread"] = spread
+        if out.get(k) is not None:
+            out[k + "_fit_err"] = out[k + "_err"]
+            if spread is not None:
+                out[k + "_err"] = max(out[k + "_err"], spread / math.sqrt(len(per_seed)))
+    out["per_seed"] = {str(k): v for k, v in per_seed.items()}
+    out["steady_points"] = {"steady": sum(p["steady"] for p in points), "total": len(points)}
+    out["analysis"] = {"seed_spread_pool": SEED_SPREAD_POOL}
+    return out
+
+
+def reanalyse(result: dict) -> dict:
+    """A recorded calibration re-analysed with this code's analysis (`analyse_points` on its
+    points, with their own errors restored, and `nonlocal_amplitude_block`): the DEM data are
+    not re-run; ``reanalysis`` records the analysis commit and date beside the run's ``commit``.
+    Returns a new dict."""
+    import copy
+
+    res = copy.deepcopy(result)
+    points = res["points"]
+    for p in points:
+        p["mu_err"] = p.pop("mu_own_err", p["mu_err"])
+        p["phi_err"] = p.pop("phi_own_err", p["phi_err"])
+    wall = {k: res.get(k) for k in ("wall_friction", "wall_friction_err")}
+    run_notes = [n for n in res.get("notes", []) if n.startswith("wall cell")]
+    res.update(analyse_points(points, float(res.get("options", {}).get("dense_I_max", 0.3))))
+    res.update({k: v for k, v in wall.items() if v is not None})
+    res["notes"] += run_notes
+    res["nonlocal_A"] = nonlocal_amplitude_block(res)
+    res["reanalysis"] = {"commit": _git_commit(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                         "what": "points' errors, fits and the nonlocal A re-computed from the recorded points and "
+                                 "h_stop rows (coupling_studies.calibration.reanalyse); DEM not re-run"}
+    return res
 
 
 def _cpu_seconds() -> float:
@@ -854,44 +1120,10 @@ def rheometer_calibration(options: RheometerCalibrationOptions | None = None, pr
     else:
         per_seed_rows = [_seed_flow_curve(j, say) for j in jobs]
     t_rheo, c_rheo = time.perf_counter() - t0, _cpu_seconds() - c0
-    points, per_seed = [], {}
-    for rows in per_seed_rows:
-        points += rows
-    include_seed_spread(points)
-    for (_, seed, _), rows in zip(jobs, per_seed_rows):
-        f, seed_notes = _fit_all(rows, o.dense_I_max)
-        per_seed[seed] = _fit_constants(f) | {
-            "n_steady": sum(p["steady"] for p in rows), "n_points": len(rows),
-            "notes": seed_notes}
-    fits, notes = _fit_all(points, o.dense_I_max)
-    n_unsteady = sum(not p["steady"] for p in points)
-    if n_unsteady:
-        notes.append(f"{n_unsteady} of {len(points)} points not steady, left out of the fits: "
-                     + ", ".join(f"I = {p['target_I']:.3g} (seed {p['seed']}: "
-                                 + ", ".join(k for k, v in p["trends"].items() if not v["steady"]) + ")"
-                                 for p in points if not p["steady"]))
-    out = {"pressure": o.pressure, "points": [], "notes": notes}
-    for k in ("mu_s", "mu_2", "I_0", "phi_max", "phi_a", "phi_max_positive", "I_phi", "wall_friction"):
-        out[k] = out[k + "_err"] = None  # a fit or cell that fails stays None (and says why in notes)
-    keys = ("I", "mu", "phi", "mu_err", "phi_err", "mu_own_err", "phi_own_err", "mu_seed_spread", "phi_seed_spread",
-            "steady", "seed", "target_I", "pressure", "pressure_err",
-            "mu_cell", "phi_cell", "mu_cg", "mu_cg_err", "phi_cg", "phi_cg_err", "pressure_cg", "mu_correlation_strain",
-            "phi_correlation_strain", "strain", "recorded_strain", "seconds", "trends")
-    for p in points:
-        out["points"].append({k: p[k] for k in keys})
-    out.update(_fit_constants(fits))
-    n_seeds = len(per_seed)
-    for k in FITTED:
-        vals = [f[k] for f in per_seed.values() if f.get(k) is not None]
-        spread = float(np.std(vals, ddof=1)) if len(vals) > 1 else None
-        out[k + "_seed_spread"] = spread
-        if out.get(k) is not None:
-            out[k + "_fit_err"] = out[k + "_err"]
-            if spread is not None:
-                out[k + "_err"] = max(out[k + "_err"], spread / math.sqrt(n_seeds))
-    out["per_seed"] = {str(k): v for k, v in per_seed.items()}
-    n_st = sum(p["steady"] for p in points)
-    out["steady_points"] = {"steady": n_st, "total": len(points)}
+    points = [p for rows in per_seed_rows for p in rows]
+    out = {"pressure": o.pressure}
+    out.update(analyse_points(points, o.dense_I_max))
+    notes = out["notes"]
     t1, c1 = time.perf_counter(), _cpu_seconds()
     if o.wall is not None:
         w = wall_friction_levels(o.wall, o.cell, o.n_threads)
@@ -905,10 +1137,16 @@ def rheometer_calibration(options: RheometerCalibrationOptions | None = None, pr
                          "and is left out of wall_friction")
     t2, c2 = time.perf_counter(), _cpu_seconds()
     if o.h_stop_angles_deg:
-        out["h_stop"] = h_stop(o.h_stop_angles_deg, o.h_stop_heights, o.cell, o.h_stop_run_time, o.n_threads)
+        out["h_stop"] = h_stop(o.h_stop_angles_deg, o.h_stop_heights, o.cell, o.h_stop_run_time, o.n_threads,
+                               bisections=o.h_stop_bisections, launch_tilt_deg=o.h_stop_launch_tilt_deg,
+                               launch_time=o.h_stop_launch_time, base_roughness=o.h_stop_base_roughness,
+                               polydispersity=o.h_stop_polydispersity_value)
         say("h_stop: " + ", ".join(f"{r['theta_deg']:g} deg -> {r['h_over_d']}" for r in out["h_stop"]))
     else:
         out["h_stop"] = []
+    out["nonlocal_A"] = nonlocal_amplitude_block(out)
+    if out["nonlocal_A"].get("note"):
+        say("nonlocal A: " + out["nonlocal_A"]["note"])
     t3, c3 = time.perf_counter(), _cpu_seconds()
     out.update(material=asdict(o.cell.material), cell=o.cell.to_dict(), options=o.to_dict(),
                commit=_git_commit(), date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -1090,7 +1328,18 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/calibration")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--reproducibility", nargs=2, metavar=("A", "B"))
+    ap.add_argument("--reanalyse", nargs="+", metavar="JSON",
+                    help="re-analyse recorded calibration.json files in place (reanalyse); DEM not re-run")
     a = ap.parse_args(argv)
+    if a.reanalyse:
+        for f in a.reanalyse:
+            path = Path(f)
+            res = reanalyse(json.loads(path.read_text()))
+            path.write_text(json.dumps(to_jsonable(res), indent=1))
+            A = res["nonlocal_A"]
+            print(f"{f}: mu_s {res['mu_s']:.4f} ± {res['mu_s_err']:.4f}, phi_max {res['phi_max']:.4f} ± "
+                  f"{res['phi_max_err']:.4f}, A = {A['A']} ± {A['A_err']}")
+        return 0
     if a.reproducibility:
         pa, pb = (Path(x) for x in a.reproducibility)
         ra, rb = json.loads(pa.read_text()), json.loads(pb.read_text())

@@ -164,6 +164,37 @@ def cooperativity_length(mu, mu_s: float, grain_diameter: float, A: float, xi_ma
     return np.minimum(np.where(gap > 0, raw, np.inf), xi_max)
 
 
+def h_stop_over_d(theta_deg, mu_s: float, A: float) -> np.ndarray:
+    """The stopping height of the nonlocal model on a rough incline, ``h_stop / d =
+    (pi / 2) A / sqrt(tan(theta) - mu_s)`` [-] (``inf`` where ``tan(theta) <= mu_s``).
+
+    It is the threshold of the *dynamic* fluidity form of Kamrin & Henann (2015, Soft Matter
+    11:179), ``t_0 dg/dt = A^2 d^2 g'' - (mu_s - mu) g - (mu - mu_s) g^2 / g_loc`` (their
+    ``b sqrt(rho_s d^2 / p) mu g^2`` written with the local fluidity ``g_loc`` of the local law:
+    the same for the linear law mu = mu_s + b I), with ``g = 0`` at the rough base and
+    ``dg/dz = 0`` at the free surface: in a uniform layer ``mu = tan(theta)`` at every depth,
+    and ``g = 0`` is linearly stable (the layer stops) while the first mode ``sin(pi z / 2h)``
+    decays, ``h < (pi / 2) A d / sqrt(tan(theta) - mu_s)``. In the flowing regime the steady
+    state of that form, linearized about ``g_loc``, is the steady equation this module solves,
+    ``xi^2 nabla^2 g = g - g_loc`` with the same ``A``; the steady equation alone has no stopping
+    (``g = g_loc > 0`` solves it in a uniform layer of any height with ``dg/dn = 0``), so this
+    relation is what ties ``A`` to h_stop. ``tests/test_fluidity_h_stop.py`` checks it against the
+    thinnest layer that keeps flowing in a numerical solution of the dynamic form."""
+    _require(_finite_number(mu_s) and mu_s >= 0, "mu_s", mu_s, "[0, inf) [-]")
+    _require(_finite_number(A) and A >= 0, "A", A, "[0, inf) [-]")
+    excess = np.tan(np.radians(np.asarray(theta_deg, dtype=float))) - mu_s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(excess > 0, 0.5 * math.pi * A / np.sqrt(np.where(excess > 0, excess, 1.0)), np.inf)
+
+
+def nonlocal_amplitude_of_h_stop(h_over_d, theta_deg, mu_s: float) -> np.ndarray:
+    """The inverse of :func:`h_stop_over_d` in ``A`` (h_stop is proportional to ``A``):
+    ``A = h_stop / h_stop_over_d(theta, mu_s, 1)`` [-]; ``nan`` where ``tan(theta) <= mu_s``."""
+    unit = h_stop_over_d(theta_deg, mu_s, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.isfinite(unit), np.asarray(h_over_d, dtype=float) / unit, np.nan)
+
+
 def friction_of_rate(rate, rate_scale, correction, mu_s: float, mu_2: float, I_0: float):
     """The friction of the frozen-correction law and its derivatives.
 

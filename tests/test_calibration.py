@@ -245,3 +245,78 @@ def test_the_recorded_calibration_is_the_default_protocol():
     assert recorded_calibration(RheometerCalibrationOptions(n_threads=2)) is not None
     mat = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0, restitution=0.5, friction=0.4)
     assert recorded_calibration(dataclasses.replace(RheometerCalibrationOptions(), cell=ShearCell(material=mat))) is None
+
+
+def test_h_stop_bisects_the_height_range(monkeypatch):
+    """The bracket logic of `h_stop` with a layer that flows iff h >= 6.2 d (no DEM): ends, then
+    the halvings; a flowing h_min ends the angle after one layer."""
+    from coupling_studies import calibration as cal
+    from dem.rheometer import ShearCell
+
+    runs = []
+
+    def fake(angle, h, *args):
+        runs.append((angle, h))
+        thr = 6.2 if angle < 25 else 2.0
+        return {"h_over_d": h, "flows": h >= thr, "mean_speed": 0.1, "mean_speed_half": 0.1, "launch_speed": None}
+
+    monkeypatch.setattr(cal, "_h_stop_layer", fake)
+    rows = cal.h_stop((23.0, 30.0), (3.0, 12.0), ShearCell(), bisections=2)
+    assert [h for a, h in runs if a == 23.0] == [3.0, 12.0, 7.5, 5.25]
+    assert (rows[0]["below"], rows[0]["above"], rows[0]["h_over_d"]) == (5.25, 7.5, 6.375)
+    assert rows[0]["monotone"]
+    assert [h for a, h in runs if a == 30.0] == [3.0]
+    assert (rows[1]["below"], rows[1]["above"], rows[1]["h_over_d"]) == (None, 3.0, None)
+    with pytest.raises(ValueError, match="heights"):
+        cal.h_stop((23.0,), (3.0, 5.0, 8.0), ShearCell(), bisections=2)
+
+
+def test_h_stop_options_name_bad_values():
+    with pytest.raises(ValueError, match="h_stop_bisections"):
+        RheometerCalibrationOptions(h_stop_bisections=-1)
+    with pytest.raises(ValueError, match="h_stop_heights"):
+        RheometerCalibrationOptions(h_stop_heights=(3.0, 5.0, 8.0))
+    with pytest.raises(ValueError, match="h_stop_base_roughness"):
+        RheometerCalibrationOptions(h_stop_base_roughness=0.0)
+    assert RheometerCalibrationOptions().h_stop_polydispersity_value == RheometerCalibrationOptions().cell.polydispersity
+
+
+def test_seed_spread_is_pooled_over_neighbouring_inertial_numbers():
+    """Two seeds that agree by chance at one I get the spread pooled with the neighbouring I
+    values, not zero; with pool = 0 they keep their own (tiny) error."""
+    from coupling_studies.calibration import include_seed_spread
+
+    def pts():
+        out = []
+        for t, (a, b) in zip((0.01, 0.1, 1.0), ((0.40, 0.42), (0.41, 0.41), (0.50, 0.52))):
+            for seed, mu in ((1, a), (2, b)):
+                out.append({"target_I": t, "seed": seed, "mu": mu, "mu_err": 1e-4, "phi": 0.58, "phi_err": 1e-4,
+                            "steady": True})
+        return out
+
+    own = pts()
+    include_seed_spread(own, pool=0)
+    assert own[2]["mu_err"] == pytest.approx(1e-4)  # the chance agreement at I = 0.1
+    pooled = pts()
+    include_seed_spread(pooled, pool=1)
+    var = np.var([0.40, 0.42], ddof=1)  # the same at I = 0.01 and 1.0, 0 at 0.1: 3 dof
+    assert pooled[2]["mu_err"] == pytest.approx(math.sqrt(2 * var / 3))
+    assert pooled[2]["mu_seed_spread_dof"] == 3
+    assert pooled[0]["mu_err"] == pytest.approx(math.sqrt(var / 2))  # the end: its own and one neighbour
+    assert pooled[2]["mu_own_err"] == pytest.approx(1e-4)
+
+
+def test_reanalysis_with_the_old_error_model_reproduces_the_recorded_fits(monkeypatch):
+    """`reanalyse` of the recorded calibration with the per-I seed spread of its run (pool = 0)
+    gives back its recorded constants bitwise: the analysis is the run's."""
+    from coupling_studies import calibration as cal
+
+    import json
+    from pathlib import Path
+
+    rec = json.loads((Path(cal.__file__).resolve().parents[1] / cal.RECORDED_CALIBRATION).read_text())
+    pool = rec.get("analysis", {}).get("seed_spread_pool", 0)
+    monkeypatch.setattr(cal.include_seed_spread, "__defaults__", (pool,))
+    again = cal.reanalyse(rec)
+    for k in ("mu_s", "mu_s_err", "mu_2", "I_0", "phi_max", "phi_max_err", "phi_a", "I_phi", "wall_friction"):
+        assert again[k] == rec[k], k
