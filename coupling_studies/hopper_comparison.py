@@ -48,10 +48,16 @@ from coupling_studies.fem_side import (  # noqa: F401
     MODELS, FemOptions, FemSolution, fem_discharge_rate, fem_vertex_fields, fem_wall_stress, solve_fem)
 from coupling_studies.mapping import GLASS_BEADS, DemMaterial, continuum_parameters
 from dem.params import check_range
+from hopperfem.provenance import provenance as run_provenance
 from coupling_studies.metrics import TARGETS, discharge_limit, metrics_and_results  # noqa: F401
 
 #: The model of ``hopperfem compare`` when none is asked for (docs/coupling.md says why).
 DEFAULT_MODEL = "dilatant"
+
+#: The model of ``hopperfem compare --quick`` when none is asked for: the smoke test's coarse mesh
+#: (6 / 4 mm) and literature constants do not carry the dilatant law's continuation path (it stops
+#: at ~0.5 of the law there), so the smoke test runs the local law unless ``--model`` says otherwise.
+QUICK_MODEL = "local"
 
 #: Φ(I) of DESIGN.md §7's literature values for frictional spheres (GDR MiDi 2004, da Cruz et al.
 #: 2005): φ_max = 0.60, slope a = 0.25 at small I, in the positive form φ_max/(1 + I/I_φ) with
@@ -97,8 +103,8 @@ class ComparisonOptions:
                  calibration_file: str | None = None) -> "ComparisonOptions":
         """The standard full run, or the quick smoke test (tiny DEM, coarse mesh). ``dem_from``: the
         folder of a finished LIGGGHTS run whose results replace the project's DEM run; ``model``:
-        one of `MODELS` (default `DEFAULT_MODEL`)."""
-        model = model or DEFAULT_MODEL
+        one of `MODELS` (default `DEFAULT_MODEL`, `QUICK_MODEL` with ``quick``)."""
+        model = model or (QUICK_MODEL if quick else DEFAULT_MODEL)
         if dem_from is not None:
             return dataclasses.replace(cls.for_mode(quick, calibration, seed, use_cache, cache_dir, progress,
                                                     model=model, calibration_file=calibration_file),
@@ -488,6 +494,7 @@ def model_results(pre: Prepared, model: str, local: FemSolution | None = None, s
     })
     results["model"] = model
     results["provenance"] = provenance(pre, model, sol)
+    results["run"] = run_provenance()  # the code commit and date that made these results
     results["timings_fem"] = fem_seconds
     results["title"] = f"DEM vs FEM ({model}): {c.name}" + (" (quick smoke test)" if options.quick else "")
     results["case"] = c.name

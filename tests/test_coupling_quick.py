@@ -51,6 +51,9 @@ def test_quick_compare_writes_every_report_file_with_finite_metrics(tmp_path):
     assert "hopper wall" not in prov["wall_friction"]["source"]  # never the DEM hopper it is compared with
     assert prov["fill_height"]["value"] == pytest.approx(_top(data), rel=1e-12)  # the geometry, not the DEM bed
     assert data["metrics"]["bed"]["dem_surface_height"] > 0
+    from hopperfem.provenance import git_commit
+
+    assert data["run"]["commit"] == git_commit() and data["run"]["date"]  # the code that made them
 
     # a rerun reuses the cached DEM run (same parameters -> same cache entry)
     rc = main(["compare", "--quick", "--out", str(out), "--cache-dir", str(tmp_path / "cache"), "--no-progress"])
