@@ -430,7 +430,7 @@ def write_report(results: dict, out_dir) -> dict:
     _discharge_figure(results, out / "figures/discharge.png")
     _mu_I_figure(results, out / "figures/mu_I.png")
     _write_fields(results, out)
-    keep = ("title", "case", "mode", "model", "provenance", "parameters", "metrics", "targets", "notes", "timings",
+    keep = ("title", "case", "mode", "model", "run", "provenance", "parameters", "metrics", "targets", "notes", "timings",
             "discharge", "profiles", "wall", "calibration", "mu_I_summary")
     json_data = {k: results[k] for k in keep if k in results}
     (out / "results.json").write_text(json.dumps(to_jsonable(json_data), indent=2))
