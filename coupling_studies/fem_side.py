@@ -9,8 +9,9 @@ Models (``FemOptions.model``, :data:`MODELS`):
 * ``"dilatant"``: the μ(I)–Φ(I) law `hopperfem.material.MuPhiI` with ``cp.phi_max`` and
   ``cp.I_phi`` (Φ = φ_max/(1 + I/I_φ)); no Φ(I) in ``cp`` is an error;
 * ``"nonlocal"``: the nonlocal granular fluidity of `hopperfem.fluidity` on the local law, with
-  amplitude ``FemOptions.nonlocal_A`` (not calibrated: see docs/coupling.md), started from the
-  local solution when one is given.
+  amplitude ``FemOptions.nonlocal_A`` (None: the comparison takes A from the calibration's h_stop
+  fit, `coupling_studies.hopper_comparison.nonlocal_amplitude`), started from the local solution
+  when one is given.
 
 A model whose solve fails raises (the caller records the error); nothing falls back to another
 model.
@@ -26,8 +27,8 @@ import numpy as np
 #: The continuum models of the comparison.
 MODELS = ("local", "dilatant", "nonlocal")
 
-#: Nonlocal amplitude A when none is given: the middle of the range DESIGN.md §7 quotes for glass
-#: beads (0.4–1, Kamrin & Henann 2015); not fitted to this DEM material.
+#: Nonlocal amplitude A when none is given and the calibration has no h_stop fit: the middle of
+#: the range DESIGN.md §7 quotes for glass beads (0.4–1, Kamrin & Henann 2015).
 DEFAULT_NONLOCAL_A = 0.5
 
 
@@ -41,15 +42,17 @@ class FemOptions:
     epsilon_steps: int = 3
     rtol: float = 1e-8
     model: str = "local"
-    nonlocal_A: float = DEFAULT_NONLOCAL_A
+    nonlocal_A: float | None = None
     nonlocal_rtol: float = 1e-4
     nonlocal_max_iterations: int = 100
 
     def __post_init__(self):
         if self.model not in MODELS:
             raise ValueError(f"model = {self.model!r} is not one of {MODELS}")
-        if not (isinstance(self.nonlocal_A, (int, float)) and self.nonlocal_A >= 0):
-            raise ValueError(f"nonlocal_A = {self.nonlocal_A!r} is outside the allowed range [0, inf)")
+        if self.nonlocal_A is not None and not (isinstance(self.nonlocal_A, (int, float))
+                                                and not isinstance(self.nonlocal_A, bool) and self.nonlocal_A >= 0):
+            raise ValueError(f"nonlocal_A = {self.nonlocal_A!r} is outside the allowed range [0, inf) or None "
+                             "(from the calibration)")
 
     def to_dict(self):
         return asdict(self)
@@ -92,11 +95,14 @@ def dilatant_law(cp):
                   particle_density=cp.particle_density, phi_max=cp.phi_max, I_phi=cp.I_phi)
 
 
-def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: FemSolution | None = None):
+def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: FemSolution | None = None,
+              nonlocal_A_source: str | None = None):
     """Steady flow of the model ``o.model`` with the mapped continuum parameters ``cp``
     (`coupling_studies.mapping.ContinuumParameters`); Coulomb wall friction μ_w, traction-free
     outlet and top. ``local``: a finished local solve on the same mesh (the nonlocal model
-    starts from it). Returns a :class:`FemSolution`; a failed solve raises."""
+    starts from it). The nonlocal model needs ``o.nonlocal_A`` (None here means
+    :data:`DEFAULT_NONLOCAL_A`); ``nonlocal_A_source`` says where it came from. Returns a
+    :class:`FemSolution`; a failed solve raises."""
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
 
     bcs = hopper_conditions(cp.wall_friction, axisymmetric=geometry.axisymmetric)
@@ -112,14 +118,18 @@ def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: 
     from hopperfem.fluidity import FluidityOptions, Nonlocal, solve_nonlocal
 
     law = local_law(cp)
-    model = Nonlocal(A=float(o.nonlocal_A))
+    if o.nonlocal_A is None:
+        A, nonlocal_A_source = DEFAULT_NONLOCAL_A, f"the documented default {DEFAULT_NONLOCAL_A:g} (not calibrated)"
+    else:
+        A = float(o.nonlocal_A)
+    model = Nonlocal(A=A)
     fo = FluidityOptions(rtol=o.nonlocal_rtol, change_rtol=o.nonlocal_rtol, max_iterations=o.nonlocal_max_iterations,
                          progress=progress)
     start = local.flow if local is not None and local.model == "local" else None
     res = solve_nonlocal(mesh, law, model, bcs, options, fo, geometry=geometry, local_result=start)
     info = {"A": model.A, "xi_max": model.length_cap(cp.grain_diameter), "outer_iterations": len(res.history),
             "fluidity_changes_last": float(res.fluidity_changes[-1]) if res.fluidity_changes else None,
-            "A_source": "FemOptions.nonlocal_A (not calibrated against this DEM material)"}
+            "A_source": nonlocal_A_source or "FemOptions.nonlocal_A (given)"}
     return FemSolution(res.flow, "nonlocal", dict(law.parameters(), nonlocal_A=model.A), nonlocal_result=res,
                        info=info)
 

@@ -199,6 +199,8 @@ class Calibration:
     None (then `coupling_studies.mapping.continuum_wall_friction`'s rule) · phi_max, I_phi :
     Φ(I) = φ_max/(1 + I/I_φ) (φ_max also sets the bulk density ρ_s φ_max) · sources : one
     sentence per input · data : the report's calibration section · note : one line for the notes
+    · nonlocal_A, nonlocal_A_err : the nonlocal amplitude fitted from h_stop(θ) (the calibration's
+    ``nonlocal_A`` block), None when the calibration has none
     """
 
     mu_I: object
@@ -208,6 +210,8 @@ class Calibration:
     sources: dict
     data: dict | None
     note: str
+    nonlocal_A: float | None = None
+    nonlocal_A_err: float | None = None
 
 
 def design_calibration() -> Calibration:
@@ -294,8 +298,23 @@ def rheometer_calibration(options: "ComparisonOptions", cache, progress) -> Cali
             "fit": {k: res[k] for k in ("mu_s", "mu_2", "I_0", "mu_s_err", "mu_2_err", "I_0_err")} | {"n_points": len(st)},
             "phi_fit": {k: res.get(k) for k in ("phi_max", "phi_a", "phi_max_positive", "I_phi")},
             "h_stop": res.get("h_stop"), "commit": res.get("commit"), "date": res.get("date"), "where": where}
-    return Calibration(c, mu_w, phi_max, I_phi, {"mu_I": c.source, "phi": phi_src, "wall_friction": wall_src},
-                       data, note)
+    sources = {"mu_I": c.source, "phi": phi_src, "wall_friction": wall_src}
+    A_block = res.get("nonlocal_A") or {}
+    A = A_block.get("A")
+    if A is not None:
+        analysis = res.get("reanalysis", {}).get("commit") or res.get("commit", "?")
+        sources["nonlocal_A"] = (f"fitted from the DEM h_stop(θ) brackets of the calibration ({A_block['n_brackets']} "
+                                 f"closed: " + ", ".join(f"{r['theta_deg']:g}°" for r in A_block["per_angle"])
+                                 + f"; A = {A:.3f} ± {A_block['A_err']:.3f}, consistent interval "
+                                 + (f"[{A_block['consistent_interval'][0]:.3f}, {A_block['consistent_interval'][1]:.3f}]"
+                                    if A_block.get("consistent_interval") else "empty")
+                                 + f") with {A_block['relation']}; μ_s = {A_block['mu_s']:.3f} ± "
+                                 f"{A_block['mu_s_err']:.3f}; {where}, A fitted by the analysis at {analysis}")
+    else:
+        sources["nonlocal_A"] = ("no h_stop fit in the calibration (" + (A_block.get("note") or "no nonlocal_A block")
+                                 + f"), {where}")
+    return Calibration(c, mu_w, phi_max, I_phi, sources, data, note, nonlocal_A=A,
+                       nonlocal_A_err=A_block.get("A_err"))
 
 
 def _calibration(options: "ComparisonOptions", cache, progress) -> Calibration:
@@ -435,6 +454,20 @@ def prepare(case, options: "ComparisonOptions", stages=None) -> Prepared:
                     calibration=calib, cp=cp, notes=notes, options=dataclasses.replace(options, dem=do))
 
 
+def nonlocal_amplitude(fem, calibration: Calibration) -> tuple[float, str]:
+    """(A, its source) for the nonlocal model: ``fem.nonlocal_A`` when given; else the
+    calibration's h_stop fit; else `coupling_studies.fem_side.DEFAULT_NONLOCAL_A`, said so."""
+    from coupling_studies.fem_side import DEFAULT_NONLOCAL_A
+
+    if fem.nonlocal_A is not None:
+        return float(fem.nonlocal_A), "FemOptions.nonlocal_A (given, not the calibration's h_stop fit)"
+    if calibration.nonlocal_A is not None:
+        return float(calibration.nonlocal_A), calibration.sources["nonlocal_A"]
+    return DEFAULT_NONLOCAL_A, (f"the documented default {DEFAULT_NONLOCAL_A:g} (DESIGN.md §7: 0.4–1 for glass beads), "
+                                "not calibrated against this DEM material: "
+                                + calibration.sources.get("nonlocal_A", "the calibration has no h_stop fit"))
+
+
 def provenance(pre: Prepared, model: str, fem_solution=None) -> dict:
     """Every continuum input of the FEM: ``{name: {"value", "source"}}``, plus the model, the fill
     height and the geometry."""
@@ -446,9 +479,8 @@ def provenance(pre: Prepared, model: str, fem_solution=None) -> dict:
     table["geometry"] = {"value": dataclasses.asdict(g), "source": f"case {pre.case.name} (with the study's overrides)"}
     table["model"] = {"value": model, "source": "FemOptions.model"}
     if model == "nonlocal":
-        A = pre.options.fem.nonlocal_A
-        table["nonlocal_A"] = {"value": A, "source": "FemOptions.nonlocal_A: a documented default (DESIGN.md §7: "
-                               "0.4–1 for glass beads), not calibrated against this DEM material (h_stop fit not done)"}
+        A, source = nonlocal_amplitude(pre.options.fem, pre.calibration)
+        table["nonlocal_A"] = {"value": A, "source": source}
     if model != "dilatant":
         table.pop("phi_max")
         table.pop("I_phi")
@@ -465,13 +497,15 @@ def model_results(pre: Prepared, model: str, local: FemSolution | None = None, s
     notes = list(pre.notes)
     stage("FEM")
     t0 = time.perf_counter()
-    sol = solve_fem(pre.geometry, pre.mesh, pre.cp, options.fem, progress=False, local=local)
+    A, A_source = nonlocal_amplitude(options.fem, pre.calibration)
+    sol = solve_fem(pre.geometry, pre.mesh, pre.cp, dataclasses.replace(options.fem, nonlocal_A=A), progress=False,
+                    local=local, nonlocal_A_source=A_source)
     fem_seconds = time.perf_counter() - t0
     fem_fields = fem_vertex_fields(sol)
     W_fem = fem_discharge_rate(sol)
     sn_fem, st_fem = fem_wall_stress(sol, pre.geometry, pre.s_mid)
     if model == "nonlocal":
-        notes.append(f"nonlocal fluidity: A = {options.fem.nonlocal_A:g} (not calibrated), "
+        notes.append(f"nonlocal fluidity: A = {sol.info['A']:.3g} ({sol.info['A_source']}), "
                      f"{sol.info['outer_iterations']} outer iterations; wall stresses from the projected vertex stress")
 
     stage("metrics")
