@@ -6,15 +6,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import tomllib
+from pathlib import Path
 
 import pytest
 
 from coupling_studies.studies import OutletStudy, run_study, study_from_dict
-from coupling_studies.studies.outlet_study import beverloo_fits, study_geometry, targets
+from coupling_studies.studies.outlet_study import beverloo_fits, record, study_geometry, target_verdicts, targets
 from coupling_studies.sweep import ClusterOptions
 
 QUICK = dict(study="outlet_study", wedge_outlets=[0.02], cone_outlets=[], models=["local", "dilatant", "nonlocal"],
              bin_ratio=2.5, wedge_bin_clearance=0.0, wedge_bin_height_factor=0.4, quick=True, nonlocal_rtol=1e-2)
+CONFIGS = Path(__file__).resolve().parents[1] / "coupling_studies" / "studies" / "configs"
 NUMBERS = ("W_dem", "W_dem_err", "W_fem", "ratio", "velocity_l2", "wall_normal_l2", "wall_shear_l2", "phi_l2",
            "stagnant_iou")
 
@@ -112,9 +115,9 @@ def test_quick_study_rerun_from_the_cache_gives_the_same_numbers(quick_run):
     assert [[r[k] for k in NUMBERS] for r in a] == [[r[k] for k in NUMBERS] for r in b]
 
 
-@pytest.mark.slow
 def test_quick_case_from_scratch_gives_the_same_numbers(quick_run, tmp_path):
-    """A second run with empty caches (DEM included) reproduces the local row exactly."""
+    """A second run with empty caches (DEM included) reproduces the local row exactly (the quick
+    DEM of 612 grains: about 10 s CPU, so in the default run)."""
     study, root, _ = quick_run
     fresh = dataclasses.replace(study, models=("local",), dem_cache=str(tmp_path / "dem_cache"))
     run_study(fresh, tmp_path / "out", cluster=ClusterOptions(serial=True), cache_dir=tmp_path / "cache",
@@ -122,6 +125,84 @@ def test_quick_case_from_scratch_gives_the_same_numbers(quick_run, tmp_path):
     a = [r for r in json.loads((root / "out" / "outlet_study.json").read_text()) if r["model"] == "local"]
     b = json.loads((tmp_path / "out" / "outlet_study.json").read_text())
     assert [[r[k] for k in NUMBERS] for r in a] == [[r[k] for k in NUMBERS] for r in b]
+
+
+def _config_study(name):
+    cfg = tomllib.loads((CONFIGS / name).read_text())
+    return cfg, study_from_dict({"study": cfg["study"], **cfg["parameters"]})
+
+
+def test_the_documented_configs_are_the_issues_study():
+    """``hopperfem sweep .../outlet_study.toml`` (the issue's entry) is the wedge at D/d 6.7-30 and
+    the cone at D/d 6-12 (d = 3 mm of the full comparison), the three models, the recorded
+    calibration; the quick config is one tiny wedge with the three models."""
+    from coupling_studies.hopper_comparison import ComparisonOptions
+
+    d = ComparisonOptions.for_mode().dem.diameter
+    cfg, study = _config_study("outlet_study.toml")
+    assert [round(D / d, 1) for D in study.wedge_outlets] == [6.7, 10.0, 15.0, 20.0, 30.0]
+    assert [round(D / d, 1) for D in study.cone_outlets] == [6.0, 8.0, 10.0, 12.0]
+    assert study.models == ("local", "dilatant", "nonlocal") and not study.quick
+    assert (CONFIGS.parents[2] / study.calibration_file).is_file()
+    assert len(study.cases()) == 27 and cfg["cluster"]["workers"] == 1
+    _, quick = _config_study("outlet_study_quick.toml")
+    assert quick.quick and quick.wedge_outlets == (0.02,) and not quick.cone_outlets and len(quick.cases()) == 3
+
+
+def test_target_verdicts_take_the_worst_row():
+    rows = [{"model": "local", "D_over_d": 6.7, "ratio": 1.12, "velocity_l2": 0.1, "wall_normal_l2": 0.1, "error": None},
+            {"model": "local", "D_over_d": 10.0, "ratio": 0.95, "velocity_l2": 0.2, "wall_normal_l2": 0.1, "error": None},
+            {"model": "local", "D_over_d": 15.0, "ratio": 1.11, "velocity_l2": 0.1, "wall_normal_l2": 0.1, "error": None},
+            {"model": "nonlocal", "D_over_d": 6.7, "ratio": None, "velocity_l2": None, "wall_normal_l2": None,
+             "error": "NewtonStall: x"}]
+    v = target_verdicts(rows, [{"geometry": "wedge", "source": "FEM local", "C_in_dem_interval": True,
+                                "k_in_dem_interval": False}])
+    loc = v["local"]
+    assert loc["discharge_large"]["worst"] == pytest.approx(0.11) and loc["discharge_large"]["met"] is False
+    assert loc["discharge_small"]["worst"] == pytest.approx(0.12) and loc["discharge_small"]["met"] is True
+    assert loc["velocity"]["met"] is False and loc["wall_normal"]["met"] is True
+    assert loc["beverloo_wedge"] == {"C_in": True, "k_in": False, "met": False}
+    assert v["nonlocal"]["rows"] == 0 and v["nonlocal"]["velocity"]["met"] is None and "dilatant" not in v
+
+
+def _write_config(path, params, out, cache):
+    def val(x):
+        return json.dumps(x) if not isinstance(x, bool) else str(x).lower()
+
+    lines = ['study = "outlet_study"', f"out = {json.dumps(str(out))}", f"cache = {json.dumps(str(cache))}",
+             "[cluster]", "workers = 1", "[parameters]"]
+    lines += [f"{k} = {val(v)}" for k, v in params.items() if k != "study"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_cli_sweep_and_record_from_the_cache(quick_run, tmp_path):
+    """``hopperfem sweep CONFIG`` on the quick study whose cases are cached gives the fixture's
+    numbers without computing; ``record`` writes them with provenance, and a case not in the
+    cache (a second outlet) is listed as not run with why, its row absent."""
+    from hopperfem.cli import main
+
+    study, root, _ = quick_run
+    params = dict(QUICK, dem_cache=str(root / "dem_cache"))
+    cfg = _write_config(tmp_path / "quick.toml", params, tmp_path / "cli_out", root / "cache")
+    assert main(["sweep", str(cfg), "--no-progress"]) == 0
+    a = json.loads((root / "out" / "outlet_study.json").read_text())
+    b = json.loads((tmp_path / "cli_out" / "outlet_study.json").read_text())
+    assert [[r[k] for k in NUMBERS] for r in a] == [[r[k] for k in NUMBERS] for r in b]
+    assert json.loads((tmp_path / "cli_out" / "summary.json").read_text())["n_computed"] == 0
+
+    wider = _write_config(tmp_path / "wider.toml", dict(params, wedge_outlets=[0.02, 0.03]), tmp_path / "x",
+                          root / "cache")
+    d = record(str(wider), str(tmp_path / "report"), str(tmp_path / "rec" / "outlet_study"))
+    assert d["commit"] and d["date"] and d["code_fingerprint"] and len(d["case_seconds"]) == 3
+    assert [[r[k] for k in NUMBERS] for r in d["rows"]] == [[r[k] for k in NUMBERS] for r in a]
+    assert sorted((q["outlet_size"], q["model"]) for q in d["not_run"]) == [
+        (0.03, "dilatant"), (0.03, "local"), (0.03, "nonlocal")]
+    assert all(q["reason"].startswith("DEM hopper not run") for q in d["not_run"])
+    md = (tmp_path / "rec" / "outlet_study.md").read_text()
+    assert "Not run: wedge D = 30 mm" in md and "../report/figures/ratio_vs_D.png" in md
+    assert (tmp_path / "report" / "figures" / "ratio_vs_D.png").is_file()
+    assert json.loads((tmp_path / "rec" / "outlet_study.json").read_text())["target_verdicts"]["local"]["rows"] == 1
 
 
 def test_study_class_is_registered():

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 from typing import ClassVar
 
@@ -137,7 +138,7 @@ class OutletStudy:
             plot_fields(g, D, f, self.models, out / name)
             figs.append(name)
         summary = {"rows": rows, "beverloo": fits, "failed_cases": failed, "figures": figs, "inputs": inputs,
-                   "model_summary": model_summary(rows)}
+                   "model_summary": model_summary(rows), "target_verdicts": target_verdicts(rows, fits)}
         (out / "outlet_study.md").write_text(markdown(self, summary))
         return {k: v for k, v in summary.items() if k != "rows"}
 
@@ -172,6 +173,38 @@ def model_summary(rows) -> dict:
                   "wall_normal_met": sum(bool(r["wall_normal_met"]) for r in ok),
                   "mean_abs_discharge_error": (float(np.mean([abs(r["ratio"] - 1) for r in ok if r["ratio"]]))
                                                if any(r["ratio"] for r in ok) else None)}
+    return out
+
+
+def target_verdicts(rows, fits) -> dict:
+    """Per model, the issue's targets over every solved row: the worst discharge error at
+    D/d >= 10 and below (against 10 % / 15 %), the worst velocity and wall normal L2 (15 %, 20 %),
+    and whether the FEM's Beverloo C and k fall inside the DEM's 95 % intervals (per geometry).
+    Each verdict is True (MET), False (MISSED) or None (no row to judge)."""
+    from coupling_studies.metrics import TARGETS
+
+    def worst(vals, lim):
+        vals = [v for v in vals if v is not None]
+        return {"worst": max(vals), "limit": lim, "met": bool(max(vals) <= lim)} if vals else \
+            {"worst": None, "limit": lim, "met": None}
+
+    out = {}
+    edge = TARGETS["discharge_small_below_D_over_d"]
+    for m in MODELS:
+        ok = [r for r in rows if r["model"] == m and r.get("error") is None and r.get("ratio") is not None]
+        if not any(r["model"] == m for r in rows):
+            continue
+        v = {"rows": len(ok),
+             "discharge_large": worst([abs(r["ratio"] - 1) for r in ok if r["D_over_d"] >= edge], TARGETS["discharge"]),
+             "discharge_small": worst([abs(r["ratio"] - 1) for r in ok if r["D_over_d"] < edge],
+                                      TARGETS["discharge_small"]),
+             "velocity": worst([r.get("velocity_l2") for r in ok], TARGETS["velocity"]),
+             "wall_normal": worst([r.get("wall_normal_l2") for r in ok], TARGETS["wall_normal_stress"])}
+        for e in fits:
+            if e["source"] == f"FEM {m}" and "C_in_dem_interval" in e:
+                v[f"beverloo_{e['geometry']}"] = {"C_in": e["C_in_dem_interval"], "k_in": e["k_in_dem_interval"],
+                                                  "met": bool(e["C_in_dem_interval"] and e["k_in_dem_interval"])}
+        out[m] = v
     return out
 
 
@@ -312,6 +345,18 @@ def markdown(study: OutletStudy, summary: dict) -> str:
     for m, s in summary["model_summary"].items():
         lines.append(f"| {m} | {s['cases']} | {s['solved']} | {s['discharge_met']} | {s['velocity_met']} | "
                      f"{s['wall_normal_met']} | {_f(s['mean_abs_discharge_error'])} |")
+    lines += ["", "## Targets per model (issue 17, never adjusted; worst row of each)", "",
+              "| model | rows | discharge D/d >= 10 (<= 10 %) | discharge D/d < 10 (<= 15 %) | velocity L2 (<= 15 %) | "
+              "wall normal L2 (<= 20 %) | Beverloo C, k in DEM 95 % |", "|---|---|---|---|---|---|---|"]
+
+    def _v(t):
+        return "—" if t["worst"] is None else f"{t['worst']:.3f} {_mm(t['met'])}"
+
+    for m, v in summary.get("target_verdicts", {}).items():
+        bev = "; ".join(f"{k.split('_', 1)[1]}: C {_mm(b['C_in'])}, k {_mm(b['k_in'])}"
+                        for k, b in v.items() if k.startswith("beverloo_")) or "— (no fit)"
+        lines.append(f"| {m} | {v['rows']} | {_v(v['discharge_large'])} | {_v(v['discharge_small'])} | "
+                     f"{_v(v['velocity'])} | {_v(v['wall_normal'])} | {bev} |")
     lines += ["", "## Beverloo fits (n fixed: 3/2 plane, 5/2 circular; 95 % intervals; same ρ_b for all)", "",
               "| geometry | source | points | C [95 %] | k [95 %] | C in DEM interval | k in DEM interval |",
               "|---|---|---|---|---|---|---|"]
@@ -384,13 +429,16 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None, f
                                  "DEM hopper not run (not affordable on the shared 2-core machine before the deadline)")}
                      for p in missing],
          "failed_cases": summary["failed_cases"], "rows": rows, "beverloo": summary["beverloo"],
-         "model_summary": summary["model_summary"]}
+         "model_summary": summary["model_summary"], "target_verdicts": summary["target_verdicts"]}
+    Path(stem).parent.mkdir(parents=True, exist_ok=True)
     Path(stem + ".json").write_text(json.dumps(d, indent=1, allow_nan=False))
     md = (out / "outlet_study.md").read_text()
     head = (f"Recorded at commit {d['commit']}, {d['date']} from the case cache of `{config}` (code fingerprint "
             f"{version}); reproduce with `{d['reproduce']}`. Not run: "
             + ("; ".join(f"{q['geometry']} D = {q['outlet_size'] * 1e3:.0f} mm {q['model']} ({q['reason']})"
                          for q in d["not_run"]) or "none") + ".\n\n")
+    rel = os.path.relpath(os.path.abspath(out / "figures"), os.path.dirname(os.path.abspath(stem)))
+    md = md.replace("](figures/", f"]({Path(rel).as_posix()}/")  # the figures, seen from STEM.md
     Path(stem + ".md").write_text(md.replace("\n\n", "\n\n" + head, 1))
     return d
 
