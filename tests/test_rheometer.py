@@ -195,3 +195,60 @@ def test_frictional_spheres_match_gdr_midi():
     f = fit_phi([p.I for p in st], [p.phi for p in st], [max(p.phi_err, 1e-3) for p in st], "linear", 0.3)
     assert 0.58 <= f.phi_max <= 0.61
     assert 0.1 <= f.second <= 0.45
+
+
+# ------------------------------------------------------------------ reduced twins (default run)
+# The three slow tests above at 200 grains in a 5 × 3.5 d cell and the short FAST protocol
+# (about 10 s of CPU a point). Measured at the commit that added them (1 thread, numba):
+#   P = 200 Pa, I = 0.05: μ 0.391 ± 0.016, μ_cg 0.420 ± 0.027, φ 0.5838 ± 0.0016, φ_cg 0.5945 ± 0.0034
+#   P = 800 Pa, I = 0.05: μ 0.421 ± 0.013, μ_cg 0.520 ± 0.026, φ 0.5938 ± 0.0008, φ_cg 0.5881 ± 0.0026
+#   friction 0.4, P = 250 Pa, I = 0.03: μ 0.370 ± 0.014 (steady)
+
+SMALL_CELL = dict(length_x=5.0, length_y=3.5, n_particles=200)
+
+
+@pytest.fixture(scope="module")
+def small_cell_points_at_two_pressures():
+    return {P: RheometerCell(ShearCell(**SMALL_CELL), P, FAST).measure(0.05) for P in (200.0, 800.0)}
+
+
+def test_mu_is_flat_in_pressure_at_fixed_I_reduced(small_cell_points_at_two_pressures):
+    """Reduced twin of test_mu_is_flat_in_pressure_at_fixed_I (same rule: μ(I = 0.05) at P and
+    4 P agree within 3 combined errors + 0.03; measured 0.391 vs 0.421, 0.030 apart against
+    0.092 allowed), both points steady."""
+    a, b = small_cell_points_at_two_pressures[200.0], small_cell_points_at_two_pressures[800.0]
+    assert a.steady and b.steady
+    assert a.mu == pytest.approx(b.mu, abs=3 * math.hypot(a.mu_err, b.mu_err) + 0.03)
+
+
+def test_one_sheared_point_coarse_graining_matches_the_cell_virial_reduced(small_cell_points_at_two_pressures):
+    """Reduced twin of test_one_sheared_point_coarse_graining_matches_the_cell_virial, same
+    bounds, on both pressures of the small cell at I = 0.05: μ of frictional spheres (0.3-0.7), φ
+    dense, the measured p within 25 % of P, and the mid-plane coarse-grained μ, φ, p (the
+    project's averaging) against the whole-cell virial/volume values (4 combined errors, at
+    least 0.05 in μ, 0.02 in φ; measured worst: μ 0.099 apart at 800 Pa against 0.116 allowed,
+    φ 0.0107 at 200 Pa against 0.015)."""
+    for P, pt in small_cell_points_at_two_pressures.items():
+        assert 0.3 < pt.mu < 0.7
+        assert 0.5 < pt.phi < 0.64
+        assert pt.pressure == pytest.approx(P, rel=0.25)
+        assert pt.mu_cg == pytest.approx(pt.mu, abs=max(4 * math.hypot(pt.mu_err, pt.mu_cg_err), 0.05))
+        assert pt.phi_cg == pytest.approx(pt.phi, abs=max(4 * math.hypot(pt.phi_err, pt.phi_cg_err), 0.02))
+        assert pt.pressure_cg == pytest.approx(pt.pressure, rel=0.25)
+        assert pt.I == pytest.approx(0.05 * math.sqrt(P / pt.pressure), rel=1e-9)
+
+
+def test_frictional_spheres_match_gdr_midi_reduced():
+    """Reduced twin of test_frictional_spheres_match_gdr_midi: one quasi-static point instead of
+    the fitted flow curve. Interparticle friction 0.4, κ ~ 1e4, I = 0.03: μ within 0.05 of the
+    published μ_s = 0.38 (GDR MiDi 2004; da Cruz et al. 2005); μ rises by only ~0.02 from μ_s
+    at I = 0.03 and the small cell's seed-to-seed scatter is ~0.02 (I = 0.1, seeds 1/2: 0.455 /
+    0.436), hence 0.05 (measured 0.370). φ in the dense range 0.57-0.61 (measured 0.585;
+    φ_max 0.58-0.61 published, minus a I ~ 0.01)."""
+    from dem.params import Material
+
+    mat = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0, restitution=0.5, friction=0.4)
+    pt = RheometerCell(ShearCell(material=mat, **SMALL_CELL), 250.0, FAST).measure(0.03)
+    assert pt.steady
+    assert pt.mu == pytest.approx(0.38, abs=0.05)
+    assert 0.57 <= pt.phi <= 0.61
