@@ -56,6 +56,21 @@ def test_bad_calibration_options_name_the_field():
         InclinedLayerOptions(layer_height=1.0)
 
 
+def test_inclined_layer_flows_with_stress_ratio_near_tan_theta_reduced():
+    """Reduced twin of the slow inclined-layer test, same bounds: a 6 x 4 d box, 6 d layer,
+    0.1 s settling and 0.25 s of flow at 24 deg: the layer flows (I > 1e-2, mean speed > 1 cm/s)
+    and tau_bar/p is within 25 % of tan(theta), exact for steady uniform flow (measured 0.424
+    against 0.445, -4.8 %; 3 s CPU / 26 s wall at load 10)."""
+    from coupling_studies.calibration import run_inclined_layer
+
+    o = InclinedLayerOptions(length_x=6.0, length_y=4.0, layer_height=6.0, angles_deg=(24.0,), run_time=0.25,
+                             settle_time=0.1, n_snapshots=4, n_threads=1)
+    arrays, meta = run_inclined_layer(o)
+    assert arrays["I"][0] > 1e-2 and arrays["mean_speed"][0] > 0.01
+    assert arrays["mu"][0] == pytest.approx(math.tan(math.radians(24.0)), rel=0.25)
+    assert arrays["level_I"].size >= 3
+
+
 @pytest.mark.slow
 def test_inclined_layer_flows_with_stress_ratio_near_tan_theta():
     """A short DEM inclined-layer run: the layer at 24 deg flows, and the measured tau_bar/p is close
