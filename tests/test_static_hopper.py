@@ -163,6 +163,12 @@ def test_hopper_wall_stress_is_mesh_converged_reduced():
     assert wall_pressure_change_on_halving("cone30", coarse=0.006) < 0.04
 
 
+def test_hopper_wall_stress_is_mesh_converged_reduced_wedge30():
+    """Reduced twin of the slow mesh-convergence test for wedge30: 8 mm and 4 mm (outlet 2 / 1 mm)
+    change the hopper wall pressure (0.1-0.6 z_t) by < 4.5 % (measured 3.2 %, 4 s of CPU)."""
+    assert wall_pressure_change_on_halving("wedge30", coarse=0.008) < 0.045
+
+
 @pytest.mark.parametrize("name", ["wedge30", "cone30"])
 def test_walls_and_plug_carry_the_weight(name):
     """Vertical force balance of the filled hopper from the reported wall stresses and the
