@@ -37,7 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 from skfem import BilinearForm, LinearForm
 
-from hopperfem import kinematics
+from hopperfem import element_kernels, kinematics
 from hopperfem.kinematics import ddot, weight
 from hopperfem.wall_contact import slip_direction
 
@@ -313,10 +313,11 @@ class VectorizedAssembler:
 
     The skfem forms are the readable definition; this class evaluates exactly the same
     integrals (a test compares both) from element-major copies of the basis data: fields at the
-    quadrature points come from sparse interpolation matrices, element matrices of all elements
-    from one batched matrix product per term, and the element matrices are returned with their
-    DOF maps so that the solver can scatter them straight into a fixed (reduced) sparsity
-    pattern. Several times faster than ``skfem.asm`` on the 12x12 vector-P2 blocks.
+    quadrature points are gathered from the element DOFs (the vector P2 basis is the scalar one
+    times the unit vectors), the incompressible residual and Jacobian blocks come from the
+    compiled element loops of :mod:`hopperfem.element_kernels` (the dilatant blocks from one
+    batched matrix product per term), and the element matrices are returned with their DOF
+    maps so that the solver can scatter them straight into a fixed (reduced) sparsity pattern.
     """
 
     def __init__(self, ubasis, pbasis, axisymmetric: bool, dilatant: bool = False):
@@ -340,23 +341,43 @@ class VectorizedAssembler:
         self.psi = np.ascontiguousarray(psi.transpose(1, 0, 2))
         self.udofs, self.pdofs = ubasis.element_dofs, pbasis.element_dofs  # (nb, ne), (3, ne)
         self.n_u, self.n_p = ubasis.N, pbasis.N
-        # sparse interpolation: DOFs -> quadrature values, rows ordered (e, q)
-        self._interp_u = {
-            "value": [self._interpolation(self.phi[:, :, a], self.udofs, self.n_u) for a in range(2)],
-            "grad": [[self._interpolation(self.grads[:, :, a, b], self.udofs, self.n_u) for b in range(2)]
-                     for a in range(2)],
-            "strain": [self._interpolation(self.strain[:, :, c], self.udofs, self.n_u) for c in range(4)],
-        }
-        self._interp_p = self._interpolation(self.psi, self.pdofs, self.n_p)
-        self._interp_div = self._interpolation(self.div, self.udofs, self.n_u)
+        # The vector basis function 2k + a is the scalar P2 function N_k times the unit vector
+        # e_a (skfem's ElementVector): the incompressible path works on the scalar N_k, dN_k and
+        # the hoop part N_k / r of the strain of (k, x), and precomputes what does not change.
+        self.N = np.ascontiguousarray(self.phi[:, 0::2, 0, :])  # (ne, 6, nq)
+        self.dN = np.ascontiguousarray(self.grads[:, 0::2, 0, :, :])  # (ne, 6, 2, nq)
+        self.hoop = np.ascontiguousarray(self.strain[:, 0::2, kinematics.TT, :])  # (ne, 6, nq)
+        if not (np.array_equal(self.phi[:, 1::2, 1], self.N) and not self.phi[:, 0::2, 1].any()
+                and not self.phi[:, 1::2, 0].any()):
+            raise RuntimeError("internal error: the vector basis is not ordered (node, component)")
+        self._u_cells = self.udofs.T[:, 0::2] // 2  # (ne, 6) node numbers of the x components
+        if not (np.array_equal(self.udofs.T[:, 0::2], 2 * self._u_cells)
+                and np.array_equal(self.udofs.T[:, 1::2], 2 * self._u_cells + 1)):
+            raise RuntimeError("internal error: the global velocity DOFs are not interleaved (x, z)")
+        self._p_cells = self.pdofs.T  # (ne, 3)
+        self._coupling = self._pair(-self.div[:, :, None, :], self.psi[:, :, None, :], self.dx)
         self._patterns = {}
+        self._interp = None  # sparse interpolation matrices, built on first use (dilatant laws)
         if dilatant:  # deviatoric basis strains and pressure-basis gradients
             identity = (kinematics.IDENTITY * kinematics.TO_MANDEL)[None, None, :, None]
             self.dev = self.strain - self.div[:, :, None, :] / 3.0 * identity
             psi_grad = np.stack([np.asarray(pbasis.basis[k][0].grad) for k in range(pbasis.Nbfun)])
             self.psi_grad = np.ascontiguousarray(psi_grad.transpose(2, 0, 1, 3))  # (ne, 3, 2, nq)
-            self._interp_pgrad = [self._interpolation(self.psi_grad[:, :, a], self.pdofs, self.n_p)
-                                  for a in range(2)]
+
+    def _interpolations(self):
+        """Sparse interpolation matrices DOFs -> quadrature values (rows ordered (e, q)) of the
+        dilatant residual's transposed products, built once on first use."""
+        if self._interp is None:
+            interp = {
+                "value": [self._interpolation(self.phi[:, :, a], self.udofs, self.n_u) for a in range(2)],
+                "strain": [self._interpolation(self.strain[:, :, c], self.udofs, self.n_u) for c in range(4)],
+                "div": self._interpolation(self.div, self.udofs, self.n_u),
+            }
+            if self.dilatant:
+                interp["pgrad"] = [self._interpolation(self.psi_grad[:, :, a], self.pdofs, self.n_p)
+                                   for a in range(2)]
+            self._interp = interp
+        return self._interp
 
     @property
     def _uu(self):
@@ -431,12 +452,14 @@ class VectorizedAssembler:
     def fields(self, u, p):
         """``(value (2, ne, nq), grad (2, 2, ne, nq), strain (4, ne, nq), pressure (ne, nq))``;
         the strain rate in orthonormal components (:meth:`strain_rate` gives the tensor ones)."""
-        shape = (self.ne, self.nq)
-        iu = self._interp_u
-        value = np.stack([(m @ u).reshape(shape) for m in iu["value"]])
-        grad = np.stack([np.stack([(m @ u).reshape(shape) for m in row]) for row in iu["grad"]])
-        strain = np.stack([(m @ u).reshape(shape) for m in iu["strain"]])
-        pressure = (self._interp_p @ p).reshape(shape)
+        cells = self._u_cells
+        ux, uz = np.asarray(u)[2 * cells], np.asarray(u)[2 * cells + 1]  # (ne, 6)
+        value = np.stack([np.einsum("ek,ekq->eq", ux, self.N), np.einsum("ek,ekq->eq", uz, self.N)])
+        grad = np.stack([np.einsum("ek,ekbq->beq", ux, self.dN), np.einsum("ek,ekbq->beq", uz, self.dN)])
+        hoop = np.einsum("ek,ekq->eq", ux, self.hoop)
+        shear = (0.5 * kinematics.TO_MANDEL[kinematics.XZ]) * (grad[0, 1] + grad[1, 0])
+        strain = np.stack([grad[0, 0], grad[1, 1], hoop, shear])
+        pressure = np.einsum("ek,ekq->eq", np.asarray(p)[self._p_cells], self.psi)
         return value, grad, strain, pressure
 
     @staticmethod
@@ -453,17 +476,21 @@ class VectorizedAssembler:
         """Sparse ``(n_u, n_p)`` matrix of element blocks (ne, nb, 3)."""
         return self._scatter(self._up, element_matrices)
 
+    def _scatter_u(self, cell_values):
+        """Global velocity vector from per-element values ``(ne, 6, 2)`` (node, component)."""
+        cells = 2 * self._u_cells[:, :, None] + np.arange(2)[None, None, :]
+        return np.bincount(cells.ravel(), weights=cell_values.ravel(), minlength=self.n_u)
+
     def residual(self, u, p, eta, rho, inertia, gravity, fields=None):
         """Cell part of the momentum residual (without loads)."""
         value, grad, strain, pressure = fields or self.fields(u, p)
         conv = np.einsum("jeq,ijeq->ieq", value, grad)
-        force = rho * (inertia * conv - np.asarray(gravity)[:, None, None]) * self.dx
-        iu = self._interp_u
-        r = iu["value"][0].T @ force[0].ravel() + iu["value"][1].T @ force[1].ravel()
-        visc = 2.0 * eta * self.dx
-        for c in range(4):
-            r += iu["strain"][c].T @ (strain[c] * visc).ravel()
-        return r - self._interp_div.T @ (pressure * self.dx).ravel()
+        force = np.ascontiguousarray(rho * (inertia * conv - np.asarray(gravity)[:, None, None]) * self.dx)
+        cells = np.empty((self.ne, self.N.shape[1], 2))
+        element_kernels.momentum_cells(self.N, self.dN, self.hoop, np.ascontiguousarray(strain),
+                                       np.ascontiguousarray(2.0 * eta * self.dx),
+                                       np.ascontiguousarray(pressure * self.dx), force, cells)
+        return self._scatter_u(cells)
 
     @staticmethod
     def _pair(left, right, weight):
@@ -474,27 +501,27 @@ class VectorizedAssembler:
         return np.matmul(lw, r.transpose(0, 2, 1))
 
     def element_matrices(self, u, p, eta, eta_g, eta_p, rho, inertia, newton: bool, fields=None):
-        """``(K (ne, nb, nb), C (ne, nb, 3))``: element blocks of ``∂R_u/∂u`` and ``∂R_u/∂p``."""
+        """``(K (ne, nb, nb), C (ne, nb, 3))``: element blocks of ``∂R_u/∂u`` and ``∂R_u/∂p``
+        (:func:`hopperfem.element_kernels.velocity_blocks`)."""
         value, grad, strain, _ = fields or self.fields(u, p)
         dx = self.dx
-        k = self._pair(self.strain, self.strain, 2.0 * eta * dx)
-        if newton:
-            strain_e = strain.transpose(1, 0, 2)[:, None]  # (ne, 1, 4, nq)
-            s = np.sum(self.strain * strain_e, axis=2)[:, :, None, :]  # (ne, nb, 1, nq)
-            k += self._pair(s, s, 8.0 * eta_g * dx)
-        if inertia:
-            value_e = value.transpose(1, 0, 2)  # (ne, 2, nq)
-            # (u·∇) phi_j: conv[e, j, a, q] = sum_b u_b d_b phi_ja
-            conv = (self.grads[:, :, :, 0, :] * value_e[:, None, None, 0, :]
-                    + self.grads[:, :, :, 1, :] * value_e[:, None, None, 1, :])
-            if newton:  # (phi_j·∇) u: sum_b phi_jb d_b u_a
-                grad_e = grad.transpose(2, 0, 1, 3)  # (ne, a, b, nq)
-                conv += (self.phi[:, :, 0, None, :] * grad_e[:, None, :, 0, :]
-                         + self.phi[:, :, 1, None, :] * grad_e[:, None, :, 1, :])
-            k += self._pair(self.phi, conv, rho * inertia * dx)
-        c = self._pair(-self.div[:, :, None, :], self.psi[:, :, None, :], dx)
-        if newton:
-            c += self._pair(s, self.psi[:, :, None, :], 2.0 * eta_p * dx)
+        nb = self.strain.shape[1]
+        shape = (self.ne, self.nq)
+
+        def weight(a):  # a writable C array (one kernel specialization)
+            out = np.empty(shape)
+            np.multiply(a, dx, out=out)
+            return out
+
+        k = np.empty((self.ne, nb, nb))
+        c = np.empty((self.ne, nb, self.psi.shape[1]))
+        zero = np.zeros(shape)
+        element_kernels.velocity_blocks(
+            self.N, self.dN, self.hoop, self.psi, np.ascontiguousarray(strain),
+            np.ascontiguousarray(value), np.ascontiguousarray(grad), weight(2.0 * eta),
+            weight(8.0 * eta_g) if newton else zero, weight(2.0 * eta_p) if newton else zero,
+            weight(rho * inertia) if inertia else zero, self._coupling, bool(newton),
+            bool(inertia), k, c)
         return k, c
 
     def divergence_elements(self):
@@ -529,18 +556,19 @@ class VectorizedAssembler:
         value, grad, _, pressure = fields
         conv = np.einsum("jeq,ijeq->ieq", value, grad)
         force = rho * (inertia * conv - np.asarray(gravity)[:, None, None]) * self.dx
-        iu = self._interp_u
+        interp = self._interpolations()
+        iu = interp
         r = iu["value"][0].T @ force[0].ravel() + iu["value"][1].T @ force[1].ravel()
         visc = 2.0 * eta * self.dx
         dev = self.deviatoric_strain(fields)
         for c in range(4):
             r += iu["strain"][c].T @ (dev[c] * visc).ravel()
-        r -= self._interp_div.T @ (pressure * self.dx).ravel()
+        r -= interp["div"].T @ (pressure * self.dx).ravel()
         if zeta is not None:
-            r += self._interp_div.T @ (zeta * self.divergence(fields) * self.dx).ravel()
+            r += interp["div"].T @ (zeta * self.divergence(fields) * self.dx).ravel()
         flux = rho * self.dx
-        r_p = (self._interp_pgrad[0].T @ (value[0] * flux).ravel()
-               + self._interp_pgrad[1].T @ (value[1] * flux).ravel())
+        r_p = (interp["pgrad"][0].T @ (value[0] * flux).ravel()
+               + interp["pgrad"][1].T @ (value[1] * flux).ravel())
         return r, r_p
 
     def dilatant_element_matrices(self, u, p, eta, eta_g, eta_p, rho, rho_g, rho_p, inertia,
