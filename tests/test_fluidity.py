@@ -229,6 +229,19 @@ def wedge_discharges(A, **mesh_changes):
     return local.discharge_rate, result
 
 
+def test_nonlocal_solve_converges_on_the_standard_wedge_reduced():
+    """Reduced twin of the two slow standard-wedge tests: the wedge30 geometry on a 16 mm mesh
+    (outlet 4 mm), A = 0.2, against the local law's solution on the same mesh. Same bounds as the
+    full test: converged to 1e-4, 1.0 < W / W_local < 1.05 (measured 1.0088: 18.152 against
+    17.993 kg/(m s), 36 outer iterations, 20 s CPU / 70 s wall at load 10); the P2 undershoot of
+    the fluidity at the kink of g_loc is larger on this mesh: > -6 % of the maximum (measured
+    -4.4 %, -0.9 % at 8 mm)."""
+    w_local, result = wedge_discharges(0.2, element_size=0.016, outlet_element_size=0.004)
+    assert result.converged and result.history[-1].relative_residual <= 1e-4
+    assert np.all(np.isfinite(result.fluidity)) and result.fluidity.min() > -0.06 * result.fluidity.max()
+    assert 1.0 < result.discharge_rate / w_local < 1.05
+
+
 @pytest.mark.slow
 def test_nonlocal_solve_converges_on_a_coarse_standard_wedge():
     """About 60 s alone, 200 s on a loaded machine: in the slow set."""
