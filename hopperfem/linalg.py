@@ -56,19 +56,24 @@ class PardisoSolver:
     numerical factorization and solve (phase 23). The nonlinear drivers keep one pattern for
     every Jacobian of a solve, so the ordering is computed once per solve. Pivoting: MKL's
     defaults for real nonsymmetric matrices (scaling and weighted matching, pivot perturbation
-    1e-13, up to ``refinement_steps`` steps of iterative refinement).
+    1e-13); iterative refinement as MKL does it by default (``refinement_steps = 0``: two steps
+    only when pivots were perturbed). Two steps (``refinement_steps = 2``, the earlier
+    default, were done on every solve there) cost 0.3 s of 1.1 s per factorization and solve on
+    the 100k-unknown wedge Jacobian for relative residuals of ~1e-12 either way (9e-13 with them, 1.6e-12 without, measured on
+    two Jacobians of one solve).
 
     threads : int >= 1 -- MKL threads (MKL's threads made PARDISO 5-8x slower on the 2-core test
         machine, hence one by default).
     reuse_analysis : bool -- keep the analysis while the pattern is unchanged (default True).
-    refinement_steps : int >= 0 -- maximum iterative refinement steps (``iparm[7]``).
+    refinement_steps : int >= 0 -- iterative refinement steps (``iparm[7]``; 0: MKL's automatic
+        choice).
 
     ``analyses`` and ``factorizations`` count the phases run.
     """
 
     _MTYPE = 11  # real nonsymmetric
 
-    def __init__(self, threads: int = 1, reuse_analysis: bool = True, refinement_steps: int = 2):
+    def __init__(self, threads: int = 1, reuse_analysis: bool = True, refinement_steps: int = 0):
         if not pardiso_available():
             raise ValueError("linear solver 'pardiso' needs the optional package pypardiso")
         if isinstance(threads, bool) or int(threads) != threads or threads < 1:
