@@ -71,6 +71,21 @@ def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_small_axisy
     assert l2 < 0.10
 
 
+def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_silo2d_reduced():
+    """Reduced twin of the slow silo2d test: the silo2d case on a 12 mm mesh (outlet 4 mm, 254
+    elements), same tolerances (5 % in W, 10 % relative L2 in velocity). Measured: transient
+    W = 3.1701 against steady 3.1555 kg/(s m) (+0.46 %), velocity relative L2 2.5 %, 19 s CPU /
+    61 s wall at load 10."""
+    from hopperfem.cases import load_case
+
+    mesh = load_case("silo2d").with_mesh_options(element_size=0.012, outlet_element_size=0.004).mesh()
+    status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
+                                                       viscous_part=5.0, end_time=1.5)
+    assert status == "steady"
+    assert rate == pytest.approx(steady_rate, rel=0.05)
+    assert l2 < 0.10
+
+
 @pytest.mark.slow
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_silo2d():
     from hopperfem.cases import load_case
