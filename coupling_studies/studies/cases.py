@@ -83,7 +83,7 @@ def hopper_flow_case(
         "discharge_rate": result.discharge_rate,
         "discharge_rate_unit": "kg/s" if geom.axisymmetric else "kg/(s m)",
         **pattern_fields,
-        "bulk_density": law.density,
+        "bulk_density": law.bulk_density,
         "grain_diameter": getattr(law, "grain_diameter", None),
         "n_vertices": int(mesh.p.shape[1]),
         "n_unknowns": result.n_unknowns,
