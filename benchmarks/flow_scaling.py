@@ -7,6 +7,7 @@ of total time vs unknowns.
 
     python benchmarks/flow_scaling.py [--sizes 0.004 0.002 0.0014 0.001] [--cases wedge30 cone30]
         [--solvers pardiso superlu] [--superlu-min-size 0.002] [--sequence] [--profile]
+        [--compare-tree DIR --compare-label LABEL]
 
 Solvers: ``pardiso`` (the symbolic analysis reused while the sparsity pattern stays),
 ``pardiso_fresh`` (the analysis redone for every matrix: what calling ``pypardiso`` did),
@@ -35,7 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def _one(case_name, size, wall, solver_name, queue, sequence=False, profile=False):
+def _one(case_name, size, wall, solver_name, queue, sequence=False, profile=False, tree=None):
+    if tree is not None:  # the hopperfem of another source tree (--compare-tree)
+        sys.path.insert(0, str(tree))
     from hopperfem.cases import load_case
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
     from hopperfem.material import GLASS_BEADS_3MM
@@ -88,7 +91,7 @@ def _measure(case_name, case, size, wall, solver_name, sequence=False, profile=F
     axi = bool(case.geometry.axisymmetric)
     bcs = hopper_conditions(**wall_keywords(wall), axisymmetric=axi)
     solver = _linear_solver(solver_name)
-    profiler = cProfile.Profile() if profile else None
+    profiler = cProfile.Profile(time.process_time) if profile else None
     c0, t1 = time.process_time(), time.perf_counter()
     if profiler:
         profiler.enable()
@@ -143,7 +146,7 @@ def _medians(rows):
     """One row per (case, size, solver, sequenced): medians over the repeats (interleaved)."""
     groups = {}
     for r in rows:
-        groups.setdefault((r["case"], r["size"], r["solver"], r.get("sequenced")), []).append(r)
+        groups.setdefault((r.get("code"), r["case"], r["size"], r["solver"], r.get("sequenced")), []).append(r)
     return [_median_row(runs) for runs in groups.values()]
 
 
@@ -159,6 +162,10 @@ def main(argv=None):
     parser.add_argument("--sequence", action="store_true",
                         help="also the mesh-sequenced solve (3 levels, factor 2) per solver")
     parser.add_argument("--profile", action="store_true", help="cProfile summary in each row")
+    parser.add_argument("--compare-tree", default=None,
+                        help="another source tree whose hopperfem runs every row too (before/after)")
+    parser.add_argument("--compare-label", default="before",
+                        help="the code label of the --compare-tree rows (this tree's rows: 'current')")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "flow_scaling"))
     args = parser.parse_args(argv)
     wall = args.wall if args.wall in ("no_slip", "free_slip") else float(args.wall)
@@ -174,6 +181,8 @@ def main(argv=None):
     load_before = os.getloadavg()
     rows = []
     modes = [False, True] if args.sequence else [False]
+    trees = [(args.compare_label, Path(args.compare_tree).resolve())] if args.compare_tree else []
+    trees.append(("current", None))
     for case in args.cases:
         for size in args.sizes:
             for repeat in range(max(1, args.repeat)):  # the variants of one row side by side
@@ -181,17 +190,19 @@ def main(argv=None):
                     if solver_name == "superlu" and size < args.superlu_min_size:
                         continue
                     for sequence in modes:
-                        queue = ctx.Queue()
-                        proc = ctx.Process(target=_one, args=(case, size, wall, solver_name, queue,
-                                                              sequence, args.profile))
-                        proc.start()
-                        run = queue.get()
-                        proc.join()
-                        run.setdefault("sequenced", sequence)
-                        run["repeat"] = repeat
-                        rows.append(run)
-                        print(json.dumps({k: v for k, v in run.items() if k != "profile_top"}),
-                              flush=True)
+                        for label, tree in trees:
+                            queue = ctx.Queue()
+                            proc = ctx.Process(target=_one, args=(case, size, wall, solver_name, queue,
+                                                                  sequence, args.profile, tree))
+                            proc.start()
+                            run = queue.get()
+                            proc.join()
+                            run.setdefault("sequenced", sequence)
+                            run["code"] = label
+                            run["repeat"] = repeat
+                            rows.append(run)
+                            print(json.dumps({k: v for k, v in run.items() if k != "profile_top"}),
+                                  flush=True)
     rows = _medians(rows)
     import numpy as np
 
@@ -199,16 +210,25 @@ def main(argv=None):
     failed = [r for r in rows if "error" in r]
     rows = [r for r in rows if "error" not in r]
     keys = ("solve_total_time", "solve_cpu_time", "assembly_time", "linear_solve_time")
-    for solver_name in solvers:
-        for case in args.cases:
-            for sequence in modes:
-                sel = [r for r in rows if r["case"] == case and r["solver"] == solver_name
-                       and r["sequenced"] == sequence]
-                if len(sel) >= 2:
-                    n = np.log([r["n_unknowns"] for r in sel])
-                    fits[f"{case} {solver_name}{' sequenced' if sequence else ''}"] = {
-                        key: float(np.polyfit(n, np.log([r[key] for r in sel]), 1)[0]) for key in keys}
-    report = {"provenance": record, "command": "python benchmarks/flow_scaling.py " + " ".join(argv or sys.argv[1:]),
+    for label, _ in trees:
+        for solver_name in solvers:
+            for case in args.cases:
+                for sequence in modes:
+                    sel = [r for r in rows if r["case"] == case and r["solver"] == solver_name
+                           and r["sequenced"] == sequence and r.get("code") == label]
+                    if len(sel) >= 2:
+                        n = np.log([r["n_unknowns"] for r in sel])
+                        fits[f"{label}: {case} {solver_name}{' sequenced' if sequence else ''}"] = {
+                            key: float(np.polyfit(n, np.log([r[key] for r in sel]), 1)[0]) for key in keys}
+    compared = None
+    if args.compare_tree:
+        from hopperfem.provenance import git_commit
+
+        compared = {"label": args.compare_label, "tree": str(Path(args.compare_tree).resolve()),
+                    "commit": git_commit(Path(args.compare_tree)) if (Path(args.compare_tree) / ".git").exists()
+                    else (Path(args.compare_tree) / "COMMIT").read_text().strip()
+                    if (Path(args.compare_tree) / "COMMIT").exists() else None}
+    report = {"provenance": record, "compared_tree": compared, "command": "python benchmarks/flow_scaling.py " + " ".join(argv or sys.argv[1:]),
               "machine": {"platform": platform.platform(), "python": platform.python_version(),
                           "cpus": mp.cpu_count(), "load_average_before": load_before,
                           "load_average_after": os.getloadavg()},
@@ -216,11 +236,11 @@ def main(argv=None):
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(report, indent=2))
-    lines = ["| case | solver | sequenced | size [m] | unknowns | PTC | Newton | assembly [s] | linear solve [s] | "
+    lines = ["| code | case | solver | sequenced | size [m] | unknowns | PTC | Newton | assembly [s] | linear solve [s] | "
              "total wall [s] | total CPU [s] | peak RSS [MB] | W |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['case']} | {r['solver']} | {'yes' if r['sequenced'] else 'no'} | {r['size']:.4g} | "
+        lines.append(f"| {r.get('code', 'current')} | {r['case']} | {r['solver']} | {'yes' if r['sequenced'] else 'no'} | {r['size']:.4g} | "
                      f"{r['n_unknowns']} | {r['ptc_iterations']} | "
                      f"{r['newton_iterations']} | {r['assembly_time']:.2f} | {r['linear_solve_time']:.2f} | "
                      f"{r['solve_total_time']:.2f} | {r['solve_cpu_time']:.2f} | {r['peak_rss_mb']:.0f} | "
