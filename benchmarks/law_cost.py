@@ -104,11 +104,13 @@ def summarize(rows):
     for (case, size, law), rs in groups.items():
         local = groups.get((case, size, "local"), [])
         wall, local_wall = _median(rs, "wall_seconds"), _median(local, "wall_seconds")
+        cpu, local_cpu = _median(rs, "cpu_seconds"), _median(local, "cpu_seconds")
         lines.append({
             "case": case, "size": size, "law": law, "repeats": len(rs),
             "n_unknowns": _median(rs, "n_unknowns"), "converged": all(r.get("converged") for r in rs),
-            "wall_seconds": wall, "cpu_seconds": _median(rs, "cpu_seconds"),
+            "wall_seconds": wall, "cpu_seconds": cpu,
             "cost_vs_local": wall / local_wall if wall and local_wall else None,
+            "cpu_vs_local": cpu / local_cpu if cpu and local_cpu else None,
             "discharge_rate": _median(rs, "discharge_rate"),
             "error": next((r["error"] for r in rs if r.get("error")), None),
         })
@@ -122,15 +124,17 @@ def markdown(summary, record, args):
            f"Machine: {platform.node()} ({platform.processor() or platform.machine()}), shared; "
            f"repeats {args.repeats} (medians); nonlocal A = {args.A}; Coulomb wall mu_w = {WALL_FRICTION}; "
            "calibrated constants (module docstring).", "",
-           "| case | element size [m] | unknowns | law | converged | wall [s] | CPU [s] | x local | W |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "| case | element size [m] | unknowns | law | converged | wall [s] | CPU [s] | x local (wall) "
+           "| x local (CPU) | W |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
         def f(v, fmt):
             return "—" if v is None else format(v, fmt)
         out.append(f"| {s['case']} | {s['size']} | {f(s['n_unknowns'], '.0f')} | {s['law']} | "
                    f"{'yes' if s['converged'] else 'no: ' + (s['error'] or '')[:90]} | "
                    f"{f(s['wall_seconds'], '.1f')} | {f(s['cpu_seconds'], '.1f')} | "
-                   f"{f(s['cost_vs_local'], '.2f')} | {f(s['discharge_rate'], '.4g')} |")
+                   f"{f(s['cost_vs_local'], '.2f')} | {f(s.get('cpu_vs_local'), '.2f')} | "
+                   f"{f(s['discharge_rate'], '.4g')} |")
     return "\n".join(out) + "\n"
 
 
