@@ -52,12 +52,22 @@ def record_of_line(line: str) -> dict:
     return {"commit": match.group(1), "date": match.group(2)}
 
 
+def figure_of_a_record(path: Path) -> bool:
+    """A PNG figure under ``<stem>/figures/`` beside a ``<stem>.md`` or ``<stem>.json`` record (whose
+    provenance is checked above) is that record's."""
+    rel = path.relative_to(RESULTS)
+    return (path.suffix == ".png" and len(rel.parts) >= 3 and rel.parts[-2] == "figures"
+            and any((RESULTS / Path(*rel.parts[:-2])).with_suffix(s).is_file() for s in (".md", ".json")))
+
+
 def test_every_results_file_is_one_that_carries_its_provenance():
     """Only JSON and Markdown files live in benchmarks/results/ (the two formats whose provenance
-    the test above reads); anything else would escape the check."""
+    the test above reads), and the PNG figures of such a record in ``<stem>/figures/``; anything
+    else would escape the check."""
     others = sorted(str(p.relative_to(RESULTS)) for p in RESULTS.rglob("*") if p.is_file()
-                    and p.suffix not in (".json", ".md"))
+                    and p.suffix not in (".json", ".md") and not figure_of_a_record(p))
     assert not others, f"results files without a provenance check: {others}"
+    assert not figure_of_a_record(RESULTS / "orphan" / "figures" / "x.png")  # no orphan.md/json beside it
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(RESULTS)))

@@ -401,7 +401,7 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None, f
 
     from coupling_studies.studies.common import study_from_dict
     from coupling_studies.sweep import ResultCache, SweepResult, case_key, code_fingerprint, function_name, to_jsonable
-    from hopperfem.provenance import git_commit
+    from hopperfem.provenance import git_commit, markdown_line, provenance
 
     cfg = tomllib.loads(Path(config).read_text())
     study = study_from_dict({"study": cfg["study"], **cfg.get("parameters", {})})
@@ -422,6 +422,7 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None, f
     d = {"command": f"python -m coupling_studies.studies.outlet_study {config} --record {stem}",
          "reproduce": f"hopperfem sweep {config}", "config": config, "code_fingerprint": version,
          "commit": git_commit(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+         "provenance": provenance(),
          "case_seconds": {f"{r.parameters['geometry']} {r.parameters['outlet_size']} {r.parameters['model']}":
                           r.elapsed_s for r in found},
          "not_run": [{"geometry": p["geometry"], "outlet_size": p["outlet_size"], "model": p["model"],
@@ -436,7 +437,7 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None, f
     head = (f"Recorded at commit {d['commit']}, {d['date']} from the case cache of `{config}` (code fingerprint "
             f"{version}); reproduce with `{d['reproduce']}`. Not run: "
             + ("; ".join(f"{q['geometry']} D = {q['outlet_size'] * 1e3:.0f} mm {q['model']} ({q['reason']})"
-                         for q in d["not_run"]) or "none") + ".\n\n")
+                         for q in d["not_run"]) or "none") + ".\n\n" + markdown_line(d["provenance"]) + "\n\n")
     rel = os.path.relpath(os.path.abspath(out / "figures"), os.path.dirname(os.path.abspath(stem)))
     md = md.replace("](figures/", f"]({Path(rel).as_posix()}/")  # the figures, seen from STEM.md
     Path(stem + ".md").write_text(md.replace("\n\n", "\n\n" + head, 1))
