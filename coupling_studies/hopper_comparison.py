@@ -52,11 +52,14 @@ from hopperfem.provenance import provenance as run_provenance
 from coupling_studies.metrics import TARGETS, discharge_limit, metrics_and_results  # noqa: F401
 
 #: The model of ``hopperfem compare`` when none is asked for (docs/coupling.md says why).
-DEFAULT_MODEL = "dilatant"
+#: The local μ(I) law: the one model whose steady solve converges on every standard mesh and
+#: calibration tried; the dilatant law (``--model dilatant``) predicts the default wedge's rate far
+#: better when it converges, but its continuation stops short of the law after small changes of
+#: the calibration or of round-off (docs/coupling.md).
+DEFAULT_MODEL = "local"
 
-#: The model of ``hopperfem compare --quick`` when none is asked for: the smoke test's coarse mesh
-#: (6 / 4 mm) and literature constants do not carry the dilatant law's continuation path (it stops
-#: at ~0.5 of the law there), so the smoke test runs the local law unless ``--model`` says otherwise.
+#: The model of ``hopperfem compare --quick`` when none is asked for (the smoke test's coarse mesh
+#: and literature constants stop the dilatant path at ~0.5 of the law).
 QUICK_MODEL = "local"
 
 #: Φ(I) of DESIGN.md §7's literature values for frictional spheres (GDR MiDi 2004, da Cruz et al.
