@@ -148,6 +148,19 @@ def test_barostat_brings_a_static_packing_to_the_imposed_pressure():
     assert rc.solid_fraction() > 0.55
 
 
+def check_point_against_the_cell_virial(pt, P: float, inertial: float):
+    """The bounds shared by the coarse-graining test and its reduced twin: μ of frictional spheres
+    (0.3-0.7), φ dense, p within 25 % of P, the coarse-grained μ, φ, p against the cell virial
+    (4 combined errors, at least 0.05 in μ and 0.02 in φ), I the imposed one at the measured p."""
+    assert 0.3 < pt.mu < 0.7
+    assert 0.5 < pt.phi < 0.64
+    assert pt.pressure == pytest.approx(P, rel=0.25)
+    assert pt.mu_cg == pytest.approx(pt.mu, abs=max(4 * math.hypot(pt.mu_err, pt.mu_cg_err), 0.05))
+    assert pt.phi_cg == pytest.approx(pt.phi, abs=max(4 * math.hypot(pt.phi_err, pt.phi_cg_err), 0.02))
+    assert pt.pressure_cg == pytest.approx(pt.pressure, rel=0.25)
+    assert pt.I == pytest.approx(inertial * math.sqrt(P / pt.pressure), rel=1e-9)
+
+
 @pytest.mark.slow
 def test_one_sheared_point_coarse_graining_matches_the_cell_virial():
     """At I = 0.1: μ in the range of frictional spheres (0.3-0.7), φ dense, the measured p near
@@ -156,13 +169,7 @@ def test_one_sheared_point_coarse_graining_matches_the_cell_virial():
     P = 400.0
     rc = RheometerCell(ShearCell(n_particles=400), P, FAST)
     pt = rc.measure(0.1)
-    assert 0.3 < pt.mu < 0.7
-    assert 0.5 < pt.phi < 0.64
-    assert pt.pressure == pytest.approx(P, rel=0.25)
-    assert pt.mu_cg == pytest.approx(pt.mu, abs=max(4 * math.hypot(pt.mu_err, pt.mu_cg_err), 0.05))
-    assert pt.phi_cg == pytest.approx(pt.phi, abs=max(4 * math.hypot(pt.phi_err, pt.phi_cg_err), 0.02))
-    assert pt.pressure_cg == pytest.approx(pt.pressure, rel=0.25)
-    assert pt.I == pytest.approx(0.1 * math.sqrt(P / pt.pressure), rel=1e-9)
+    check_point_against_the_cell_virial(pt, P, 0.1)
     assert set(pt.trends) == {"mu", "phi", "energy"}
 
 
@@ -229,13 +236,7 @@ def test_one_sheared_point_coarse_graining_matches_the_cell_virial_reduced(small
     least 0.05 in μ, 0.02 in φ; measured worst: μ 0.099 apart at 800 Pa against 0.116 allowed,
     φ 0.0107 at 200 Pa against 0.015)."""
     for P, pt in small_cell_points_at_two_pressures.items():
-        assert 0.3 < pt.mu < 0.7
-        assert 0.5 < pt.phi < 0.64
-        assert pt.pressure == pytest.approx(P, rel=0.25)
-        assert pt.mu_cg == pytest.approx(pt.mu, abs=max(4 * math.hypot(pt.mu_err, pt.mu_cg_err), 0.05))
-        assert pt.phi_cg == pytest.approx(pt.phi, abs=max(4 * math.hypot(pt.phi_err, pt.phi_cg_err), 0.02))
-        assert pt.pressure_cg == pytest.approx(pt.pressure, rel=0.25)
-        assert pt.I == pytest.approx(0.05 * math.sqrt(P / pt.pressure), rel=1e-9)
+        check_point_against_the_cell_virial(pt, P, 0.05)
 
 
 def test_frictional_spheres_match_gdr_midi_reduced():

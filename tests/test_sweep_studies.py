@@ -90,55 +90,41 @@ def test_sweep_command_reports_bad_config_cleanly(tmp_path, capsys):
     assert main(["sweep", str(cfg)]) == 2
 
 
+def sweep_two_cone_cases_end_to_end(tmp_path, workers: int, mesh_size: float):
+    """`hopperfem sweep` of the flow-pattern map's two cone cases (20 and 60 deg, phi_w 15 deg) on
+    a Dask LocalCluster of ``workers``: both solved with a positive rate, then all from the cache."""
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text(f"""
+study = "flow_pattern_map"
+[cluster]
+workers = {workers}
+[parameters]
+geometries = ["cone"]
+half_angles_deg = [20.0, 60.0]
+wall_friction_deg = [15.0]
+bin_height = 0.01
+mesh_size = {mesh_size}
+""")
+    out = tmp_path / "report"
+    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_cases"] == 2 and summary["n_failed"] == 0
+    rows = json.loads((out / "results.json").read_text())
+    assert all(r["value"]["discharge_rate"] > 0 for r in rows)
+    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress"]) == 0  # rerun: from the cache
+    assert json.loads((out / "summary.json").read_text())["n_cached"] == 2
+
+
 def test_sweep_command_end_to_end_one_fem_case_reduced(tmp_path):
     """Reduced twin of the slow end-to-end sweep: the same command path (config file, a dask
     LocalCluster, real FEM cases, report, rerun from the cache) with one worker and the two cone
     cases (20 and 60 deg, phi_w 15 deg) on an 8 mm mesh instead of 6 mm; same checks."""
-    cfg = tmp_path / "sweep.toml"
-    cfg.write_text("""
-study = "flow_pattern_map"
-[cluster]
-workers = 1
-[parameters]
-geometries = ["cone"]
-half_angles_deg = [20.0, 60.0]
-wall_friction_deg = [15.0]
-bin_height = 0.01
-mesh_size = 0.008
-""")
-    out = tmp_path / "report"
-    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress"]) == 0
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["n_cases"] == 2 and summary["n_failed"] == 0
-    rows = json.loads((out / "results.json").read_text())
-    assert all(r["value"]["discharge_rate"] > 0 for r in rows)
-    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress"]) == 0
-    assert json.loads((out / "summary.json").read_text())["n_cached"] == 2
+    sweep_two_cone_cases_end_to_end(tmp_path, workers=1, mesh_size=0.008)
 
 
 @pytest.mark.slow
 def test_sweep_command_end_to_end_two_fem_cases(tmp_path):
-    cfg = tmp_path / "sweep.toml"
-    cfg.write_text("""
-study = "flow_pattern_map"
-[cluster]
-workers = 2
-[parameters]
-geometries = ["cone"]
-half_angles_deg = [20.0, 60.0]
-wall_friction_deg = [15.0]
-bin_height = 0.01
-mesh_size = 0.006
-""")
-    out = tmp_path / "report"
-    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress"]) == 0
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["n_cases"] == 2 and summary["n_failed"] == 0
-    rows = json.loads((out / "results.json").read_text())
-    assert all(r["value"]["discharge_rate"] > 0 for r in rows)
-    # rerun: everything from the cache
-    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress"]) == 0
-    assert json.loads((out / "summary.json").read_text())["n_cached"] == 2
+    sweep_two_cone_cases_end_to_end(tmp_path, workers=2, mesh_size=0.006)
 
 
 def test_reanalyse_rebuilds_the_summary_from_results_json(tmp_path):
