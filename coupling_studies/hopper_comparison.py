@@ -55,12 +55,9 @@ from coupling_studies.metrics import TARGETS, discharge_limit, metrics_and_resul
 #: The local μ(I) law: the one model whose steady solve converges on every standard mesh and
 #: calibration tried; the dilatant law (``--model dilatant``) predicts the default wedge's rate far
 #: better when it converges, but its continuation stops short of the law after small changes of
-#: the calibration or of round-off (docs/coupling.md).
+#: the calibration or of round-off (docs/coupling.md), and at ~0.5 of the law on the quick smoke
+#: test's coarse mesh. The default of the full and the quick run.
 DEFAULT_MODEL = "local"
-
-#: The model of ``hopperfem compare --quick`` when none is asked for (the smoke test's coarse mesh
-#: and literature constants stop the dilatant path at ~0.5 of the law).
-QUICK_MODEL = "local"
 
 #: Φ(I) of DESIGN.md §7's literature values for frictional spheres (GDR MiDi 2004, da Cruz et al.
 #: 2005): φ_max = 0.60, slope a = 0.25 at small I, in the positive form φ_max/(1 + I/I_φ) with
@@ -106,8 +103,8 @@ class ComparisonOptions:
                  calibration_file: str | None = None) -> "ComparisonOptions":
         """The standard full run, or the quick smoke test (tiny DEM, coarse mesh). ``dem_from``: the
         folder of a finished LIGGGHTS run whose results replace the project's DEM run; ``model``:
-        one of `MODELS` (default `DEFAULT_MODEL`, `QUICK_MODEL` with ``quick``)."""
-        model = model or (QUICK_MODEL if quick else DEFAULT_MODEL)
+        one of `MODELS` (default `DEFAULT_MODEL`)."""
+        model = model or DEFAULT_MODEL
         if dem_from is not None:
             return dataclasses.replace(cls.for_mode(quick, calibration, seed, use_cache, cache_dir, progress,
                                                     model=model, calibration_file=calibration_file),

@@ -396,12 +396,11 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None, f
     ``<stem>.json`` (commit, date, rows, Beverloo fits, cases not run) and ``<stem>.md``. Nothing
     is computed: ``hopperfem sweep <config>`` computes the missing cases. ``fingerprint``: the code
     fingerprint the runs used (default: that of the current sources, `CODE_MODULES`)."""
-    import time
     import tomllib
 
     from coupling_studies.studies.common import study_from_dict
     from coupling_studies.sweep import ResultCache, SweepResult, case_key, code_fingerprint, function_name, to_jsonable
-    from hopperfem.provenance import git_commit, markdown_line, provenance
+    from hopperfem.provenance import markdown_line, provenance
 
     cfg = tomllib.loads(Path(config).read_text())
     study = study_from_dict({"study": cfg["study"], **cfg.get("parameters", {})})
@@ -419,10 +418,10 @@ def record(config: str, out_dir: str, stem: str, cache_dir: str | None = None, f
     out.mkdir(parents=True, exist_ok=True)
     summary = study.analyse(SweepResult(tuple(found)), out)
     rows = json.loads((out / "outlet_study.json").read_text())
+    prov = provenance()
     d = {"command": f"python -m coupling_studies.studies.outlet_study {config} --record {stem}",
          "reproduce": f"hopperfem sweep {config}", "config": config, "code_fingerprint": version,
-         "commit": git_commit(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-         "provenance": provenance(),
+         "commit": prov["commit"], "date": prov["date"], "provenance": prov,
          "case_seconds": {f"{r.parameters['geometry']} {r.parameters['outlet_size']} {r.parameters['model']}":
                           r.elapsed_s for r in found},
          "not_run": [{"geometry": p["geometry"], "outlet_size": p["outlet_size"], "model": p["model"],
