@@ -23,7 +23,8 @@ diameter, height ``base_roughness`` × d) under tilted gravity. In steady unifor
 across the averaging window and is flagged steady below ``steady_tolerance``.
 
 Fit: μ(I) = μ_s + (μ_2 − μ_s) / (I_0/I + 1) by ``scipy.optimize.curve_fit`` weighted by the
-errors, with one-sigma uncertainties from the covariance (``absolute_sigma=False``).
+errors, with one-sigma uncertainties from the covariance with the errors taken as absolute,
+widened by max(1, χ²/dof) (`_chi2_widening`).
 
 Length: about 1100 lines in one module: the three cells (rheometer flow curve, wall-friction
 layer, inclined layers for h_stop) share the material options, the fits and the calibration.json
@@ -134,6 +135,17 @@ class MuIFit:
         return b, math.sqrt(max(var, 0.0)) if math.isfinite(var) else 1e9
 
 
+def _chi2_widening(residuals, sigma, n_params: int) -> float:
+    """The factor a weighted fit's covariance (errors taken as absolute) is multiplied by:
+    max(1, χ²/dof). Points that scatter more than their errors widen the parameters' errors;
+    points that scatter less do not narrow them (``curve_fit``'s ``absolute_sigma=False`` scales
+    by χ²/dof either way, which made the errors of a fit that happened to land close to its
+    points smaller than the points' errors say)."""
+    r = np.asarray(residuals, float) / np.asarray(sigma, float)
+    dof = r.size - n_params
+    return max(1.0, float(np.dot(r, r)) / dof) if dof > 0 else 1.0
+
+
 def fit_mu_I(I, mu, mu_err=None, source: str = "fit") -> MuIFit:
     """Least-squares fit of (μ_s, μ_2, I_0) to μ(I) data; ``ValueError`` if it cannot be done.
 
@@ -158,12 +170,14 @@ def fit_mu_I(I, mu, mu_err=None, source: str = "fit") -> MuIFit:
 
     p0 = (max(float(mu.min()) - 0.02, 1e-3), max(float(np.ptp(mu)) * 2, 0.1), math.log(0.3))
     try:
-        popt, pcov = curve_fit(model, I, mu, p0=p0, sigma=sig, absolute_sigma=False,
+        popt, pcov = curve_fit(model, I, mu, p0=p0, sigma=sig, absolute_sigma=sig is not None,
                                bounds=([1e-6, 1e-6, math.log(1e-4)], [2.0, 3.0, math.log(100.0)]),
                                maxfev=20000)
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"fit_mu_I: the fit did not converge ({exc})") from None
     mu_s, delta, log_i0 = popt
+    if sig is not None:  # errors as given, widened (never narrowed) when the points scatter more
+        pcov = pcov * _chi2_widening(mu - model(I, *popt), sig, 3)
     J = np.array([[1, 0, 0], [1, 1, 0], [0, 0, math.exp(log_i0)]])  # d(mu_s, mu_2, I_0)/d(params)
     cov = J @ pcov @ J.T
     err = np.sqrt(np.clip(np.diag(cov), 0, np.inf)) if np.all(np.isfinite(cov)) else np.full(3, np.inf)
@@ -459,9 +473,12 @@ def _curve_fit(model, x, y, sig, p0, bounds):
     from scipy.optimize import curve_fit
 
     try:
-        popt, pcov = curve_fit(model, x, y, p0=p0, sigma=sig, absolute_sigma=False, bounds=bounds, maxfev=20000)
+        popt, pcov = curve_fit(model, x, y, p0=p0, sigma=sig, absolute_sigma=sig is not None, bounds=bounds,
+                               maxfev=20000)
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"the fit did not converge ({exc})") from None
+    if sig is not None:
+        pcov = pcov * _chi2_widening(y - model(x, *popt), sig, len(p0))
     err = np.sqrt(np.clip(np.diag(pcov), 0, np.inf)) if np.all(np.isfinite(pcov)) else np.full(len(p0), 1e9)
     return popt, np.where(np.isfinite(err), err, 1e9), float(np.sqrt(np.mean((y - model(x, *popt)) ** 2)))
 
@@ -492,8 +509,27 @@ def fit_phi(I, phi, phi_err=None, form: str = "positive", I_max: float = math.in
                   rms_residual=rms)
 
 
+#: the default inertial numbers: 12 from 10⁻³ to 2, denser in 0.005–0.03, where a window of 50 t_i
+#: holds 0.25–1.5 strain (μ_s is measured there: in the quasi-static cell the scatter of μ falls
+#: with the strain of the window, so a point at I = 0.01 says more about μ_s than one at 10⁻³
+#: for the same cost; docs/calibration.md)
+DEFAULT_INERTIAL_NUMBERS = (0.001, 0.0025, 0.005, 0.008, 0.0125, 0.02, 0.032, 0.07, 0.16, 0.37, 0.86, 2.0)
+
+
 def _default_inertial_numbers():
-    return tuple(float(f"{v:.3g}") for v in np.geomspace(1e-3, 2.0, 10))
+    return DEFAULT_INERTIAL_NUMBERS
+
+
+def calibration_protocol():
+    """The rheometer protocol of the default calibration (`dem.rheometer.ShearProtocol` with
+    shorter caps than its defaults): settle max(20 t_i, min(0.3 strain, 25 t_i)), window
+    W = max(20 t_i, min(3 strain, 50 t_i)): 50 t_i at I ≤ 0.06, 3 strain (43 t_i) at I = 0.07,
+    20 t_i at I ≥ 0.15. The earlier caps (60 and 120 t_i) put 55 % of the cost into the three
+    points at I ≤ 0.0054 (0.12–0.6 strain each), and 20 t_i windows at I = 0.03–0.16 left those
+    points' μ scattering by 0.015–0.02 between runs; docs/calibration.md."""
+    from dem.rheometer import ShearProtocol
+
+    return ShearProtocol(settle_max_inertial_times=25.0, window_strain=3.0, window_max_inertial_times=50.0)
 
 
 @dataclass(frozen=True)
@@ -532,7 +568,7 @@ class RheometerCalibrationOptions:
     [d], polydispersity (None: the cell's), see `h_stop`. Cell, protocol: see `dem.rheometer`."""
 
     cell: object = None  # dem.rheometer.ShearCell; None = its defaults
-    protocol: object = None  # dem.rheometer.ShearProtocol; None = its defaults
+    protocol: object = None  # dem.rheometer.ShearProtocol; None = calibration_protocol()
     pressure: float = 500.0
     inertial_numbers: tuple = field(default_factory=_default_inertial_numbers)
     seeds: tuple = (1, 2)
@@ -549,12 +585,12 @@ class RheometerCalibrationOptions:
     h_stop_polydispersity: float | None = None  # None: the rheometer cell's
 
     def __post_init__(self):
-        from dem.rheometer import ShearCell, ShearProtocol, check_state
+        from dem.rheometer import ShearCell, check_state
 
         if self.cell is None:
             object.__setattr__(self, "cell", ShearCell())
         if self.protocol is None:
-            object.__setattr__(self, "protocol", ShearProtocol())
+            object.__setattr__(self, "protocol", calibration_protocol())
         for i in self.inertial_numbers:
             check_state(i, self.pressure)
         check_range("RheometerCalibrationOptions", "inertial_numbers", self.inertial_numbers,
@@ -980,23 +1016,74 @@ def _seed_flow_curve(args, say=None):
 
 
 #: `include_seed_spread` pools the between-seed variance over this many neighbouring target I
-#: values on each side (in the order of I)
+#: values on each side (in the order of I): the diagnostic ``*_seed_spread`` of each point, and the
+#: error itself with ``error_model`` "pooled"
 SEED_SPREAD_POOL = 1
 
+#: how `include_seed_spread` sets the points' errors by default: "scaled" (own errors times the
+#: between-seed scale factor of their I range) or "pooled" (the larger of the own error and the
+#: pooled spread; the analysis of the runs recorded before 2026-12-17 14:50)
+ERROR_MODEL = "scaled"
 
-def include_seed_spread(points: list, pool: int = SEED_SPREAD_POOL) -> None:
-    """Widen each point's errors to cover the scatter between seeds, in place.
+#: a scale factor of `seed_scale_factors` needs this many degrees of freedom in its I range, else
+#: the factor over all I is used
+MIN_SCALE_DOF = 3
 
-    Per target I the sample variance over the steady points of the seeds is computed; a point's
-    ``mu_seed_spread``, ``phi_seed_spread`` is the square root of that variance pooled (weighted
-    by degrees of freedom) over its own target I and the ``pool`` neighbouring target I values on
-    each side, and ``mu_err``, ``phi_err`` become the larger of the point's own error (kept as
-    ``mu_own_err``, ``phi_own_err``) and that spread; ``*_seed_spread_dof`` the pooled degrees
-    of freedom. (With two seeds the variance at one I has one degree of freedom: two seeds that
-    agree by chance gave a point an error ten times too small, which then dominated the weighted
-    fits; pooled over three I values it has three.) With one seed nothing changes but the keys.
-    In the quasi-static range a cell keeps its packing over the affordable windows, so the seeds
-    differ by more than the window's own fluctuations say."""
+
+def seed_scale_factors(points: list, dense_I_max: float = 0.3) -> dict:
+    """Between-seed scale factors of the points' own errors (a Birge ratio): per target I the
+    steady points of the seeds, their weighted mean m (weights 1/err²) and Σ (x − m)²/err², summed
+    over the target I values of an I range and divided by the summed degrees of freedom
+    (seeds − 1 per I); S = √ of that, for "mu" and "phi", over I ≤ ``dense_I_max`` ("dense"),
+    above it ("fast") and over all ("all"). S ≈ 1 when the own errors describe the scatter between
+    seeds, S > 1 when they miss fluctuations slower than the window. Returns
+    {key: {range: {"S": S or None, "dof": dof}}} (None without two seeds at any I of the range)."""
+    groups: dict = {}
+    for p in points:
+        if p["steady"]:
+            groups.setdefault(float(p["target_I"]), []).append(p)
+    out = {}
+    for key in ("mu", "phi"):
+        acc = {"dense": [0.0, 0], "fast": [0.0, 0], "all": [0.0, 0]}
+        for t, g in groups.items():
+            if len(g) < 2:
+                continue
+            v = np.array([q[key] for q in g], float)
+            e = np.array([q[key + "_own_err"] if q.get(key + "_own_err") is not None else q[key + "_err"]
+                          for q in g], float)
+            w = 1.0 / np.maximum(e, 1e-12) ** 2
+            chi2 = float(np.sum(w * (v - np.sum(w * v) / np.sum(w)) ** 2))
+            for r in ("dense" if t <= dense_I_max else "fast", "all"):
+                acc[r][0] += chi2
+                acc[r][1] += len(g) - 1
+        out[key] = {r: {"S": math.sqrt(c / n) if n else None, "dof": n} for r, (c, n) in acc.items()}
+    return out
+
+
+def include_seed_spread(points: list, pool: int = SEED_SPREAD_POOL, error_model: str | None = None,
+                        dense_I_max: float = 0.3) -> dict:
+    """Widen each point's errors to cover the scatter between seeds, in place; returns the scale
+    factors (`seed_scale_factors`, with the factor ``used`` per range).
+
+    The point's own error is kept as ``mu_own_err``, ``phi_own_err`` (the error of the window
+    mean of its correlated series). With ``error_model`` "scaled" (the default, `ERROR_MODEL`)
+    ``mu_err``, ``phi_err`` = own error × max(1, S) with S the between-seed scale factor of the
+    point's I range (I ≤ ``dense_I_max`` or above; the factor over all I when the range has fewer
+    than `MIN_SCALE_DOF` degrees of freedom; 1 with one seed). Why: the own errors miss
+    fluctuations slower than the window (measured over four realizations, two seeds × 1 and 2
+    threads at 0bd79d0/7785328: the points' μ scattered 2 times their own errors at I ≤ 0.16,
+    1 time at I ≥ 0.37), and a common factor per range estimated from every I (9 degrees of
+    freedom with two seeds) keeps the points' relative weights, where the spread at one I (one
+    degree of freedom, three when pooled over neighbours) gave weights that were themselves
+    random. With "pooled" the error is the larger of the own error and the spread pooled over
+    ``pool`` neighbouring target I on each side (the earlier analysis). Both models record the
+    pooled spread per point (``*_seed_spread``, ``*_seed_spread_dof``) as a diagnostic."""
+    model = ERROR_MODEL if error_model is None else error_model
+    if model not in ("scaled", "pooled"):
+        raise ValueError(f"error_model = {model!r}; choose 'scaled' or 'pooled'")
+    for p in points:
+        for key in ("mu", "phi"):
+            p.setdefault(key + "_own_err", p[key + "_err"])
     groups: dict = {}
     for p in points:
         groups.setdefault(float(p["target_I"]), []).append(p)
@@ -1008,16 +1095,27 @@ def include_seed_spread(points: list, pool: int = SEED_SPREAD_POOL) -> None:
             st = [p[key] for p in groups[t] if p["steady"]]
             per.append((float(np.var(st, ddof=1)), len(st) - 1) if len(st) > 1 else (0.0, 0))
         stats[key] = per
+    factors = seed_scale_factors(points, dense_I_max)
+    for key in ("mu", "phi"):
+        f = factors[key]
+        for r in ("dense", "fast"):
+            s = f[r]["S"] if f[r]["dof"] >= MIN_SCALE_DOF else f["all"]["S"]
+            f[r]["used"] = max(1.0, s) if s is not None else 1.0
     for k, t in enumerate(keys):
         for key in ("mu", "phi"):
             near = stats[key][max(0, k - pool):k + pool + 1]
             dof = sum(n for _, n in near)
             spread = math.sqrt(sum(v * n for v, n in near) / dof) if dof > 0 else None
+            scale = factors[key]["dense" if t <= dense_I_max else "fast"]["used"]
             for p in groups[t]:
-                p.setdefault(key + "_own_err", p[key + "_err"])
                 p[key + "_seed_spread"] = spread
                 p[key + "_seed_spread_dof"] = dof
-                p[key + "_err"] = max(p[key + "_own_err"], spread) if spread is not None else p[key + "_own_err"]
+                own = p[key + "_own_err"]
+                if model == "scaled":
+                    p[key + "_err"] = own * scale
+                else:
+                    p[key + "_err"] = max(own, spread) if spread is not None else own
+    return factors
 
 
 #: the keys of a point in calibration.json
@@ -1027,13 +1125,13 @@ POINT_KEYS = ("I", "mu", "phi", "mu_err", "phi_err", "mu_own_err", "phi_own_err"
               "mu_correlation_strain", "phi_correlation_strain", "strain", "recorded_strain", "seconds", "trends")
 
 
-def analyse_points(points: list, dense_I_max: float) -> dict:
+def analyse_points(points: list, dense_I_max: float, error_model: str | None = None) -> dict:
     """The rheometer part of calibration.json from the points of all seeds (dicts with a ``seed``,
     their own errors in ``mu_err``, ``phi_err``): the errors widened by `include_seed_spread`
     (in place), the fits of every seed (``per_seed``) and of all points together, each
     constant's ``*_err`` the larger of its covariance error (``*_fit_err``) and the spread of the
     per-seed fits / √(seeds), ``points``, ``steady_points`` and ``notes``."""
-    include_seed_spread(points)
+    factors = include_seed_spread(points, error_model=error_model, dense_I_max=dense_I_max)
     seeds = sorted({int(p["seed"]) for p in points})
     per_seed = {}
     for seed in seeds:
@@ -1062,11 +1160,13 @@ def analyse_points(points: list, dense_I_max: float) -> dict:
                 out[k + "_err"] = max(out[k + "_err"], spread / math.sqrt(len(per_seed)))
     out["per_seed"] = {str(k): v for k, v in per_seed.items()}
     out["steady_points"] = {"steady": sum(p["steady"] for p in points), "total": len(points)}
-    out["analysis"] = {"seed_spread_pool": SEED_SPREAD_POOL}
+    out["analysis"] = {"seed_spread_pool": SEED_SPREAD_POOL,
+                       "error_model": ERROR_MODEL if error_model is None else error_model,
+                       "scale_factors": factors}
     return out
 
 
-def reanalyse(result: dict) -> dict:
+def reanalyse(result: dict, error_model: str | None = None) -> dict:
     """A recorded calibration re-analysed with this code's analysis (`analyse_points` on its
     points, with their own errors restored, and `nonlocal_amplitude_block`): the DEM data are
     not re-run; ``reanalysis`` records the analysis commit and date beside the run's ``commit``.
@@ -1080,7 +1180,7 @@ def reanalyse(result: dict) -> dict:
         p["phi_err"] = p.pop("phi_own_err", p["phi_err"])
     wall = {k: res.get(k) for k in ("wall_friction", "wall_friction_err")}
     run_notes = [n for n in res.get("notes", []) if n.startswith("wall cell")]
-    res.update(analyse_points(points, float(res.get("options", {}).get("dense_I_max", 0.3))))
+    res.update(analyse_points(points, float(res.get("options", {}).get("dense_I_max", 0.3)), error_model))
     res.update({k: v for k, v in wall.items() if v is not None})
     res["notes"] += run_notes
     res["nonlocal_A"] = nonlocal_amplitude_block(res)

@@ -310,10 +310,10 @@ def test_seed_spread_is_pooled_over_neighbouring_inertial_numbers():
         return out
 
     own = pts()
-    include_seed_spread(own, pool=0)
+    include_seed_spread(own, pool=0, error_model="pooled")
     assert own[2]["mu_err"] == pytest.approx(1e-4)  # the chance agreement at I = 0.1
     pooled = pts()
-    include_seed_spread(pooled, pool=1)
+    include_seed_spread(pooled, pool=1, error_model="pooled")
     var = np.var([0.40, 0.42], ddof=1)  # the same at I = 0.01 and 1.0, 0 at 0.1: 3 dof
     assert pooled[2]["mu_err"] == pytest.approx(math.sqrt(2 * var / 3))
     assert pooled[2]["mu_seed_spread_dof"] == 3
@@ -321,8 +321,8 @@ def test_seed_spread_is_pooled_over_neighbouring_inertial_numbers():
     assert pooled[2]["mu_own_err"] == pytest.approx(1e-4)
 
 
-def test_reanalysis_with_the_old_error_model_reproduces_the_recorded_fits(monkeypatch):
-    """`reanalyse` of the recorded calibration with the per-I seed spread of its run (pool = 0)
+def test_reanalysis_with_the_recorded_error_model_reproduces_the_recorded_fits(monkeypatch):
+    """`reanalyse` of the recorded calibration with the error model its ``analysis`` block names
     gives back its recorded constants bitwise: the analysis is the run's."""
     from coupling_studies import calibration as cal
 
@@ -330,8 +330,9 @@ def test_reanalysis_with_the_old_error_model_reproduces_the_recorded_fits(monkey
     from pathlib import Path
 
     rec = json.loads((Path(cal.__file__).resolve().parents[1] / cal.RECORDED_CALIBRATION).read_text())
-    pool = rec.get("analysis", {}).get("seed_spread_pool", 0)
-    monkeypatch.setattr(cal.include_seed_spread, "__defaults__", (pool,))
-    again = cal.reanalyse(rec)
+    analysis = rec.get("analysis", {})
+    monkeypatch.setattr(cal, "SEED_SPREAD_POOL", analysis.get("seed_spread_pool", 0))
+    monkeypatch.setattr(cal.include_seed_spread, "__defaults__", (analysis.get("seed_spread_pool", 0), None, 0.3))
+    again = cal.reanalyse(rec, error_model=analysis.get("error_model", "pooled"))
     for k in ("mu_s", "mu_s_err", "mu_2", "I_0", "phi_max", "phi_max_err", "phi_a", "I_phi", "wall_friction"):
         assert again[k] == rec[k], k
