@@ -1324,36 +1324,106 @@ def _compare(label, a, a_err, b, b_err, kind, tol) -> dict:
             "within_errors": bool(within_err), "verdict": "MET" if within_tol and within_err else "MISSED"}
 
 
-def reproducibility(result: dict, other: dict | None = None, other_label: str = "threads 2") -> dict:
-    """The issue's reproducibility check of a calibration: its per-seed fits against each other
-    and (with ``other``, the same protocol on another thread count) its combined fit against
-    other's. A constant MEETS the target when the difference is within the issue's tolerance
-    (`REPRODUCIBILITY_TARGETS`) and within 2 combined one-sigma errors (the per-seed fits'
-    covariance errors; the combined fits' ``*_err``)."""
-    out = {"targets": {k: f"{'±' if kind == 'abs' else '±'}{tol:g}{'' if kind == 'abs' else ' (relative)'}"
-                       for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items()},
-           "rule": "MET = |difference| <= target and <= 2 combined one-sigma errors", "checks": []}
-    seeds = sorted(result.get("per_seed", {}))
+def _run_keys(result: dict) -> tuple:
+    o = result.get("options", {})
+    seeds = tuple(int(x) for x in o.get("seeds", sorted(int(k) for k in result.get("per_seed", {}))))
+    return o.get("n_threads"), seeds or None  # None: not known
+
+
+def run_label(result: dict, reference: dict | None = None) -> str:
+    """"threads N, seeds a,b" of a calibration.json (its options); against a ``reference`` run
+    only what differs from it ("threads 2", "seeds 3,4"; both when both differ or neither)."""
+    (t, s), ref = _run_keys(result), (_run_keys(reference) if reference is not None else None)
+    parts = [f"threads {t}"] + ([] if s is None else ["seeds " + ",".join(str(x) for x in s)])
+    if ref is not None:
+        same_seeds = s is None or ref[1] is None or s == ref[1]
+        if (t == ref[0]) != same_seeds:
+            return parts[0] if t != ref[0] else parts[1]
+    return ", ".join(parts)
+
+
+def _seed_checks(result: dict, label: str) -> list:
+    seeds = sorted(result.get("per_seed", {}), key=int)
+    out = []
     if len(seeds) >= 2:
         s1, s2 = result["per_seed"][seeds[0]], result["per_seed"][seeds[1]]
         for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
             if s1.get(k) is not None and s2.get(k) is not None:
-                out["checks"].append(_compare(f"{k}: seed {seeds[0]} vs seed {seeds[1]}", s1[k], s1[k + "_err"],
-                                              s2[k], s2[k + "_err"], kind, tol))
-    if other is not None:
-        out["other"] = {"label": other_label, "commit": other.get("commit"), "date": other.get("date"),
-                        "threads": other.get("options", {}).get("n_threads"),
-                        "steady_points": other.get("steady_points"), "timing": other.get("timing"),
-                        "constants": {k: other.get(k) for k in ("mu_s", "mu_2", "I_0", "mu_b", "phi_max", "phi_a",
-                                                                 "I_phi", "phi_max_positive", "wall_friction")},
-                        "errors": {k: other.get(k + "_err") for k in ("mu_s", "mu_2", "I_0", "mu_b", "phi_max",
-                                                                       "phi_a", "I_phi", "phi_max_positive",
-                                                                       "wall_friction")},
-                        "per_seed": other.get("per_seed")}
+                out.append(_compare(f"{k}: seed {seeds[0]} vs seed {seeds[1]}{label}", s1[k], s1[k + "_err"],
+                                    s2[k], s2[k + "_err"], kind, tol))
+    return out
+
+
+def realization_spread(runs: list) -> dict:
+    """The spread over realizations beside the stated errors: ``runs`` = [(label, calibration.json
+    dict)]; per constant of `REPRODUCIBILITY_TARGETS` the per-seed fits of every run (each a
+    realization: seeds, and thread counts, which change the round-off and so the chaotic
+    trajectory) with their stated errors, their mean, standard deviation (ddof 1), the rms of the
+    stated errors and the ratio of the two (≈ 1 when the stated errors describe the scatter; with
+    n realizations the ratio itself is uncertain by about 1/√(2(n − 1))); and the same for the
+    runs' combined fits (``runs``)."""
+    out = {}
+    for k in REPRODUCIBILITY_TARGETS:
+        seeds, whole = [], []
+        for label, r in runs:
+            for sd, f in sorted(r.get("per_seed", {}).items(), key=lambda kv: int(kv[0])):
+                if f.get(k) is not None:
+                    seeds.append({"label": f"{label}: seed {sd}", "value": f[k], "err": f[k + "_err"]})
+            if r.get(k) is not None:
+                whole.append({"label": label, "value": r[k], "err": r[k + "_err"]})
+
+        def stats(rows):
+            v = np.array([x["value"] for x in rows], float)
+            e = np.array([x["err"] for x in rows], float)
+            if v.size < 2:
+                return {"n": int(v.size), "values": rows}
+            sd, rms = float(np.std(v, ddof=1)), float(np.sqrt(np.mean(e**2)))
+            return {"n": int(v.size), "mean": float(v.mean()), "sd": sd, "rms_stated_err": rms,
+                    "ratio": sd / rms if rms > 0 else None, "values": rows}
+
+        out[k] = {"seeds": stats(seeds), "runs": stats(whole)}
+    return out
+
+
+def reproducibility(result: dict, other=None, other_label=None) -> dict:
+    """The issue's reproducibility check of a calibration: its per-seed fits against each other,
+    and for every run in ``other`` (one calibration.json dict or a list of them: the same protocol
+    on another thread count or with other seeds; ``other_label`` a label or a list, default
+    `run_label`) that run's per-seed fits against each other and its combined fit against
+    ``result``'s. A constant MEETS the target when the difference is within the issue's tolerance
+    (`REPRODUCIBILITY_TARGETS`) and within 2 combined one-sigma errors (the per-seed fits'
+    errors; the combined fits' ``*_err``). ``realizations`` is `realization_spread` of all runs."""
+    others = [] if other is None else (list(other) if isinstance(other, (list, tuple)) else [other])
+    if other_label is None:
+        labels = [run_label(o, result) for o in others]
+    else:
+        labels = list(other_label) if isinstance(other_label, (list, tuple)) else [other_label]
+    if len(labels) != len(others):
+        raise ValueError(f"other_label: {len(labels)} labels for {len(others)} runs")
+    out = {"targets": {k: f"±{tol:g}{'' if kind == 'abs' else ' (relative)'}"
+                       for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items()},
+           "rule": "MET = |difference| <= target and <= 2 combined one-sigma errors", "checks": [],
+           "label": run_label(result)}
+    out["checks"] += _seed_checks(result, "")
+    out["others"] = []
+    for o, label in zip(others, labels):
+        out["others"].append({
+            "label": label, "commit": o.get("commit"), "date": o.get("date"),
+            "threads": o.get("options", {}).get("n_threads"), "seeds": o.get("options", {}).get("seeds"),
+            "steady_points": o.get("steady_points"), "timing": o.get("timing"), "benchmark": o.get("benchmark"),
+            "constants": {k: o.get(k) for k in ("mu_s", "mu_2", "I_0", "mu_b", "phi_max", "phi_a", "I_phi",
+                                                "phi_max_positive", "wall_friction")},
+            "errors": {k: o.get(k + "_err") for k in ("mu_s", "mu_2", "I_0", "mu_b", "phi_max", "phi_a", "I_phi",
+                                                       "phi_max_positive", "wall_friction")},
+            "per_seed": o.get("per_seed"), "nonlocal_A": o.get("nonlocal_A")})
+        out["checks"] += _seed_checks(o, f" ({label})")
         for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
-            if result.get(k) is not None and other.get(k) is not None:
-                out["checks"].append(_compare(f"{k}: threads {result['options'].get('n_threads')} vs {other_label}",
-                                              result[k], result[k + "_err"], other[k], other[k + "_err"], kind, tol))
+            if result.get(k) is not None and o.get(k) is not None:
+                out["checks"].append(_compare(f"{k}: {run_label(result, o)} vs {label}", result[k],
+                                              result[k + "_err"], o[k], o[k + "_err"], kind, tol))
+    if len(others) == 1:  # the single-run form of the earlier records
+        out["other"] = out["others"][0]
+    out["realizations"] = realization_spread([(out["label"], result)] + list(zip(labels, others)))
     out["summary"] = {k: ("MET" if all(c["verdict"] == "MET" for c in out["checks"] if c["compared"].startswith(k + ":"))
                           and any(c["compared"].startswith(k + ":") for c in out["checks"]) else "MISSED")
                       for k in REPRODUCIBILITY_TARGETS}
@@ -1416,8 +1486,9 @@ def write_calibration(result: dict, out_dir) -> tuple:
 
 def main(argv=None) -> int:
     """``python -m coupling_studies.calibration [--out DIR] [--quick]``: the rheometer calibration;
-    ``--reproducibility A.json B.json``: add the reproducibility check of A (its seeds, and A vs
-    B: the same protocol on another thread count) to A.json."""
+    ``--reproducibility A.json B.json [C.json ...]``: add the reproducibility check of A (its
+    seeds, each other run's seeds, A vs each other run: the same protocol on another thread count
+    or with other seeds) and the spread over all realizations to A.json."""
     import argparse
     import json
     from pathlib import Path
@@ -1427,7 +1498,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/calibration")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--reproducibility", nargs=2, metavar=("A", "B"))
+    ap.add_argument("--reproducibility", nargs="+", metavar="JSON",
+                    help="A.json B.json [C.json ...]: add the reproducibility check of A against the others "
+                         "(the same protocol on another thread count or with other seeds) to A.json")
     ap.add_argument("--reanalyse", nargs="+", metavar="JSON",
                     help="re-analyse recorded calibration.json files in place (reanalyse); DEM not re-run")
     a = ap.parse_args(argv)
@@ -1441,14 +1514,21 @@ def main(argv=None) -> int:
                   f"{res['phi_max_err']:.4f}, A = {A['A']} ± {A['A_err']}")
         return 0
     if a.reproducibility:
-        pa, pb = (Path(x) for x in a.reproducibility)
-        ra, rb = json.loads(pa.read_text()), json.loads(pb.read_text())
-        label = f"threads {rb.get('options', {}).get('n_threads')}"
-        ra["reproducibility"] = reproducibility(ra, rb, label)
+        pa, *pb = (Path(x) for x in a.reproducibility)
+        ra = json.loads(pa.read_text())
+        ra["reproducibility"] = reproducibility(ra, [json.loads(p.read_text()) for p in pb])
         pa.write_text(json.dumps(to_jsonable(ra), indent=1))
-        for c in ra["reproducibility"]["checks"]:
+        rep = ra["reproducibility"]
+        for c in rep["checks"]:
             print(f"{c['compared']}: {c['a']:.4g} ± {c['a_err']:.2g} vs {c['b']:.4g} ± {c['b_err']:.2g} "
-                  f"(diff {c['difference']:+.3g}, target {c['target']:.3g}) {c['verdict']}")
+                  f"(diff {c['difference']:+.3g}, target {c['target']:.3g}, 2 x combined error "
+                  f"{2 * c['combined_err']:.3g}) {c['verdict']}")
+        for k, v in rep["realizations"].items():
+            s = v["seeds"]
+            if s.get("sd") is not None:
+                print(f"{k}: {s['n']} realizations, mean {s['mean']:.4g}, sd {s['sd']:.2g}, rms stated error "
+                      f"{s['rms_stated_err']:.2g} (ratio {s['ratio']:.2f})")
+        print("summary:", rep["summary"])
         return 0
     res = rheometer_calibration(quick_options() if a.quick else None, progress=print)
     pj, _ = write_calibration(res, a.out)

@@ -336,3 +336,114 @@ def test_reanalysis_with_the_recorded_error_model_reproduces_the_recorded_fits(m
     again = cal.reanalyse(rec, error_model=analysis.get("error_model", "pooled"))
     for k in ("mu_s", "mu_s_err", "mu_2", "I_0", "phi_max", "phi_max_err", "phi_a", "I_phi", "wall_friction"):
         assert again[k] == rec[k], k
+
+
+# ----------------------------------------------------------------------------- error model of the points
+
+def _synthetic_seeds(rng, n_seeds, factor_dense, factor_fast, own=0.01, targets=None):
+    """Points of ``n_seeds`` seeds on the Jop law (μ_s 0.39, μ_2 0.97, I_0 0.78) whose scatter is
+    ``factor`` times their stated own error (own × the factor of their range)."""
+    from coupling_studies.calibration import DEFAULT_INERTIAL_NUMBERS
+
+    targets = DEFAULT_INERTIAL_NUMBERS if targets is None else targets
+    pts = []
+    for seed in range(1, n_seeds + 1):
+        for t in targets:
+            f = factor_dense if t <= 0.3 else factor_fast
+            pts.append({"target_I": t, "I": t, "seed": seed, "steady": True,
+                        "mu": float(mu_of_I(t, 0.39, 0.97, 0.78) + rng.normal(0, f * own)), "mu_err": own,
+                        "phi": float(0.59 - 0.15 * t + rng.normal(0, f * own / 5)), "phi_err": own / 5})
+    return pts
+
+
+def test_seed_scale_factor_recovers_the_factor_by_which_own_errors_miss_the_scatter():
+    """Six seeds whose μ scatter 2 times their own errors at I <= 0.3 and 1 time above (the
+    factors measured over four realizations of the default cell): the scale factors of the two
+    ranges come back within their sampling error (45 and 15 degrees of freedom), and the points'
+    errors become own × factor, never below own."""
+    from coupling_studies.calibration import include_seed_spread, seed_scale_factors
+
+    rng = np.random.default_rng(1)
+    pts = _synthetic_seeds(rng, 6, 2.0, 1.0)
+    f = seed_scale_factors(pts, dense_I_max=0.3)
+    assert f["mu"]["dense"]["dof"] == 5 * 9 and f["mu"]["fast"]["dof"] == 5 * 3
+    assert 1.6 < f["mu"]["dense"]["S"] < 2.4
+    assert 0.6 < f["mu"]["fast"]["S"] < 1.5
+    used = include_seed_spread(pts, error_model="scaled")
+    for p in pts:
+        r = "dense" if p["target_I"] <= 0.3 else "fast"
+        assert p["mu_err"] == pytest.approx(0.01 * used["mu"][r]["used"]) and p["mu_err"] >= p["mu_own_err"]
+    one = _synthetic_seeds(rng, 1, 2.0, 1.0)  # one seed: nothing to compare, errors unchanged
+    include_seed_spread(one, error_model="scaled")
+    assert all(p["mu_err"] == p["mu_own_err"] for p in one)
+    with pytest.raises(ValueError, match="error_model"):
+        include_seed_spread(one, error_model="nonsense")
+
+
+def test_scaled_errors_make_the_mu_s_error_cover_its_scatter_over_realizations():
+    """Two seeds whose dense-range points scatter 2 times their own errors: over 40 realizations
+    the fitted μ_s lies within its stated one-sigma error of the true 0.39 about 68 % of the time
+    (measured 28 of 40) with the scaled error model: the errors neither miss the scatter (a
+    coverage below one half) nor double-count it (a coverage near 1, as own × S widened again by
+    χ²/dof would give). Oracle: the known generating law and noise."""
+    from coupling_studies.calibration import fit_mu_I, include_seed_spread
+
+    rng = np.random.default_rng(11)
+    hits, n = 0, 40
+    for _ in range(n):
+        pts = _synthetic_seeds(rng, 2, 2.0, 1.0)
+        include_seed_spread(pts, error_model="scaled")
+        fit = fit_mu_I([p["I"] for p in pts], [p["mu"] for p in pts], [p["mu_err"] for p in pts])
+        hits += abs(fit.constants.mu_s - 0.39) <= fit.constants.mu_s_err
+    assert 0.5 <= hits / n <= 0.88, hits
+
+
+def test_fit_errors_are_the_points_errors_and_not_narrowed_by_a_small_chi2():
+    """A weighted straight-line fit of exact data (χ² = 0) has the parameter errors of the points'
+    errors, (XᵀWX)⁻¹ (the weighted least-squares oracle computed here with numpy), not zero as
+    curve_fit's absolute_sigma=False gives; data scattering 3 times their errors widen them 3 times."""
+    I = np.array([0.001, 0.005, 0.02, 0.05, 0.1, 0.2, 0.3])
+    sig = np.array([3e-3, 3e-3, 2e-3, 2e-3, 1e-3, 1e-3, 1e-3])
+    X = np.column_stack([np.ones_like(I), -I])
+    cov = np.linalg.inv(X.T @ np.diag(sig**-2) @ X)
+    exact = fit_phi(I, 0.59 - 0.15 * I, sig, "linear", 0.3)
+    assert exact.phi_max == pytest.approx(0.59, abs=1e-9)
+    assert exact.phi_max_err == pytest.approx(math.sqrt(cov[0, 0]), rel=1e-4)
+    assert exact.second_err == pytest.approx(math.sqrt(cov[1, 1]), rel=1e-4)
+    # residuals orthogonal to the model (so the fit is unchanged) with chi2/dof = 9
+    r = np.array([1, -1, -1, 1, 1, -1, 0.0])
+    W = np.diag(sig**-2)
+    r = r - X @ np.linalg.solve(X.T @ W @ X, X.T @ W @ r)  # project out the model directions
+    r *= 3.0 / math.sqrt(np.sum((r / sig) ** 2) / (I.size - 2))
+    wide = fit_phi(I, 0.59 - 0.15 * I + r, sig, "linear", 0.3)
+    assert wide.phi_max == pytest.approx(0.59, abs=1e-6)
+    assert wide.phi_max_err == pytest.approx(3 * math.sqrt(cov[0, 0]), rel=1e-3)
+
+
+def test_reproducibility_of_several_runs_reports_the_spread_over_realizations():
+    """A run against a threads-2 run and a run with other seeds: each run's seeds are compared,
+    the combined fits against the first run, labelled by what differs; the spread of the six
+    per-seed μ_s values is their standard deviation beside the rms of their stated errors."""
+    from coupling_studies.calibration import reproducibility
+
+    def run(threads, seeds, mu_s_values, err=0.005):
+        per = {str(s): {"mu_s": m, "mu_s_err": err, "mu_2": 1.0, "mu_2_err": 0.05, "I_0": 0.8, "I_0_err": 0.05,
+                        "phi_max": 0.59, "phi_max_err": 0.001} for s, m in zip(seeds, mu_s_values)}
+        out = {"options": {"n_threads": threads, "seeds": list(seeds)}, "per_seed": per,
+               "mu_s": float(np.mean(mu_s_values)), "mu_s_err": err / math.sqrt(2), "mu_2": 1.0, "mu_2_err": 0.04,
+               "I_0": 0.8, "I_0_err": 0.04, "phi_max": 0.59, "phi_max_err": 0.0007}
+        return out
+
+    a, b, c = run(1, (1, 2), (0.390, 0.396)), run(2, (1, 2), (0.388, 0.392)), run(1, (3, 4), (0.401, 0.409))
+    r = reproducibility(a, [b, c])
+    by = {x["compared"]: x for x in r["checks"]}
+    assert by["mu_s: threads 1 vs threads 2"]["verdict"] == "MET"
+    assert by["mu_s: seeds 1,2 vs seeds 3,4"]["difference"] == pytest.approx(0.012)
+    assert by["mu_s: seeds 1,2 vs seeds 3,4"]["verdict"] == "MISSED"  # 0.012 apart: beyond ± 0.01
+    assert by["mu_s: seed 3 vs seed 4 (seeds 3,4)"]["verdict"] == "MET"
+    assert r["summary"]["mu_s"] == "MISSED" and r["summary"]["phi_max"] == "MET"
+    s = r["realizations"]["mu_s"]["seeds"]
+    vals = [0.390, 0.396, 0.388, 0.392, 0.401, 0.409]
+    assert s["n"] == 6 and s["sd"] == pytest.approx(np.std(vals, ddof=1))
+    assert s["rms_stated_err"] == pytest.approx(0.005) and s["ratio"] == pytest.approx(np.std(vals, ddof=1) / 0.005)
+    assert [o["label"] for o in r["others"]] == ["threads 2", "seeds 3,4"]
