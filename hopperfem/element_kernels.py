@@ -109,3 +109,12 @@ def momentum_cells(N, dN, hoop, strain, w_visc, p_dx, force, out):
                 gx, gz, nk = dN[e, k, 0, q], dN[e, k, 1, q], N[e, k, q]
                 out[e, k, 0] += nk * f0 + gx * sxx + gz * sxz + hoop[e, k, q] * stt
                 out[e, k, 1] += nk * f1 + gx * sxz + gz * szz
+
+
+@njit(cache=True)
+def scatter_add(position, weight, values, out):
+    """``out[position[k]] += weight[k] * values[k]`` for every ``k`` in order (the reduced
+    Jacobian's data from flattened element blocks; ``np.bincount`` with weights without its
+    temporaries)."""
+    for k in range(position.size):
+        out[position[k]] += weight[k] * values[k]

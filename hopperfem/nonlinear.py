@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from hopperfem import element_kernels
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.material import Regularization
 
@@ -174,9 +175,12 @@ class ContinuationDriver:
         keys = np.where(ok, rr * self._n_red + cc, -1)
         return keys, np.where(ok, self._weight[rows] * self._weight[cols], 0.0)
 
-    def _bincount(self, name, blocks):
+    def _bincount(self, name, blocks, out=None):
+        """Add the element blocks ``name`` into the reduced data ``out`` (new zeros if None)."""
         position, w = self._segments[name]
-        return np.bincount(position, weights=w * blocks.ravel(), minlength=self._unique.size)
+        out = np.zeros(self._unique.size) if out is None else out
+        element_kernels.scatter_add(position, w, np.ascontiguousarray(blocks, dtype=np.float64).ravel(), out)
+        return out
 
     def _sparse_data(self, matrix, row_offset, col_offset):
         coo = matrix.tocoo()
@@ -201,7 +205,7 @@ class ContinuationDriver:
         r = self.TT @ r
         data = self._pu_data.copy() if "pu" not in blocks else np.zeros(self._unique.size)
         for name, element_matrices in blocks.items():
-            data += self._bincount(name, element_matrices)
+            self._bincount(name, element_matrices, out=data)
         for matrix, row, col in extras:
             data += self._sparse_data(matrix, row, col)
         j = self._matrix(data)

@@ -19,6 +19,7 @@ against 5 from the Stokes solve).
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Callable, Mapping, Sequence
 
 from hopperfem.flow import SolverOptions, SteadyResult, solve_steady
@@ -57,13 +58,18 @@ def mesh_ladder(geometry, finest, levels: int = 3, factor: float = 2.0) -> list:
 
 def solve_sequence(meshes: Sequence, material, boundary_conditions: Mapping[str, object],
                    options: SolverOptions = SolverOptions(), linear_solver: Callable | None = None,
-                   *, geometry=None) -> list[SteadyResult]:
+                   *, geometry=None, log: list | None = None) -> list[SteadyResult]:
     """Solve on every mesh of ``meshes`` (coarsest first), each from the previous solution.
 
     A level whose start from the coarser solution fails (at most :data:`WARM_PTC_ITERATIONS`
     pseudo-time steps) is solved cold. Returns the results, one per mesh. Raises
     :class:`SolveDivergedError` naming the mesh level that failed, both starts, and what to try
     (:data:`hopperfem.nonlinear.WHAT_TO_TRY`).
+
+    log : optional list that gets one dict per attempted solve: ``level``, ``elements``,
+        ``start`` ("coarse" or "cold"), ``converged``, ``linear_solves``, ``cpu_time`` and
+        ``wall_time`` [s], ``discharge_rate`` (None when failed) and ``message`` (the failure's
+        first line, "" when converged).
     """
     meshes = list(meshes)
     if not meshes:
@@ -75,18 +81,35 @@ def solve_sequence(meshes: Sequence, material, boundary_conditions: Mapping[str,
     warm_options = dataclasses.replace(options, max_ptc_iterations=min(options.max_ptc_iterations,
                                                                         WARM_PTC_ITERATIONS))
     results: list[SteadyResult] = []
+
+    def attempt(level, mesh, start, level_options, coarse):
+        c0, t0 = time.process_time(), time.perf_counter()
+        entry = {"level": level, "elements": int(mesh.t.shape[1]), "start": start}
+        try:
+            result = solve_steady(mesh, material, boundary_conditions, level_options, solver,
+                                  coarse=coarse, geometry=geometry)
+            entry.update(converged=True, linear_solves=len(result.history), message="",
+                         discharge_rate=getattr(result, "discharge_rate", None))
+            return result
+        except SolveDivergedError as exc:
+            entry.update(converged=False, linear_solves=len(exc.history), discharge_rate=None,
+                         message=str(exc).splitlines()[0])
+            raise
+        finally:
+            entry.update(cpu_time=time.process_time() - c0, wall_time=time.perf_counter() - t0)
+            if log is not None:
+                log.append(entry)
+
     for level, mesh in enumerate(meshes):
         warm_failure = None
         if results:
             try:
-                results.append(solve_steady(mesh, material, boundary_conditions, warm_options,
-                                            solver, coarse=results[-1], geometry=geometry))
+                results.append(attempt(level, mesh, "coarse", warm_options, results[-1]))
                 continue
             except SolveDivergedError as exc:
                 warm_failure = str(exc).splitlines()[0]
         try:
-            results.append(solve_steady(mesh, material, boundary_conditions, options, solver,
-                                        geometry=geometry))
+            results.append(attempt(level, mesh, "cold", options, None))
         except SolveDivergedError as exc:
             head = str(exc).splitlines()[0]
             before = ("" if warm_failure is None else

@@ -88,3 +88,28 @@ def test_level_whose_warm_start_fails_is_solved_cold(monkeypatch):
     results = solve_sequence(meshes, GLASS_BEADS_3MM, BCS, SolverOptions())
     assert calls == [("cold", 300), ("warm", sequencing.WARM_PTC_ITERATIONS), ("cold", 300)]
     assert results[1].n_unknowns > results[0].n_unknowns and results[1].discharge_rate > 0
+
+
+def test_sequence_log_has_one_entry_per_attempted_solve(monkeypatch):
+    import hopperfem.sequencing as sequencing
+
+    finest = MeshOptions(element_size=0.016, outlet_element_size=0.004, refinement_distance=0.03,
+                         symmetric=True)
+    meshes = _ladder(finest, 2)
+    real = sequencing.solve_steady
+
+    def solve(mesh, *args, coarse=None, **kwargs):
+        if coarse is not None:  # the start from the coarser solution fails: solved cold
+            raise SolveDivergedError("pseudo-transient continuation did not converge", [], (2, 0, 1))
+        return real(mesh, *args, **kwargs)
+
+    monkeypatch.setattr(sequencing, "solve_steady", solve)
+    log = []
+    results = solve_sequence(meshes, GLASS_BEADS_3MM, BCS, SolverOptions(), log=log)
+    assert [(e["level"], e["start"], e["converged"]) for e in log] == [
+        (0, "cold", True), (1, "coarse", False), (1, "cold", True)]
+    assert log[1]["message"].startswith("pseudo-transient") and log[1]["discharge_rate"] is None
+    assert log[2]["discharge_rate"] == results[1].discharge_rate
+    assert log[2]["linear_solves"] == len(results[1].history) > 0
+    assert [e["elements"] for e in log] == [meshes[0].t.shape[1]] + 2 * [meshes[1].t.shape[1]]
+    assert all(e["cpu_time"] > 0 and e["wall_time"] > 0 for e in (log[0], log[2]))
