@@ -6,7 +6,7 @@ slab, periodic in depth, opens the outlet and measures the steady rate with recy
 (``dem.hopper.measure_discharge``); its settled bulk density sets the continuum's solid fraction
 (``coupling_studies.mapping``), with the glass-bead μ(I) constants and the wall friction the
 mapping chooses. The steady μ(I) solve of the same geometry gives the continuum rate.
-About 40 s on one core.
+About 13 s of CPU on one core once numba has compiled the DEM kernels.
 
     python examples/dem_vs_fem_discharge.py
 """
@@ -27,10 +27,11 @@ GLASS = Material(youngs_modulus=5e6, poisson_ratio=0.3, particle_density=2500.0,
                  friction=0.5)
 
 
-def dem_discharge(seed: int = 1):
-    """The DEM run (``dem.hopper.DischargeResult``): rate [kg/s] through the slab, bulk density."""
+def dem_discharge(seed: int = 1, transient: float = 0.1, window: float = 0.15):
+    """The DEM run (``dem.hopper.DischargeResult``): rate [kg/s] through the slab over ``window``
+    [s] after ``transient`` [s], bulk density of the settled bed."""
     n = int(0.8 * hopper_capacity(GEOMETRY, DIAMETER))
-    return measure_discharge(GEOMETRY, GLASS, DIAMETER / 2, n, 2e-5, transient=0.1, window=0.15,
+    return measure_discharge(GEOMETRY, GLASS, DIAMETER / 2, n, 2e-5, transient=transient, window=window,
                              seed=seed)
 
 
@@ -47,8 +48,9 @@ def fem_discharge(bulk_density: float):
     return result.discharge_rate, cp
 
 
-def main() -> dict:
-    dem = dem_discharge()
+def main(transient: float = 0.1, window: float = 0.15) -> dict:
+    """Both rates and their ratio (the DEM's measured over ``window`` [s] after ``transient`` [s])."""
+    dem = dem_discharge(transient=transient, window=window)
     fem_rate, cp = fem_discharge(dem.bulk_density)
     numbers = {
         "dem_rate": dem.rate / GEOMETRY.depth,          # [kg/(s m)]

@@ -42,14 +42,15 @@ def interior_points(geom, n, margin):
 @pytest.mark.parametrize("geom", [CONE, WEDGE], ids=["conical", "wedge"])
 def test_analytic_walls_match_the_geometry_wall_surface(geom):
     analytic = hopper_walls(geom, "analytic", plug=False)
-    mesh = hopper_walls(geom, "mesh", mesh_size=0.002, n_around=512, plug=False)
+    # 128 facets a ring: the sag (6 µm, 0.15 % of the radius) sets the tolerance below; 512 cost 10x more
+    mesh = hopper_walls(geom, "mesh", mesh_size=0.002, n_around=128, plug=False)
     r = 0.004
     x = interior_points(geom, 300, margin=0.0)
     ca = analytic.clearance(x, r)
     cm = mesh.clearance(x, r)
     near = ca < r  # the mesh clearance is exact only within one radius of the wall
     assert near.sum() > 50
-    sag = 0.5 * geom.bin_size * (1 - math.cos(math.pi / 512)) if geom.axisymmetric else 1e-12
+    sag = 0.5 * geom.bin_size * (1 - math.cos(math.pi / 128)) if geom.axisymmetric else 1e-12
     np.testing.assert_allclose(ca[near], cm[near], atol=2 * sag + 1e-12)
     assert np.all(ca >= -1e-12 - r)  # interior points are never behind a wall
 

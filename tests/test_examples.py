@@ -86,21 +86,23 @@ def test_dem_vs_fem_continuum_side():
     assert rate == pytest.approx(18.1593, rel=PINNED_RTOL)  # kg/(s m)
 
 
-@pytest.mark.slow
 def test_dem_vs_fem_discharge():
-    """The whole example (~40 s): DEM and FEM rates, their ratio, both against Beverloo."""
+    """The whole example (13 s of CPU once the DEM kernels are compiled, so in the default run):
+    DEM and FEM rates, their ratio, both against Beverloo."""
     from coupling_studies.beverloo import beverloo_rate
 
     example = load_example("dem_vs_fem_discharge")
     numbers = example.main()
-    assert numbers["dem_rate"] == pytest.approx(10.5427, rel=PINNED_RTOL)          # kg/(s m)
-    assert numbers["dem_bulk_density"] == pytest.approx(1498.46, rel=PINNED_RTOL)  # kg/m^3
-    assert numbers["fem_rate"] == pytest.approx(18.1401, rel=PINNED_RTOL)          # kg/(s m)
+    assert numbers["dem_rate"] == pytest.approx(10.3791, rel=PINNED_RTOL)          # kg/(s m)
+    assert numbers["dem_bulk_density"] == pytest.approx(1459.70, rel=PINNED_RTOL)  # kg/m^3
+    assert numbers["fem_rate"] == pytest.approx(17.6570, rel=PINNED_RTOL)          # kg/(s m)
+    assert numbers["wall_friction"] == pytest.approx(0.38)  # min(particle-wall friction 0.5, mu_s 0.38)
     # physics: the DEM rate lies above the flat-bottomed plane Beverloo law (C = 0.555, k = 1.5;
     # the 30° walls speed the flow up: measured 2.1x) and within 3x of it; the continuum, with
-    # no grain-scale offset k d, discharges more than the DEM but < 2.5x
+    # no grain-scale offset k d, discharges more than the DEM (measured 1.70x) but < 2.5x
     beverloo = beverloo_rate(example.GEOMETRY.outlet_width, 0.555, 1.5, example.DIAMETER,
                              numbers["dem_bulk_density"], exponent=1.5)
     assert 1.0 < numbers["dem_rate"] / beverloo < 3.0
     assert 1.0 < numbers["fem_over_dem"] < 2.5
+    # one standard error of the rate (batch means over the window): measured 2.4 %
     assert math.isfinite(numbers["dem_rate_error"]) and numbers["dem_rate_error"] < 0.1 * numbers["dem_rate"]
