@@ -1349,21 +1349,21 @@ def _seed_checks(result: dict, label: str) -> list:
         s1, s2 = result["per_seed"][seeds[0]], result["per_seed"][seeds[1]]
         for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
             if s1.get(k) is not None and s2.get(k) is not None:
-                out.append(_compare(f"{k}: seed {seeds[0]} vs seed {seeds[1]}{label}", s1[k], s1[k + "_err"],
-                                    s2[k], s2[k + "_err"], kind, tol))
+                out.append(dict(_compare(f"{k}: seed {seeds[0]} vs seed {seeds[1]}{label}", s1[k], s1[k + "_err"],
+                                         s2[k], s2[k + "_err"], kind, tol), level="seeds"))
     return out
 
 
 def realization_spread(runs: list) -> dict:
     """The spread over realizations beside the stated errors: ``runs`` = [(label, calibration.json
-    dict)]; per constant of `REPRODUCIBILITY_TARGETS` the per-seed fits of every run (each a
+    dict)]; per fitted constant (`FITTED`) the per-seed fits of every run (each a
     realization: seeds, and thread counts, which change the round-off and so the chaotic
     trajectory) with their stated errors, their mean, standard deviation (ddof 1), the rms of the
     stated errors and the ratio of the two (≈ 1 when the stated errors describe the scatter; with
     n realizations the ratio itself is uncertain by about 1/√(2(n − 1))); and the same for the
     runs' combined fits (``runs``)."""
     out = {}
-    for k in REPRODUCIBILITY_TARGETS:
+    for k in FITTED:
         seeds, whole = [], []
         for label, r in runs:
             for sd, f in sorted(r.get("per_seed", {}).items(), key=lambda kv: int(kv[0])):
@@ -1385,14 +1385,53 @@ def realization_spread(runs: list) -> dict:
     return out
 
 
-def reproducibility(result: dict, other=None, other_label=None) -> dict:
+def widen_to_realizations(result: dict, spread: dict, labels: list) -> dict:
+    """A copy of a calibration whose errors cover the scatter over realizations of its protocol:
+    for each fitted constant with a standard deviation sd over the per-seed fits of several runs
+    (``spread`` = `realization_spread`), a per-seed fit's error becomes max(its error, sd) and the
+    combined constant's max(its error, sd/√(seeds of the run)); the errors before are kept as
+    ``*_run_err``; ``nonlocal_A`` is re-fitted with the widened μ_s error;
+    ``realization_errors`` says from which runs. Why: within one run, the scale factor of the
+    points' errors and the spread of two per-seed fits (one degree of freedom) cannot see a
+    seed's offset that persists over its consecutive quasi-static points (measured: seeds 3 and 4
+    of the default protocol differ by 0.033 in μ_s and 0.008 in φ_max, each beyond 4 of its own
+    errors), while the per-seed fits of several runs can."""
+    import copy
+
+    res = copy.deepcopy(result)
+    n_seeds = max(1, len(res.get("per_seed", {})))
+    used = {}
+    for k, v in spread.items():
+        sd = v["seeds"].get("sd")
+        if sd is None or res.get(k) is None:
+            continue
+        used[k] = {"sd": sd, "n": v["seeds"]["n"]}
+        res[k + "_run_err"] = res[k + "_err"]
+        res[k + "_err"] = max(res[k + "_err"], sd / math.sqrt(n_seeds))
+        for f in res.get("per_seed", {}).values():
+            if f.get(k) is not None:
+                f[k + "_run_err"] = f[k + "_err"]
+                f[k + "_err"] = max(f[k + "_err"], sd)
+    res["realization_errors"] = {
+        "runs": list(labels), "constants": used, "commit": _git_commit(),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "rule": "per-seed error max(error, sd over the per-seed fits of these runs); combined max(error, sd/sqrt(seeds)); "
+                "the errors before in *_run_err"}
+    if res.get("h_stop") is not None and res.get("mu_s") is not None:
+        res["nonlocal_A"] = nonlocal_amplitude_block(res)
+    return res
+
+
+def reproducibility(result: dict, other=None, other_label=None, widen: bool = False) -> dict:
     """The issue's reproducibility check of a calibration: its per-seed fits against each other,
     and for every run in ``other`` (one calibration.json dict or a list of them: the same protocol
     on another thread count or with other seeds; ``other_label`` a label or a list, default
     `run_label`) that run's per-seed fits against each other and its combined fit against
     ``result``'s. A constant MEETS the target when the difference is within the issue's tolerance
     (`REPRODUCIBILITY_TARGETS`) and within 2 combined one-sigma errors (the per-seed fits'
-    errors; the combined fits' ``*_err``). ``realizations`` is `realization_spread` of all runs."""
+    errors; the combined fits' ``*_err``). ``realizations`` is `realization_spread` of all runs.
+    With ``widen`` the checks use every run's errors widened by `widen_to_realizations` (the
+    spread over all the runs' per-seed fits), and ``widened`` holds ``result`` so widened."""
     others = [] if other is None else (list(other) if isinstance(other, (list, tuple)) else [other])
     if other_label is None:
         labels = [run_label(o, result) for o in others]
@@ -1400,10 +1439,18 @@ def reproducibility(result: dict, other=None, other_label=None) -> dict:
         labels = list(other_label) if isinstance(other_label, (list, tuple)) else [other_label]
     if len(labels) != len(others):
         raise ValueError(f"other_label: {len(labels)} labels for {len(others)} runs")
+    all_labels = [run_label(result)] + labels
+    spread = realization_spread(list(zip(all_labels, [result] + others)))
+    if widen:
+        result = widen_to_realizations(result, spread, all_labels)
+        others = [widen_to_realizations(o, spread, all_labels) for o in others]
     out = {"targets": {k: f"±{tol:g}{'' if kind == 'abs' else ' (relative)'}"
                        for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items()},
+           "errors": "widened to the spread over the runs' per-seed fits (widen_to_realizations)" if widen
+           else "as stated by each run",
            "rule": "MET = |difference| <= target and <= 2 combined one-sigma errors", "checks": [],
-           "label": run_label(result)}
+           "label": run_label(result), "commit": _git_commit(),
+           "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     out["checks"] += _seed_checks(result, "")
     out["others"] = []
     for o, label in zip(others, labels):
@@ -1419,14 +1466,22 @@ def reproducibility(result: dict, other=None, other_label=None) -> dict:
         out["checks"] += _seed_checks(o, f" ({label})")
         for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
             if result.get(k) is not None and o.get(k) is not None:
-                out["checks"].append(_compare(f"{k}: {run_label(result, o)} vs {label}", result[k],
-                                              result[k + "_err"], o[k], o[k + "_err"], kind, tol))
+                out["checks"].append(dict(_compare(f"{k}: {run_label(result, o)} vs {label}", result[k],
+                                                   result[k + "_err"], o[k], o[k + "_err"], kind, tol), level="runs"))
     if len(others) == 1:  # the single-run form of the earlier records
         out["other"] = out["others"][0]
-    out["realizations"] = realization_spread([(out["label"], result)] + list(zip(labels, others)))
-    out["summary"] = {k: ("MET" if all(c["verdict"] == "MET" for c in out["checks"] if c["compared"].startswith(k + ":"))
-                          and any(c["compared"].startswith(k + ":") for c in out["checks"]) else "MISSED")
-                      for k in REPRODUCIBILITY_TARGETS}
+    out["realizations"] = spread
+    if widen:
+        out["widened"] = result
+    def verdict(checks, k):
+        mine = [c for c in checks if c["compared"].startswith(k + ":")]
+        return "MET" if mine and all(c["verdict"] == "MET" for c in mine) else ("MISSED" if mine else None)
+
+    out["summary"] = {k: verdict(out["checks"], k) or "MISSED" for k in REPRODUCIBILITY_TARGETS}
+    # the same by level: the runs' combined fits (two seeds each) against each other, and single seeds
+    for level in ("runs", "seeds"):
+        out["summary_" + level] = {k: verdict([c for c in out["checks"] if c["level"] == level], k)
+                                   for k in REPRODUCIBILITY_TARGETS}
     return out
 
 
@@ -1516,9 +1571,13 @@ def main(argv=None) -> int:
     if a.reproducibility:
         pa, *pb = (Path(x) for x in a.reproducibility)
         ra = json.loads(pa.read_text())
-        ra["reproducibility"] = reproducibility(ra, [json.loads(p.read_text()) for p in pb])
+        rep = reproducibility(ra, [json.loads(p.read_text()) for p in pb], widen=len(pb) > 0)
+        if "widened" in rep:  # A's errors cover the spread over all the runs' realizations
+            ra = rep.pop("widened")
+            print("errors widened to the spread over the realizations: " + ", ".join(
+                f"{k} {ra[k + '_run_err']:.2g} -> {ra[k + '_err']:.2g}" for k in ra["realization_errors"]["constants"]))
+        ra["reproducibility"] = rep
         pa.write_text(json.dumps(to_jsonable(ra), indent=1))
-        rep = ra["reproducibility"]
         for c in rep["checks"]:
             print(f"{c['compared']}: {c['a']:.4g} ± {c['a_err']:.2g} vs {c['b']:.4g} ± {c['b_err']:.2g} "
                   f"(diff {c['difference']:+.3g}, target {c['target']:.3g}, 2 x combined error "
@@ -1528,7 +1587,7 @@ def main(argv=None) -> int:
             if s.get("sd") is not None:
                 print(f"{k}: {s['n']} realizations, mean {s['mean']:.4g}, sd {s['sd']:.2g}, rms stated error "
                       f"{s['rms_stated_err']:.2g} (ratio {s['ratio']:.2f})")
-        print("summary:", rep["summary"])
+        print("summary:", rep["summary"], "runs:", rep["summary_runs"], "single seeds:", rep["summary_seeds"])
         return 0
     res = rheometer_calibration(quick_options() if a.quick else None, progress=print)
     pj, _ = write_calibration(res, a.out)

@@ -447,3 +447,31 @@ def test_reproducibility_of_several_runs_reports_the_spread_over_realizations():
     assert s["n"] == 6 and s["sd"] == pytest.approx(np.std(vals, ddof=1))
     assert s["rms_stated_err"] == pytest.approx(0.005) and s["ratio"] == pytest.approx(np.std(vals, ddof=1) / 0.005)
     assert [o["label"] for o in r["others"]] == ["threads 2", "seeds 3,4"]
+
+
+def test_widened_errors_cover_the_spread_over_the_runs_realizations():
+    """Three runs of two seeds whose per-seed μ_s scatter more than their stated 0.002 (values
+    0.390 … 0.420): widened, a per-seed error is the standard deviation of the six values, a
+    run's the larger of its own and sd/√2, never smaller than before; the checks with widened
+    errors find the seeds 0.03 apart MISSED by the target and the runs' combined values MET;
+    the errors before are kept as *_run_err."""
+    from coupling_studies.calibration import reproducibility, widen_to_realizations
+
+    def run(threads, seeds, vals, err=0.002):
+        per = {str(s): {"mu_s": v, "mu_s_err": err} for s, v in zip(seeds, vals)}
+        return {"options": {"n_threads": threads, "seeds": list(seeds)}, "per_seed": per,
+                "mu_s": float(np.mean(vals)), "mu_s_err": 0.02}
+
+    a, b, c = run(1, (1, 2), (0.390, 0.402)), run(2, (1, 2), (0.395, 0.399)), run(1, (3, 4), (0.390, 0.420))
+    vals = [0.390, 0.402, 0.395, 0.399, 0.390, 0.420]
+    sd = np.std(vals, ddof=1)
+    rep = reproducibility(a, [b, c], widen=True)
+    w = rep["widened"]
+    assert w["per_seed"]["1"]["mu_s_err"] == pytest.approx(sd) and w["per_seed"]["1"]["mu_s_run_err"] == 0.002
+    assert w["mu_s_err"] == pytest.approx(max(0.02, sd / math.sqrt(2))) and w["mu_s_run_err"] == 0.02
+    by = {x["compared"]: x for x in rep["checks"]}
+    assert by["mu_s: seed 3 vs seed 4 (seeds 3,4)"]["verdict"] == "MISSED"
+    assert by["mu_s: seeds 1,2 vs seeds 3,4"]["verdict"] == "MET"
+    assert rep["summary_runs"]["mu_s"] == "MET" and rep["summary_seeds"]["mu_s"] == "MISSED"
+    narrow = widen_to_realizations(dict(a, mu_s_err=1e-4), rep["realizations"], ["x"])
+    assert narrow["mu_s_err"] == pytest.approx(sd / math.sqrt(2))
