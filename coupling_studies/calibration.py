@@ -1170,10 +1170,16 @@ def reanalyse(result: dict, error_model: str | None = None) -> dict:
     """A recorded calibration re-analysed with this code's analysis (`analyse_points` on its
     points, with their own errors restored, and `nonlocal_amplitude_block`): the DEM data are
     not re-run; ``reanalysis`` records the analysis commit and date beside the run's ``commit``.
-    Returns a new dict."""
+    A file widened by `widen_to_realizations` loses the widening and its reproducibility block
+    (re-run ``--reproducibility`` with the other runs). Returns a new dict."""
     import copy
 
     res = copy.deepcopy(result)
+    if res.pop("realization_errors", None) is not None:  # the widening is not the run's analysis
+        for d in [res] + list(res.get("per_seed", {}).values()):
+            for k in [k for k in d if k.endswith("_run_err")]:
+                d.pop(k)
+        res.pop("reproducibility", None)
     points = res["points"]
     for p in points:
         p["mu_err"] = p.pop("mu_own_err", p["mu_err"])

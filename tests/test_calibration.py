@@ -335,7 +335,10 @@ def test_reanalysis_with_the_recorded_error_model_reproduces_the_recorded_fits(m
     monkeypatch.setattr(cal.include_seed_spread, "__defaults__", (analysis.get("seed_spread_pool", 0), None, 0.3))
     again = cal.reanalyse(rec, error_model=analysis.get("error_model", "pooled"))
     for k in ("mu_s", "mu_s_err", "mu_2", "I_0", "phi_max", "phi_max_err", "phi_a", "I_phi", "wall_friction"):
-        assert again[k] == rec[k], k
+        # the errors of the run's own analysis (*_run_err where --reproducibility widened them)
+        recorded = rec.get(k[:-len("_err")] + "_run_err", rec[k]) if k.endswith("_err") else rec[k]
+        assert again[k] == recorded, k
+    assert "realization_errors" not in again and "mu_s_run_err" not in again
 
 
 # ----------------------------------------------------------------------------- error model of the points
