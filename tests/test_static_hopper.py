@@ -1,6 +1,7 @@
 """Filled 30 degree hoppers: wall normal stress against the differential slice (Walker/Motzkus)
 method with the stress ratios from theory, and the ``hopperfem fill`` command end to end."""
 
+import functools
 import json
 import math
 
@@ -17,6 +18,13 @@ RHO, G = SLICE_MATERIAL["bulk_density"], SLICE_MATERIAL["g"]
 PHI_W, PHI = SLICE_MATERIAL["wall_friction_angle_deg"], SLICE_MATERIAL["friction_angle_deg"]
 
 
+@functools.cache
+def filled(name, n_layers=0, cohesion=0.0):
+    """`hopper_fill_against_slice`, each fill solved once per test process (the slice test and the
+    force balance test read the same gravity-loaded fill; nothing mutates it)."""
+    return hopper_fill_against_slice(name, n_layers=n_layers, cohesion=cohesion)
+
+
 @pytest.mark.parametrize(
     "name, n_layers, cohesion, rms_tolerance",
     [("wedge30", 0, 0.0, 0.09), ("cone30", 0, 0.0, 0.09), ("wedge30", 5, 0.0, 0.05),
@@ -26,7 +34,7 @@ def test_hopper_wall_stress_follows_the_slice_method(name, n_layers, cohesion, r
     """Cohesionless sand under gravity load steps or filled layer by layer (with the default
     filling cohesion, removed at the end), and a slightly cohesive sand filled in layers.
     Measured rms differences (docs/static.md): 7.9, 8.3, 3.7, 4.2, 5.0 %."""
-    h = hopper_fill_against_slice(name, n_layers=n_layers, cohesion=cohesion)
+    h = filled(name, n_layers, cohesion)
     result, material, z, normal = h["result"], h["material"], h["z"], h["normal"]
     predicted, zt = h["predicted"], h["geometry"].transition_height
     right = result.wall.x > 0
@@ -172,12 +180,11 @@ def test_hopper_wall_stress_is_mesh_converged_reduced_wedge30():
 @pytest.mark.parametrize("name", ["wedge30", "cone30"])
 def test_walls_and_plug_carry_the_weight(name):
     """Vertical force balance of the filled hopper from the reported wall stresses and the
-    stress on the plug: wall support + plug force = weight, to 2 %."""
-    case = load_case(name)
-    geometry = case.geometry
-    material = ElastoPlasticMaterial(5e6, 0.3, 30.0, bulk_density=RHO)
-    result = solve_static(case.mesh(), material, WallContact.from_angle(PHI_W),
-                          FillOptions(axisymmetric=geometry.axisymmetric), geometry=geometry)
+    stress on the plug: wall support + plug force = weight, to 2 %. The fill is the slice test's
+    gravity-loaded one (SLICE_MATERIAL: E 5 MPa, nu 0.3, phi 30 deg, phi_w 20 deg, the case's mesh)."""
+    h = filled(name)
+    result, geometry = h["result"], h["geometry"]
+    assert result.material == ElastoPlasticMaterial(5e6, 0.3, 30.0, bulk_density=RHO)
     axi = geometry.axisymmetric
     wall = result.wall
     right = wall.x > 0
