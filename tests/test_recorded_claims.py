@@ -1,0 +1,71 @@
+"""The numbers README.md ("Validation at a glance") and docs/coupling.md quote from recorded
+results, asserted against those records at the precision the text gives them.
+
+The validation table itself is checked by tests/test_validate.py; these are the sentences around
+it that quote a record (the outlet-size study, the main comparison, the DEM validations' fitted
+constants). A re-recorded result that moves a quoted number fails here until the text is changed.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+
+
+def _load(name):
+    return json.loads((RESULTS / name).read_text())
+
+
+def test_outlet_study_numbers_quoted_in_the_readme():
+    """README: "the dilatant law's rate within 4 % at wedge D/d 10 (met), −17 % on the cone at
+    D/d 6 (missed), no solution at wedge D/d 6.7 and cone D/d 8; the local and nonlocal laws
+    +35–53 %; velocity missed in every row; wall normal stress met but by the cone's local row"."""
+    rows = _load("outlet_study.json")["rows"]
+    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
+    assert abs(by["wedge", 10.0, "dilatant"]["ratio"] - 1) < 0.04
+    assert round(100 * (by["cone", 6.0, "dilatant"]["ratio"] - 1)) == -17
+    assert by["wedge", 6.7, "dilatant"]["W_fem"] is None and by["wedge", 6.7, "dilatant"]["error"]
+    assert by["cone", 8.0, "dilatant"]["W_fem"] is None and by["cone", 8.0, "dilatant"]["error"]
+    others = [r["ratio"] for r in rows if r["model"] in ("local", "nonlocal")]
+    assert round(100 * (min(others) - 1)) == 35 and round(100 * (max(others) - 1)) == 53
+    solved = [r for r in rows if r["error"] is None]
+    assert all(r["velocity_l2"] > 0.15 for r in solved)  # the issue's limit: 15 %
+    missed = [(r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in solved if r["wall_normal_l2"] > 0.2]
+    assert missed == [("cone", 6.0, "local")]
+
+
+def test_main_comparison_numbers_quoted_in_the_docs():
+    """README: on the default wedge the wall normal stress target is met, the discharge and
+    velocity targets missed; docs/coupling.md: DEM 12.61 ± 0.08, FEM 18.32 kg/(s m) (+45 %),
+    velocity relative L2 0.385, wall normal 0.098."""
+    rec = _load("compare_wedge30.json")
+    d = rec["discharge"]
+    assert (round(d["dem"], 2), round(d["dem_error"], 2), round(d["fem"], 2)) == (12.61, 0.08, 18.32)
+    assert round(100 * d["fem_vs_dem"]) == 45
+    targets = {t["name"].split()[0]: t for t in rec["targets"]}
+    assert not targets["discharge"]["met"] and not targets["velocity"]["met"] and targets["wall"]["met"]
+    assert round(targets["velocity"]["value"], 3) == 0.385 and round(targets["wall"]["value"], 3) == 0.098
+
+
+@pytest.mark.parametrize("name, C, k, passed", [("dem_beverloo_cone30", 0.63, 1.14, True),
+                                                ("dem_beverloo_flat_silo", 0.49, None, False)])
+def test_dem_beverloo_constants_quoted_in_the_readme(name, C, k, passed):
+    """README: "the 30° cone passes (C = 0.63, k = 1.14), the flat silo fails (C = 0.49, 15 % low)"."""
+    rec = _load(f"validation/{name}.json")
+    assert round(rec["measured"], 2) == C and rec["passed"] is passed
+    if k is not None:
+        assert round(rec["details"]["k"], 2) == k
+    else:
+        assert round(100 * (1 - rec["measured"] / rec["reference"])) == 15
+
+
+def test_dem_column_and_liggghts_records_quoted_in_the_readme():
+    """README: the settled column "asserted within 1 %; recorded 0.04 %"; our DEM against LIGGGHTS
+    "asserted within 5 % and 2 combined σ; recorded 0.8 %, 0.4 σ"."""
+    col = _load("validation/dem_column_stress_balance.json")
+    assert col["tolerance"] == 0.01 and round(100 * col["relative_error"], 2) == 0.04
+    lig = _load("validation/liggghts_crosscheck_cone30.json")
+    assert lig["tolerance"] == 0.05 and round(100 * lig["relative_error"], 1) == 0.8
+    assert round(lig["details"]["rate_difference"]["in_sigmas"], 1) == 0.4
