@@ -69,3 +69,29 @@ def test_dem_column_and_liggghts_records_quoted_in_the_readme():
     lig = _load("validation/liggghts_crosscheck_cone30.json")
     assert lig["tolerance"] == 0.05 and round(100 * lig["relative_error"], 1) == 0.8
     assert round(lig["details"]["rate_difference"]["in_sigmas"], 1) == 0.4
+
+
+def test_outlet_study_targets_paragraph_of_docs_coupling():
+    """docs/coupling.md, "Targets": wedge D/d 6.7 local +47 %, nonlocal +46 %; cone D/d 6 dilatant
+    −17.0 %, local +53 %, nonlocal +47 %; cone D/d 8 local +40 %, nonlocal +36 %; velocity missed
+    by 0.05 at best (dilatant, D/d 10: 0.20); wall normal stress 0.09–0.14 on the wedge, 0.16–0.19
+    in the cone but for its local row at D/d 6 (0.216)."""
+    rows = _load("outlet_study.json")["rows"]
+    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
+
+    def pct(key, digits=0):
+        return round(100 * (by[key]["ratio"] - 1), digits)
+
+    assert (pct(("wedge", 6.7, "local")), pct(("wedge", 6.7, "nonlocal"))) == (47, 46)
+    assert (pct(("cone", 6.0, "dilatant"), 1), pct(("cone", 6.0, "local")), pct(("cone", 6.0, "nonlocal"))) == (
+        -17.0, 53, 47)
+    assert (pct(("cone", 8.0, "local")), pct(("cone", 8.0, "nonlocal"))) == (40, 36)
+    solved = [r for r in rows if r["error"] is None]
+    best = min(solved, key=lambda r: r["velocity_l2"])
+    assert (best["model"], round(best["D_over_d"], 1), round(best["velocity_l2"], 2)) == ("dilatant", 10.0, 0.20)
+    wedge = [r["wall_normal_l2"] for r in solved if r["geometry"] == "wedge"]
+    cone = [r["wall_normal_l2"] for r in solved if r["geometry"] == "cone"
+            and (round(r["D_over_d"], 1), r["model"]) != (6.0, "local")]
+    assert (round(min(wedge), 2), round(max(wedge), 2)) == (0.09, 0.14)
+    assert (round(min(cone), 2), round(max(cone), 2)) == (0.16, 0.19)
+    assert round(by["cone", 6.0, "local"]["wall_normal_l2"], 3) == 0.216
