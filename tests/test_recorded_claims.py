@@ -95,3 +95,24 @@ def test_outlet_study_targets_paragraph_of_docs_coupling():
     assert (round(min(wedge), 2), round(max(wedge), 2)) == (0.09, 0.14)
     assert (round(min(cone), 2), round(max(cone), 2)) == (0.16, 0.19)
     assert round(by["cone", 6.0, "local"]["wall_normal_l2"], 3) == 0.216
+
+
+def test_mesh_convergence_table_of_docs_meshing_is_the_record():
+    """docs/meshing.md's study table (element and outlet size, outlet elements per width,
+    unknowns, W, error against the extrapolation) and its extrapolated W and observed order are
+    benchmarks/results/mesh_convergence.json at the digits shown."""
+    import re
+
+    rec = _load("mesh_convergence.json")
+    text = (RESULTS.parents[1] / "docs" / "meshing.md").read_text()
+    rows = re.findall(r"^\| (\d+(?:\.\d+)?) \| (\d+(?:\.\d+)?) \| (\d+) \| ([\d,]+) \| ([\d.]+) \| ([−-][\d.]+) % \|$",
+                      text, re.M)
+    assert len(rows) == len(rec["rows"]) == 6
+    for size, outlet, per_width, n, W, err in rows:
+        (r,) = [r for r in rec["rows"] if round(1e3 * r["size"], 2) == float(size)
+                and round(1e3 * r["outlet"], 2) == float(outlet)]
+        assert round(r["outlet_elements_per_width"]) == int(per_width) and r["n"] == int(n.replace(",", ""))
+        assert f"{r['W']:.4f}" == W
+        assert round(100 * r["error_vs_extrapolation"], 2) == float(err.replace("−", "-"))
+    assert f"Extrapolated W = {rec['extrapolated_W']:.3f} kg/(m s)" in text
+    assert f"(observed order {rec['observed_order']:.2f})" in text
