@@ -113,7 +113,7 @@ def _measure(case_name, case, size, wall, solver_name, sequence=False, profile=F
         "level_linear_solves": [len(r.history) for r in results],
         "profile_top": _profile_summary(profiler) if profiler else None,
         "n_unknowns": result.n_unknowns, "n_elements": int(mesh.t.shape[1]),
-        "linear_solves": len(hist),
+        "linear_solves": len(hist), "factorizations": getattr(solver, "factorizations", None),
         "ptc_iterations": sum(h.stage == "ptc" for h in hist),
         "newton_iterations": sum(h.stage == "newton" for h in hist),
         "mesh_time": t_mesh, "setup_time": timings["setup"],
