@@ -32,8 +32,10 @@ SILO = dict(bin_width=5.0, bin_height=4.5, mu_s=0.32, mu_2=0.60, I_0=0.4, grain_
 """The silo of issue 21 (dimensionless: lengths in units of the grain scale of the issue)."""
 
 
-def silo_ladder(outlet_width, outlet_elements=48, levels=3, element_size=SILO["element_size"]):
-    """Half-domain meshes of the issue-21 silo with outlet ``outlet_width`` (2W), coarsest first."""
+def silo_ladder(outlet_width, outlet_elements=48, levels=3, element_size=None):
+    """Half-domain meshes of the issue-21 silo with outlet ``outlet_width`` (2W), coarsest first;
+    ``element_size`` of the finest level (None: ``SILO["element_size"]``)."""
+    element_size = SILO["element_size"] if element_size is None else element_size
     from hopperfem.geometry import MeshOptions
     from hopperfem.geometry.shapes import flat_silo
     from hopperfem.sequencing import mesh_ladder
@@ -45,14 +47,14 @@ def silo_ladder(outlet_width, outlet_elements=48, levels=3, element_size=SILO["e
     return geometry, [half_mesh(m) for m in mesh_ladder(geometry, finest, levels, 2.0)]
 
 
-def run_silo(outlet_width, outlet_elements=48, levels=3):
+def run_silo(outlet_width, outlet_elements=48, levels=3, element_size=None):
     from hopperfem.conditions import hopper_conditions
     from hopperfem.flow import SolverOptions
     from hopperfem.material import MuI
     from hopperfem.nonlinear import SolveDivergedError
     from hopperfem.sequencing import solve_sequence
 
-    geometry, meshes = silo_ladder(outlet_width, outlet_elements, levels)
+    geometry, meshes = silo_ladder(outlet_width, outlet_elements, levels, element_size)
     material = MuI(SILO["mu_s"], SILO["mu_2"], SILO["I_0"], SILO["grain_diameter"], SILO["particle_density"])
     log, error = [], None
     c0, t0 = time.process_time(), time.perf_counter()
