@@ -117,13 +117,32 @@ def stagnant_zone_metrics(speed_reference, speed_other, weights, threshold: floa
     }
 
 
+def _delaunay(p: np.ndarray):
+    """The Delaunay triangulation of the points ``p`` (scipy's, as LinearNDInterpolator builds it),
+    kept for the last few point sets: the metrics interpolate a dozen fields on the same FEM
+    vertices, and each triangulation cost ~0.4 s."""
+    from scipy.spatial import Delaunay
+
+    key = (p.shape, p.tobytes())
+    tri = _DELAUNAY_CACHE.get(key)
+    if tri is None:
+        tri = Delaunay(p)
+        if len(_DELAUNAY_CACHE) >= 4:
+            _DELAUNAY_CACHE.pop(next(iter(_DELAUNAY_CACHE)))
+        _DELAUNAY_CACHE[key] = tri
+    return tri
+
+
+_DELAUNAY_CACHE: dict = {}
+
+
 def interpolate(points, values, targets):
     """Piecewise-linear interpolation of point values onto target points (NaN outside the hull)."""
     from scipy.interpolate import LinearNDInterpolator
 
-    p = np.asarray(points, dtype=float)
+    p = np.ascontiguousarray(points, dtype=float)
     v = np.asarray(values, dtype=float)
-    return LinearNDInterpolator(p, v)(np.asarray(targets, dtype=float))
+    return LinearNDInterpolator(_delaunay(p), v)(np.asarray(targets, dtype=float))
 
 
 def horizontal_line(z: float, x_min: float, x_max: float, n: int = 41):
