@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis, asm
 
-from hopperfem import forms, kinematics
+from hopperfem import forms, kinematics, stabilization
 from hopperfem.boundaries import OUTLET
 from hopperfem.conditions import (  # noqa: F401  (the condition types are part of this API)
     CONDITIONS, CoulombFriction, FreeSlip, NoSlip, ParallelFlow, Surcharge, Symmetry, Traction,
@@ -76,6 +76,11 @@ class SolverOptions:
                                         this many equal steps of the dilatancy (a step whose
                                         Newton fails is halved, down to 1/64): pseudo-time steps
                                         with a pressure-dependent density diverge
+    pressure_jump_stabilization : float >= 0  gamma of the pressure-gradient jump penalty of a
+                                        dilatant law's continuity equation
+                                        (:mod:`hopperfem.stabilization`; 0, the default, is
+                                        the plain Galerkin form; incompressible laws never
+                                        have it)
     intorder : int                      quadrature order
     progress : bool                     print one line per iteration
     """
@@ -102,6 +107,7 @@ class SolverOptions:
     newton: bool = True
     ptc_newton: bool = False
     dilatancy_steps: int = 4
+    pressure_jump_stabilization: float = 0.0
     intorder: int = 4
     progress: bool = False
 
@@ -114,6 +120,9 @@ class SolverOptions:
             ("epsilon_steps", self.epsilon_steps, int(self.epsilon_steps) >= 1, ">= 1"),
             ("inertia_steps", self.inertia_steps, int(self.inertia_steps) >= 1, ">= 1"),
             ("dilatancy_steps", self.dilatancy_steps, int(self.dilatancy_steps) >= 1, ">= 1"),
+            ("pressure_jump_stabilization", self.pressure_jump_stabilization,
+             math.isfinite(self.pressure_jump_stabilization) and self.pressure_jump_stabilization >= 0,
+             "[0, inf)"),
             ("eta_min", self.eta_min, self.eta_min is None or self.eta_min >= 0, ">= 0 [Pa s] or None"),
             ("eta_max", self.eta_max, self.eta_max is None or self.eta_max > 0, "> 0 [Pa s] or None"),
             ("initial_viscosity", self.initial_viscosity,
@@ -246,6 +255,14 @@ class FlowProblem:
             self.outflow_u = FacetBasis(mesh, self.ubasis.elem, facets=facets,
                                         intorder=options.intorder)
             self.outflow_p = self.outflow_u.with_element(ElementTriP1())
+        self.pressure_jumps = None  # c S of hopperfem.stabilization, subtracted from R_p
+        if self.dilatant and options.pressure_jump_stabilization > 0:
+            g = math.hypot(*self.gravity) or STANDARD_GRAVITY
+            c = stabilization.stabilization_coefficient(material, options.pressure_jump_stabilization, g)
+            if c > 0:
+                self.pressure_jumps = c * stabilization.gradient_jump_matrix(mesh, axi)
+                self.assembler.extra_entries["pressure_jumps"] = stabilization.offset_entries(
+                    self.pressure_jumps, self.n_u)
         self.friction = []
         for name, bc in self.bcs.items():
             if isinstance(bc, CoulombFriction) and bc.wall_friction > 0:
@@ -347,6 +364,8 @@ class FlowProblem:
             r_u = self.assembler.residual(u, p, eta, self.rho, inertia, self.gravity, fields=f)
             r_p = self.divergence @ u
         r_u = r_u - self.load
+        if self.pressure_jumps is not None:
+            r_p = r_p - self.pressure_jumps @ p
         for bc, fb_u, fb_p in self.friction:
             r_u += asm(self._forms["f_r"], fb_u, uk=fb_u.interpolate(u), pk=fb_p.interpolate(p),
                        mu_w=bc.wall_friction, eps_u=bc.slip_velocity)
@@ -376,6 +395,8 @@ class FlowProblem:
             if newton:
                 extras.append((asm(forms.outflow_pressure_jacobian(axi), self.outflow_p, **outflow),
                                self.n_u, self.n_u))
+            if self.pressure_jumps is not None:
+                extras.append((-self.pressure_jumps, self.n_u, self.n_u))
         else:
             residual = self._residual(x, f, eta, self.rho, inertia)
             k, c = self.assembler.element_matrices(u, p, eta, eta_g, eta_p, self.rho, inertia, newton,

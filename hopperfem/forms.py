@@ -323,6 +323,7 @@ class VectorizedAssembler:
     def __init__(self, ubasis, pbasis, axisymmetric: bool, dilatant: bool = False):
         self.axisymmetric = axisymmetric
         self.dilatant = dilatant
+        self.extra_entries = {}  # name -> global (rows, cols) of matrices outside the element blocks
         x = np.asarray(ubasis.global_coordinates())
         self.x = x
         self.ne, self.nq = ubasis.dx.shape
@@ -435,7 +436,8 @@ class VectorizedAssembler:
 
     def element_entries(self):
         """Global ``(rows, cols)`` of the entries of :meth:`element_matrices` (uu, up, pu blocks);
-        pressure indices offset by ``n_u``."""
+        pressure indices offset by ``n_u``; and the :attr:`extra_entries` (the
+        pressure-jump stabilization of a dilatant law)."""
         u, p = self.udofs.T, self.pdofs.T + self.n_u
         uu = (np.broadcast_to(u[:, :, None], u.shape + (u.shape[1],)),
               np.broadcast_to(u[:, None, :], u.shape + (u.shape[1],)))
@@ -447,6 +449,7 @@ class VectorizedAssembler:
         if self.dilatant:
             entries["pp"] = (np.broadcast_to(p[:, :, None], p.shape + (p.shape[1],)),
                              np.broadcast_to(p[:, None, :], p.shape + (p.shape[1],)))
+        entries.update(self.extra_entries)
         return entries
 
     def fields(self, u, p):

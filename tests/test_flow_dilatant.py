@@ -116,11 +116,14 @@ def test_case_file_table_builds_the_dilatant_law_and_round_trips():
 # ------------------------------------------------------------------ discrete problem
 
 
+@pytest.mark.parametrize("stabilization", [0.0, 2.5], ids=["galerkin", "pressure_jumps"])
 @pytest.mark.parametrize("axisymmetric", [False, True], ids=["plane", "axisymmetric"])
-def test_dilatant_jacobian_matches_finite_difference_of_residual(axisymmetric):
+def test_dilatant_jacobian_matches_finite_difference_of_residual(axisymmetric, stabilization):
     material = MuPhiI(**{**GLASS, "grain_diameter": 3e-3}, phi_max=0.6, I_phi=0.8, bulk_friction=1.0)
     bcs = {WALL: CoulombFriction(0.3, slip_velocity=0.01), OUTLET: TractionFree(), TOP: Surcharge(50.0)}
-    problem = FlowProblem(box(3), material, bcs, SolverOptions(axisymmetric=axisymmetric))
+    problem = FlowProblem(box(3), material, bcs, SolverOptions(axisymmetric=axisymmetric,
+                                                               pressure_jump_stabilization=stabilization))
+    assert (problem.pressure_jumps is not None) == (stabilization > 0)
     reg = dataclasses.replace(material.default_regularization(), epsilon=0.5)
     rng = np.random.default_rng(1)
     n_u, n_p = problem.n_u, problem.n_p
@@ -174,7 +177,7 @@ def test_constant_solid_fraction_reproduces_the_incompressible_mu_of_i_solution(
     assert np.max(np.abs(result.pressure - reference.pressure)) < 1e-4 * reference.pressure.max()
 
 
-def dilatant_layer():
+def dilatant_layer(options=LAYER_OPTIONS):
     """The dilatant layer solved from the incompressible Bagnold state at the analytic density
     (the inclined layer's ParallelFlow ends fix the pressure, so the constant-density start of
     the dilatancy path would be an inconsistent layer). The law is the raw one
@@ -189,7 +192,7 @@ def dilatant_layer():
     phi = 0.6 - 0.4 * inertial  # Phi(I) linear, uniform in depth
     mesh, bcs = layer(phi)
     start = solve_steady(mesh, MuI(**GLASS, solid_fraction=phi), bcs, LAYER_OPTIONS)
-    result = solve_steady(mesh, material, bcs, LAYER_OPTIONS, initial=(start.velocity, start.pressure))
+    result = solve_steady(mesh, material, bcs, options, initial=(start.velocity, start.pressure))
     return result, inertial, phi
 
 
@@ -207,7 +210,17 @@ def test_dilatant_bagnold_layer_has_the_uniform_solid_fraction_of_mu_of_i_equal_
                    "layer instead of 2: the flat mu(I) and the density feedback amplify the ends' "
                    "discretization error; not resolved")
 def test_dilatant_bagnold_velocity_profile_matches_within_two_percent():
-    result, inertial, phi = dilatant_layer()
+    check_bagnold_velocity(LAYER_OPTIONS)
+
+
+def test_stabilized_dilatant_bagnold_velocity_profile_matches_within_two_percent():
+    """With the pressure-jump stabilization (hopperfem.stabilization, gamma 2.5) the layer's
+    velocity is within 2 % of Bagnold's profile (measured 0.23 %; 3.0 % without it)."""
+    check_bagnold_velocity(dataclasses.replace(LAYER_OPTIONS, pressure_jump_stabilization=2.5))
+
+
+def check_bagnold_velocity(options):
+    result, inertial, phi = dilatant_layer(options)
     z = result.mesh.p[1]
     prefactor = 2.0 / 3.0 * inertial / GLASS["grain_diameter"] * math.sqrt(phi * G * math.cos(THETA))
     exact = prefactor * (H**1.5 - (H - z) ** 1.5)
