@@ -19,6 +19,7 @@ model.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -31,11 +32,17 @@ MODELS = ("local", "dilatant", "nonlocal")
 #: the range DESIGN.md §7 quotes for glass beads (0.4–1, Kamrin & Henann 2015).
 DEFAULT_NONLOCAL_A = 0.5
 
+#: gamma of the dilatant model's pressure-jump stabilization: without it the dilatancy path
+#: stalls on the standard wedge and cone meshes (docs/flow.md).
+DILATANT_STABILIZATION = 2.5
+
 
 @dataclass(frozen=True)
 class FemOptions:
     """The FEM side: mesh sizes [m] (None = the case's), solver continuation, the model
-    (:data:`MODELS`), the nonlocal amplitude A and the tolerances of its outer iteration."""
+    (:data:`MODELS`), the nonlocal amplitude A and the tolerances of its outer iteration, and
+    the pressure-jump stabilization gamma of the dilatant model's continuity equation
+    (`hopperfem.stabilization`; the other models have none)."""
 
     mesh_size: float | None = None
     outlet_size: float | None = None
@@ -45,6 +52,7 @@ class FemOptions:
     nonlocal_A: float | None = None
     nonlocal_rtol: float = 1e-4
     nonlocal_max_iterations: int = 100
+    pressure_jump_stabilization: float = DILATANT_STABILIZATION
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -113,6 +121,7 @@ def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: 
         return FemSolution(solve_steady(mesh, law, bcs, options, geometry=geometry), "local", law.parameters())
     if o.model == "dilatant":
         law = dilatant_law(cp)
+        options = dataclasses.replace(options, pressure_jump_stabilization=o.pressure_jump_stabilization)
         flow = solve_steady(mesh, law, bcs, options, geometry=geometry)
         return FemSolution(flow, "dilatant", law.parameters(), info={"phi_floor": law.phi_floor})
     from hopperfem.fluidity import FluidityOptions, Nonlocal, solve_nonlocal

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,13 +52,16 @@ from dem.params import check_range
 from hopperfem.provenance import provenance as run_provenance
 from coupling_studies.metrics import TARGETS, discharge_limit, metrics_and_results  # noqa: F401
 
-#: The model of ``hopperfem compare`` when none is asked for (docs/coupling.md says why).
-#: The local μ(I) law: the one model whose steady solve converges on every standard mesh and
-#: calibration tried; the dilatant law (``--model dilatant``) predicts the default wedge's rate far
-#: better when it converges, but its continuation stops short of the law after small changes of
-#: the calibration or of round-off (docs/coupling.md), and at ~0.5 of the law on the quick smoke
-#: test's coarse mesh. The default of the full and the quick run.
-DEFAULT_MODEL = "local"
+#: The model of ``hopperfem compare`` when none is asked for (docs/coupling.md says why): the
+#: dilatant μ(I)–Φ(I) law, with the pressure-jump stabilization of its continuity equation
+#: (`coupling_studies.fem_side.DILATANT_STABILIZATION`): on the default wedge it is the model
+#: that meets the discharge target; should its steady solve not converge, the run reports the
+#: local law's results and says so (:func:`_model_results_or_local`).
+DEFAULT_MODEL = "dilatant"
+
+#: The model of ``hopperfem compare --quick``: the smoke test's coarse mesh and design constants
+#: exercise the pipeline with the local μ(I) law.
+QUICK_MODEL = "local"
 
 #: Φ(I) of DESIGN.md §7's literature values for frictional spheres (GDR MiDi 2004, da Cruz et al.
 #: 2005): φ_max = 0.60, slope a = 0.25 at small I, in the positive form φ_max/(1 + I/I_φ) with
@@ -103,8 +107,8 @@ class ComparisonOptions:
                  calibration_file: str | None = None) -> "ComparisonOptions":
         """The standard full run, or the quick smoke test (tiny DEM, coarse mesh). ``dem_from``: the
         folder of a finished LIGGGHTS run whose results replace the project's DEM run; ``model``:
-        one of `MODELS` (default `DEFAULT_MODEL`)."""
-        model = model or DEFAULT_MODEL
+        one of `MODELS` (default `DEFAULT_MODEL`, `QUICK_MODEL` with ``quick``)."""
+        model = model or (QUICK_MODEL if quick else DEFAULT_MODEL)
         if dem_from is not None:
             return dataclasses.replace(cls.for_mode(quick, calibration, seed, use_cache, cache_dir, progress,
                                                     model=model, calibration_file=calibration_file),
@@ -546,7 +550,7 @@ def run_comparison(case, out_dir, options: ComparisonOptions = ComparisonOptions
                      options.progress)
     try:
         pre = prepare(case, options, stages)
-        results, _ = model_results(pre, options.model, stages=stages)
+        results = _model_results_or_local(pre, options.model, stages)
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         stages.start("report")
@@ -562,6 +566,28 @@ def run_comparison(case, out_dir, options: ComparisonOptions = ComparisonOptions
     data["timings"] = to_jsonable(results["timings"])
     (out / "results.json").write_text(json.dumps(data, indent=2))
     return ComparisonSummary(results=results, out_dir=out, files=files)
+
+
+def _model_results_or_local(pre: Prepared, model: str, stages) -> dict:
+    """The results of ``model``; when its steady solve does not converge (``SolveDivergedError``)
+    and it is not the local law, those of the local law, with the failure said first in the
+    notes, on stderr and in ``results["fallback"]`` (``{"from", "reason"}``), so that the run
+    still delivers a report."""
+    from hopperfem.nonlinear import SolveDivergedError
+
+    try:
+        return model_results(pre, model, stages=stages)[0]
+    except SolveDivergedError as exc:
+        if model == "local":
+            raise
+        reason = str(exc).splitlines()[0]
+        note = (f"the {model} model's steady solve did not converge ({reason}); the results below are "
+                "the local μ(I) law's")
+        print(f"hopperfem compare: {note}", file=sys.stderr)
+        fallback = dataclasses.replace(pre, notes=[f"FALLBACK: {note}"] + list(pre.notes))
+        results = model_results(fallback, "local", stages=stages)[0]
+        results["fallback"] = {"from": model, "reason": reason}
+        return results
 
 
 def compare_models(case, options: ComparisonOptions, models=MODELS, out_dir=None) -> dict:

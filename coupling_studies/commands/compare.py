@@ -32,7 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "calibration")
     parser.add_argument("--model", choices=("local", "dilatant", "nonlocal"), default=None,
                         help="continuum model: local mu(I), dilatant mu(I)-Phi(I), nonlocal fluidity "
-                             "(default: see docs/coupling.md)")
+                             "(default: dilatant, local with --quick; a dilatant or nonlocal solve that "
+                             "does not converge is reported with the local law's results, said so; "
+                             "docs/coupling.md)")
     parser.add_argument("--seed", type=int, default=1, help="random seed of the DEM packing (default 1)")
     parser.add_argument("--dem-from", default=None, metavar="DIR",
                         help="use a finished LIGGGHTS run (a folder written by 'hopperfem export-liggghts' and "
