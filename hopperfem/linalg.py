@@ -21,6 +21,7 @@ matrix, ``rhs`` (n,) float64). The choice:
 from __future__ import annotations
 
 import ctypes
+import functools
 from typing import Callable
 
 import numpy as np
@@ -45,6 +46,17 @@ def superlu_solver(matrix, rhs):
     except RuntimeError:  # "Factor is exactly singular"
         return np.full(np.shape(rhs), np.nan)
     return lu.solve(np.asarray(rhs, dtype=float))
+
+
+@functools.cache
+def _mkl_library():
+    """MKL's runtime library as pypardiso loads it, looked up once per process: each
+    ``pypardiso.PyPardisoSolver()`` searches for it again (``ctypes.util.find_library`` and a
+    recursive glob of the environment's ``lib`` trees, 0.86 s wall each on the 2-core test
+    machine), one per solver otherwise."""
+    import pypardiso
+
+    return pypardiso.PyPardisoSolver().libmkl
 
 
 class PardisoSolver:
@@ -82,9 +94,7 @@ class PardisoSolver:
                 or refinement_steps < 0:
             raise ValueError(f"refinement_steps = {refinement_steps!r} is outside the allowed range: "
                              "an integer >= 0")
-        import pypardiso
-
-        self._libmkl = pypardiso.PyPardisoSolver().libmkl
+        self._libmkl = _mkl_library()
         try:
             self._libmkl.MKL_Set_Num_Threads(ctypes.c_int(int(threads)))
         except AttributeError:  # an MKL without the setter: leave its default
