@@ -33,6 +33,8 @@ go in as keyword arguments of ``skfem.asm``; the forms close only over the geome
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import scipy.sparse as sp
 from skfem import BilinearForm, LinearForm
@@ -479,10 +481,14 @@ class VectorizedAssembler:
         """Sparse ``(n_u, n_p)`` matrix of element blocks (ne, nb, 3)."""
         return self._scatter(self._up, element_matrices)
 
+    @cached_property
+    def _u_cell_dofs(self):
+        """The global velocity DOF of every (element, node, component), flattened."""
+        return (2 * self._u_cells[:, :, None] + np.arange(2)[None, None, :]).ravel()
+
     def _scatter_u(self, cell_values):
         """Global velocity vector from per-element values ``(ne, 6, 2)`` (node, component)."""
-        cells = 2 * self._u_cells[:, :, None] + np.arange(2)[None, None, :]
-        return np.bincount(cells.ravel(), weights=cell_values.ravel(), minlength=self.n_u)
+        return np.bincount(self._u_cell_dofs, weights=cell_values.ravel(), minlength=self.n_u)
 
     def residual(self, u, p, eta, rho, inertia, gravity, fields=None):
         """Cell part of the momentum residual (without loads)."""
