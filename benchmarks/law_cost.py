@@ -10,12 +10,13 @@ iterations, discharge, or the error); ``--repeats`` runs each several times and 
 medians. Writes benchmarks/results/law_cost.json and .md with the commit and date.
 
     python benchmarks/law_cost.py [--sizes wedge30=0.002,0.0011 cone30=0.001,0.00055]
-        [--laws local dilatant nonlocal] [--repeats 1] [--timeout 1800] [--A 0.5]
+        [--laws local dilatant nonlocal] [--repeats 1] [--timeout 1800] [--A 0.5] [--stabilization 0]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import platform
@@ -33,14 +34,14 @@ PHI_MAX, I_PHI, LOCAL_SOLID_FRACTION, WALL_FRICTION = 0.597, 2.92, 0.574, 0.288
 DEFAULT_SIZES = {"wedge30": (0.002, 0.0011), "cone30": (0.001, 0.00055)}
 
 
-def _one(case_name, size, law, A, queue):
+def _one(case_name, size, law, A, queue, stabilization=0.0):
     try:
-        queue.put(_measure(case_name, size, law, A))
+        queue.put(_measure(case_name, size, law, A, stabilization))
     except Exception as exc:  # report the failure instead of hanging the parent
         queue.put({"error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"})
 
 
-def _measure(case_name, size, law, A):
+def _measure(case_name, size, law, A, stabilization=0.0):
     from hopperfem.cases import load_case
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
     from hopperfem.fluidity import Nonlocal, solve_nonlocal
@@ -61,6 +62,7 @@ def _measure(case_name, size, law, A):
         if law == "local":
             result = solve_steady(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION), bcs, options)
         elif law == "dilatant":
+            options = dataclasses.replace(options, pressure_jump_stabilization=stabilization)
             result = solve_steady(mesh, MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI), bcs, options)
         else:
             result = solve_nonlocal(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION),
@@ -77,9 +79,9 @@ def _measure(case_name, size, law, A):
     return row
 
 
-def run(case_name, size, law, A, timeout):
+def run(case_name, size, law, A, timeout, stabilization=0.0):
     queue = mp.get_context("spawn").Queue()
-    proc = mp.get_context("spawn").Process(target=_one, args=(case_name, size, law, A, queue))
+    proc = mp.get_context("spawn").Process(target=_one, args=(case_name, size, law, A, queue, stabilization))
     proc.start()
     try:
         row = queue.get(timeout=timeout)
@@ -87,7 +89,8 @@ def run(case_name, size, law, A, timeout):
         proc.terminate()
         row = {"converged": False, "error": f"timeout after {timeout} s"}
     proc.join(10)
-    return {"case": case_name, "size": size, "law": law, **row}
+    return {"case": case_name, "size": size, "law": law,
+            "stabilization": stabilization if law == "dilatant" else None, **row}
 
 
 def _median(rows, key):
@@ -122,7 +125,8 @@ def markdown(summary, record, args):
 
     out = ["# Cost of each law against the local mu(I)", "", markdown_line(record), "",
            f"Machine: {platform.node()} ({platform.processor() or platform.machine()}), shared; "
-           f"repeats {args.repeats} (medians); nonlocal A = {args.A}; Coulomb wall mu_w = {WALL_FRICTION}; "
+           f"repeats {args.repeats} (medians); nonlocal A = {args.A}; dilatant pressure-jump stabilization gamma = "
+           f"{args.stabilization}; Coulomb wall mu_w = {WALL_FRICTION}; "
            "calibrated constants (module docstring).", "",
            "| case | element size [m] | unknowns | law | converged | wall [s] | CPU [s] | x local (wall) "
            "| x local (CPU) | W |",
@@ -147,6 +151,9 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=1800.0, help="[s] per solve")
     parser.add_argument("--A", type=float, default=0.5, help="nonlocal amplitude")
+    parser.add_argument("--stabilization", type=float, default=0.0,
+                        help="gamma of the dilatant law's pressure-jump stabilization (hopperfem.stabilization; "
+                             "the comparison uses 2.5; default 0)")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "law_cost"))
     parser.add_argument("--merge", nargs="*", default=[],
                         help="JSON files of earlier runs (this script's output, or its printed rows one "
@@ -165,7 +172,8 @@ def main(argv=None):
         for size in case_sizes:
             for _ in range(args.repeats):
                 for law in args.laws:  # side by side: every law at this size before the next
-                    row = {**run(case_name, size, law, args.A, args.timeout), "provenance": record}
+                    row = {**run(case_name, size, law, args.A, args.timeout, args.stabilization),
+                           "provenance": record}
                     print(json.dumps(row), flush=True)
                     rows.append(row)
                     _write(out, record, args, earlier + rows)  # after every solve: a partial record
