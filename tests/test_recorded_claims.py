@@ -19,21 +19,24 @@ def _load(name):
 
 
 def test_outlet_study_numbers_quoted_in_the_readme():
-    """README: "the dilatant law's rate within 4 % at wedge D/d 10 (met), −17 % on the cone at
-    D/d 6 (missed), no solution at wedge D/d 6.7 and cone D/d 8; the local and nonlocal laws
-    +35–53 %; velocity missed in every row; wall normal stress met but by the cone's local row"."""
+    """README: "the dilatant law (pressure-jump stabilized) converges in every row and meets the
+    discharge targets in all four: wedge +7.3 % (D/d 6.7), +3.1 % (D/d 10), cone −6.5 % (D/d 6),
+    +1.8 % (D/d 8); the local and nonlocal laws +35–53 %; velocity met only by the dilatant law at
+    wedge D/d 6.7 and cone D/d 8; wall normal stress met but by the cone's local D/d 6 row and both
+    dilatant cone rows"."""
     rows = _load("outlet_study.json")["rows"]
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
-    assert abs(by["wedge", 10.0, "dilatant"]["ratio"] - 1) < 0.04
-    assert round(100 * (by["cone", 6.0, "dilatant"]["ratio"] - 1)) == -17
-    assert by["wedge", 6.7, "dilatant"]["W_fem"] is None and by["wedge", 6.7, "dilatant"]["error"]
-    assert by["cone", 8.0, "dilatant"]["W_fem"] is None and by["cone", 8.0, "dilatant"]["error"]
+    assert all(r["error"] is None for r in rows) and len(rows) == 12
+    dil = [round(100 * (by[k]["ratio"] - 1), 1) for k in
+           (("wedge", 6.7, "dilatant"), ("wedge", 10.0, "dilatant"), ("cone", 6.0, "dilatant"), ("cone", 8.0, "dilatant"))]
+    assert dil == [7.3, 3.1, -6.5, 1.8]
+    assert all(by[k]["discharge_met"] for k in by if k[2] == "dilatant")
     others = [r["ratio"] for r in rows if r["model"] in ("local", "nonlocal")]
     assert round(100 * (min(others) - 1)) == 35 and round(100 * (max(others) - 1)) == 53
-    solved = [r for r in rows if r["error"] is None]
-    assert all(r["velocity_l2"] > 0.15 for r in solved)  # the issue's limit: 15 %
-    missed = [(r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in solved if r["wall_normal_l2"] > 0.2]
-    assert missed == [("cone", 6.0, "local")]
+    met = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in rows if r["velocity_l2"] <= 0.15)
+    assert met == [("cone", 8.0, "dilatant"), ("wedge", 6.7, "dilatant")]  # the issue's limit: 15 %
+    missed = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in rows if r["wall_normal_l2"] > 0.2)
+    assert missed == [("cone", 6.0, "dilatant"), ("cone", 6.0, "local"), ("cone", 8.0, "dilatant")]
 
 
 def test_main_comparison_numbers_quoted_in_the_docs():
@@ -72,10 +75,11 @@ def test_dem_column_and_liggghts_records_quoted_in_the_readme():
 
 
 def test_outlet_study_targets_paragraph_of_docs_coupling():
-    """docs/coupling.md, "Targets": wedge D/d 6.7 local +47 %, nonlocal +46 %; cone D/d 6 dilatant
-    −17.0 %, local +53 %, nonlocal +47 %; cone D/d 8 local +40 %, nonlocal +36 %; velocity missed
-    by 0.05 at best (dilatant, D/d 10: 0.20); wall normal stress 0.09–0.14 on the wedge, 0.16–0.19
-    in the cone but for its local row at D/d 6 (0.216)."""
+    """docs/coupling.md, "Targets": wedge D/d 6.7 local +47 %, nonlocal +46 %; cone D/d 6 local
+    +53 %, nonlocal +47 %; cone D/d 8 local +40 %, nonlocal +36 %; wedge D/d 10 local +36 %,
+    nonlocal +35 %; velocity 0.140 (wedge D/d 6.7) and 0.124 (cone D/d 8) for the dilatant law,
+    0.182 in its other two rows; wall normal stress 0.09–0.14 on the wedge, the dilatant cone rows
+    0.259, the cone's local D/d 6 row 0.216, the other cone rows 0.16–0.18."""
     rows = _load("outlet_study.json")["rows"]
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
 
@@ -83,18 +87,19 @@ def test_outlet_study_targets_paragraph_of_docs_coupling():
         return round(100 * (by[key]["ratio"] - 1), digits)
 
     assert (pct(("wedge", 6.7, "local")), pct(("wedge", 6.7, "nonlocal"))) == (47, 46)
-    assert (pct(("cone", 6.0, "dilatant"), 1), pct(("cone", 6.0, "local")), pct(("cone", 6.0, "nonlocal"))) == (
-        -17.0, 53, 47)
+    assert (pct(("wedge", 10.0, "local")), pct(("wedge", 10.0, "nonlocal"))) == (36, 35)
+    assert (pct(("cone", 6.0, "local")), pct(("cone", 6.0, "nonlocal"))) == (53, 47)
     assert (pct(("cone", 8.0, "local")), pct(("cone", 8.0, "nonlocal"))) == (40, 36)
-    solved = [r for r in rows if r["error"] is None]
-    best = min(solved, key=lambda r: r["velocity_l2"])
-    assert (best["model"], round(best["D_over_d"], 1), round(best["velocity_l2"], 2)) == ("dilatant", 10.0, 0.20)
-    wedge = [r["wall_normal_l2"] for r in solved if r["geometry"] == "wedge"]
-    cone = [r["wall_normal_l2"] for r in solved if r["geometry"] == "cone"
-            and (round(r["D_over_d"], 1), r["model"]) != (6.0, "local")]
+    vel = [round(by[g, D, "dilatant"]["velocity_l2"], 3) for g, D in (("wedge", 6.7), ("cone", 8.0), ("wedge", 10.0),
+                                                                      ("cone", 6.0))]
+    assert vel == [0.140, 0.124, 0.182, 0.182]
+    wedge = [r["wall_normal_l2"] for r in rows if r["geometry"] == "wedge"]
     assert (round(min(wedge), 2), round(max(wedge), 2)) == (0.09, 0.14)
-    assert (round(min(cone), 2), round(max(cone), 2)) == (0.16, 0.19)
+    assert [round(by["cone", D, "dilatant"]["wall_normal_l2"], 3) for D in (6.0, 8.0)] == [0.259, 0.259]
     assert round(by["cone", 6.0, "local"]["wall_normal_l2"], 3) == 0.216
+    cone = [r["wall_normal_l2"] for r in rows if r["geometry"] == "cone" and r["model"] != "dilatant"
+            and (round(r["D_over_d"], 1), r["model"]) != (6.0, "local")]
+    assert (round(min(cone), 2), round(max(cone), 2)) == (0.16, 0.18)
 
 
 def test_mesh_convergence_table_of_docs_meshing_is_the_record():
