@@ -40,16 +40,22 @@ def test_outlet_study_numbers_quoted_in_the_readme():
 
 
 def test_main_comparison_numbers_quoted_in_the_docs():
-    """README: on the default wedge the wall normal stress target is met, the discharge and
-    velocity targets missed; docs/coupling.md: DEM 12.61 ± 0.08, FEM 18.32 kg/(s m) (+45 %),
-    velocity relative L2 0.385, wall normal 0.098."""
+    """README: on the default wedge (the dilatant law) the discharge target is met (13.34 against
+    12.61 ± 0.08 kg/(s m), +6 %), the wall normal stress target met (0.175), the velocity target
+    missed (0.177); docs/coupling.md's table: the same, velocity 0.179 scaled to the DEM rate,
+    solid fraction above the outlet 0.469 / 0.531."""
     rec = _load("compare_wedge30.json")
+    assert rec["model"] == "dilatant" and "fallback" not in rec
     d = rec["discharge"]
-    assert (round(d["dem"], 2), round(d["dem_error"], 2), round(d["fem"], 2)) == (12.61, 0.08, 18.32)
-    assert round(100 * d["fem_vs_dem"]) == 45
+    assert (round(d["dem"], 2), round(d["dem_error"], 2), round(d["fem"], 2)) == (12.61, 0.08, 13.34)
+    assert round(100 * d["fem_vs_dem"]) == 6
     targets = {t["name"].split()[0]: t for t in rec["targets"]}
-    assert not targets["discharge"]["met"] and not targets["velocity"]["met"] and targets["wall"]["met"]
-    assert round(targets["velocity"]["value"], 3) == 0.385 and round(targets["wall"]["value"], 3) == 0.098
+    assert targets["discharge"]["met"] and not targets["velocity"]["met"] and targets["wall"]["met"]
+    assert round(targets["velocity"]["value"], 3) == 0.177 and round(targets["wall"]["value"], 3) == 0.175
+    m = rec["metrics"]
+    assert round(m["velocity"]["velocity_relative_l2_flowing_fem_scaled_to_dem_rate"], 3) == 0.179
+    assert (round(m["outlet"]["dem_solid_fraction_above_outlet"], 3),
+            round(m["outlet"]["fem_solid_fraction_above_outlet"], 3)) == (0.469, 0.531)
 
 
 @pytest.mark.parametrize("name, C, k, passed", [("dem_beverloo_cone30", 0.63, 1.14, True),
