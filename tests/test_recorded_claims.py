@@ -1,9 +1,13 @@
-"""The numbers README.md ("Validation at a glance") and docs/coupling.md quote from recorded
-results, asserted against those records at the precision the text gives them.
+"""The numbers README.md and the documents quote from recorded results (benchmarks/results/),
+asserted against those records at the precision the text gives them.
 
 The validation table itself is checked by tests/test_validate.py; these are the sentences around
 it that quote a record (the outlet-size study, the main comparison, the DEM validations' fitted
-constants). A re-recorded result that moves a quoted number fails here until the text is changed.
+constants), README's benchmark table (every row's numbers, and the commit and date of each record
+it cites), docs/calibration.md's Numbers section (its tables regenerated from the three
+calibration records), the DEM benchmark documents and docs/liggghts.md. A re-recorded result that
+moves a quoted number fails here until the text is changed, and an edited number fails until the
+record says it. Pure JSON and text: milliseconds.
 """
 
 import json
@@ -127,3 +131,843 @@ def test_mesh_convergence_table_of_docs_meshing_is_the_record():
         assert round(100 * r["error_vs_extrapolation"], 2) == float(err.replace("−", "-"))
     assert f"Extrapolated W = {rec['extrapolated_W']:.3f} kg/(m s)" in text
     assert f"(observed order {rec['observed_order']:.2f})" in text
+
+
+# --- docs/calibration.md, "Numbers": the recorded default calibration (A), its 2-thread (B) and
+# seeds-3,4 (C) runs. The tables are regenerated from the records at the digits the document
+# shows and compared row for row; the prose numbers are the records' values at the text's digits.
+
+ROOT = RESULTS.parents[1]
+
+
+def _table(text, header):
+    """The body rows of the one Markdown table whose header line starts with ``header``."""
+    lines = text.splitlines()
+    (start,) = [k for k, line in enumerate(lines) if line.startswith(header)]
+    rows = []
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append(line)
+    return rows
+
+
+def _calibration():
+    return (_load("calibration.json"), _load("calibration_threads2.json"), _load("calibration_seeds34.json"),
+            (ROOT / "docs" / "calibration.md").read_text())
+
+
+def _flat(text):
+    """The text with every run of white space (line breaks included) one blank."""
+    return " ".join(text.split())
+
+
+def _pm(value, error, fmt):
+    return f"{value:{fmt}} ± {error:{fmt}}"
+
+
+def test_calibration_constants_table_is_the_record():
+    A, _, _, text = _calibration()
+    rows = [f"| {label} | {_pm(A[k], A[k + '_err'], f)} (fit {A[k + '_fit_err']:{f}}, seed spread "
+            f"{A[k + '_seed_spread']:{f}}) |"
+            for label, k, f in (("μ_s", "mu_s", ".3f"), ("μ_2", "mu_2", ".3f"), ("I_0", "I_0", ".3f"),
+                                ("b = (μ_2 − μ_s)/I_0", "mu_b", ".3f"), ("φ_max (linear, I ≤ 0.3)", "phi_max", ".4f"),
+                                ("a", "phi_a", ".3f"), ("φ_max (positive form)", "phi_max_positive", ".4f"),
+                                ("I_φ", "I_phi", ".3f"))]
+    lo, hi = A["mu_I_range"]
+    rows.append(f"| μ(I) fit range | I = {lo:.3g} … {hi:.3g} (χ²/dof {A['mu_chi2_reduced']:.2f}, "
+                f"{A['mu_n_points']} points) |")
+    rows.append(f"| μ_w (particle–wall friction {A['wall_cell']['wall_particle_friction']:g}) | "
+                f"{_pm(A['wall_friction'], A['wall_friction_err'], '.3f')} |")
+    nl = A["nonlocal_A"]
+    assert nl["consistent_interval"] is None
+    rows.append(f"| nonlocal A (h_stop) | {_pm(nl['A'], nl['A_err'], '.3f')} (bracket mean {nl['A_stat_err']:.3f}, "
+                f"from μ_s {nl['A_mu_s_err']:.3f}, outside {nl['A_outside']:.3f}; consistent interval none) |")
+    assert _table(text, "| constant | value ± error") == rows
+
+
+def test_calibration_header_and_cost_lines_are_the_record():
+    A, _, _, text = _calibration()
+    b = A["benchmark"]
+    load = ", ".join(f"{x:.1f}" for x in b["load_average_at_end"])
+    assert (f"commit {A['commit'][:12]}, {A['date']}: {b['cpu_seconds']:.0f} s CPU, {b['wall_seconds']:.0f} s wall "
+            f"(hopperfem calibrate; load average at the end {load}); {A['steady_points']['steady']} of "
+            f"{A['steady_points']['total']} points steady.") in _flat(text)
+    stages = ", ".join(f"{k} {v['cpu_seconds']:.0f} / {v['wall_seconds']:.0f}" for k, v in b["stages"].items())
+    assert f"Cost by stage (CPU / wall s): {stages} " in _flat(text)
+
+
+def test_calibration_points_table_is_the_record():
+    A, _, _, text = _calibration()
+    rows = [f"| {p['seed']} | {p['target_I']:g} | {p['I']:.3g} | {_pm(p['mu'], p['mu_err'], '.3f')} "
+            f"({p['mu_own_err']:.3f}) | {_pm(p['phi'], p['phi_err'], '.4f')} ({p['phi_own_err']:.4f}) | "
+            f"{_pm(p['mu_cg'], p['mu_cg_err'], '.3f')} | {_pm(p['phi_cg'], p['phi_cg_err'], '.4f')} | "
+            f"{p['strain']:.3g} ({p['recorded_strain']:.3g}) | {'yes' if p['steady'] else 'no'} |"
+            for p in sorted(A["points"], key=lambda p: (p["seed"], p["target_I"]))]
+    assert _table(text, "| seed | target I | I |") == rows
+    S = A["analysis"]["scale_factors"]
+    assert (f"S = {S['mu']['dense']['used']:.2f} for μ and {S['phi']['dense']['used']:.2f} for φ at I ≤ "
+            f"{A['options']['dense_I_max']:g}, {S['mu']['fast']['used']:.2f} and {S['phi']['fast']['used']:.2f} "
+            f"above") in _flat(text)
+
+
+def test_calibration_wall_cell_and_h_stop_tables_are_the_record():
+    A, _, _, text = _calibration()
+    rows = [f"| {lv['angle_deg']:g}° | {_pm(lv['mu_w'], lv['mu_w_err'], '.3f')} | {lv['slip_velocity']:.2f} "
+            f"({lv['slip_velocity_range'][0]:.2f}–{lv['slip_velocity_range'][1]:.2f}) | {lv['slip_number']:.2f} | "
+            f"{lv['normal_stress']:.0f} | {'yes' if lv['sliding'] else 'no'} |" for lv in A["wall_cell"]["levels"]]
+    assert _table(text, "| tilt | μ_w |") == rows
+    intervals = {a["theta_deg"]: a["A_interval"] for a in A["nonlocal_A"]["per_angle"]}
+    rows = []
+    for h in A["h_stop"]:
+        layers = "; ".join(f"{lay['h_over_d']:g} {'flows' if lay['flows'] else 'stops'} "
+                           f"{lay['mean_speed_half']:.3f}/{lay['mean_speed']:.3f}" for lay in h["layers"])
+        iv = intervals.get(h["theta_deg"])
+        rows.append(f"| {h['theta_deg']:g}° | {h['below']} | {h['above']} | {layers} | "
+                    f"{'—' if iv is None else f'[{iv[0]:.3f}, {iv[1]:.3f}]'} |")
+    assert _table(text, "| θ | stopped ≤ |") == rows
+
+
+def test_calibration_per_seed_and_run_tables_are_the_record():
+    A, B, C, text = _calibration()
+    keys = (("mu_s", ".3f"), ("mu_2", ".3f"), ("I_0", ".3f"), ("mu_b", ".3f"), ("phi_max", ".4f"),
+            ("phi_a", ".3f"), ("I_phi", ".3f"))
+    rows = ["| " + " | ".join([seed] + [_pm(s[k], s[k + "_err"], f) for k, f in keys]) +
+            f" | {s['n_steady']}/{s['n_points']} |" for seed, s in A["per_seed"].items()]
+    assert _table(text, "| seed | μ_s | μ_2 |") == rows
+
+    def run_row(name, R, label, own=None):
+        own = own or {}
+        cells = []
+        for k, f in (("mu_s", ".4f"), ("mu_2", ".3f"), ("I_0", ".3f"), ("phi_max", ".4f")):
+            cells.append(_pm(R[k], R[k + "_err"], f) + (f" (own {R[k + '_run_err']:{f}})" if k in own else ""))
+        t, sp = R["timing"], R["steady_points"]
+        return (f"| {label} | {t['threads']} | {', '.join(map(str, R['options']['seeds']))} | {' | '.join(cells)} | "
+                f"{t['cpu_seconds']:.0f} / {t['wall_seconds']:.0f} ({R['benchmark']['load_average_at_end'][0]:.1f}) | "
+                f"{sp['steady']}/{sp['total']} |")
+
+    seeds = [(f"{n} {s}", v) for n, R in (("A", A), ("B", B), ("C", C)) for s, v in R["per_seed"].items()]
+    per_seed = "| per seed: " + ", ".join(n for n, _ in seeds) + " | | | " + " | ".join(
+        ", ".join(f"{v[k]:{f}}" for _, v in seeds) for k, f in (("mu_s", ".3f"), ("mu_2", ".3f"), ("I_0", ".3f"),
+                                                                 ("phi_max", ".4f"))) + " | | |"
+    assert _table(text, "| run | threads | seeds |") == [
+        run_row("A", A, "A `calibration.json`", own=("mu_s", "phi_max")),
+        run_row("B", B, "B `calibration_threads2.json`"), run_row("C", C, "C `calibration_seeds34.json`"), per_seed]
+
+
+def test_calibration_reproducibility_tables_are_the_record():
+    A, _, _, text = _calibration()
+    rep = A["reproducibility"]
+    rows = [f"| {c['compared']} | {c['a']:.4g} ± {c['a_err']:.2g} | {c['b']:.4g} ± {c['b_err']:.2g} | "
+            f"{c['difference']:+.3g} | {c['target']:.3g} | {2 * c['combined_err']:.3g} | {c['verdict']} |"
+            for c in rep["checks"]]
+    assert _table(text, "| check | a | b |") == rows
+    rows = []
+    for k, r in rep["realizations"].items():
+        s, runs = r["seeds"], r["runs"]
+        rows.append(f"| {k} | {s['n']} | {s['mean']:.4g} | {s['sd']:.2g} | {s['rms_stated_err']:.2g} | "
+                    f"{s['ratio']:.2f} | {runs['sd']:.2g} | {runs['rms_stated_err']:.2g} |")
+    assert _table(text, "| constant | realizations |") == rows
+
+    def listed(summary, verdict):
+        names = {"mu_s": "μ_s", "mu_2": "μ_2", "I_0": "I_0", "phi_max": "φ_max"}
+        found = [names[k] for k, v in summary.items() if v == verdict]
+        return ", ".join(found[:-1]) + " and " + found[-1] if len(found) > 1 else found[0]
+
+    assert set(rep["summary_runs"].values()) == {"MET"}
+    assert (f"Summary: between runs (two seeds each) {listed(rep['summary_runs'], 'MET')} MET; between single seeds "
+            f"{listed(rep['summary_seeds'], 'MET')} MET, {listed(rep['summary_seeds'], 'MISSED')} MISSED") in _flat(text)
+
+
+def test_calibration_what_these_numbers_say_is_the_record():
+    """docs/calibration.md, the bullets under "What these numbers say": each number is the
+    records' at the digits shown."""
+    import math
+
+    A, B, C, text = _calibration()
+    flat = _flat(text)
+    rep = A["reproducibility"]
+    runs = (A, B, C)
+
+    def spread(k, fmt, sep="–"):
+        v = [R[k] for R in runs]
+        return f"{min(v):{fmt}}{sep}{max(v):{fmt}}", 100 * (max(v) - min(v)) / (sum(v) / 3)
+
+    checks = {c["compared"]: c for c in rep["checks"]}
+
+    def rel(name):  # a relative check's difference against the mean of the pair it compares
+        c = checks[name]
+        return 100 * abs(c["difference"]) / (0.5 * (c["a"] + c["b"]))
+
+    mu_s = [R["mu_s"] for R in runs]
+    mu2, mu2_pct = spread("mu_2", ".2f")
+    i0, i0_pct = spread("I_0", ".2f")
+    claims = [
+        # reproducibility of a run
+        f"the three two-seed runs give μ_s {mu_s[0]:.3f}, {mu_s[1]:.3f}, {mu_s[2]:.3f} (range "
+        f"{max(mu_s) - min(mu_s):.3f}, within ±0.01",
+        f"μ_2 {mu2} ({mu2_pct:.0f} %), I_0 {i0} ({i0_pct:.0f} %, within 20 % pairwise: "
+        f"{rel('I_0: seeds 1,2 vs seeds 3,4'):.0f} % and {rel('I_0: threads 1 vs threads 2'):.0f} % from A), "
+        f"φ_max {spread('phi_max', '.4f')[0]}.",
+    ]
+    assert all(checks[f"mu_s: {x}"]["verdict"] == "MET" for x in ("threads 1 vs threads 2", "seeds 1,2 vs seeds 3,4"))
+    # single seeds
+    c34 = {k: checks[f"{k}: seed 3 vs seed 4 (seeds 3,4)"] for k in ("mu_s", "phi_max")}
+    own = {k: [abs(c34[k]["difference"]) / C["per_seed"][s][k + "_err"] for s in ("3", "4")] for k in c34}
+    real = rep["realizations"]
+    claims += [
+        f"seeds 3 and 4 differ by {abs(c34['mu_s']['difference']):.3f} in μ_s and "
+        f"{abs(c34['phi_max']['difference']):.3f} in φ_max ({own['mu_s'][0]:.1f} and {own['mu_s'][1]:.1f} times "
+        f"seed 3's and seed 4's own errors, φ_max {own['phi_max'][0]:.1f} and {own['phi_max'][1]:.1f} times)",
+        f"the standard deviation of the six per-seed μ_s is {real['mu_s']['seeds']['sd']:.3f}, "
+        f"{real['mu_s']['seeds']['ratio']:.1f} times their rms own error, of φ_max {real['phi_max']['seeds']['sd']:.3f} "
+        f"({real['phi_max']['seeds']['ratio']:.1f} times)",
+    ]
+    quasi = [(n, p) for n, R in zip("ABC", runs) for p in R["points"] if p["target_I"] <= 0.005]
+    four = [p for n, p in quasi if n == "C" and p["seed"] == 4]
+    rest = [p for n, p in quasi if not (n == "C" and p["seed"] == 4)]
+
+    def rng(pts, k, fmt):
+        return f"{min(p[k] for p in pts):{fmt}}–{max(p[k] for p in pts):{fmt}}"
+
+    low2 = [p for p in four if p["target_I"] <= 0.0025]
+    assert all(p["phi_cg"] > p["phi"] for p in low2)
+    claims += [
+        f"sit at φ {rng(four, 'phi', '.3f')} and μ {rng(four, 'mu', '.2f')} against {rng(rest, 'phi', '.3f')} and "
+        f"{rng(rest, 'mu', '.2f')} for the others",
+        f"(φ_cg {low2[0]['phi_cg']:.3f}, {low2[1]['phi_cg']:.3f}) and its μ_cg lower ({rng(four, 'mu_cg', '.2f')})",
+        f"(μ_s {A['mu_s_run_err']:.4f} → {A['mu_s_err']:.4f}, φ_max {A['phi_max_run_err']:.4f} → "
+        f"{A['phi_max_err']:.4f}; the run errors of the three runs then cover their scatter: standard deviation "
+        f"{real['mu_s']['runs']['sd']:.4f} against rms {real['mu_s']['runs']['rms_stated_err']:.4f})",
+    ]
+    # the fitted laws
+    two = [p["mu"] for p in A["points"] if p["target_I"] == 2]
+    claims += [
+        f"μ(I) = {A['mu_s']:.3f} + ({A['mu_2']:.3f} − {A['mu_s']:.3f})/({A['I_0']:.2f}/I + 1)** fits all "
+        f"{A['mu_n_points']} points from I = 10⁻³ to {A['mu_I_range'][1]:.3g} within their errors (χ²/dof = "
+        f"{A['mu_chi2_reduced']:.2f}); μ is still rising at I = 2 ({sum(two) / len(two):.2f} against μ_2 = "
+        f"{A['mu_2']:.2f})",
+        f"Initial slope b = {A['mu_b']:.2f} ± {A['mu_b_err']:.2f}.",
+        f"μ_s = {A['mu_s']:.3f} ± {A['mu_s_err']:.3f}** for interparticle friction {A['material']['friction']:g} "
+        f"({real['mu_s']['seeds']['mean']:.3f} over the six realizations)",
+        f"φ_max = {A['phi_max']:.4f} ± {A['phi_max_err']:.4f}, a = {A['phi_a']:.2f} ± {A['phi_a_err']:.2f} on I ≤ 0.3",
+        f"the positive form {A['phi_max_positive']:.4f}/(1 + I/{A['I_phi']:.2f}) fits all points to I = 2.",
+    ]
+    # errors and the coarse-grained check
+    S = A["analysis"]["scale_factors"]
+    by_ratio = sorted((abs(p["mu_cg"] - p["mu"]) / math.hypot(p["mu_err"], p["mu_cg_err"]), p)
+                      for p in A["points"] if p["target_I"] <= 0.86)
+    (worst, wp), (second, _) = by_ratio[-1], by_ratio[-2]
+    at2 = sorted((p["mu_cg"] - p["mu"], p) for p in A["points"] if p["target_I"] == 2)
+    (lo2, _), (hi2, p2) = at2
+    dphi = {I: max(abs(p["phi_cg"] - p["phi"]) for p in A["points"] if p["target_I"] == I) for I in (0.001, 2)}
+    claims += [
+        f"the points' μ scatter between the two seeds {S['mu']['dense']['used']:.1f} times their own errors at "
+        f"I ≤ 0.3 ({S['mu']['fast']['used']:.1f} above), φ {S['phi']['dense']['used']:.1f} times "
+        f"({S['phi']['fast']['used']:.1f}): the scale factors.",
+        f"agrees with the cell μ within {second:.1f} combined errors at every point up to I = 0.86 but seed "
+        f"{wp['seed']}'s I = {wp['target_I']:g} ({worst:.1f}) and is {lo2:.2f}–{hi2:.2f} above it at I = 2 "
+        f"({hi2 / math.hypot(p2['mu_err'], p2['mu_cg_err']):.1f} errors for seed {p2['seed']})",
+        f"its φ differs from the cell's by up to {dphi[0.001]:.3f} at I = 10⁻³ and {dphi[2]:.3f} at I = 2.",
+    ]
+    # wall friction
+    lv = A["wall_cell"]["levels"]
+    mu_w = ", ".join(f"{x['mu_w']:.3f}" for x in lv)
+    slip = ", ".join(f"{x['slip_velocity']:.2f}" for x in lv)
+    tilts = ", ".join(f"{x['angle_deg']:g}°" for x in lv)
+    claims.append(f"{mu_w} at slip velocities {slip} m/s (tilts {tilts}) for particle–wall friction "
+                  f"{A['wall_cell']['wall_particle_friction']:g}. `wall_friction` = {A['wall_friction']:.3f} ± "
+                  f"{A['wall_friction_err']:.3f}")
+    # h_stop and A
+    from hopperfem.fluidity import h_stop_over_d
+
+    nl, rows = A["nonlocal_A"], {h["theta_deg"]: h for h in A["h_stop"]}
+    (bracket,) = nl["per_angle"]
+    assert [t for t, h in rows.items() if h["above"] == 3.0 and h["below"] is None] == [22.0, 24.0, 25.0]
+    assert (rows[23.0]["below"], rows[23.0]["above"]) == (3.0, 5.25)
+    a22 = 3.0 / h_stop_over_d(22.0, nl["mu_s"], 1.0)
+    rows_b = {h["theta_deg"]: h for h in B["h_stop"]}
+    assert rows_b[23.0]["above"] == 3.0 and rows_b[23.0]["below"] is None and rows_b[24.0]["below"] == 3.0
+    assert C["nonlocal_A"]["A"] is None
+    claims += [
+        f"the only closed bracket, [3, 5.25] d at 23°, is A ∈ [{bracket['A_interval'][0]:.2f}, "
+        f"{bracket['A_interval'][1]:.2f}] with μ_s = {nl['mu_s']:.3f}; the 3 d layer flowing at 22° says A < {a22:.2f}",
+        f"A = {nl['A']:.3f} ± {nl['A_err']:.3f} (the error widened to reach the 22° bound; the μ_s part grew from "
+        f"0.023 to {nl['A_mu_s_err']:.3f}",
+        f"(B: A = {B['nonlocal_A']['A']:.2f} ± {B['nonlocal_A']['A_err']:.2f})",
+        f"C's μ_s error ({C['mu_s_err']:.3f}) puts 23° within 2 errors of the yield angle",
+    ]
+    # cost
+    b, st = A["benchmark"], A["benchmark"]["stages"]
+    prot, seeds = A["options"]["protocol"], A["options"]["seeds"]
+    simulated, recorded, extension, extended = 0.0, {}, {}, {}
+    for s in seeds:  # inertial times t_i of each point: settling (the first also compresses) + recorded window
+        pts = sorted((p for p in A["points"] if p["seed"] == s), key=lambda p: -p["target_I"])
+        recorded[s] = extension[s] = extended[s] = 0
+        for k, p in enumerate(pts):
+            I = p["target_I"]
+            settle = max(prot["settle_inertial_times"], min(prot["settle_strain"] / I, prot["settle_max_inertial_times"]))
+            window = max(prot["window_inertial_times"], min(prot["window_strain"] / I, prot["window_max_inertial_times"]))
+            simulated += settle + (prot["compress_inertial_times"] if k == 0 else 0) + p["recorded_strain"] / I
+            recorded[s] += p["recorded_strain"] / I
+            extension[s] += p["recorded_strain"] / I - window
+            extended[s] += p["recorded_strain"] / I > window * (1 + 1e-9)
+    s1 = seeds[0]
+    lc = C["benchmark"]["load_average_at_end"]
+    claims += [
+        f"**Cost**: {b['cpu_seconds']:.0f} s of CPU for the default at a load of {b['load_average_at_end'][0]:.0f} on "
+        f"the 2 cores",
+        f"{st['rheometer']['cpu_seconds']:.0f} s of it the rheometer, {st['h_stop']['cpu_seconds']:.0f} s h_stop, "
+        f"{st['wall_cell']['cpu_seconds']:.0f} s the wall cell. The rheometer simulated {simulated:.0f} t_i",
+        f"The seeds-3,4 run took {C['benchmark']['cpu_seconds']:.0f} s at a load of {min(lc):.0f}–{max(lc):.0f}.",
+        f"{100 * extension[s1] / recorded[s1]:.0f} % of seed {s1}'s recorded time ({extension[s1]:.0f} of "
+        f"{recorded[s1]:.0f} t_i) is extension of windows that were not steady after W ({extended[s1]} of "
+        f"{len([p for p in A['points'] if p['seed'] == s1])} points)",
+    ]
+    missing = [c for c in claims if c not in flat]
+    assert not missing, "docs/calibration.md does not say (the records do):\n" + "\n".join(missing)
+
+
+# --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
+# commit and the date they carry.
+
+def _benchmark_rows():
+    """README's benchmark table: {command: its result and target cells}."""
+    rows = _table((ROOT / "README.md").read_text(), "| benchmark | command | result | target |")
+    cells = [[c.strip() for c in row.strip("|").split(" | ")] for row in rows]
+    assert all(len(c) == 4 for c in cells)
+    return {c[1].strip("`"): f"{c[2]} | {c[3]}" for c in cells}
+
+
+def _commit_and_date(name):
+    rec = _load(name) if name.endswith(".json") else None
+    if rec is None:
+        import re
+
+        m = re.search(r"^Provenance: commit ([0-9a-f]{7,40}), date (\d{4}-\d\d-\d\d)", (RESULTS / name).read_text(), re.M)
+        return m.group(1)[:7], m.group(2)
+    prov = rec.get("provenance", rec)
+    return prov["commit"][:7], prov["date"][:10]
+
+
+def _range(values, fmt=".0f"):
+    return f"{min(values):{fmt}}–{max(values):{fmt}}"
+
+
+def _dem_bed():
+    r = _load("dem_bed.json")
+    res, m = r["results"]["5000"], r["machine"]
+    ratio, per = res["ratios"], res["ratios_per_repeat"]
+    runs = res["runs"]
+    assert res["liggghts_credited"] == "liggghts_serial_skin0.25d"
+    assert runs["liggghts_serial_skin0.25d"]["psps_cpu"] > runs["liggghts_serial_skin0.5d"]["psps_cpu"]
+    return ["dem_bed.json"], [
+        f"load {_range(m['load_before'] + m['load_after'])} (shared machine)",
+        f"1 thread **{ratio['ours_1_over_liggghts_cpu']:.2f}×** LIGGGHTS in CPU time (per repeat "
+        f"{', '.join(f'{x:.2f}' for x in per['ours_1_over_liggghts_cpu'])}; LIGGGHTS faster at 0.25 d)",
+        f"measured thread choice {ratio['speedup_2_threads_wall']:.2f}× our 1 thread, 2 fixed threads "
+        f"{ratio['speedup_2_threads_fixed_wall']:.2f}×"]
+
+
+def _dem_walls():
+    new, old = _load("dem_walls.json"), _load("dem_walls_68bee07.json")
+    assert (new["n_particles"], new["params"]["n_around"], new["params"]["threads"]) == (15000, 48, 1)
+    return ["dem_walls.json", "dem_walls_68bee07.json"], [
+        f"**{new['ratio_mesh_to_analytic_cpu']:.2f}** in CPU time (per repeat "
+        f"{', '.join(f'{x:.2f}' for x in new['ratio_per_repeat_cpu'])}), {old['ratio_mesh_to_analytic_cpu']:.2f} before "
+        f"the listed triangles ({old['provenance']['code_commit']}, same time",
+        f"(kernels of {new['provenance']['code_commit']})"]
+
+
+def _compile_time():
+    md = _flat((RESULTS / "compile_time.md").read_text())
+    for token in ("| 213 | 94–100 |", "| ~180 | 0 |", "(289 tests)", "**all 289: 309 s user CPU**",
+                  "734 s user CPU (714 s compilation)", "**3.44 (1.12×)**"):
+        assert token in md, token
+    return ["compile_time.md"], ["**94–100 s** (was 213 s, and ~180 s more", "(289 tests) cold **309 s user CPU**",
+                                 "took 734 s (714 s compiling)", "step cost 1.12× the previous code"]
+
+
+def _dem_discharge():
+    new, old = _load("dem_discharge.json"), _load("dem_discharge_4c18362.json")
+    r = {1e3 * x["outlet_m"]: x["ratio_discharge_to_rest"] for x in new["results"]}
+    o = [x["ratio_discharge_to_rest"] for x in old["results"]]
+    assert (new["meta"]["grains"], new["meta"]["threads"]) == (5000, 1)
+    assert all(x["n_escaped"] == 0 for x in new["results"])
+    return ["dem_discharge.json", "dem_discharge_4c18362.json"], [
+        f"**{r[20]:.2f} (D = 20 mm), {r[40]:.2f} (D = 40 mm)**; {o[0]:.2f} / {o[1]:.2f} with a list rebuild",
+        f"(same script on {old['provenance']['code_commit']}", f"(code {new['provenance']['code_commit']})"]
+
+
+def _averaging():
+    r = _load("averaging_bench.json")
+    ba = r["before_after_same_process"]
+    col, fcc = ba["settled_column"], ba["dense_fcc"]
+    new = r["profile"]["dense_fcc_2_snapshots"]["new"]
+    return ["averaging_bench.json"], [
+        f"(load {_range([r['case']['load_average_before'], r['case']['load_average_after']])})",
+        f"**{col['before_cpu_seconds']:.1f} → {col['after_cpu_seconds']:.1f}** "
+        f"(×{col['before_cpu_seconds'] / col['after_cpu_seconds']:.2f})",
+        f"**{fcc['before_cpu_seconds']:.1f} → {fcc['after_cpu_seconds']:.1f}** "
+        f"(×{fcc['before_cpu_seconds'] / fcc['after_cpu_seconds']:.2f})",
+        f"≈ {col['after_cpu_seconds'] / 2:.1f} s / {fcc['after_cpu_seconds'] / 2:.1f} s wall on 2 idle cores (CPU / 2) "
+        f"— targets not met",
+        f"{100 * new['kernels_cpu']['segment_pass'] / new['total_cpu']:.0f} % of the time is the contact",
+        f"peak {r['case']['peak_rss_mb']:.0f} MB"]
+
+
+def _flow_scaling():
+    import numpy as np
+
+    r, ladder = _load("flow_scaling.json"), _load("flow_ladder.json")
+    md = _flat((RESULTS / "flow_scaling.md").read_text())
+    by = {(x["code"], x["size"]): x for x in r["rows"]}
+    sizes = (0.001, 0.002, 0.004)
+    for s in sizes:
+        assert by["before", s]["linear_solves"] == by["current", s]["linear_solves"]
+        assert by["before", s]["discharge_rate"] == by["current", s]["discharge_rate"]
+    cur = [by["current", s] for s in sizes]
+    order = np.polyfit(np.log([x["n_unknowns"] for x in cur]), np.log([x["solve_cpu_time"] for x in cur]), 1)[0]
+    share = [x["assembly_time"] / x["solve_wall_time"] for x in cur]
+    for token in ("| PARDISO (1 analysis + 38 factorizations/solves) [s] | 47.3 | 48.6 |",
+                  "A factorization costs 1.25 s CPU at 101k", "110 s CPU instead of 75", "about 20 % at 101k"):
+        assert token in md, token
+    cases = {(c["case"], c["outlet_width"]): c for c in ladder["cases"]}
+    wedge = cases["wedge30", 0.02]
+    assert all(c["converged"] for k, c in cases.items() if k[0] in ("wedge30", "cone30"))
+    assert all(len(c["level_elements"]) == 3 for c in cases.values())
+    assert cases["silo_issue21", 0.31]["converged"] and not cases["silo_issue21", 1.1]["converged"]
+    assert not any(a["converged"] for a in cases["silo_issue21", 1.1]["attempts"] if a["level"] == 2)
+    finest = wedge["attempts"][-1]
+    assert abs(finest["discharge_rate"] / by["current", 0.001]["discharge_rate"] - 1) < 1e-12
+    return ["flow_scaling.json", "flow_ladder.json"], [
+        f"before ({r['compared_tree']['commit'][:7]}) / after (2bf6326)",
+        f"load {r['machine']['load_average_before'][0]:.1f}, CPU times): "
+        f"{by['current', 0.001]['n_unknowns'] / 1e3:.0f}k unknowns **{by['before', 0.001]['solve_cpu_time']:.1f} → "
+        f"{by['current', 0.001]['solve_cpu_time']:.1f} s CPU** ({by['current', 0.001]['solve_wall_time']:.0f} s wall), "
+        f"{by['current', 0.002]['n_unknowns'] / 1e3:.0f}k {by['before', 0.002]['solve_cpu_time']:.1f} → "
+        f"{by['current', 0.002]['solve_cpu_time']:.1f} s, {by['current', 0.004]['n_unknowns'] / 1e3:.1f}k "
+        f"{by['before', 0.004]['solve_cpu_time']:.1f} → {by['current', 0.004]['solve_cpu_time']:.1f} s; same "
+        f"{' / '.join(str(x['linear_solves']) for x in cur)} linear solves and discharge (bitwise); CPU ∝ "
+        f"unknowns^{order:.2f}",
+        f"the 101k wedge sequenced in {finest['linear_solves']} solves, {wedge['cpu_time']:.1f} s CPU with its coarse "
+        f"levels (cold {by['current', 0.001]['solve_cpu_time']:.1f}), same W",
+        f"(met at 101k: {_range([100 * x for x in share])} % of wall at every size"]
+
+
+def _law_cost():
+    import re
+
+    def table(name):
+        return {(x["case"], x["size"], x["law"]): x for x in _load(name)["summary"]}
+
+    t, st = table("law_cost.json"), table("law_cost_stabilized.json")
+
+    def cpu(row, fmt=".1f"):
+        return f"{row['cpu_seconds']:{fmt}}"
+
+    def x(row, fmt=".1f"):
+        return f"{row['cpu_vs_local']:{fmt}}×"
+
+    def stop(row):
+        return f"{float(re.search(r'stopped at ([0-9.]+)', row['error']).group(1)):.2f}"
+
+    c3 = {law: t["cone30", 0.003, law] for law in ("local", "dilatant", "nonlocal")}
+    w7 = {law: t["wedge30", 0.004, law] for law in ("dilatant", "nonlocal")}
+    w27 = {law: t["wedge30", 0.002, law] for law in ("local", "dilatant", "nonlocal")}
+    w84 = {law: t["wedge30", 0.0011, law] for law in ("local", "dilatant")}
+    c24 = {law: t["cone30", 0.001, law] for law in ("local", "dilatant", "nonlocal")}
+    assert c3["dilatant"]["converged"] and "100 outer iterations" in c3["nonlocal"]["error"]
+    assert "outer iteration 7" in w27["nonlocal"]["error"] and ("wedge30", 0.0011, "nonlocal") not in t
+    assert c24["nonlocal"]["error"] == f"timeout after {_load('law_cost.json')['arguments']['timeout']:.1f} s"
+    s27, s84, sc = (st["wedge30", 0.002, "dilatant"], st["wedge30", 0.0011, "dilatant"], st["cone30", 0.001, "dilatant"])
+    assert s27["converged"] and not sc["converged"] and s84["error"] == "timeout after 1500.0 s"
+    assert _load("law_cost_stabilized.json")["arguments"]["stabilization"] == 2.5
+    return ["law_cost.json", "law_cost_stabilized.json"], [
+        f"cone30 {c3['local']['n_unknowns'] / 1e3:.1f}k local {cpu(c3['local'])} s, dilatant **converged "
+        f"{cpu(c3['dilatant'])} s ({x(c3['dilatant'])})**, W {c3['dilatant']['discharge_rate']:.4f} vs "
+        f"{c3['local']['discharge_rate']:.4f} kg/s; nonlocal {cpu(c3['nonlocal'], '.0f')} s "
+        f"({x(c3['nonlocal'], '.0f')}) fails (100 outer iterations), as on the "
+        f"{w7['nonlocal']['n_unknowns'] / 1e3:.1f}k wedge ({cpu(w7['nonlocal'], '.0f')} s; dilatant fails at "
+        f"{stop(w7['dilatant'])} there)",
+        f"wedge30 {w27['local']['n_unknowns'] / 1e3:.0f}k local {cpu(w27['local'])} s, dilatant {cpu(w27['dilatant'])} s "
+        f"({x(w27['dilatant'])}) and nonlocal {cpu(w27['nonlocal'], '.0f')} s ({x(w27['nonlocal'], '.0f')}) **both fail** "
+        f"(path stops at {stop(w27['dilatant'])}; outer iteration 7)",
+        f"{w84['local']['n_unknowns'] / 1e3:.0f}k local {cpu(w84['local'], '.0f')} s, dilatant "
+        f"{cpu(w84['dilatant'], '.0f')} s ({x(w84['dilatant'])}) fails at {stop(w84['dilatant'])}, nonlocal not run",
+        f"cone30 {c24['local']['n_unknowns'] / 1e3:.0f}k local {cpu(c24['local'])} s, dilatant {cpu(c24['dilatant'], '.0f')} s "
+        f"({x(c24['dilatant'])}) fails at {stop(c24['dilatant'])}, nonlocal 1800 s wall timeout",
+        f"wedge30 {s27['n_unknowns'] / 1e3:.0f}k dilatant **converged**, {cpu(s27)} s CPU ({x(s27)} local "
+        f"{cpu(st['wedge30', 0.002, 'local'])} s), W {s27['discharge_rate']:.2f} vs "
+        f"{st['wedge30', 0.002, 'local']['discharge_rate']:.2f}; 84k timeout after 1500 s wall (local "
+        f"{cpu(st['wedge30', 0.0011, 'local'], '.0f')} s CPU); cone30 {sc['n_unknowns'] / 1e3:.0f}k stops at {stop(sc)} "
+        f"of the path"]
+
+
+def _sweep_speedup():
+    r = _load("sweep_speedup.json")
+    assert r["n_cases"] == 16 and r["failed"] == {"1": 0, "2": 0}
+    return ["sweep_speedup.json"], [
+        f"{r['wall_time_1_worker_s']:.1f} s → {r['wall_time_2_workers_s']:.1f} s, speed-up {r['speedup']:.2f} (load "
+        f"{_range(r['load_average_before'] + r['load_average_after'])}"]
+
+
+def _liggghts():
+    r = _load("liggghts_crosscheck.json")
+    p, lg, d = r["project"], r["liggghts"], r["rate_difference"]
+    assert r["n_particles"] == 4459 and r["options"]["mode"] == "remove"
+    return ["liggghts_crosscheck.json"], [
+        f"W {p['rate']:.4f} ± {p['rate_error']:.4f} vs {lg['rate']:.4f} ± {lg['rate_error']:.4f} kg/s "
+        f"({100 * d['relative']:.1f} %, {d['in_sigmas']:.1f} σ)".replace("(-", "(−"),
+        f"settled ρ_b {p['bulk_density']:.0f} ± {p['bulk_density_error']:.0f} vs {lg['bulk_density']:.0f} ± "
+        f"{lg['bulk_density_error']:.0f} kg/m³",
+        f"CPU per particle-step {1e6 * p['cpu_per_particle_step']:.2f} vs {1e6 * lg['cpu_per_particle_step']:.2f} µs"]
+
+
+def _calibration_row():
+    A = _load("calibration.json")
+    b = A["benchmark"]
+    others = {o["label"]: o["constants"]["mu_s"] for o in A["reproducibility"]["others"]}
+    return ["calibration.json"], [
+        f"{b['cpu_seconds']:.0f} s CPU ({b['wall_seconds']:.0f} s wall, load {b['load_average_at_end'][0]:.0f}) at "
+        f"{b['commit'][:7]}, {b['date'][:10]}",
+        f"MISSED as measured ({b['cpu_seconds']:.0f} s)",
+        f"μ_s {A['mu_s']:.3f}/{others['threads 2']:.3f}/{others['seeds 3,4']:.3f}"]
+
+
+BENCHMARK_ROWS = {
+    "python benchmarks/dem_bed.py --threading-layer omp --fixed-threads": _dem_bed,
+    "python benchmarks/dem_walls.py": _dem_walls,
+    "NUMBA_CACHE_DIR=$(mktemp -d) python -m pytest tests/test_dem_simulation.py": _compile_time,
+    "python benchmarks/dem_discharge.py": _dem_discharge,
+    "python benchmarks/averaging_bench.py --baseline DIR": _averaging,
+    "python benchmarks/flow_scaling.py --sizes 0.001 0.002 0.004 --cases wedge30 --solvers pardiso --profile "
+    "--compare-tree DIR": _flow_scaling,
+    "python benchmarks/law_cost.py --sizes wedge30=0.004,0.002,0.0011 cone30=0.003,0.001": _law_cost,
+    "python benchmarks/sweep_speedup.py": _sweep_speedup,
+    "python benchmarks/liggghts_crosscheck.py": _liggghts,
+    "hopperfem calibrate --out DIR": _calibration_row,
+}
+
+
+def test_every_benchmark_row_is_checked():
+    assert sorted(_benchmark_rows()) == sorted(BENCHMARK_ROWS)
+
+
+@pytest.mark.parametrize("command", sorted(BENCHMARK_ROWS))
+def test_readme_benchmark_row_quotes_its_records(command):
+    """The row's numbers are its records' at the digits shown, and the row names each record's
+    commit and date."""
+    import fnmatch
+    import re
+
+    cell = _benchmark_rows()[command]
+    records, claims = BENCHMARK_ROWS[command]()
+    for name in records:
+        commit, date = _commit_and_date(name)
+        assert commit in cell and date in cell, f"{name}: commit {commit}, date {date} not in the row"
+        assert any(fnmatch.fnmatch(name, Path(c).name) for c in re.findall(r"`([^`]+)`", cell)), f"{name} not cited"
+    missing = [c for c in claims if c not in cell]
+    assert not missing, "the README row does not say (the records do):\n" + "\n".join(missing)
+
+
+# --- docs/dem.md and docs/dem_walls_benchmark.md: the settled-bed and wall benchmarks' records.
+
+def _doc(name):
+    return (ROOT / "docs" / name).read_text()
+
+
+def test_dem_bed_runs_table_of_docs_dem_walls_benchmark_is_the_records():
+    """The runs table: each run still on file (1, 3, 4, 4b, 5, 7) has its load, CPU and wall ratios
+    and 2-thread speed-ups at the digits shown; runs 2 and 6 are named by the commit whose
+    ``dem_bed.*`` held them."""
+    rows = {r.split(" | ")[0].strip("| "): r for r in _table(_doc("dem_walls_benchmark.md"), "| run (file) | engine |")}
+    assert len(rows) == 8
+    for run, name in (("1", "dem_bed_run1_tbb"), ("3", "dem_bed_run3_omp"), ("4", "dem_bed_run4_omp"),
+                      ("4b", "dem_bed_run5_lead_1740"),
+                      ("5", "dem_bed_run5_1809"), ("7", "dem_bed_run7_1916")):
+        (row,) = [r for k, r in rows.items() if k.startswith(f"{run} (`{name}`")]
+        rec = _load(f"{name}.json")
+        m, res = rec["machine"], rec["results"]
+        assert f"{m['load_before'][0]:.2f} / {m['load_after'][0]:.2f}" in row, (name, row)
+        r5, r20 = res["5000"]["ratios"], res["20000"]["ratios"]
+        for r in (r5, r20):
+            assert f"{r['ours_1_over_liggghts_cpu']:.2f} ({r['ours_1_over_liggghts_wall']:.2f})" in row, (name, row)
+        assert f"{r5['speedup_2_threads_wall']:.2f} / {r20['speedup_2_threads_wall']:.2f}" in row, (name, row)
+        code = rec["provenance"].get("code_commit", "")
+        assert code[:7] in row.split(" | ")[1] or not code.isalnum()
+    assert "`dem_bed` at ad19158, in git" in rows["2 (`dem_bed` at ad19158, in git)"]
+    assert "6 (`dem_bed` at c9cb8a7, in git)" in rows
+
+
+def test_dem_bed_run3_detail_table_is_its_record():
+    res = _load("dem_bed_run3_omp.json")["results"]
+    names = {"ours, 1 thread": "ours_1", "ours, 2 threads": "ours_2", "LIGGGHTS 3.8 serial": "liggghts_serial"}
+    rows = []
+    for N in ("5000", "20000"):
+        for label, key in names.items():
+            run = res[N]["runs"][key]
+            rows.append(f"| {N} | {label} | {run['psps_wall']:.2e} | {run['psps_cpu']:.2e} | "
+                        f"{run.get('contacts', '')} |".replace("e+0", "e").replace(" |  |", " | |"))
+    assert _table(_doc("dem_walls_benchmark.md"), "| N | run | wall | CPU | contacts |") == rows
+
+
+def test_dem_walls_table_of_docs_dem_walls_benchmark_is_the_records():
+    rows = _table(_doc("dem_walls_benchmark.md"), "| code | analytic [CPU ms/step] |")
+    for row, name in zip(rows, ("dem_walls_68bee07", "dem_walls")):
+        r = _load(f"{name}.json")
+        c = r["median_cpu_ms_per_step"]
+        assert row.startswith(f"| {r['provenance']['code_commit']} ")
+        assert (f"| {c['analytic']:.2f} | {c['mesh']:.2f} | **{r['ratio_mesh_to_analytic_cpu']:.2f}** "
+                f"({', '.join(f'{x:.2f}' for x in r['ratio_per_repeat_cpu'])}) | {r['ratio_mesh_to_analytic']:.2f} "
+                f"({', '.join(f'{x:.2f}' for x in r['ratio_per_repeat'])}) | `benchmarks/results/{name}.*` |") in row
+    new = _load("dem_walls.json")
+    flat = _flat(_doc("dem_walls_benchmark.md"))
+    assert f"{new['triangles']} triangles" in flat and f"{new['n_particles']:,} spheres".replace(",", ",") in flat
+    assert f"Target ≤ 1.3: **not met** ({new['ratio_mesh_to_analytic_cpu']:.2f})" in flat
+    assert f"({new['list_builds_timed']['mesh']} list builds in the 1000 timed steps, equal for both)" in flat
+    assert new["list_builds_timed"]["mesh"] == new["list_builds_timed"]["analytic"]
+    assert new["params"]["steps"] * new["params"]["repeats"] == 1000
+
+
+def test_settled_bed_paragraphs_of_docs_dem_are_the_records():
+    """docs/dem.md: the thread paragraph and "Latest record" quote dem_bed.json; the quiet-machine
+    table's second figures are dem_bed_run7_1916.json (the first, run 6, is in git only)."""
+    flat = _flat(_doc("dem.md"))
+    rec = _load("dem_bed.json")
+    res = rec["results"]["5000"]
+    per, ratio, runs = res["ratios_per_repeat"], res["ratios"], res["runs"]
+
+    def rng(xs):
+        return f"{min(xs):.2f}–{max(xs):.2f}"
+
+    def listed(xs):
+        return ", ".join(f"{x:.2f}" for x in xs)
+
+    lig, lig5 = runs["liggghts_serial_skin0.25d"], runs["liggghts_serial_skin0.5d"]
+    claims = [
+        f"two fixed threads ran at **{rng(per['speedup_2_threads_fixed_wall'])}×** one thread (wall time, per repeat), "
+        f"the measured choice at {rng(per['speedup_2_threads_wall'])}×",
+        f"({lig['listed_pairs']:,} listed pairs, as ours; 0.5 d lists {lig5['listed_pairs']:,})",
+        f"its CPU time for the 2000 steps {min(lig['cpu_s']):.2f}–{max(lig['cpu_s']):.2f} s against "
+        f"{min(lig5['cpu_s']):.2f}–{max(lig5['cpu_s']):.2f} s at 0.5 d",
+        f"**{ratio['ours_1_over_liggghts_cpu']:.2f}× in CPU time** (per repeat {listed(per['ours_1_over_liggghts_cpu'])}), "
+        f"{ratio['ours_1_over_liggghts_wall']:.2f}× in wall time ({listed(per['ours_1_over_liggghts_wall'])}:",
+        f"the measured thread choice: {ratio['speedup_2_threads_wall']:.2f}× one thread "
+        f"({listed(per['speedup_2_threads_wall'])}); two fixed threads {ratio['speedup_2_threads_fixed_wall']:.2f}× "
+        f"({listed(per['speedup_2_threads_fixed_wall'])})",
+    ]
+    missing = [c for c in claims if c not in flat]
+    assert not missing, "docs/dem.md does not say (dem_bed.json does):\n" + "\n".join(missing)
+    assert abs(rec["params"]["steps"] - 2000) == 0 and abs(lig["listed_pairs"] - runs["ours_1"]["listed_pairs"]) < 10
+    r7 = _load("dem_bed_run7_1916.json")["results"]
+    rows = _table(_doc("dem.md"), "| N | ours 1 thread | ours 2 threads |")
+    for row, N in zip(rows, ("5000", "20000")):
+        r = r7[N]
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[0] == N
+        second = [c.split(" / ")[1].split(" ")[0].strip("*") for c in cells[1:]]
+        assert second == [f"{r['runs'][k]['psps_wall']:.2e}".replace("e+0", "e") for k in ("ours_1", "ours_2",
+                                                                                           "liggghts_serial")] + [
+            f"{r['ratios']['ours_1_over_liggghts_wall']:.2f}", f"{r['ratios']['speedup_2_threads_wall']:.2f}"]
+
+
+def test_liggghts_crosscheck_of_docs_liggghts_is_the_records():
+    r = _load("liggghts_crosscheck.json")
+    p, lg = r["project"], r["liggghts"]
+    rho_s = r["options"]["grain"]["particle_density"]
+    d, db = r["rate_difference"], r["bulk_density_difference"]
+
+    def pct(x):
+        return f"{100 * x:.1f} %".replace("-", "−")
+
+    rows = [f"| discharge rate W [kg/s] | {p['rate']:.4f} ± {p['rate_error']:.4f} | {lg['rate']:.4f} ± "
+            f"{lg['rate_error']:.4f} | {pct(d['relative'])} = {d['in_sigmas']:.1f} combined σ |",
+            f"| settled bulk density ρ_b [kg/m³] | {p['bulk_density']:.0f} ± {p['bulk_density_error']:.0f} (φ = "
+            f"{p['bulk_density'] / rho_s:.3f}) | {lg['bulk_density']:.0f} ± {lg['bulk_density_error']:.0f} (φ = "
+            f"{lg['bulk_density'] / rho_s:.3f}) | {pct(db['relative'])} = {db['in_sigmas']:.1f} combined σ |",
+            f"| CPU per particle-step [µs] | {1e6 * p['cpu_per_particle_step']:.2f} | "
+            f"{1e6 * lg['cpu_per_particle_step']:.2f} | LIGGGHTS / project = "
+            f"{lg['cpu_per_particle_step'] / p['cpu_per_particle_step']:.1f} |",
+            f"| wall time per particle-step [µs] | {1e6 * p['wall_per_particle_step']:.2f} | "
+            f"{1e6 * lg['wall_per_particle_step']:.2f} | (machine at load 5–11) |"]
+    text = _doc("liggghts.md")
+    assert _table(text, "| | project DEM | LIGGGHTS 3.8 | difference |") == rows
+    assert "load average 5-11" in " ".join(r["notes"])
+    flat = _flat(text)
+    settle, *discharge = [loop[1] for loop in lg["loops"][1:]]
+    assert f"code of commit {r['commit']}, 2026-12-17, dt = {r['dt'] * 1e5:.2f}·10⁻⁵ s" in flat
+    assert f"about {round(settle, -1):.0f} settling and {round(sum(discharge), -1):.0f} discharge steps" in flat
+    assert (f"{p['particle_steps'] / 1e6:.1f} (project) and {lg['particle_steps'] / 1e6:.1f} (LIGGGHTS) million "
+            f"particle-steps") in flat
+    assert f"{p['seconds']['compile']:.0f} s of wall time on that machine" in flat
+    v = _load("validation/liggghts_crosscheck_cone30.json")
+    vp, vl, vd = v["details"]["project"], v["details"]["liggghts"], v["details"]
+    assert (f"(commit {v['provenance']['commit'][:7]}, {v['provenance']['date'][:10]}): project {vp['rate']:.4f} ± "
+            f"{vp['rate_error']:.4f} kg/s against LIGGGHTS' {vl['rate']:.4f} ± {vl['rate_error']:.4f} kg/s "
+            f"({100 * v['relative_error']:.1f} %, {vd['rate_difference']['in_sigmas']:.1f} combined σ), ρ_b "
+            f"{vp['bulk_density']:.0f} ± {vp['bulk_density_error']:.0f} against {vl['bulk_density']:.0f} ± "
+            f"{vl['bulk_density_error']:.0f} kg/m³ ({vd['bulk_density_difference']['in_sigmas']:.1f} σ)") in flat
+    assert (vl["rate"], vl["bulk_density"]) == (lg["rate"], lg["bulk_density"])  # "identical to the first run's"
+
+
+def test_law_cost_table_of_docs_flow_is_the_records():
+    """docs/flow.md, "Cost of each law": the table and the stabilized-run sentence are
+    law_cost.json and law_cost_stabilized.json at the digits shown (CPU seconds with one decimal
+    below 100 s, whole seconds above)."""
+    import re
+
+    def s(x):
+        return f"{x:.1f}" if x < 100 else f"{x:.0f}"
+
+    def stop(row):
+        return float(re.search(r"stopped at ([0-9.]+)", row["error"]).group(1))
+
+    t = {(x["case"], x["size"], x["law"]): x for x in _load("law_cost.json")["summary"]}
+    rows = _table(_doc("flow.md"), "| case | unknowns | local CPU [s] (W) |")
+    assert len(rows) == 5
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        case, n = cells[0], int(cells[1])
+        (size,) = {k[1] for k, v in t.items() if k[0] == case and v["n_unknowns"] == n}
+        loc, dil, nl = (t.get((case, size, law)) for law in ("local", "dilatant", "nonlocal"))
+        W = f"{loc['discharge_rate']:.4f}" if case == "cone30" else f"{loc['discharge_rate']:.2f}"
+        assert cells[2].startswith(f"{s(loc['cpu_seconds'])} ({W}"), row
+        assert cells[3].startswith(f"{s(dil['cpu_seconds'])} ({dil['cpu_vs_local']:.1f}x), "), row
+        assert (f"converged: W {dil['discharge_rate']:.4f}" in cells[3] if dil["converged"]
+                else cells[3].endswith(f"{stop(dil):.2f}")), row
+        if nl is None:
+            assert cells[4].startswith("not run"), row
+        elif nl["cpu_seconds"] is None:
+            assert cells[4] == f"no result: {nl['error'].replace('timeout after ', '').replace('.0 s', ' s')} wall timeout"
+        else:
+            assert cells[4].startswith(f"{s(nl['cpu_seconds'])} ({nl['cpu_vs_local']:.0f}x), fails"), row
+    st = {(x["case"], x["size"], x["law"]): x for x in _load("law_cost_stabilized.json")["summary"]}
+    w27, w84, c24 = (("wedge30", 0.002), ("wedge30", 0.0011), ("cone30", 0.001))
+    flat = _flat(_doc("flow.md"))
+    assert (f"wedge30 27k: local {st[w27 + ('local',)]['cpu_seconds']:.1f} s CPU, dilatant converged in "
+            f"{st[w27 + ('dilatant',)]['cpu_seconds']:.1f} s ({st[w27 + ('dilatant',)]['cpu_vs_local']:.1f}x), W "
+            f"{st[w27 + ('dilatant',)]['discharge_rate']:.2f} against {st[w27 + ('local',)]['discharge_rate']:.2f} "
+            f"kg/(s m); 84k: local {st[w84 + ('local',)]['cpu_seconds']:.1f} s, dilatant timed out after 1500 s wall; "
+            f"cone30 24k: local {st[c24 + ('local',)]['cpu_seconds']:.1f} s, dilatant stops at "
+            f"{stop(st[c24 + ('dilatant',)]):.2f} of the path ({st[c24 + ('dilatant',)]['cpu_seconds']:.1f} s)") in flat
+    assert st[w84 + ("dilatant",)]["error"] == "timeout after 1500.0 s"
+    assert (f"(the 24k cone's dilatant solve took {t['cone30', 0.001, 'dilatant']['wall_seconds']:.0f} s wall on "
+            f"this machine)") in flat
+    assert (f"the path stops at {stop(t['wedge30', 0.004, 'dilatant']):.2f} of the law on its 7.6k-unknown wedge "
+            f"(4 / 1 mm), {stop(t['wedge30', 0.002, 'dilatant']):.2f} at 27k, {stop(t['wedge30', 0.0011, 'dilatant']):.2f} "
+            f"at 84k, and {stop(t['cone30', 0.001, 'dilatant']):.2f} on the 24k cone") in flat
+
+
+def test_ladder_table_of_docs_meshing_is_the_records():
+    """docs/meshing.md, "Refinement ladders": each row's level sizes, starts, linear solves, finest
+    W and total CPU are flow_ladder.json's; the wedge paragraph compares it with flow_scaling.json."""
+    import math
+
+    ladder = _load("flow_ladder.json")
+    rows = _table(_doc("meshing.md"), "| case | level 0 | level 1 | level 2 (finest) |")
+    assert len(rows) == len(ladder["cases"]) == 4
+    by = {}
+    for c in ladder["cases"]:
+        label = f"silo 2W = {c['outlet_width']:.2f}" if c["case"] == "silo_issue21" else c["case"]
+        by[label] = c
+    for row in rows:
+        cells = [x.strip() for x in row.strip("|").split(" | ")]
+        c = by[cells[0]]
+        total = c["cpu_time"]
+        assert cells[4] == (f"{total:.1f} s" if total < 100 else f"{total:.0f} s"), row
+        for level, cell in enumerate(cells[1:4]):
+            tries = [a for a in c["attempts"] if a["level"] == level]
+            assert cell.startswith(f"{c['level_elements'][level]:,}"), row
+            for a in tries:
+                if a["converged"]:
+                    assert f"{a['linear_solves']}" in cell, (row, a)
+                else:
+                    assert "fails" in cell, (row, a)
+        last = [a for a in c["attempts"] if a["level"] == 2 and a["converged"]]
+        if last:
+            W = last[0]["discharge_rate"]
+            assert any(f in cells[3] for f in (f"W {W:.5f}", f"W {W!r}")), row
+    scaling = {(x["code"], x["size"]): x for x in _load("flow_scaling.json")["rows"]}
+    cold = scaling["current", 0.001]
+    finest = by["wedge30"]["attempts"][-1]
+    assert cold["n_elements"] == by["wedge30"]["level_elements"][-1]
+    assert f"{by['wedge30']['level_elements'][-1]:,} ({cold['n_unknowns']:,} unknowns)" in rows[2]
+    flat = _flat(_doc("meshing.md"))
+    rel = abs(finest["discharge_rate"] / cold["discharge_rate"] - 1)
+    assert (f"the cold solve's discharge to {rel:.0e} (relative; {cold['discharge_rate']!r} cold) with "
+            f"{finest['linear_solves']} instead of {cold['linear_solves']} linear solves, {finest['cpu_time']:.1f} s CPU, "
+            f"{by['wedge30']['cpu_time']:.1f} s with the two coarse levels against {cold['solve_cpu_time']:.1f} s cold"
+            ) in flat
+    assert (f"the {cold['n_unknowns']:,}-unknown wedge30 in {finest['linear_solves']} linear solves from the coarser "
+            f"solution against {cold['linear_solves']} cold") in flat
+    W = [a["discharge_rate"] for a in by["cone30"]["attempts"]]
+    q = (W[1] - W[0]) / (W[2] - W[1])
+    assert (f"W = {W[0]:.5f}, {W[1]:.5f}, {W[2]:.5f} kg/s, extrapolated {W[2] + (W[2] - W[1]) / (q - 1):.4f}, order "
+            f"{math.log2(q):.2f}.") in flat
+
+
+def test_sweep_speedup_section_of_docs_sweeps_is_the_record():
+    r = _load("sweep_speedup.json")
+    text = _doc("sweeps.md")
+    assert _table(text, "| workers | wall time, median of 3 [s] |") == [
+        f"| 1 | {r['wall_time_1_worker_s']:.1f} | {r['median_case_time_1_worker_s']:.1f} |",
+        f"| 2 | {r['wall_time_2_workers_s']:.1f} | {r['median_case_time_2_workers_s']:.1f} |"]
+    flat = _flat(text)
+    assert f"Speed-up **{r['speedup']:.2f}**. All {r['n_cases']} cases converged in every run" in flat
+    assert r["failed"] == {"1": 0, "2": 0}
+    assert (f"agree to {r['max_relative_difference_discharge_1_vs_2']:.1e} (relative)" in flat and
+            f"(load average {_range(r['load_average_before'] + r['load_average_after'])} before and after" in flat)
+    assert f"(commit {r['provenance']['commit']}, {r['provenance']['date'][:10]}" in flat
+
+
+def test_main_job_time_quoted_in_the_readme_quick_start():
+    """README, quick start: "17 min 34 s at 1c42865 ... the run itself 606 s of that;
+    benchmarks/results/compare_wedge30.json"."""
+    import re
+
+    prov = _load("compare_wedge30.json")["provenance"]
+    minutes, seconds = divmod(round(prov["wall_time_s"]), 60)
+    run = re.search(r"\((\d+) s of it the run itself\)", prov["wall_time_includes"]).group(1)
+    flat = _flat((ROOT / "README.md").read_text())
+    assert (f"{minutes} min {seconds:02d} s at {prov['commit'][:7]} with the {_load('compare_wedge30.json')['model']} "
+            f"law") in flat
+    assert f"the run itself {run} s of that; `benchmarks/results/compare_wedge30.json`" in flat
+
+
+def test_compile_time_sentence_of_the_readme_is_the_record():
+    """README: "about 100 s of CPU for a first single-thread `Simulation` and ~25 s more for the
+    first multi-thread one (... `benchmarks/results/compile_time.md`)"."""
+    md = _flat((RESULTS / "compile_time.md").read_text())
+    assert "| one 1-thread Simulation, all kernels | 213 | 94–100 |" in md and "| ~25 (18 + 7), cached |" in md
+    flat = _flat((ROOT / "README.md").read_text())
+    assert ("about 100 s of CPU for a first single-thread `Simulation` and ~25 s more for the first multi-thread one "
+            "(measured on the shared 2-core box, `benchmarks/results/compile_time.md`)") in flat
+
+
+def test_flow_scaling_paragraph_of_docs_flow_is_the_record():
+    """docs/flow.md, "The current record": the same numbers as README's row, from flow_scaling.json
+    (and its Markdown's profile table)."""
+    import numpy as np
+
+    r = _load("flow_scaling.json")
+    md = _flat((RESULTS / "flow_scaling.md").read_text())
+    assert "| of which the scatter into the reduced pattern [s] | 4.6 (" in md and "| 1.7 (" in md
+    by = {(x["code"], x["size"]): x for x in r["rows"]}
+    cur = [by["current", s] for s in (0.001, 0.002, 0.004)]
+    order = np.polyfit(np.log([x["n_unknowns"] for x in cur]), np.log([x["solve_cpu_time"] for x in cur]), 1)[0]
+
+    def cpu(code, size):
+        return f"{by[code, size]['solve_cpu_time']:.1f}"
+
+    flat = _flat(_doc("flow.md"))
+    assert (f"(`benchmarks/results/flow_scaling.md`, {r['provenance']['date'][:10]}, `--compare-tree` with the tree of "
+            f"{r['compared_tree']['commit'][:7]} run beside this one, load {r['machine']['load_average_before'][0]:.1f})"
+            ) in flat
+    assert (f"4.6 → 1.7 s of the 101k solve), 101k unknowns {cpu('before', 0.001)} → {cpu('current', 0.001)} s CPU "
+            f"({by['current', 0.001]['solve_wall_time']:.0f} s wall), 27k {cpu('before', 0.002)} → {cpu('current', 0.002)} s, "
+            f"7.6k {cpu('before', 0.004)} → {cpu('current', 0.004)} s, with the same "
+            f"{' / '.join(str(x['linear_solves']) for x in cur)} linear solves and bitwise the same discharge; CPU ∝ "
+            f"unknowns^{order:.2f} over 7.6k–101k. At 101k PARDISO's {cur[0]['factorizations']} factorizations are "
+            f"48.6 s") in flat
+    assert "| PARDISO (1 analysis + 38 factorizations/solves) [s] | 47.3 | 48.6 |" in md
