@@ -971,3 +971,75 @@ def test_flow_scaling_paragraph_of_docs_flow_is_the_record():
             f"unknowns^{order:.2f} over 7.6k–101k. At 101k PARDISO's {cur[0]['factorizations']} factorizations are "
             f"48.6 s") in flat
     assert "| PARDISO (1 analysis + 38 factorizations/solves) [s] | 47.3 | 48.6 |" in md
+
+
+# --- docs/averaging.md: the kernel-width sweep and the benchmark.
+
+def test_width_sweep_of_docs_averaging_is_the_record():
+    r = _load("averaging_width_sweep.json")
+    rows = r["rows"]
+    dem = [x for x in rows if x["case"].startswith("dem")]
+    expected = [f"| {x['kernel']} | {x['width_over_d']:g} | {x['rho_b']:.1f} | {x['sigma_zz_5d']:.1f} | "
+                f"{100 * x['balance_error']:.2f} % | {100 * x['hydrostatic_dev']:.1f} % |" for x in dem]
+    text = _doc("averaging.md")
+    assert _table(text, "| kernel | w/d | ρ_b (our DEM) |") == expected
+    flat = _flat(text)
+    at = {(x["case"][:3], x["kernel"], x["width_over_d"]): x for x in rows}
+    s5 = [x["sigma_zz_5d"] for x in rows]
+    g1 = at["dem", "gaussian", 1.0], at["lig", "gaussian", 1.0]
+    assert f"(recorded at commit {r['provenance']['commit']}, {r['provenance']['date'][:10]}, on the stored columns" in flat
+    assert f"({min(s5):.1f}–{max(s5):.1f} Pa in both columns, spread {100 * (max(s5) / min(s5) - 1):.1f} %)" in flat
+    assert (f"(ρ_b {g1[0]['rho_b']:.0f} vs {g1[1]['rho_b']:.0f} kg/m³, σ_zz(5d) {g1[0]['sigma_zz_5d']:.1f} vs "
+            f"{g1[1]['sigma_zz_5d']:.1f} Pa at w = d)") in flat
+    assert all(round(x["height_over_d"]) == 11 for x in rows)  # "Both settled columns are 11 d tall"
+    for k in ("gaussian", "lucy", "heaviside"):  # "flat between d/2 and d (<= 0.1 %)"
+        for c in ("dem", "lig"):
+            assert round(100 * abs(at[c, k, 1.0]["rho_b"] / at[c, k, 0.5]["rho_b"] - 1), 1) <= 0.1
+    roll = {k: 100 * (at["dem", k, 2.0]["rho_b"] / at["dem", k, 1.0]["rho_b"] - 1) for k in ("gaussian", "lucy")}
+    assert (f"roll-off ({roll['gaussian']:.1f} % Gaussian, {roll['lucy']:.1f} % Lucy, against w = d)"
+            .replace("(-", "(−").replace(", -", ", −")) in flat
+    dev2 = [100 * x["hydrostatic_dev"] for x in dem if x["width_over_d"] == 2.0]
+    assert f"deviates by {min(dev2):.0f}–{max(dev2):.0f} %" in flat
+    assert f"(≤ {100 * max(x['balance_error'] for x in rows):.1f} %)" in flat
+
+
+def test_benchmark_section_of_docs_averaging_is_the_record():
+    r = _load("averaging_bench.json")
+    text = _doc("averaging.md")
+    col, fcc = r["settled_column_case"], r["case"]
+    rows = _table(text, "| configuration | contacts | wall [s] (loaded) |")
+    assert rows == [
+        f"| real settled packing (DEM column of tests/data tiled 5×5) | {col['n_contacts_per_snapshot']:,} + "
+        f"{col['n_wall_contacts_per_snapshot']:,} floor | {col['seconds']:.1f} | {col['cpu_seconds']:.1f} | "
+        f"{col['cpu_seconds'] / 2:.1f} | — |".replace(",", " "),
+        f"| dense FCC stress case (coordination ≈ 9) | {fcc['n_contacts_per_snapshot']:,} + "
+        f"{fcc['n_wall_contacts_per_snapshot']} floor | {fcc['seconds']:.1f} | {fcc['cpu_seconds']:.1f} | "
+        f"{fcc['cpu_seconds'] / 2:.1f} | {fcc['peak_rss_mb']:.0f} MB (incl. the 50 snapshots) |".replace(",", " ")]
+    flat = _flat(text)
+    ba, prof = r["before_after_same_process"], r["profile"]["dense_fcc_2_snapshots"]
+    assert (f"(`benchmarks/results/averaging_bench.{{md,json}}`, commit {r['provenance']['commit'][:7]}, "
+            f"{r['provenance']['date'][:10]}, load average {fcc['load_average_before']:.1f} → "
+            f"{fcc['load_average_after']:.1f};") in flat
+    assert (f"settled packing {ba['settled_column']['before_cpu_seconds']:.1f} → "
+            f"{ba['settled_column']['after_cpu_seconds']:.1f} CPU s, FCC {ba['dense_fcc']['before_cpu_seconds']:.1f} → "
+            f"{ba['dense_fcc']['after_cpu_seconds']:.1f} CPU s") in flat
+    new = prof["new"]
+    assert (f"contact segments {new['kernels_cpu']['segment_pass']:.2f} of {new['total_cpu']:.2f}" in flat and
+            f"the particle pass with gradients {new['kernels_cpu']['point_source_pass (with gradients)']:.2f}, Python "
+            f"driver {new['driver_cpu']:.2f}" in flat)
+    sc = r["scaling"]
+
+    def chain(xs, key, fmt):
+        return " → ".join(f"{x[key]:{fmt}}" for x in xs)
+
+    def ratios(xs, key, fmt=".2f"):
+        return " → ".join("1" if k == 0 else f"{x[key] / xs[0][key]:{fmt}}" for k, x in enumerate(xs))
+
+    rows = _table(text, "| varied | particles | points | CPU [s] | CPU ratio | size ratio |")
+    size = {"points": "n_points", "particles": "n_particles", "both": "n_points"}
+    for row, (name, xs) in zip(rows, sc.items()):
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        assert cells[0] == name
+        assert cells[3] == chain(xs, "cpu_seconds", ".2f") and cells[4] == ratios(xs, "cpu_seconds"), row
+        assert cells[5] == ratios(xs, size[name]), row
+    assert len(rows) == 3
