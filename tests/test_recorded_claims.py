@@ -1043,3 +1043,23 @@ def test_benchmark_section_of_docs_averaging_is_the_record():
         assert cells[3] == chain(xs, "cpu_seconds", ".2f") and cells[4] == ratios(xs, "cpu_seconds"), row
         assert cells[5] == ratios(xs, size[name]), row
     assert len(rows) == 3
+
+
+def test_discharge_throughput_table_of_docs_dem_is_the_records():
+    new, old = _load("dem_discharge.json"), _load("dem_discharge_4c18362.json")
+    rows = _table(_doc("dem.md"), "| outlet D | 4c18362: rest / discharge [ms/step] |")
+    assert len(rows) == len(new["results"]) == len(old["results"]) == 2
+    d = new["meta"]["diameter_m"]
+    for row, n, o in zip(rows, new["results"], old["results"]):
+        assert n["outlet_m"] == o["outlet_m"]
+        cells = [c.strip().strip("*") for c in row.strip("|").split(" | ")]
+        mn, mo = n["median"], o["median"]
+        assert cells == [f"{1e3 * n['outlet_m']:.0f} mm (D/d = {n['outlet_m'] / d:.0f})",
+                         f"{mo['rest']['ms_per_step']:.3f} / {mo['discharge']['ms_per_step']:.3f}",
+                         f"{o['ratio_discharge_to_rest']:.2f}",
+                         f"{mn['rest']['ms_per_step']:.3f} / {mn['discharge']['ms_per_step']:.3f}",
+                         f"{n['ratio_discharge_to_rest']:.2f}", f"{mn['discharge']['rebuilds_per_1000']:.0f}"], row
+    flat = _flat(_doc("dem.md"))
+    assert "(before deferred leaving; 2026-12-12 21:49 UTC" in (RESULTS / "dem_discharge_4c18362.md").read_text()
+    assert (f"at commit {old['provenance']['code_commit']} (21:49 UTC" in flat and
+            f"at {new['provenance']['code_commit']} ({new['meta']['date_utc'][11:16]} UTC" in flat)
