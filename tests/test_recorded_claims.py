@@ -140,10 +140,11 @@ def test_mesh_convergence_table_of_docs_meshing_is_the_record():
 ROOT = RESULTS.parents[1]
 
 
-def _table(text, header):
-    """The body rows of the one Markdown table whose header line starts with ``header``."""
+def _table(text, header, whole=False):
+    """The body rows of the one Markdown table whose header line starts with ``header`` (is
+    ``header`` if ``whole``)."""
     lines = text.splitlines()
-    (start,) = [k for k, line in enumerate(lines) if line.startswith(header)]
+    (start,) = [k for k, line in enumerate(lines) if (line == header if whole else line.startswith(header))]
     rows = []
     for line in lines[start + 2:]:
         if not line.startswith("|"):
@@ -1063,3 +1064,144 @@ def test_discharge_throughput_table_of_docs_dem_is_the_records():
     assert "(before deferred leaving; 2026-12-12 21:49 UTC" in (RESULTS / "dem_discharge_4c18362.md").read_text()
     assert (f"at commit {old['provenance']['code_commit']} (21:49 UTC" in flat and
             f"at {new['provenance']['code_commit']} ({new['meta']['date_utc'][11:16]} UTC" in flat)
+
+
+# --- docs/sweeps.md: the studies' recorded reports (coupling_studies/studies/reports/).
+
+REPORTS = ROOT / "coupling_studies" / "studies" / "reports"
+def _report(name, file="summary.json"):
+    return json.loads((REPORTS / name / file).read_text())
+
+
+def _cases(name):
+    import csv
+
+    with open(REPORTS / name / "dem_beverloo_cases.csv") as f:
+        return [{k: float(v) if k != "discharge_rate_unit" else v for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _agree(text, values):
+    """The numbers written in ``text`` (Unicode minus allowed) are ``values`` rounded to the
+    decimals each is written with."""
+    import re
+
+    found = re.findall(r"[−+-]?\d+(?:\.\d+)?", text.replace("±2", ""))
+    assert len(found) == len(values), (text, values)
+    for s, v in zip(found, values):
+        s = s.replace("−", "-")
+        decimals = len(s.split(".")[1]) if "." in s else 0
+        assert round(v, decimals) == float(s), (text, s, v)
+
+
+def _fit_cells(fit, free=True):
+    fx, fr = fit["fixed_exponent"], fit["free_exponent"]
+    cells = [[fx["C"], *fx["C_ci"]], [fx["k"], *fx["k_ci"]], [fr["exponent"], *fr["exponent_ci"]]]
+    return cells + ([[fr["C"], *fr["C_ci"]], [fr["k"], *fr["k_ci"]]] if free else [])
+
+
+def _check_rows(rows, expected):
+    assert len(rows) == len(expected)
+    for row, values in zip(rows, expected):
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        label, cells = cells[0], cells[1:]
+        assert len(cells) == len(values), row
+        for cell, v in zip(cells, values):
+            if isinstance(v, str):
+                assert cell == v, row
+            else:
+                _agree(cell, v)
+
+
+def test_flow_pattern_maps_of_docs_sweeps_are_the_reports():
+    text = _doc("sweeps.md")
+    flat = _flat(text)
+    for name, header in (("flow_pattern_map", "| geometry | φ_w [°] | FEM limit [°] (bracket) |"),
+                         ("flow_pattern_map_fine", "| geometry | φ_w [°] | FEM limit [°] (bracket) |")):
+        s = _report(name)
+        tables = [k for k, line in enumerate(text.splitlines()) if line.startswith(header)]
+        assert len(tables) == 2
+        lines = text.splitlines()
+        start = tables[0] if name == "flow_pattern_map" else tables[1]
+        rows = []
+        for line in lines[start + 2:]:
+            if not line.startswith("|"):
+                break
+            rows.append(line)
+        expected = [[[b["wall_friction_deg"]], [b["fem_limit_deg"], b["last_mass_deg"], b["first_funnel_deg"]],
+                     [b["jenike_limit_deg"]], [b["difference_deg"]], [b["jenike_limit_dynamic_deg"]]]
+                    for b in s["boundaries"]]
+        assert [r.split(" | ")[0].strip("| ") for r in rows] == [b["geometry"] for b in s["boundaries"]]
+        _check_rows(rows, expected)
+        diffs = [abs(b["difference_deg"]) for b in s["boundaries"]]
+        assert abs(s["max_abs_difference_deg"] - max(diffs)) < 1e-12
+        mean = f"{s['mean_difference_deg']:.1f}".replace("-", "−")
+        assert (f"Mean difference to Jenike(μ_s): {mean}°, largest {s['max_abs_difference_deg']:.1f}°" in flat if
+                name == "flow_pattern_map" else
+                f"Mean difference to Jenike(μ_s) {mean}°, largest {s['max_abs_difference_deg']:.1f}° (cone, φ_w = 5°)"
+                in flat)
+    coarse, fine, default = (_report(n) for n in ("flow_pattern_map", "flow_pattern_map_fine",
+                                                  "flow_pattern_map_default_floor"))
+    e = coarse["effective_friction_deg"]
+    assert (f"Jenike at δ from μ_s ({e['wedge']['from_mu_static']:.1f}° wedge, {e['cone']['from_mu_static']:.1f}° cone), "
+            f"and at δ from μ_2 ({e['wedge']['from_mu_dynamic']:.1f}° / {e['cone']['from_mu_dynamic']:.1f}°)") in flat
+    (failed,) = coarse["failed"]
+    p = failed["parameters"]
+    assert (p["geometry"], p["half_angle_deg"], p["wall_friction_deg"]) == ("cone", 10.0, 20.0)
+    assert (f"{coarse['n_cases'] - coarse['n_failed']}/{coarse['n_cases']} converged (cone 10°, φ_w 20° diverged"
+            in flat)
+    assert f"with the solver's default 1 % floor {default['n_failed']} of {default['n_cases']} solves diverged" in flat
+    assert (f"10, 15, …, 70° ({fine['n_cases']} cases, all converged, {fine['wall_time_s']:.0f} s on 2 workers" in flat
+            and fine["n_failed"] == 0)
+
+
+def test_beverloo_sweep_tables_of_docs_sweeps_are_the_reports():
+    rows = _table(_doc("sweeps.md"), "| geometry | φ_w | points | C (n fixed) |")
+    expected = []
+    for name, phi in (("beverloo", 5), ("beverloo_phiw15", 15)):
+        for fit in _report(name)["fits"]:
+            expected.append([[phi], [fit["n_points"]], *_fit_cells(fit)])
+    _check_rows(rows, expected)
+    assert all(_report(n)["n_failed"] == 0 and _report(n)["n_cases"] == 15 for n in ("beverloo", "beverloo_phiw15"))
+
+
+def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
+    text = _doc("sweeps.md")
+    flat = _flat(text)
+    silo = _cases("dem_beverloo")
+    rows = _table(text, "| D [mm] | D/d | W [kg/s] |")
+    _check_rows(rows, [[[c["D_over_d"]], [c["discharge_rate"]], [c["discharge_rate_se"]], [c["bulk_density"]],
+                        [c["n_discharged"]]] for c in silo])
+    assert [float(r.split(" | ")[0].strip("| ")) for r in rows] == [1e3 * c["outlet_size"] for c in silo]
+    fem_flat = [f for f in _report("beverloo")["fits"] if f["geometry"] == "flat"][0]
+    (dem_flat,) = [f for f in _report("dem_beverloo")["fits"] if f["geometry"] == "dem_flat"]
+    _check_rows(_table(text, "| | C (n = 5/2) | k (n = 5/2) | n (free) | C (n free) |"),
+                [_fit_cells(dem_flat), _fit_cells(fem_flat)])
+    s = _report("dem_beverloo")
+    secs = [c["seconds"] for c in silo]
+    assert f"{s['wall_time_s']:.0f} s wall time ({min(secs):.0f}–{max(secs):.0f} s a case)" in flat
+    assert f"the rms residual of the fits, {dem_flat['fixed_exponent']['rms_residual']:.4f} kg/s" in flat
+    ratio = dem_flat["fixed_exponent"]["rms_residual"] / (sum(c["discharge_rate_se"] for c in silo) / len(silo))
+    assert f"is ~{ratio:.0f}× the per-case standard error" in flat
+
+    cone = _cases("dem_beverloo_cone30")
+    rates = ", ".join(f"{c['discharge_rate']:.4f}" for c in cone)
+    assert (f"`reports/dem_beverloo_cone30/`, 17:50–17:54 UTC, {_report('dem_beverloo_cone30')['wall_time_s']:.0f} s): "
+            f"W = {rates} kg/s at D = 20…32 mm (≈ "
+            f"{sum(a['discharge_rate'] / b['discharge_rate'] for a, b in zip(cone, silo)) / len(cone):.1f}× the flat "
+            f"silo), ρ_b {min(c['bulk_density'] for c in cone):.0f}–{max(c['bulk_density'] for c in cone):.0f} kg/m³"
+            ) in flat
+    fits = {f["geometry"]: f for f in _report("dem_beverloo_cone30")["fits"]}
+    _check_rows(_table(text, "| | C (n = 5/2) | k (n = 5/2) | n (free) |", whole=True),
+                [_fit_cells(fits["dem_cone"], free=False), _fit_cells(fits["fem_cone"], free=False)])
+
+    wedge = _cases("dem_beverloo_wedge30")
+    _check_rows(_table(text, "| D [mm] | D/d | W/L [kg/(s m)] |"),
+                [[[c["D_over_d"]], [c["discharge_rate"]], [c["discharge_rate_se"]], [c["bulk_density"]],
+                  [c["n_discharged"]]] for c in wedge])
+    fits = {f["geometry"]: f for f in _report("dem_beverloo_wedge30")["fits"]}
+    _check_rows(_table(text, "| | C (n = 3/2) | k (n = 3/2) |"), [_fit_cells(fits["dem_wedge"]),
+                                                                  _fit_cells(fits["fem_wedge"])])
+    sw = _report("dem_beverloo_wedge30")
+    secs = [c["seconds"] for c in wedge]
+    assert (f"{sw['wall_time_s'] / 60:.1f} min wall, {min(secs):.0f}–{max(secs):.0f} s a case" in flat and
+            f"ρ_b = {fits['dem_wedge']['fixed_exponent']['bulk_density']:.0f} kg/m³ (mean)" in flat)
