@@ -1103,7 +1103,7 @@ def _check_rows(rows, expected):
     assert len(rows) == len(expected)
     for row, values in zip(rows, expected):
         cells = [c.strip() for c in row.strip("|").split(" | ")]
-        label, cells = cells[0], cells[1:]
+        cells = cells[1:]  # the first is the row's label
         assert len(cells) == len(values), row
         for cell, v in zip(cells, values):
             if isinstance(v, str):
