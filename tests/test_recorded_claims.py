@@ -629,10 +629,16 @@ def _calibration_row():
     A = _load("calibration.json")
     b = A["benchmark"]
     others = {o["label"]: o["constants"]["mu_s"] for o in A["reproducibility"]["others"]}
-    return ["calibration.json"], [
+    idle = _load("calibration_time_idle.json")
+    t = idle["timing"]
+    assert all(a == b for a, b in idle["same_as_record"].values())
+    return ["calibration.json", "calibration_time_idle.json"], [
         f"{b['cpu_seconds']:.0f} s CPU ({b['wall_seconds']:.0f} s wall, load {b['load_average_at_end'][0]:.0f}) at "
         f"{b['commit'][:7]}, {b['date'][:10]}",
-        f"MISSED as measured ({b['cpu_seconds']:.0f} s)",
+        f"{idle['provenance']['commit']}: {t['cpu_seconds']:.0f} s CPU, {t['wall_seconds']:.0f} s wall",
+        f"rheometer {t['stages']['rheometer']['cpu_seconds']:.0f} s, wall cell {t['stages']['wall_cell']['cpu_seconds']:.0f} s, "
+        f"h_stop {t['stages']['h_stop']['cpu_seconds']:.0f} s",
+        f"MISSED by {t['cpu_seconds'] - 180:.0f} s ({t['cpu_seconds']:.0f} s CPU idle)",
         f"μ_s {A['mu_s']:.3f}/{others['threads 2']:.3f}/{others['seeds 3,4']:.3f}"]
 
 
