@@ -632,7 +632,10 @@ def _calibration_row():
     idle = _load("calibration_time_idle.json")
     t = idle["timing"]
     assert all(a == b for a, b in idle["same_as_record"].values())
-    return ["calibration.json", "calibration_time_idle.json"], [
+    quick = _load("calibration_quick_time.json")
+    return ["calibration.json", "calibration_time_idle.json", "calibration_quick_time.json"], [
+        f"`--quick` {quick['timing']['cpu_seconds']:.0f} s CPU ({quick['timing']['wall_seconds']:.0f} s wall at load "
+        f"{float(quick['conditions'].split('load average ')[1].split()[0]):.1f}",
         f"{b['cpu_seconds']:.0f} s CPU ({b['wall_seconds']:.0f} s wall, load {b['load_average_at_end'][0]:.0f}) at "
         f"{b['commit'][:7]}, {b['date'][:10]}",
         f"{idle['provenance']['commit']}: {t['cpu_seconds']:.0f} s CPU, {t['wall_seconds']:.0f} s wall",
