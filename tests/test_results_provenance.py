@@ -89,3 +89,40 @@ def test_a_superseded_result_names_an_existing_successor(path):
     if record.get("status") == "superseded":
         successor = record.get("superseded_by")
         assert successor and (path.parent / successor).exists(), f"{path.name}: superseded_by {successor!r}"
+
+
+# --- the studies' recorded reports (coupling_studies/studies/reports/*/parameters.json)
+
+REPORTS = RESULTS.parents[1] / "coupling_studies" / "studies" / "reports"
+REPORT_PARAMETERS = sorted(REPORTS.glob("*/parameters.json"))
+
+
+def _commit_time(commit: str) -> datetime.datetime:
+    import subprocess
+
+    out = subprocess.run(["git", "show", "-s", "--format=%cI", commit], cwd=REPORTS, capture_output=True,
+                         text=True)
+    assert out.returncode == 0, f"commit {commit!r} is not in this repository"
+    return datetime.datetime.fromisoformat(out.stdout.strip())
+
+
+def test_there_are_study_reports():
+    assert len(REPORT_PARAMETERS) >= 9
+
+
+@pytest.mark.parametrize("path", REPORT_PARAMETERS, ids=lambda p: p.parent.name)
+def test_study_report_carries_commit_and_date(path):
+    """Each report's ``parameters.json`` names the commit (``git_head``, the HEAD when the run
+    ended) and the date (the run's start, or the interval "<start> to <end>" that git dates an
+    undated earlier run to); the run cannot have ended before its commit existed."""
+    data = json.loads(path.read_text())
+    head = str(data.get("git_head"))
+    assert COMMIT.match(head), f"{path.parent.name}: git_head {head!r}"
+    committed = _commit_time(re.split(r"[-+]", head)[0])
+    start, _, end = str(data.get("date")).partition(" to ")
+    start = datetime.datetime.fromisoformat(start)
+    assert start.tzinfo is not None, f"{path.parent.name}: date {data.get('date')!r} without a time zone"
+    wall = json.loads((path.parent / "summary.json").read_text())["wall_time_s"]
+    ended = datetime.datetime.fromisoformat(end) if end else start + datetime.timedelta(seconds=wall)
+    assert start <= ended and ended >= committed - datetime.timedelta(seconds=1), (
+        f"{path.parent.name}: run dated {data['date']} ends before its git_head was committed ({committed})")

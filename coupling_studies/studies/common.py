@@ -17,7 +17,7 @@ from coupling_studies.sweep import (
     run_sweep,
     to_jsonable,
 )
-from hopperfem.provenance import git_commit
+from hopperfem.provenance import git_commit, utc_now
 
 SOLVER_MODULES = (
     "hopperfem.flow", "hopperfem.forms", "hopperfem.material", "hopperfem.post",
@@ -113,7 +113,8 @@ def run_study(study, out_dir: str | Path, cluster: ClusterOptions | None = None,
               progress: bool = True) -> dict:
     """Run every case of ``study`` on the cluster (cached), analyse, write the report folder.
 
-    The folder gets ``parameters.json`` (study, cluster, platform), ``results.json``/``.csv``
+    The folder gets ``parameters.json`` (study, cluster, platform; ``git_head``, the commit when the
+    run ended, and ``date``, the UTC time it began), ``results.json``/``.csv``
     (one record per case, failed ones with their error), ``summary.json`` and the study's own
     tables and figures.  Returns the summary dict.
     """
@@ -125,7 +126,7 @@ def run_study(study, out_dir: str | Path, cluster: ClusterOptions | None = None,
     cache = Path(cache_dir) if cache_dir else out / "cache"
     cluster = cluster or ClusterOptions()
     version = code_fingerprint(getattr(study, "code_modules", None) or SOLVER_MODULES)
-    start = time.perf_counter()
+    start, date = time.perf_counter(), utc_now()
     sweep = run_sweep(case, study.cases(), cache, cluster=cluster,
                       retry_failed=retry_failed, progress=progress, description=study.name,
                       version=version)
@@ -133,7 +134,7 @@ def run_study(study, out_dir: str | Path, cluster: ClusterOptions | None = None,
     (out / "parameters.json").write_text(json.dumps(to_jsonable({
         "study": {"study": study.name, **dataclasses.asdict(study)},
         "cluster": dataclasses.asdict(cluster), "cache": str(cache),
-        "code_fingerprint": version, "git_head": git_commit(),
+        "code_fingerprint": version, "git_head": git_commit(), "date": date,
         "python": platform.python_version(), "machine": platform.node(),
     }), indent=1))
     sweep.write(out, "results")
