@@ -429,6 +429,36 @@ def test_calibration_what_these_numbers_say_is_the_record():
     assert not missing, "docs/calibration.md does not say (the records do):\n" + "\n".join(missing)
 
 
+
+def _git_record(commit, name):
+    """A results file as commit ``commit`` of this repository holds it."""
+    import subprocess
+
+    out = subprocess.run(["git", "show", f"{commit}:benchmarks/results/{name}"], cwd=ROOT, capture_output=True,
+                         text=True, check=True)
+    return json.loads(out.stdout)
+
+
+def test_calibration_times_of_docs_calibration_are_the_records():
+    """docs/calibration.md: the `--quick` line's time is calibration_quick_time.json; the Cost
+    bullet's idle time is calibration_time_idle.json and its two earlier rheometer times are the
+    earlier calibration.json records in git."""
+    text, flat = (ROOT / "docs" / "calibration.md").read_text(), _flat((ROOT / "docs" / "calibration.md").read_text())
+    q = _load("calibration_quick_time.json")
+    load = float(q["conditions"].split("load average ")[1].split()[0])
+    assert (f"({q['timing']['cpu_seconds']:.0f} s CPU, {q['timing']['wall_seconds']:.0f} s wall at "
+            f"{q['provenance']['commit']}, warm kernels, load {load:.1f}: calibration_quick_time.json)") in text
+    idle = _load("calibration_time_idle.json")
+    t = idle["timing"]
+    assert (f"(load 1.0, warm kernels, {idle['provenance']['commit']}, `calibration_time_idle.json`) the default took "
+            f"{t['cpu_seconds']:.0f} s CPU, {t['stages']['rheometer']['cpu_seconds']:.0f} s of it the rheometer") in flat
+    for commit, code, label in (("14ecadb", "0bd79d0", "179 s at 0bd79d0"), ("46c6f2b", "7fea06c", "118 s at 7fea06c")):
+        rec = _git_record(commit, "calibration.json")
+        stages = (rec.get("benchmark") or rec["timing"])["stages"]
+        assert rec["commit"].startswith(code) and label in flat
+        assert label.startswith(f"{stages['rheometer']['cpu_seconds']:.0f} s"), (commit, stages)
+    assert f"git show {'14ecadb'}:benchmarks/results/calibration.json` and `46c6f2b:…`" in flat
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
@@ -868,6 +898,23 @@ def test_law_cost_table_of_docs_flow_is_the_records():
             f"(4 / 1 mm), {stop(t['wedge30', 0.002, 'dilatant']):.2f} at 27k, {stop(t['wedge30', 0.0011, 'dilatant']):.2f} "
             f"at 84k, and {stop(t['cone30', 0.001, 'dilatant']):.2f} on the 24k cone") in flat
 
+
+def test_stabilized_small_cone_of_docs_flow_is_the_record():
+    """docs/flow.md, "Cost of each law": the 3160-unknown cone with the stabilization is
+    law_cost_stabilized_cone30_3k.json (local and dilatant CPU, ratio, both W, load)."""
+    import re
+
+    r = _load("law_cost_stabilized_cone30_3k.json")
+    assert r["arguments"]["stabilization"] == 2.5
+    t = {x["law"]: x for x in r["summary"]}
+    loc, dil = t["local"], t["dilatant"]
+    assert loc["n_unknowns"] == dil["n_unknowns"] == 3160 and loc["converged"] and dil["converged"]
+    lo, hi = sorted(float(x) for x in re.search(r"load average ([\d.]+) at the start, ([\d.]+) at the end",
+                                                  r["conditions"]).groups())
+    assert (f"the 3160-unknown cone ({r['provenance']['commit'][:7]}, warm kernels, load {lo:.1f}–{hi:.1f}, "
+            f"`benchmarks/results/law_cost_stabilized_cone30_3k.*`): local {loc['cpu_seconds']:.1f} s CPU, dilatant "
+            f"converged in {dil['cpu_seconds']:.1f} s ({dil['cpu_vs_local']:.1f}x), W {dil['discharge_rate']:.4f} "
+            f"against {loc['discharge_rate']:.4f} kg/s.") in _flat(_doc("flow.md"))
 
 def test_ladder_table_of_docs_meshing_is_the_records():
     """docs/meshing.md, "Refinement ladders": each row's level sizes, starts, linear solves, finest
