@@ -1044,7 +1044,7 @@ def test_width_sweep_of_docs_averaging_is_the_record():
     at = {(x["case"][:3], x["kernel"], x["width_over_d"]): x for x in rows}
     s5 = [x["sigma_zz_5d"] for x in rows]
     g1 = at["dem", "gaussian", 1.0], at["lig", "gaussian", 1.0]
-    assert f"(recorded at commit {r['provenance']['commit']}, {r['provenance']['date'][:10]}, on the stored columns" in flat
+    assert f"(recorded at commit {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, on the stored columns" in flat
     assert f"({min(s5):.1f}–{max(s5):.1f} Pa in both columns, spread {100 * (max(s5) / min(s5) - 1):.1f} %)" in flat
     assert (f"(ρ_b {g1[0]['rho_b']:.0f} vs {g1[1]['rho_b']:.0f} kg/m³, σ_zz(5d) {g1[0]['sigma_zz_5d']:.1f} vs "
             f"{g1[1]['sigma_zz_5d']:.1f} Pa at w = d)") in flat
