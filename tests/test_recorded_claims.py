@@ -62,6 +62,94 @@ def test_main_comparison_numbers_quoted_in_the_docs():
             round(m["outlet"]["fem_solid_fraction_above_outlet"], 3)) == (0.469, 0.531)
 
 
+
+def test_results_section_of_docs_coupling_is_the_record():
+    """docs/coupling.md, "Results" (the wedge30 table, the run and its inputs, what the numbers
+    point to) and "Models" (the record and the local law's earlier record in git) quote
+    compare_wedge30.json at the digits shown."""
+    rec = _load("compare_wedge30.json")
+    m, p, t = rec["metrics"], rec["parameters"], rec["timings"]
+    d, w, o, b = m["discharge"], m["wall"], m["outlet"], m["bed"]
+    targets = {x["name"].split()[0]: x for x in rec["targets"]}
+    text = _doc("coupling.md")
+    rows = _table(text, "| quantity | value | target |")
+    assert rows == [
+        f"| discharge DEM / FEM [kg/(s m)] | {d['dem']:.2f} ± {d['dem_error']:.2f} / {d['fem']:.2f} | |",
+        f"| \\|W_FEM − W_DEM\\| / W_DEM | {abs(d['fem_vs_dem']):.3f} {'MET' if targets['discharge']['met'] else 'MISSED'} "
+        f"| ≤ {targets['discharge']['limit']:.2f} (D/d = 6.7 < 10) |",
+        f"| velocity relative L2, flowing region | {m['velocity']['velocity_relative_l2_flowing']:.3f} MISSED "
+        f"({m['velocity']['velocity_relative_l2_flowing_fem_scaled_to_dem_rate']:.3f} with the FEM field scaled to the "
+        f"DEM rate) | ≤ {targets['velocity']['limit']:.2f} |",
+        f"| wall normal stress relative L2, hopper section | {w['normal_relative_l2_hopper']:.3f} MET (FEM mean "
+        f"{-100 * w['normal_mean_difference_hopper']:.0f} % below the DEM's) | ≤ {targets['wall']['limit']:.2f} |",
+        f"| wall shear / pressure relative L2 | {w['shear_relative_l2_hopper']:.2f} / "
+        f"{m['pressure_relative_l2_interior']:.2f} | |",
+        f"| solid fraction relative L2, flowing region | {m['solid_fraction_relative_l2_flowing']:.3f} | |",
+        f"| solid fraction just above the outlet, DEM / FEM | {o['dem_solid_fraction_above_outlet']:.3f} / "
+        f"{o['fem_solid_fraction_above_outlet']:.3f} | |",
+        f"| mean u_z just above the outlet, DEM / FEM [m/s] | {o['dem_mean_u_z_above_outlet']:.3f} / "
+        f"{o['fem_mean_u_z_above_outlet']:.3f} | |".replace("-", "−"),
+        f"| DEM bed surface / FEM fill height [mm] | {1e3 * b['dem_surface_height']:.1f} / {1e3 * b['fem_fill_height']:.1f} "
+        f"(+{b['difference_over_d']:.1f} d) | |",
+        f"| τ_w/σ_n at the DEM hopper wall (diagnostic, not an input) | {w['dem_hopper_wall_friction']:.3f} (wall cell: "
+        f"{w['fem_wall_friction']:.3f}) | |"]
+    assert targets["discharge"]["met"] and not targets["velocity"]["met"] and targets["wall"]["met"]
+    flat = _flat(text)
+    dem, info, c = p["dem_run"], p["dem_run"]["info"], p["continuum"]
+    geo, diam = p["case"]["geometry"], p["options"]["dem"]["diameter"]
+    opt, cal = p["options"]["dem"], rec["calibration"]
+    minutes, seconds = divmod(round(rec["provenance"]["wall_time_s"]), 60)
+    claims = [
+        f"fresh clone and fresh venv of {rec['provenance']['commit'][:7]}, {rec['provenance']['date'][:10]}: "
+        f"{dem['n_particles']} grains d = {1e3 * diam:.0f} mm, slab depth {geo['depth'] / diam:.0f} d, outlet at "
+        f"−{-info['outlet_z'] / diam:.0f} d, {opt['settle_time']:g} s settling, {opt['transient_time']:g} s transient, "
+        f"{opt['window_time']:g} s window with {opt['n_snapshots']} snapshots",
+        f"μ_s {c['mu_I']['mu_s']:.3f} ± {c['mu_I']['mu_s_err']:.3f}, μ_2 {c['mu_I']['mu_2']:.3f}, I_0 "
+        f"{c['mu_I']['I_0']:.3f}, Φ(I) φ_max {c['phi_max']:.4f}, I_φ {c['I_phi']:.2f}, μ_w {cal['wall_friction']:.3f} ± "
+        f"{cal['wall_friction_err']:.3f} of the wall cell",
+        f"Wall time {minutes} min {seconds} s in all",
+        f"the run itself {t['total']:.0f} s: DEM {t['DEM hopper']:.0f} s, averaging {t['averaging']:.0f} s, FEM "
+        f"{t['FEM']:.0f} s)",
+        f"(φ {o['fem_solid_fraction_above_outlet']:.3f} just above it against the DEM's "
+        f"{o['dem_solid_fraction_above_outlet']:.3f}",
+        f"its outlet velocity matches the DEM's to "
+        f"{100 * (o['fem_mean_u_z_above_outlet'] / o['dem_mean_u_z_above_outlet'] - 1):.1f} %",
+        f"scaled to the DEM rate it is still {m['velocity']['velocity_relative_l2_flowing_fem_scaled_to_dem_rate']:.3f}",
+        f"is {w['normal_relative_l2_hopper']:.3f} with the dilatant law, the FEM wall pressure "
+        f"{-100 * w['normal_mean_difference_hopper']:.0f} % below the DEM's",
+        f"at the wall cell's μ_w = {w['fem_wall_friction']:.3f} where the DEM hopper wall mobilises "
+        f"{w['dem_hopper_wall_friction']:.3f}",
+        f"The solid fraction differs by {m['solid_fraction_relative_l2_flowing']:.2f} over the flowing region",
+        f"The DEM side is bit-identical to the previous records' ({d['dem']:.2f} ± {d['dem_error']:.2f})",
+        f"The record (`benchmarks/results/compare_wedge30.json`, {rec['provenance']['commit'][:7]}): W_FEM = "
+        f"{d['fem']:.2f} against the DEM's {d['dem']:.2f} ± {d['dem_error']:.2f} kg/(s m) (+{100 * d['fem_vs_dem']:.1f} %, "
+        f"MET), velocity relative L2 {m['velocity']['velocity_relative_l2_flowing']:.3f} (MISSED), wall normal "
+        f"{w['normal_relative_l2_hopper']:.3f} (MET)",
+    ]
+    local = _git_record("5f0f14c", "compare_wedge30.json")
+    lm = local["metrics"]
+    assert local["provenance"]["commit"].startswith("410c6ec") and local["model"] == "local"
+    assert local["metrics"]["discharge"]["dem"] == d["dem"]  # the same DEM run
+    claims += [
+        f"(the record of 410c6ec, `git show 5f0f14c:benchmarks/results/compare_wedge30.json`, calibration of 0bd79d0): "
+        f"+{100 * lm['discharge']['fem_vs_dem']:.0f} %, velocity {lm['velocity']['velocity_relative_l2_flowing']:.3f}, "
+        f"wall normal {lm['wall']['normal_relative_l2_hopper']:.3f}",
+        f"(record at 410c6ec, calibration of 0bd79d0) gave {lm['discharge']['fem']:.2f} "
+        f"(+{100 * lm['discharge']['fem_vs_dem']:.0f} %), velocity {lm['velocity']['velocity_relative_l2_flowing']:.3f}, "
+        f"wall normal {lm['wall']['normal_relative_l2_hopper']:.3f}",
+    ]
+    idle = _load("calibration_time_idle.json")["timing"]
+    claims.append(f"the default calibration took {idle['cpu_seconds']:.0f} s CPU, {idle['wall_seconds']:.0f} s wall on "
+                  f"the idle machine, `benchmarks/results/calibration_time_idle.json`")
+    law = {(x["case"], x["size"], x["law"]): x for x in _load("law_cost.json")["summary"]}
+    for key, n in ((("wedge30", 0.004, "nonlocal"), "7.6k"), (("cone30", 0.003, "nonlocal"), "3.2k")):
+        assert "100 outer iterations" in law[key]["error"] and f"{law[key]['n_unknowns'] / 1e3:.1f}k" == n
+    claims.append("on the 7.6k-unknown wedge30 and the 3.2k-unknown cone30 of the law-cost benchmark "
+                  "(`benchmarks/results/law_cost.json`, A = 0.5) the outer iteration does not reach rtol 1e-4 in 100 "
+                  "iterations")
+    missing = [x for x in claims if x not in flat]
+    assert not missing, "docs/coupling.md does not say (the records do):\n" + "\n".join(missing)
+
 @pytest.mark.parametrize("name, C, k, passed", [("dem_beverloo_cone30", 0.63, 1.14, True),
                                                 ("dem_beverloo_flat_silo", 0.49, None, False)])
 def test_dem_beverloo_constants_quoted_in_the_readme(name, C, k, passed):
