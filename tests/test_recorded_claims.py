@@ -547,6 +547,29 @@ def test_calibration_times_of_docs_calibration_are_the_records():
         assert label.startswith(f"{stages['rheometer']['cpu_seconds']:.0f} s"), (commit, stages)
     assert f"git show {'14ecadb'}:benchmarks/results/calibration.json` and `46c6f2b:…`" in flat
 
+
+def test_h_stop_creep_sentence_of_docs_calibration_is_the_records():
+    """docs/calibration.md, Method, h_stop: the 3 d layers' speeds of runs A, B, C (range, in
+    units of sqrt(g d)) and the four layers named."""
+    import math
+
+    from hopperfem.constants import STANDARD_GRAVITY
+
+    A, B, C, text = _calibration()
+    three = [lay for R in (A, B, C) for h in R["h_stop"] for lay in h["layers"] if lay["h_over_d"] == 3.0]
+    speeds = [v for lay in three for v in (lay["mean_speed_half"], lay["mean_speed"])]
+    unit = math.sqrt(STANDARD_GRAVITY * A["cell"]["diameter"])
+
+    def layer(R, theta):
+        (lay,) = [x for h in R["h_stop"] if h["theta_deg"] == theta for x in h["layers"] if x["h_over_d"] == 3.0]
+        return (f"{'flows' if lay['flows'] else 'stops'} at {lay['mean_speed_half']:.3f} → "
+                f"{lay['mean_speed']:.3f} m/s")
+
+    claim = (f"move at {min(speeds):.3f}–{max(speeds):.3f} m/s ({min(speeds) / unit:.2f}–{max(speeds) / unit:.2f} "
+             f"√(g d)) at half time and at the end; in A the one at 22° {layer(A, 22.0)} and the one at 23° "
+             f"{layer(A, 23.0)}, in B (2 threads) the one at 23° {layer(B, 23.0)} and the one at 24° {layer(B, 24.0)}.")
+    assert claim in _flat(text), claim
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
