@@ -570,6 +570,19 @@ def test_h_stop_creep_sentence_of_docs_calibration_is_the_records():
              f"{layer(A, 23.0)}, in B (2 threads) the one at 23° {layer(B, 23.0)} and the one at 24° {layer(B, 24.0)}.")
     assert claim in _flat(text), claim
 
+
+def test_switch_stress_row_of_docs_transient_is_the_validation_record():
+    """docs/transient.md, Results: the switch-stress ratio and its reduced twin's are the
+    validation records' at the digits shown, with their tolerances."""
+    full, twin = (_load(f"validation/switch_stress_peak_wedge30{s}.json") for s in ("", "_reduced"))
+    flat = _flat(_doc("transient.md"))
+    assert (f"**peak/filling = {full['measured']:.2f}** (validation `switch_stress_peak_wedge30`, slow, asserted "
+            f"{full['reference']:.1f} ± {100 * full['tolerance']:.0f} %; its reduced twin at 20 mm, 2 layers, to 0.025 s: "
+            f"{twin['measured']:.2f}, asserted {twin['reference']:.1f} ± {100 * twin['tolerance']:.0f} %)") in flat
+    assert full["passed"] and twin["passed"]
+    prov = full["provenance"]
+    assert f"`benchmarks/results/validation/switch_stress_peak_wedge30*.json` ({prov['commit'][:7]}, {prov['date'][:10]})" in flat
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
