@@ -6,8 +6,10 @@ with the DEM rheometer calibration (benchmarks/results/calibration.json: mu_s 0.
 I_0 6.153, phi_max 0.597, I_phi 2.92; d 3 mm, rho_s 2500) and the Coulomb wall mu_w = 0.288, on
 the standard wedge30 and cone30 at the element sizes given (outlet refinement ratio of the case
 kept). Each solve runs in a fresh subprocess (wall and CPU time, peak memory, unknowns,
-iterations, discharge, or the error); ``--repeats`` runs each several times and the tables give
-medians. Writes benchmarks/results/law_cost.json and .md with the commit and date.
+iterations, discharge, or the error, and a profile: linear solves and their CPU time, assembly
+and linear-solve time, iterations by stage, failed line searches, the dilatancy path's
+attempts); ``--repeats`` runs each several times and the tables give medians. Writes
+benchmarks/results/law_cost.json and .md (``--out``) with the commit and date.
 
     python benchmarks/law_cost.py [--sizes wedge30=0.002,0.0011 cone30=0.001,0.00055]
         [--laws local dilatant nonlocal] [--repeats 1] [--timeout 1800] [--A 0.5] [--stabilization 0]
@@ -56,27 +58,79 @@ def _measure(case_name, size, law, A, stabilization=0.0):
     mesh = case.geometry.mesh(case.mesh_options)
     bcs = hopper_conditions(WALL_FRICTION, axisymmetric=axi)
     options = SolverOptions(axisymmetric=axi)
+    solver = _CountingSolver()
     t0, c0 = time.perf_counter(), time.process_time()
     row = {}
     try:
         if law == "local":
-            result = solve_steady(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION), bcs, options)
+            result = solve_steady(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION), bcs, options,
+                                  solver)
         elif law == "dilatant":
             options = dataclasses.replace(options, pressure_jump_stabilization=stabilization)
-            result = solve_steady(mesh, MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI), bcs, options)
+            result = solve_steady(mesh, MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI), bcs, options, solver)
         else:
             result = solve_nonlocal(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION),
-                                    Nonlocal(A=A), bcs, options)
+                                    Nonlocal(A=A), bcs, options, linear_solver=solver)
             result = getattr(result, "flow", result)
         row.update(converged=True, discharge_rate=float(result.discharge_rate),
                    n_unknowns=int(result.n_unknowns), iterations=len(result.history))
+        history, path, timings = result.history, getattr(result, "dilatancy_path", []), result.timings
     except Exception as exc:
         row.update(converged=False, error=f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}")
         from skfem import Basis, ElementTriP2, ElementVector
         row["n_unknowns"] = int(Basis(mesh, ElementVector(ElementTriP2())).N + mesh.p.shape[1])
+        history, path, timings = getattr(exc, "history", []), getattr(exc, "dilatancy_path", []), None
     row.update(wall_seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0,
                peak_memory_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    row["profile"] = profile(history, path, timings, solver)
     return row
+
+
+class _CountingSolver:
+    """The default linear solver, counting its calls and their CPU time."""
+
+    def __init__(self):
+        from hopperfem.linalg import default_linear_solver
+
+        self.solver, self.calls, self.cpu_seconds = default_linear_solver(), 0, 0.0
+
+    def __call__(self, matrix, rhs):
+        c0 = time.process_time()
+        try:
+            return self.solver(matrix, rhs)
+        finally:
+            self.calls += 1
+            self.cpu_seconds += time.process_time() - c0
+
+
+def profile(history, path, timings, solver) -> dict:
+    """Where a solve's time went: linear solves (each a numerical factorization; the symbolic
+    analysis is redone only when the pattern changes) and their CPU time, assembly (residuals and
+    Jacobians) from the solver's timings (wall; from the records' linearizations when the solve
+    failed), iterations by stage, failed Newton line searches, and the dilatancy path's attempts
+    (``from``, ``to``, converged, Newton iterations, secant predictor used)."""
+    stages = {}
+    for r in history:
+        stages[r.stage] = stages.get(r.stage, 0) + 1
+    out = {"linear_solves": solver.calls, "linear_solve_cpu_seconds": solver.cpu_seconds,
+           "analyses": getattr(solver.solver, "analyses", None),
+           "factorizations": getattr(solver.solver, "factorizations", None),
+           "stages": stages,
+           "failed_line_searches": sum(r.stage == "newton" and r.step_length == 0 for r in history)}
+    if timings is not None:
+        out.update(assembly_seconds=timings.get("assembly"), linear_solve_seconds=timings.get("linear_solve"),
+                   setup_seconds=timings.get("setup"))
+    else:
+        out.update(assembly_seconds=sum(r.assembly_time for r in history),
+                   linear_solve_seconds=sum(r.solve_time for r in history), setup_seconds=None)
+    if path:
+        out["dilatancy_path"] = [{k: v for k, v in a.items() if k != "message"} for a in path]
+        steps = [a for a in path if a["from"] != "incompressible"]
+        out["path_attempts"] = len(steps)
+        out["path_rejected"] = sum(not a["converged"] for a in steps)
+        out["path_newton_iterations"] = sum(a.get("newton_iterations", 0) or 0 for a in steps)
+        out["path_records"] = sum(a.get("records", 0) for a in steps)
+    return out
 
 
 def run(case_name, size, law, A, timeout, stabilization=0.0):
@@ -120,7 +174,7 @@ def summarize(rows):
     return lines
 
 
-def markdown(summary, record, args):
+def markdown(summary, record, args, rows=None):
     from hopperfem.provenance import markdown_line
 
     out = ["# Cost of each law against the local mu(I)", "", markdown_line(record), "",
@@ -139,6 +193,31 @@ def markdown(summary, record, args):
                    f"{f(s['wall_seconds'], '.1f')} | {f(s['cpu_seconds'], '.1f')} | "
                    f"{f(s['cost_vs_local'], '.2f')} | {f(s.get('cpu_vs_local'), '.2f')} | "
                    f"{f(s['discharge_rate'], '.4g')} |")
+    profiled = [r for r in rows if r.get("profile")] if rows else []
+    if profiled:
+        out += ["", "Profile (one row per solve): linear solves (= numerical factorizations), assembly and "
+                "linear-solve time from the solver's timers (wall s), iterations by stage (start / "
+                "pseudo-time / Newton), failed Newton line searches; dilatancy path: attempted steps, "
+                "rejected (halved) ones, Newton iterations of the accepted ones.", "",
+                "| case | size | law | linear solves | assembly [s] | linear solve [s] | start/ptc/newton "
+                "| failed line searches | path steps (rejected) | path Newton | path |",
+                "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in profiled:
+            pr = r["profile"]
+            st = pr.get("stages", {})
+
+            def g(v, fmt=".1f"):
+                return "—" if v is None else format(v, fmt)
+            path = " ".join(f"{a['to']:.3g}{'' if a['converged'] else 'x'}" for a in pr.get("dilatancy_path", [])
+                            if a["from"] != "incompressible")
+            start = next((a for a in pr.get("dilatancy_path", []) if a["from"] == "incompressible"), None)
+            if start is not None:
+                path = ("incompressible start; " if start["converged"] else "incompressible start failed; ") + path
+            out.append(f"| {r['case']} | {r['size']} | {r['law']} | {pr['linear_solves']} | "
+                       f"{g(pr.get('assembly_seconds'))} | {g(pr.get('linear_solve_seconds'))} | "
+                       f"{st.get('start', 0)}/{st.get('ptc', 0)}/{st.get('newton', 0)} | {pr['failed_line_searches']} | "
+                       f"{pr.get('path_attempts', '—')} ({pr.get('path_rejected', '—')}) | "
+                       f"{pr.get('path_newton_iterations', '—')} | {path or '—'} |")
     return "\n".join(out) + "\n"
 
 
@@ -177,7 +256,7 @@ def main(argv=None):
                     print(json.dumps(row), flush=True)
                     rows.append(row)
                     _write(out, record, args, earlier + rows)  # after every solve: a partial record
-    print(markdown(summarize(earlier + rows), record, args))
+    print(markdown(summarize(earlier + rows), record, args, earlier + rows))
 
 
 def _rows_of(path):
@@ -196,7 +275,7 @@ def _write(out, record, args, rows):
     summary = summarize(rows)
     out.with_suffix(".json").write_text(json.dumps(
         {"provenance": record, "arguments": vars(args), "rows": rows, "summary": summary}, indent=1))
-    out.with_suffix(".md").write_text(markdown(summary, record, args))
+    out.with_suffix(".md").write_text(markdown(summary, record, args, rows))
 
 
 if __name__ == "__main__":

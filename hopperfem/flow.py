@@ -73,9 +73,10 @@ class SolverOptions:
     dilatancy_steps : int >= 1          a dilatant law with a ``dilatancy_path`` (``MuPhiI``) is
                                         solved first at constant density ``rho_s phi_max`` (the
                                         whole continuation), then by Newton along its path in
-                                        this many equal steps of the dilatancy (a step whose
-                                        Newton fails is halved, down to 1/64): pseudo-time steps
-                                        with a pressure-dependent density diverge
+                                        steps of at most 1/n of the dilatancy, n = this (a step
+                                        whose Newton fails is halved, down to 1/64; an easy one
+                                        lets the next double; a secant predictor):
+                                        pseudo-time steps with a pressure-dependent density diverge
     pressure_jump_stabilization : float >= 0  gamma of the pressure-gradient jump penalty of a
                                         dilatant law's continuity equation
                                         (:mod:`hopperfem.stabilization`; 0, the default, is
@@ -177,6 +178,7 @@ class SteadyResult:
     parameters: dict = field(default_factory=dict)
     discharge_rate: float | None = None
     geometry: object = None  # the hopper of hopperfem.geometry the mesh was made from, if known
+    dilatancy_path: list = field(default_factory=list)  # a dilatant law's path: one dict per attempt
 
     def wall_profile(self) -> WallProfile:
         """Wall normal and shear stress (``-n·sigma·n``, ``t·sigma·n``) along the right-hand wall
@@ -256,6 +258,7 @@ class FlowProblem:
                                         intorder=options.intorder)
             self.outflow_p = self.outflow_u.with_element(ElementTriP1())
         self.pressure_jumps = None  # c S of hopperfem.stabilization, subtracted from R_p
+        self.constant_extras = []  # (matrix, row, col) Jacobian blocks that never change
         if self.dilatant and options.pressure_jump_stabilization > 0:
             g = math.hypot(*self.gravity) or STANDARD_GRAVITY
             c = stabilization.stabilization_coefficient(material, options.pressure_jump_stabilization, g)
@@ -263,6 +266,8 @@ class FlowProblem:
                 self.pressure_jumps = c * stabilization.gradient_jump_matrix(mesh, axi)
                 self.assembler.extra_entries["pressure_jumps"] = stabilization.offset_entries(
                     self.pressure_jumps, self.n_u)
+                self._jump_block = -self.pressure_jumps  # its Jacobian block, made once
+                self.constant_extras.append((self._jump_block, self.n_u, self.n_u))
         self.friction = []
         for name, bc in self.bcs.items():
             if isinstance(bc, CoulombFriction) and bc.wall_friction > 0:
@@ -395,8 +400,8 @@ class FlowProblem:
             if newton:
                 extras.append((asm(forms.outflow_pressure_jacobian(axi), self.outflow_p, **outflow),
                                self.n_u, self.n_u))
-            if self.pressure_jumps is not None:
-                extras.append((-self.pressure_jumps, self.n_u, self.n_u))
+            if self.pressure_jumps is not None:  # the same object every time (constant_extras)
+                extras.append((self._jump_block, self.n_u, self.n_u))
         else:
             residual = self._residual(x, f, eta, self.rho, inertia)
             k, c = self.assembler.element_matrices(u, p, eta, eta_g, eta_p, self.rho, inertia, newton,
@@ -484,6 +489,7 @@ def solve_steady(
     if along_path:
         problem.material = material.dilatancy_path(0.0)  # constant density: the continuation
 
+    path_log: list = []  # the dilatancy path's attempts (SteadyResult.dilatancy_path)
     if initial is not None:
         u0, p0 = (np.asarray(a, dtype=float) for a in initial)
         if u0.shape != (problem.n_u,) or p0.shape != (problem.n_p,):
@@ -501,18 +507,12 @@ def solve_steady(
     else:
         y = driver.stokes_start(steps[0], reg_final)
         first = 0
-    eps_done = None  # epsilon of the last converged continuation step
-    for index, (eps, inertia) in enumerate(steps):
-        if index < first:
-            continue
-        reg = dataclasses.replace(reg_final, epsilon=float(eps))
-        final = index == len(steps) - 1
-        rtol = options.rtol if final else max(options.intermediate_rtol, options.rtol)
-        y = driver.continue_to(y, index, reg, inertia, rtol, eps_done,
-                               newton_first=initial is not None or coarse is not None)
-        eps_done = float(eps)
+    y = _continuation(driver, y, steps, first, reg_final, options,
+                      newton_first=initial is not None or coarse is not None,
+                      last_rtol=options.intermediate_rtol if along_path else None)
     if along_path:
-        y = _follow_dilatancy(driver, problem, material, y, len(steps) - 1, reg, steps[-1][1])
+        reg = dataclasses.replace(reg_final, epsilon=float(steps[-1][0]))
+        y = _follow_dilatancy(driver, problem, material, y, len(steps) - 1, reg, steps[-1][1], path_log)
 
     x = driver.full(y)
     u, p = problem.split(x)
@@ -522,7 +522,7 @@ def solve_steady(
         mesh=mesh, velocity_basis=problem.ubasis, pressure_basis=problem.pbasis,
         velocity=u.copy(), pressure=p.copy(), material=material, regularization=reg_final,
         boundary_conditions=dict(boundary_conditions), options=options, history=driver.history,
-        converged=True, geometry=geometry,
+        converged=True, geometry=geometry, dilatancy_path=path_log,
         timings=dict(setup=t_setup, assembly=driver.assembly_time, linear_solve=driver.solve_time,
                      total=time.perf_counter() - t_start),
     )
@@ -534,33 +534,83 @@ def solve_steady(
     return result
 
 
+def _continuation(driver, y, steps, first, reg_final, options, newton_first=False, last_rtol=None):
+    """The continuation steps ``steps[first:]`` from ``y`` (:meth:`ContinuationDriver.continue_to`);
+    the last one to ``options.rtol``, or to ``last_rtol`` when given (the constant-density start
+    of the dilatancy path, whose own steps converge the law)."""
+    eps_done = None  # epsilon of the last converged continuation step
+    for index, (eps, inertia) in enumerate(steps):
+        if index < first:
+            continue
+        reg = dataclasses.replace(reg_final, epsilon=float(eps))
+        final = index == len(steps) - 1
+        if final:
+            rtol = options.rtol if last_rtol is None else max(last_rtol, options.rtol)
+        else:
+            rtol = max(options.intermediate_rtol, options.rtol)
+        y = driver.continue_to(y, index, reg, inertia, rtol, eps_done, newton_first=newton_first)
+        eps_done = float(eps)
+    return y
+
+
 _MIN_DILATANCY_STEP = 1.0 / 64
+_PATH_NEWTON_ITERATIONS = 12
+"""Newton iterations an intermediate step of the dilatancy path gets before it is halved."""
+_PATH_EASY_ITERATIONS = 4
+"""A path step converged within this many Newton iterations lets the next one grow (x2, up to
+``1 / dilatancy_steps``)."""
 
 
-def _follow_dilatancy(driver, problem, material, y, step, reg, inertia):
-    """Newton along ``material.dilatancy_path(s)``, ``s`` from 0 (solved) to 1 in
-    ``options.dilatancy_steps`` equal steps; a step whose Newton line search fails or that does
-    not converge is halved (down to :data:`_MIN_DILATANCY_STEP`). Leaves ``problem.material``
-    the full law."""
+def _follow_dilatancy(driver, problem, material, y, step, reg, inertia, log=None):
+    """Newton along ``material.dilatancy_path(s)``, ``s`` from 0 (solved) to 1, in steps of
+    ``1 / options.dilatancy_steps`` at most. A step whose Newton line search fails or that does
+    not converge (within :data:`_PATH_NEWTON_ITERATIONS` before the last) is halved, down to
+    :data:`_MIN_DILATANCY_STEP`; a step converged within :data:`_PATH_EASY_ITERATIONS` lets
+    the next one double (up to the first size). From the second step on Newton starts from the
+    secant predictor through the last two converged states when its residual at the new ``s``
+    is below that of the last state. ``log`` gets one dict per attempt. Leaves
+    ``problem.material`` the full law."""
     options = problem.options
-    targets = list(np.linspace(0.0, 1.0, options.dilatancy_steps + 1)[1:])
-    done = 0.0
-    while targets:
-        fraction = targets[0]
+    log = [] if log is None else log
+    largest = 1.0 / options.dilatancy_steps
+    size, done, previous = largest, 0.0, None  # previous: (s, y) converged before ``done``
+    while done < 1.0:
+        fraction = 1.0 if done + size >= 1.0 - 1e-9 else done + size
         problem.material = material.dilatancy_path(fraction)
-        rtol = options.rtol if fraction == 1.0 else max(options.intermediate_rtol, options.rtol)
+        final = fraction == 1.0
+        rtol = options.rtol if final else max(options.intermediate_rtol, options.rtol)
+        start, predicted = y, False
+        if previous is not None:  # secant predictor, kept only where it lowers the residual
+            guess = y + (fraction - done) / (done - previous[0]) * (y - previous[1])
+            res_guess = np.linalg.norm(driver._residual(guess, reg, inertia))
+            if np.isfinite(res_guess) and res_guess < np.linalg.norm(driver._residual(y, reg, inertia)):
+                start, predicted = guess, True
+        entry = {"from": done, "to": fraction, "predictor": predicted}
+        h0 = len(driver.history)
         try:
-            y = driver.converge(y, step, reg, inertia, rtol, newton_first=True, stall=True)
+            y_new = driver.converge(start, step, reg, inertia, rtol, newton_first=True, stall=True,
+                                    max_newton=None if final else min(options.max_newton_iterations,
+                                                                      _PATH_NEWTON_ITERATIONS))
         except (NewtonStall, SolveDivergedError) as exc:
+            log.append({**entry, "converged": False, "records": len(driver.history) - h0,
+                        "message": type(exc).__name__})
             if fraction - done <= _MIN_DILATANCY_STEP:
                 problem.material = material
-                raise SolveDivergedError(
+                error = SolveDivergedError(
                     f"the dilatancy path stopped at {done:.4g} of the law (Newton failed from there "
                     f"to {fraction:.4g}: {type(exc).__name__})", driver.history,
-                    (step, reg.epsilon, inertia), driver.full(y)) from None
-            targets.insert(0, 0.5 * (done + fraction))
+                    (step, reg.epsilon, inertia), driver.full(y))
+                error.dilatancy_path = log
+                raise error from None
+            size = 0.5 * (fraction - done)
             continue
-        done = targets.pop(0)
+        iterations = sum(r.stage == "newton" for r in driver.history[h0:])
+        log.append({**entry, "converged": True, "records": len(driver.history) - h0,
+                    "newton_iterations": iterations})
+        previous, y, size = (done, y), y_new, fraction - done
+        done = fraction
+        if iterations <= _PATH_EASY_ITERATIONS:
+            size = min(2.0 * size, largest)
     problem.material = material
     return y
 

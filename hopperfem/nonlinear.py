@@ -168,6 +168,10 @@ class ContinuationDriver:
             self._segments[name] = (np.where(keys >= 0, position, 0), np.where(keys >= 0, w, 0.0))
         self._pu_data = self._bincount("pu", self.problem.assembler.divergence_elements())
         self._mass_data = self._sparse_data(self.problem.mass, 0, 0)
+        # boundary/extra blocks that never change (the problem's ``constant_extras``, e.g. the
+        # pressure-jump stabilization): reduced once, added by identity in every linearization
+        self._constant_data = {id(m): (m, row, col, self._sparse_data(m, row, col))
+                               for m, row, col in getattr(self.problem, "constant_extras", ())}
 
     def _keys(self, rows, cols):
         rr, cc = self._col_of[rows], self._col_of[cols]
@@ -207,7 +211,11 @@ class ContinuationDriver:
         for name, element_matrices in blocks.items():
             self._bincount(name, element_matrices, out=data)
         for matrix, row, col in extras:
-            data += self._sparse_data(matrix, row, col)
+            cached = self._constant_data.get(id(matrix))
+            if cached is not None and cached[0] is matrix and cached[1:3] == (row, col):
+                data += cached[3]
+            else:
+                data += self._sparse_data(matrix, row, col)
         j = self._matrix(data)
         dt = time.perf_counter() - t0
         self.assembly_time += dt
@@ -282,20 +290,22 @@ class ContinuationDriver:
         y = self.continue_to(y, step, reg_mid, inertia, rtol_mid, eps_done, newton_first, depth + 1)
         return self.continue_to(y, step, reg, inertia, rtol, eps_mid, newton_first, depth + 1)
 
-    def converge(self, y, step, reg, inertia, rtol, newton_first=False, stall=False):
+    def converge(self, y, step, reg, inertia, rtol, newton_first=False, stall=False, max_newton=None):
         """Drive the residual of one continuation step below ``rtol * R_ref``.
 
         The first step starts with pseudo-transient continuation; later steps start with
         Newton from the previous solution and fall back to pseudo-time steps (with the last
         pseudo-time step) when the line search fails, or, with ``stall``, raise
-        :class:`NewtonStall` when the first Newton line search of the step fails."""
+        :class:`NewtonStall` when a Newton line search of the step fails. ``max_newton``
+        (default ``options.max_newton_iterations``) bounds the Newton iterations of this call."""
         opts = self.options
         if self.r_ref is None:
             self.r_ref = float(np.linalg.norm(self._residual(0 * y, reg, inertia))) or 1.0
         target = rtol * self.r_ref
         switch = opts.switch_tolerance * self.r_ref
         last = (step, reg.epsilon, inertia)
-        ptc_left, newton_left = opts.max_ptc_iterations, opts.max_newton_iterations
+        newton_limit = opts.max_newton_iterations if max_newton is None else int(max_newton)
+        ptc_left, newton_left = opts.max_ptc_iterations, newton_limit
         stage = "newton" if ((step > 0 or newton_first) and opts.newton) else "ptc"
         dtau = self.dtau_last if step > 0 else self.dtau0
         it = 0
@@ -340,7 +350,7 @@ class ContinuationDriver:
                 else:
                     if newton_left <= 0:
                         raise SolveDivergedError("Newton did not converge within "
-                                                 f"{opts.max_newton_iterations} iterations; {WHAT_TO_TRY}",
+                                                 f"{newton_limit} iterations; {WHAT_TO_TRY}",
                                                  self.history, last, self.full(y))
                     newton_left -= 1
                     dy, ts = self._solve(j, -r)
