@@ -583,6 +583,54 @@ def test_switch_stress_row_of_docs_transient_is_the_validation_record():
     prov = full["provenance"]
     assert f"`benchmarks/results/validation/switch_stress_peak_wedge30*.json` ({prov['commit'][:7]}, {prov['date'][:10]})" in flat
 
+
+def test_earlier_protocol_table_of_docs_calibration_is_the_git_records():
+    """docs/calibration.md, "Why the protocol and the errors changed": the window strain, the sd
+    of μ over the four realizations (seeds 1, 2 × threads 1, 2 of the earlier protocol, the
+    records of 0bd79d0 and 7785328 in git at c709228^), the rms own error and their ratio; and
+    the Method's summary of those ratios (μ at I ≤ 0.16 and ≥ 0.37, φ at I ≤ 0.03 and above)."""
+    import math
+    import statistics
+
+    runs = [_git_record("c709228^", n) for n in ("calibration.json", "calibration_threads2.json")]
+    assert [r["commit"][:7] for r in runs] == ["0bd79d0", "7785328"]
+    by = {}
+    for r in runs:
+        for pt in r["points"]:
+            by.setdefault(pt["target_I"], []).append(pt)
+    assert all(len(v) == 4 for v in by.values())
+    target = sorted(by)
+
+    def ratio(k, I):
+        sd = statistics.stdev(pt[k] for pt in by[I])
+        return sd, math.sqrt(sum(pt[k + "_own_err"] ** 2 for pt in by[I]) / 4)
+
+    rows = _table(_doc("calibration.md"), "| target I | 0.001 | 0.00233 |")
+    head = "| target I | " + " | ".join(f"{I:g}" for I in target) + " |"
+    assert head in _doc("calibration.md")
+    mu = {I: ratio("mu", I) for I in target}
+    def window_strain(I):  # the window of seed 1's point in the 1-thread record
+        (pt,) = [pt for pt in runs[0]["points"] if pt["target_I"] == I and pt["seed"] == 1]
+        return pt["strain"]
+
+    _check_rows(rows[:4], [[[window_strain(I)] for I in target],
+                           [[mu[I][0]] for I in target], [[mu[I][1]] for I in target],
+                           [[mu[I][0] / mu[I][1]] for I in target]])
+    r_mu = {I: a / b for I, (a, b) in mu.items()}
+    r_phi = {I: a / b for I, (a, b) in ((I, ratio("phi", I)) for I in target)}
+
+    def rms(xs):
+        return math.sqrt(sum(x * x for x in xs) / len(xs))
+
+    lo, hi = [r for I, r in r_mu.items() if I <= 0.16], [r for I, r in r_mu.items() if I >= 0.37]
+    plo, phi = [r for I, r in r_phi.items() if I <= 0.03], [r for I, r in r_phi.items() if I > 0.03]
+    flat = _flat(_doc("calibration.md"))
+    assert (f"μ scattered {rms(lo):.1f} times their own errors at I ≤ 0.16 (ratio {min(lo):.1f}–{max(lo):.1f} per I, 3 "
+            f"degrees of freedom each) and {rms(hi):.1f} times at I ≥ 0.37, φ {min(plo):.1f}–{max(plo):.1f} times at "
+            f"I ≤ 0.03 and {min(phi):.1f}–{max(phi):.1f} times above.") in flat
+    assert (f"φ scatters {min(plo):.1f}–{max(plo):.1f} times its own errors at I ≤ 0.03 and {min(phi):.1f}–"
+            f"{max(phi):.1f} times above.") in flat
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
