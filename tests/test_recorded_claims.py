@@ -631,6 +631,16 @@ def test_earlier_protocol_table_of_docs_calibration_is_the_git_records():
     assert (f"φ scatters {min(plo):.1f}–{max(plo):.1f} times its own errors at I ≤ 0.03 and {min(phi):.1f}–"
             f"{max(phi):.1f} times above.") in flat
 
+
+def test_janssen_saturated_wall_pressure_of_docs_static_is_the_validation_record():
+    """docs/static.md's Janssen row: the deep wall pressure's deviation is the validation
+    record's at the digits shown, with its tolerance."""
+    v = _load("validation/janssen_saturated_wall_pressure.json")
+    dev = 100 * (v["measured"] / v["reference"] - 1)
+    assert (f"independent of K: {dev:.2f} % (validation `janssen_saturated_wall_pressure`, tolerance "
+            f"{100 * v['tolerance']:.0f} %)").replace(": -", ": −") in _flat(_doc("static.md"))
+    assert v["passed"]
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
