@@ -7,7 +7,8 @@ constants), README's benchmark table (every row's numbers, and the commit and da
 it cites), docs/calibration.md's Numbers section (its tables regenerated from the three
 calibration records), the DEM benchmark documents and docs/liggghts.md. A re-recorded result that
 moves a quoted number fails here until the text is changed, and an edited number fails until the
-record says it. Pure JSON and text: milliseconds.
+record says it. Pure JSON and text (milliseconds), and records in git (`git show`); one test
+re-analyses two earlier calibration records (seconds).
 """
 
 import json
@@ -640,6 +641,26 @@ def test_janssen_saturated_wall_pressure_of_docs_static_is_the_validation_record
     assert (f"independent of K: {dev:.2f} % (validation `janssen_saturated_wall_pressure`, tolerance "
             f"{100 * v['tolerance']:.0f} %)").replace(": -", ": −") in _flat(_doc("static.md"))
     assert v["passed"]
+
+
+def test_earlier_records_reanalysed_in_docs_calibration():
+    """docs/calibration.md, "The weighting": the earlier records (git c709228^) re-analysed with
+    the pooled and the scaled error models give the μ_s quoted (1 and 2 threads), their
+    differences and the scaled values with errors. (The "own errors" column is not an error
+    model of the code and is not checked.)"""
+    from coupling_studies.calibration import reanalyse
+
+    one, two = (_git_record("c709228^", n) for n in ("calibration.json", "calibration_threads2.json"))
+    pooled = [reanalyse(r, error_model="pooled") for r in (one, two)]
+    scaled = [reanalyse(r, error_model="scaled") for r in (one, two)]
+    assert [round(x["mu_s"], 3) for x in pooled] == [round(r["mu_s"], 3) for r in (one, two)]  # the recorded model
+    flat = _flat(_doc("calibration.md"))
+    assert (f"the same points give μ_s {pooled[0]['mu_s']:.3f} (pooled), 0.400 (own errors) and {scaled[0]['mu_s']:.3f} "
+            f"(scaled errors) with 1 thread, {pooled[1]['mu_s']:.3f}, 0.388 and {scaled[1]['mu_s']:.3f} with 2; the 1 vs 2 "
+            f"threads difference is {pooled[0]['mu_s'] - pooled[1]['mu_s']:.3f}, 0.012 and "
+            f"{scaled[0]['mu_s'] - scaled[1]['mu_s']:.3f}.") in flat
+    assert (f"With the scaled errors the two records give {scaled[0]['mu_s']:.4f} ± {scaled[0]['mu_s_err']:.4f} and "
+            f"{scaled[1]['mu_s']:.4f} ± {scaled[1]['mu_s_err']:.4f}.") in flat
 
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
