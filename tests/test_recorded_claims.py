@@ -662,6 +662,29 @@ def test_earlier_records_reanalysed_in_docs_calibration():
     assert (f"With the scaled errors the two records give {scaled[0]['mu_s']:.4f} ± {scaled[0]['mu_s_err']:.4f} and "
             f"{scaled[1]['mu_s']:.4f} ± {scaled[1]['mu_s_err']:.4f}.") in flat
 
+
+def _simulated_inertial_times(R):
+    """The rheometer's simulated time of a calibration record, in inertial times: per seed, in
+    decreasing I, each point's settling (the first also compresses) and its recorded window."""
+    prot, total = R["options"]["protocol"], 0.0
+    for s in R["options"]["seeds"]:
+        pts = sorted((p for p in R["points"] if p["seed"] == s), key=lambda p: -p["target_I"])
+        for k, p in enumerate(pts):
+            I = p["target_I"]
+            settle = max(prot["settle_inertial_times"], min(prot["settle_strain"] / I, prot["settle_max_inertial_times"]))
+            total += settle + (prot["compress_inertial_times"] if k == 0 else 0) + p["recorded_strain"] / I
+    return total
+
+
+def test_simulated_time_against_the_earlier_protocol_in_docs_calibration():
+    """docs/calibration.md, Cost: "simulated 1928 t_i …, 11 % less than the earlier protocol's
+    2172 t_i", the earlier one the 0bd79d0 record in git."""
+    A, old = _load("calibration.json"), _git_record("c709228^", "calibration.json")
+    assert old["commit"].startswith("0bd79d0")
+    new_t, old_t = _simulated_inertial_times(A), _simulated_inertial_times(old)
+    assert (f"simulated {new_t:.0f} t_i (two seeds, with the window extensions), {100 * (1 - new_t / old_t):.0f} % less "
+            f"than the earlier protocol's {old_t:.0f} t_i") in _flat(_doc("calibration.md"))
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
