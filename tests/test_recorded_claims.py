@@ -685,6 +685,49 @@ def test_simulated_time_against_the_earlier_protocol_in_docs_calibration():
     assert (f"simulated {new_t:.0f} t_i (two seeds, with the window extensions), {100 * (1 - new_t / old_t):.0f} % less "
             f"than the earlier protocol's {old_t:.0f} t_i") in _flat(_doc("calibration.md"))
 
+
+def _nominal_schedule(R):
+    """Inertial times per target I of one seed's nominal schedule (settling, the first point's
+    compression, the window before any extension) under a record's protocol."""
+    prot = R["options"]["protocol"]
+    target = sorted({p["target_I"] for p in R["points"]}, reverse=True)
+    out = {}
+    for k, I in enumerate(target):
+        settle = max(prot["settle_inertial_times"], min(prot["settle_strain"] / I, prot["settle_max_inertial_times"]))
+        window = max(prot["window_inertial_times"], min(prot["window_strain"] / I, prot["window_max_inertial_times"]))
+        out[I] = settle + window + (prot["compress_inertial_times"] if k == 0 else 0)
+    return out
+
+
+def test_protocol_paragraph_of_docs_calibration_is_the_records():
+    """docs/calibration.md, Method, Protocol: the nominal cost per seed of the current and the
+    earlier schedule (calibration.json and the 0bd79d0 record in git), the earlier one's share in
+    its three lowest-I points, and the scatter of its 20 t_i points over the four realizations."""
+    import math
+    import statistics
+
+    A, old = _load("calibration.json"), _git_record("c709228^", "calibration.json")
+    two = _git_record("c709228^", "calibration_threads2.json")
+    new_s, old_s = _nominal_schedule(A), _nominal_schedule(old)
+    low = sorted(old_s)[:3]
+    assert round(max(low), 4) <= 0.0054
+    by = {}
+    for pt in old["points"] + two["points"]:
+        by.setdefault(pt["target_I"], []).append(pt)
+    mid = [I for I in by if 0.03 <= round(I, 2) <= 0.16]
+    assert len(mid) == 3
+    sd = [statistics.stdev(pt["mu"] for pt in by[I]) for I in mid]
+    ratio = [s / math.sqrt(sum(pt["mu_own_err"] ** 2 for pt in by[I]) / 4) for s, I in zip(sd, mid)]
+    flat = _flat(_doc("calibration.md"))
+    n, o = sum(new_s.values()), sum(old_s.values())
+    for claim in (f"put {100 * sum(old_s[I] for I in low) / o:.0f} % of a seed's nominal schedule (before extensions) "
+                  f"into the three points at I ≤ 0.0054",
+                  f"scattering by {min(sd):.3f}–{max(sd):.3f} between realizations, {min(ratio):.1f}–{max(ratio):.1f} "
+                  f"times their own errors",
+                  f"at {100 * (1 - n / o):.0f} % less nominal cost ({n:.0f} against {o:.0f} t_i per seed before "
+                  f"extensions;"):
+        assert claim in flat, claim
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
