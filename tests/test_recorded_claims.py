@@ -728,6 +728,35 @@ def test_protocol_paragraph_of_docs_calibration_is_the_records():
                   f"extensions;"):
         assert claim in flat, claim
 
+
+def test_scatter_times_root_strain_and_trial_odds_of_docs_calibration():
+    """docs/calibration.md: "standard deviation × √strain ≈ 0.006–0.009 at I ≤ 0.013" (the four
+    realizations of the earlier protocol, git c709228^, seed 1's window strain) and "with σ(μ_s)
+    = 0.0039 per run, two runs differ by more than 0.01 in ~7 % of trials (11 % at 0.0044)" (two
+    independent normal runs: P(|Δ| > 0.01) = erfc(0.01 / (2 σ)))."""
+    import math
+    import statistics
+
+    runs = [_git_record("c709228^", n) for n in ("calibration.json", "calibration_threads2.json")]
+    by = {}
+    for r in runs:
+        for pt in r["points"]:
+            by.setdefault(pt["target_I"], []).append(pt)
+    x = []
+    for I in sorted(by):
+        if I <= 0.013:
+            (pt,) = [pt for pt in runs[0]["points"] if pt["target_I"] == I and pt["seed"] == 1]
+            x.append(statistics.stdev(q["mu"] for q in by[I]) * math.sqrt(pt["strain"]))
+    flat = _flat(_doc("calibration.md"))
+    assert f"(standard deviation × √strain ≈ {min(x):.3f}–{max(x):.3f} at I ≤ 0.013)" in flat
+    assert f"at I ≤ 0.013 the scatter × √strain is {min(x):.3f}–{max(x):.3f}" in flat
+
+    def odds(sigma):
+        return 100 * math.erfc(0.01 / (2 * sigma))
+
+    assert (f"With σ(μ_s) = 0.0039 per run, two runs differ by more than 0.01 in ~{odds(0.0039):.0f} % of trials "
+            f"({odds(0.0044):.0f} % at 0.0044)") in flat
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
