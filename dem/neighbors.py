@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -77,8 +78,9 @@ def stencil_cell(c, n, periodic, k):
 
 @njit(cache=True)
 def _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start, cell_items,
-               out_j, out_pos, fill):
-    """Count (fill=False) or write (fill=True) the half-list row of particle i.
+               out_j, out_pos):
+    """Count the half-list row of particle i and write its entries from ``out_pos`` on, as far
+    as ``out_j`` reaches (an empty ``out_j`` = count only).
 
     Lees–Edwards: a neighbour cell row across a z face holds images displaced by -/+ shift
     along x, so its x stencil is centred on the cell of x_i +/- shift instead of x_i's."""
@@ -89,6 +91,7 @@ def _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_sta
     shift = box[BOX_SHIFT]
     count = 0
     pos = out_pos
+    room = out_j.shape[0]
     for a in range(3):
         for b in range(3):
             by = stencil_cell(cy, dims[1], periodic[1], b)
@@ -117,14 +120,14 @@ def _visit_row(i, x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_sta
                                                      x[i, 2] - x[j, 2], box, periodic)
                     cut = radius[i] + radius[j] + skin
                     if dx * dx + dy * dy + dzz * dzz < cut * cut:
-                        if fill:
+                        if pos < room:
                             out_j[pos] = j
-                            pos += 1
+                        pos += 1
                         count += 1
     return count
 
 
-# The two callers of `_visit_row` pass the same argument types (the prange index as int64, no
+# The callers of `_visit_row` pass the same argument types (the particle index as int64, no
 # literal constants), so it compiles once.
 @njit(cache=True, parallel=True)
 def count_pairs(x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start, cell_items,
@@ -132,7 +135,7 @@ def count_pairs(x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start
     dummy = np.empty(0, np.int64)
     for i in prange(x.shape[0]):
         counts[i] = _visit_row(np.int64(i), x, radius, skin, box, periodic, lo, h, dims, cell_of,
-                               cell_start, cell_items, dummy, np.int64(0), np.bool_(False))
+                               cell_start, cell_items, dummy, np.int64(0))
 
 
 @njit(cache=True, parallel=True)
@@ -140,7 +143,22 @@ def fill_pairs(x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start,
                start, j_index):
     for i in prange(x.shape[0]):
         _visit_row(np.int64(i), x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start,
-                   cell_items, j_index, start[i], np.bool_(True))
+                   cell_items, j_index, start[i])
+
+
+@njit(cache=True)
+def count_fill_pairs(x, radius, skin, box, periodic, lo, h, dims, cell_of, cell_start, cell_items,
+                     start, j_index):
+    """Serial count and fill in one pass (the single-thread build): rows in particle order,
+    ``start`` (n + 1,) set, entries written as far as ``j_index`` reaches. Returns the number of
+    pairs; more than ``j_index.shape[0]`` = overflow (the driver reallocates and fills again)."""
+    pos = 0
+    start[0] = 0
+    for i in range(x.shape[0]):
+        pos += _visit_row(np.int64(i), x, radius, skin, box, periodic, lo, h, dims, cell_of,
+                          cell_start, cell_items, j_index, np.int64(pos))
+        start[i + 1] = pos
+    return pos
 
 
 @njit(cache=True, parallel=True)
@@ -276,9 +294,12 @@ class NeighborList:
             if self.periodic[k] and self.box_len[k] < 2.0 * cut:
                 raise ValueError(f"periodic box length {self.box_len[k]:g} m along axis {k} must be at least "
                                  f"2 x (2 R_max + skin) = {2 * cut:g} m")
-        lo = np.where(self.periodic, self.box_lo, x.min(axis=0) - 1e-9)
-        hi = np.where(self.periodic, self.box_hi, x.max(axis=0) + 1e-9)
-        length = hi - lo
+        if self.periodic.all():  # the periodic extent (no bounding box of x needed)
+            lo, length = self.box_lo, self.box_hi - self.box_lo
+        else:
+            lo = np.where(self.periodic, self.box_lo, x.min(axis=0) - 1e-9)
+            hi = np.where(self.periodic, self.box_hi, x.max(axis=0) + 1e-9)
+            length = hi - lo
         size = cut
         limit = max(2 * x.shape[0], 27)
         while True:
@@ -322,20 +343,27 @@ class NeighborList:
         cell_start = np.empty(n_cells + 1, np.int64)
         cell_items = np.empty(n, np.int64)
         bin_particles(x, lo, h, dims, self.periodic, cell_of, cell_start, cell_items)
-        counts = np.empty(n, np.int64)
-        count_pairs(x, radius, self.skin, self.box, self.periodic, lo, h, dims, cell_of,
-                    cell_start, cell_items, counts)
-        start = np.zeros(n + 1, np.int64)
-        np.cumsum(counts, out=start[1:])
-        total = int(start[-1])
-        if total > self.capacity:  # overflow: the driver reallocates and redoes the fill
+        args = (x, radius, self.skin, self.box, self.periodic, lo, h, dims, cell_of, cell_start,
+                cell_items)
+        start = np.empty(n + 1, np.int64)
+        j_index = np.empty(self.capacity, np.int64)
+        if numba.get_num_threads() == 1:  # one pass; a second one only on overflow
+            total = int(count_fill_pairs(*args, start, j_index))
+        else:  # count rows in parallel, then fill them at their offsets
+            counts = np.empty(n, np.int64)
+            count_pairs(*args, counts)
+            start[0] = 0
+            np.cumsum(counts, out=start[1:])
+            total = int(start[-1])
+        if total > self.capacity:  # overflow: reallocate and redo the fill
             self.n_overflows += 1
             self.capacity = int(1.25 * total) + 16
-        j_index = np.empty(self.capacity, np.int64)
+            j_index = np.empty(self.capacity, np.int64)
+            fill_pairs(*args, start, j_index)
+        elif numba.get_num_threads() != 1:
+            fill_pairs(*args, start, j_index)
         hist = np.empty((self.capacity, N_HIST))
         touch = np.zeros(self.capacity, np.uint8)
-        fill_pairs(x, radius, self.skin, self.box, self.periodic, lo, h, dims, cell_of,
-                   cell_start, cell_items, start, j_index)
         transfer_history(old_start, old_j, old_hist, old_touch, new_to_old, start, j_index, hist,
                          touch, reset)
         self.start, self.j_index, self.hist, self.touch = start, j_index, hist, touch

@@ -401,6 +401,18 @@ class SimulationParams:
             raise ValueError(f"{c}.shear_rate = {self.shear_rate!r} (Lees–Edwards) needs periodic x and z; "
                              f"periodic = {per}")
 
+    def with_box(self, box_lo, box_hi) -> "SimulationParams":
+        """A copy with a new domain, checking only the box (the rest was checked when self was
+        built): what `__post_init__` would give, without its cost, for the barostat of
+        `dem.simulation.Simulation.scale_box`, which changes the box every few steps."""
+        lo, hi = _vec3("box_lo", box_lo), _vec3("box_hi", box_hi)
+        for k in range(3):
+            if not hi[k] > lo[k]:
+                raise ValueError(f"SimulationParams.box_hi = {hi} must exceed box_lo = {lo} on every axis")
+        new = object.__new__(SimulationParams)
+        new.__dict__.update(self.__dict__, box_lo=lo, box_hi=hi)
+        return new
+
     @property
     def contact_code(self) -> int:
         return CONTACT_MODELS[self.contact_model]

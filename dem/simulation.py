@@ -22,7 +22,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -593,7 +593,7 @@ class Simulation:
         (images across the z faces move at ±γ̇ L_z); needs periodic x and z."""
         if not math.isfinite(shear_rate):
             raise ValueError(f"shear_rate = {shear_rate!r} must be finite [1/s]")
-        self.params = SimulationParams(**{**asdict(self.params), "shear_rate": float(shear_rate)})
+        self.params = replace(self.params, shear_rate=float(shear_rate))  # validated by __post_init__
         self._box[BOX_SHEAR_VELOCITY] = shear_rate * self._box_len[2]
 
     def scale_box(self, axis: int, factor: float):
@@ -612,8 +612,7 @@ class Simulation:
                 arr[:, axis] = centre + (arr[:, axis] - centre) * factor
         box_lo, box_hi = list(self.params.box_lo), list(self.params.box_hi)
         box_lo[axis], box_hi[axis] = new_lo, new_lo + new_len
-        self.params = SimulationParams(**{**asdict(self.params), "box_lo": tuple(box_lo),
-                                          "box_hi": tuple(box_hi)})
+        self.params = self.params.with_box(box_lo, box_hi)
         self._box_lo[axis] = new_lo
         self._box_len[axis] = new_len
         e = self._box[BOX_STRAIN_SINCE_BUILD]

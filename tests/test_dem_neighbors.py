@@ -101,3 +101,33 @@ def test_periodic_box_too_small_is_rejected():
     nl = NeighborList(0.001, np.zeros(3), np.array([0.005, 1, 1]), (True, False, False))
     with pytest.raises(ValueError, match="periodic box length"):
         nl.build(np.array([[0.001, 0.5, 0.5]]), np.array([0.001]))
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.37])
+def test_one_pass_serial_build_equals_the_two_pass_parallel_build(shift):
+    """The single-thread build (count and fill in one pass, refilled on overflow) lists the same
+    pairs in the same order as the count-then-fill build of several threads, and as brute force."""
+    import numba
+
+    from dem.neighbors import brute_force_pairs
+
+    rng = np.random.default_rng(3)
+    length = np.array([1.1, 0.9, 1.3])
+    x = rng.uniform(0.0, 1.0, (300, 3)) * length
+    r = rng.uniform(0.04, 0.06, 300)
+    lists = {}
+    before = numba.get_num_threads()
+    try:
+        for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+            numba.set_num_threads(threads)
+            nl = NeighborList(0.02, [0, 0, 0], length, [True, True, True], shift=shift * length[0])
+            nl.build(x, r)  # capacity 0: overflow, reallocated and filled again
+            assert nl.n_overflows == 1
+            nl.build(x + 0.001, r)  # fits: one pass at one thread
+            lists[threads] = (nl.start.copy(), nl.j_index[:nl.n_pairs].copy(), nl.pairs())
+    finally:
+        numba.set_num_threads(before)
+    ref = brute_force_pairs(x + 0.001, r, 0.02, nl.box, nl.periodic)
+    for start, j, pairs in lists.values():
+        assert np.array_equal(start, lists[1][0]) and np.array_equal(j, lists[1][1])
+        assert {tuple(p) for p in pairs} == {tuple(p) for p in ref} and len(pairs) == len(ref)

@@ -103,3 +103,18 @@ def test_default_time_step_is_the_rayleigh_fraction_of_the_smallest_rayleigh_tim
     assert SimulationParams().dt is None
     with pytest.raises(ValueError, match="needs at least one particle"):
         SimulationParams().rayleigh_time_step([glass], np.zeros(0), np.zeros(0, np.int64))
+
+
+def test_with_box_is_the_constructor_with_the_new_box():
+    from dataclasses import asdict
+
+    p = SimulationParams(dt=1e-5, box_lo=(0, 0, 0), box_hi=(1, 2, 3), periodic=(1, 1, 1), shear_rate=2.0)
+    lo, hi = (0, 0.0, np.float64(0.1)), (1, 2.0, np.float64(2.9))
+    q = p.with_box(lo, hi)
+    full = SimulationParams(**{**asdict(p), "box_lo": lo, "box_hi": hi})
+    assert q == full and q.__dict__ == full.__dict__ and type(q.box_lo[2]) is float
+    assert p.box_lo == (0.0, 0.0, 0.0)  # self unchanged
+    with pytest.raises(ValueError, match="box_hi .* must exceed box_lo"):
+        p.with_box((0, 0, 1), (1, 1, 1))
+    with pytest.raises(ValueError, match="box_lo .* must have 3 components"):
+        p.with_box((0, 0), (1, 1, 1))
