@@ -228,14 +228,19 @@ def refits() -> list:
             R.setdefault((tag, p["seed"]), []).append(p)
 
     def variant(name, sel=lambda p: True, err=lambda p: p["mu_err"], perr=lambda p: p["phi_err"]):
-        mus, phis = [], []
+        mus, phis, i0s = [], [], []
         for pts in R.values():
             pts = [p for p in pts if p["steady"] and sel(p)]
             I = np.array([p["I"] for p in pts])
-            mus.append(fit_mu_I_range(I, [p["mu"] for p in pts], [err(p) for p in pts])[0].constants.mu_s)
+            c = fit_mu_I_range(I, [p["mu"] for p in pts], [err(p) for p in pts])[0].constants
+            mus.append(c.mu_s)
+            i0s.append(c.I_0)
             phis.append(fit_phi(I, [p["phi"] for p in pts], [perr(p) for p in pts], "linear", 0.3).phi_max)
         return {"variant": name, "mu_s": mus, "mu_s_sd": float(np.std(mus, ddof=1)), "phi_max": phis,
-                "phi_max_sd": float(np.std(phis, ddof=1))}
+                "phi_max_sd": float(np.std(phis, ddof=1)), "I_0": i0s,
+                "I_0_relative_sd": float(np.std(i0s, ddof=1) / np.mean(i0s))}
+
+    fl = lambda p: max(p["mu_err"], MU_FLOORS[1] / math.sqrt(p["strain"])) if p["target_I"] < 0.3 else p["mu_err"]  # noqa: E731
 
     return [variant("as recorded (own errors × the run's scale factor)"),
             variant(f"errors floored at {MU_FLOORS[1]}/√γ (μ), {PHI_FLOOR}/√γ (φ), γ the window strain, I < 0.3",
@@ -243,7 +248,9 @@ def refits() -> list:
                     perr=lambda p: (max(p["phi_err"], PHI_FLOOR / math.sqrt(p["strain"])) if p["target_I"] < 0.3
                                     else p["phi_err"])),
             variant("points at target I ≥ 0.007 only (recorded errors)", sel=lambda p: p["target_I"] >= 0.007),
-            variant("points at target I ≥ 0.025 only (recorded errors)", sel=lambda p: p["target_I"] >= 0.025)]
+            variant("points at target I ≥ 0.025 only (recorded errors)", sel=lambda p: p["target_I"] >= 0.025),
+            variant(f"μ errors floored at {MU_FLOORS[1]}/√γ, without the I = 0.37 point", err=fl,
+                    sel=lambda p: p["target_I"] != 0.37)]
 
 
 def point_scatter() -> list:
@@ -328,11 +335,13 @@ def markdown(r: dict) -> str:
     w("")
     w("## Re-fits of the six recorded realizations (no DEM run)")
     w("")
-    w("| weighting of the recorded points (A 1, A 2, B 1, B 2, C 3, C 4) | per-seed μ_s | sd | per-seed φ_max | sd |")
-    w("|---|---|---|---|---|")
+    w("| weighting of the recorded points (A 1, A 2, B 1, B 2, C 3, C 4) | per-seed μ_s | sd | per-seed φ_max | sd | "
+      "per-seed I_0 | sd/mean |")
+    w("|---|---|---|---|---|---|---|")
     for v in r["refits"]:
         w(f"| {v['variant']} | {', '.join(f'{x:.3f}' for x in v['mu_s'])} | {v['mu_s_sd']:.4f} | "
-          f"{', '.join(f'{x:.4f}' for x in v['phi_max'])} | {v['phi_max_sd']:.4f} |")
+          f"{', '.join(f'{x:.4f}' for x in v['phi_max'])} | {v['phi_max_sd']:.4f} | "
+          f"{', '.join(f'{x:.3f}' for x in v['I_0'])} | {v['I_0_relative_sd']:.2f} |")
     w("")
     w("## Flow curves (12 I values, 1 thread, seeds 1–4)")
     w("")

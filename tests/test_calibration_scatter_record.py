@@ -78,6 +78,12 @@ def test_docs_section_states_the_record():
                  "standard deviation of " + ", ".join(f"{r['flow_curves'][k]['common_shape']['sd']:.4f} ({n})" for k, n in
                                                      (("default (recorded)", "default points"), ("L", "L")))
                  + f" and {L2['common_shape']['sd']:.4f} (L2)"]
+    no37 = next(v for v in r["refits"] if "without the I = 0.37 point" in v["variant"])
+    p37 = next(v for v in r["point_scatter"] if v["target_I"] == 0.37)
+    want.append(f"it scatters by {100 * recorded['I_0_relative_sd']:.0f} % with the recorded and with the floored errors "
+                f"and by {100 * no37['I_0_relative_sd']:.0f} % without the I = 0.37 point (which itself scatters "
+                f"{p37['ratio']:.1f} times its own errors)")
+    assert f"{100 * floor['I_0_relative_sd']:.0f}" == f"{100 * recorded['I_0_relative_sd']:.0f}"
     low = [v for v in r["point_scatter"] if v["target_I"] <= 0.008]
     mid = [v for v in r["point_scatter"] if 0.0125 <= v["target_I"] <= 0.032]
     want.append(f"scatter by {min(v['sd_mu'] for v in low):.3f}–{max(v['sd_mu'] for v in low):.3f} "
