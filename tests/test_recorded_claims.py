@@ -910,7 +910,7 @@ def _law_cost():
     assert "outer iteration 7" in w27["nonlocal"]["error"] and ("wedge30", 0.0011, "nonlocal") not in t
     assert c24["nonlocal"]["error"] == f"timeout after {_load('law_cost.json')['arguments']['timeout']:.1f} s"
     s27, s84, sc = (st["wedge30", 0.002, "dilatant"], st["wedge30", 0.0011, "dilatant"], st["cone30", 0.001, "dilatant"])
-    assert s27["converged"] and not sc["converged"] and s84["error"] == "timeout after 1500.0 s"
+    assert s27["converged"] and not sc["converged"] and not s84["converged"] and "stopped at" in s84["error"]
     assert _load("law_cost_stabilized.json")["arguments"]["stabilization"] == 2.5
     return ["law_cost.json", "law_cost_stabilized.json"], [
         f"cone30 {c3['local']['n_unknowns'] / 1e3:.1f}k local {cpu(c3['local'])} s, dilatant **converged "
@@ -928,9 +928,9 @@ def _law_cost():
         f"({x(c24['dilatant'])}) fails at {stop(c24['dilatant'])}, nonlocal 1800 s wall timeout",
         f"wedge30 {s27['n_unknowns'] / 1e3:.0f}k dilatant **converged**, {cpu(s27)} s CPU ({x(s27)} local "
         f"{cpu(st['wedge30', 0.002, 'local'])} s), W {s27['discharge_rate']:.2f} vs "
-        f"{st['wedge30', 0.002, 'local']['discharge_rate']:.2f}; 84k timeout after 1500 s wall (local "
-        f"{cpu(st['wedge30', 0.0011, 'local'], '.0f')} s CPU); cone30 {sc['n_unknowns'] / 1e3:.0f}k stops at {stop(sc)} "
-        f"of the path"]
+        f"{st['wedge30', 0.002, 'local']['discharge_rate']:.2f}; 84k stops at {stop(s84)} of the path, "
+        f"{cpu(s84, '.0f')} s CPU ({x(s84)} local {cpu(st['wedge30', 0.0011, 'local'], '.0f')} s); cone30 "
+        f"{sc['n_unknowns'] / 1e3:.0f}k stops at {stop(sc)} of the path"]
 
 
 def _sweep_speedup():
@@ -1181,15 +1181,24 @@ def test_law_cost_table_of_docs_flow_is_the_records():
         else:
             assert cells[4].startswith(f"{s(nl['cpu_seconds'])} ({nl['cpu_vs_local']:.0f}x), fails"), row
     st = {(x["case"], x["size"], x["law"]): x for x in _load("law_cost_stabilized.json")["summary"]}
+    prof = {(x["case"], x["size"], x["law"]): x["profile"] for x in _load("law_cost_stabilized.json")["rows"]}
     w27, w84, c24 = (("wedge30", 0.002), ("wedge30", 0.0011), ("cone30", 0.001))
     flat = _flat(_doc("flow.md"))
-    assert (f"wedge30 27k: local {st[w27 + ('local',)]['cpu_seconds']:.1f} s CPU, dilatant converged in "
-            f"{st[w27 + ('dilatant',)]['cpu_seconds']:.1f} s ({st[w27 + ('dilatant',)]['cpu_vs_local']:.1f}x), W "
-            f"{st[w27 + ('dilatant',)]['discharge_rate']:.2f} against {st[w27 + ('local',)]['discharge_rate']:.2f} "
-            f"kg/(s m); 84k: local {st[w84 + ('local',)]['cpu_seconds']:.1f} s, dilatant timed out after 1500 s wall; "
-            f"cone30 24k: local {st[c24 + ('local',)]['cpu_seconds']:.1f} s, dilatant stops at "
-            f"{stop(st[c24 + ('dilatant',)]):.2f} of the path ({st[c24 + ('dilatant',)]['cpu_seconds']:.1f} s)") in flat
-    assert st[w84 + ("dilatant",)]["error"] == "timeout after 1500.0 s"
+
+    def failed(key):
+        row, pr = st[key + ("dilatant",)], prof[key + ("dilatant",)]
+        return (f"dilatant stops at {stop(row):.2f} of the path ({s(row['cpu_seconds'])} s; {pr['linear_solves']} "
+                f"linear solves, {pr['path_rejected']} of {pr['path_attempts']} path attempts rejected")
+
+    l27, d27 = st[w27 + ("local",)], st[w27 + ("dilatant",)]
+    assert d27["converged"] and not st[w84 + ("dilatant",)]["converged"] and not st[c24 + ("dilatant",)]["converged"]
+    assert (f"wedge30 27k: local {l27['cpu_seconds']:.1f} s CPU ({prof[w27 + ('local',)]['linear_solves']} linear "
+            f"solves), dilatant converged in {d27['cpu_seconds']:.1f} s ({d27['cpu_vs_local']:.2f}x; "
+            f"{prof[w27 + ('dilatant',)]['linear_solves']} linear solves;") in flat
+    assert (f"W {d27['discharge_rate']:.3f} against {l27['discharge_rate']:.3f} kg/(s m); 84k: local "
+            f"{st[w84 + ('local',)]['cpu_seconds']:.1f} s, {failed(w84)}; its PARDISO factorizations "
+            f"{prof[w84 + ('dilatant',)]['linear_solve_seconds']:.0f} s of wall); cone30 24k: local "
+            f"{st[c24 + ('local',)]['cpu_seconds']:.1f} s, {failed(c24)})") in flat
     assert (f"(the 24k cone's dilatant solve took {t['cone30', 0.001, 'dilatant']['wall_seconds']:.0f} s wall on "
             f"this machine)") in flat
     assert (f"the path stops at {stop(t['wedge30', 0.004, 'dilatant']):.2f} of the law on its 7.6k-unknown wedge "
@@ -1273,7 +1282,7 @@ def test_sweep_speedup_section_of_docs_sweeps_is_the_record():
     assert r["failed"] == {"1": 0, "2": 0}
     assert (f"agree to {r['max_relative_difference_discharge_1_vs_2']:.1e} (relative)" in flat and
             f"(load average {_range(r['load_average_before'] + r['load_average_after'])} before and after" in flat)
-    assert f"(commit {r['provenance']['commit']}, {r['provenance']['date'][:10]}" in flat
+    assert f"(commit {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}" in flat
 
 
 def test_main_job_time_quoted_in_the_readme_quick_start():
