@@ -961,7 +961,9 @@ def _calibration_row():
     t = idle["timing"]
     assert all(a == b for a, b in idle["same_as_record"].values())
     quick = _load("calibration_quick_time.json")
-    return ["calibration.json", "calibration_time_idle.json", "calibration_quick_time.json"], [
+    cost = _load("calibration_cost.json")
+    assert cost["default_new"]["cpu_seconds"] < 180 and cost["bitwise"]
+    return ["calibration.json", "calibration_time_idle.json", "calibration_quick_time.json", "calibration_cost.json"], [
         f"`--quick` {quick['timing']['cpu_seconds']:.0f} s CPU ({quick['timing']['wall_seconds']:.0f} s wall at load "
         f"{float(quick['conditions'].split('load average ')[1].split()[0]):.1f}",
         f"{b['cpu_seconds']:.0f} s CPU ({b['wall_seconds']:.0f} s wall, load {b['load_average_at_end'][0]:.0f}) at "
@@ -969,7 +971,10 @@ def _calibration_row():
         f"{idle['provenance']['commit']}: {t['cpu_seconds']:.0f} s CPU, {t['wall_seconds']:.0f} s wall",
         f"rheometer {t['stages']['rheometer']['cpu_seconds']:.0f} s, wall cell {t['stages']['wall_cell']['cpu_seconds']:.0f} s, "
         f"h_stop {t['stages']['h_stop']['cpu_seconds']:.0f} s",
-        f"MISSED by {t['cpu_seconds'] - 180:.0f} s ({t['cpu_seconds']:.0f} s CPU idle)",
+        f"MET, {cost['default_new']['cpu_seconds']:.0f} s CPU measured at load "
+        f"{cost['default_new']['load_average_at_end'][0]:.0f}",
+        f"{cost['quick_median_cpu_seconds']['base']:.1f} → {cost['quick_median_cpu_seconds']['new']:.1f} s CPU, "
+        f"{cost['quick_ratio_of_medians_new_over_base']:.2f}×",
         f"μ_s {A['mu_s']:.3f}/{others['threads 2']:.3f}/{others['seeds 3,4']:.3f}"]
 
 
@@ -1568,3 +1573,14 @@ def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
     secs = [c["seconds"] for c in wedge]
     assert (f"{sw['wall_time_s'] / 60:.1f} min wall, {min(secs):.0f}–{max(secs):.0f} s a case" in flat and
             f"ρ_b = {fits['dem_wedge']['fixed_exponent']['bulk_density']:.0f} kg/m³ (mean)" in flat)
+
+
+def test_calibration_cost_sentence_of_docs_calibration_is_the_record():
+    """docs/calibration.md's Cost bullet quotes the after-89c868c default run and the quick pairs."""
+    cost = _load("calibration_cost.json")
+    new = cost["default_new"]
+    text = " ".join(_doc("calibration.md").split())
+    for claim in (f"{new['cpu_seconds']:.0f} s CPU at a load of {new['load_average_at_end'][0]:.0f} "
+                  f"({new['stages_cpu_seconds']['rheometer']:.0f} s the rheometer)",
+                  f"took {cost['quick_ratio_of_medians_new_over_base']:.2f}× its CPU time"):
+        assert claim in text, claim
