@@ -24,24 +24,53 @@ def _load(name):
 
 
 def test_outlet_study_numbers_quoted_in_the_readme():
-    """README: "the dilatant law (pressure-jump stabilized) converges in every row and meets the
-    discharge targets in all four: wedge +7.3 % (D/d 6.7), +3.1 % (D/d 10), cone −6.5 % (D/d 6),
-    +1.8 % (D/d 8); the local and nonlocal laws +35–53 %; velocity met only by the dilatant law at
-    wedge D/d 6.7 and cone D/d 8; wall normal stress met but by the cone's local D/d 6 row and both
-    dilatant cone rows"."""
-    rows = _load("outlet_study.json")["rows"]
+    """README: recorded for the wedge at D/d 6.7, 10, 15 and the cone at D/d 6, 8, 10 (the new two
+    with the local law, the wedge D/d 15 also with a dilatant row without solution): "the dilatant
+    law meets the discharge targets in its four solved rows: wedge +7.3 % (D/d 6.7), +3.1 % (D/d 10),
+    cone −6.5 % (D/d 6), +1.8 % (D/d 8), and has no solution at wedge D/d 15 (its path stops at 0.906
+    of the law); the local and nonlocal laws +29–53 %, falling with D/d; velocity met only by the
+    dilatant law at wedge D/d 6.7 and cone D/d 8; wall normal stress met but by the cone's local D/d 6
+    row and both dilatant cone rows"; the Beverloo fits (95 %) "DEM wedge C = 1.30 [1.26, 1.35],
+    k = 1.26 [1.01, 1.50], the local law's C = 1.52, k = 0.33 both outside (MISSED); DEM cone
+    C = 0.72 [0.47, 0.97], k = 1.31 [0.23, 2.38], the local law's 0.78, 0.57 inside (MET); the other
+    laws have two points"."""
+    rec = _load("outlet_study.json")
+    rows = rec["rows"]
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
-    assert all(r["error"] is None for r in rows) and len(rows) == 12
+    assert sorted({(g, D) for g, D, _ in by}) == [("cone", 6.0), ("cone", 8.0), ("cone", 10.0), ("wedge", 6.7),
+                                                   ("wedge", 10.0), ("wedge", 15.0)]
+    assert [k for k in by if k[1] in (10.0, 15.0) and k not in (("wedge", 10.0, "dilatant"),
+                                                                   ("wedge", 10.0, "nonlocal"))] == \
+        [("cone", 10.0, "local"), ("wedge", 10.0, "local"), ("wedge", 15.0, "local"), ("wedge", 15.0, "dilatant")]
+    failed = [k for k, r in by.items() if r["error"] is not None]
+    assert failed == [("wedge", 15.0, "dilatant")] and "stopped at 0.9062 of the law" in by[failed[0]]["error"]
+    ok = [r for k, r in by.items() if k not in failed]
     dil = [round(100 * (by[k]["ratio"] - 1), 1) for k in
            (("wedge", 6.7, "dilatant"), ("wedge", 10.0, "dilatant"), ("cone", 6.0, "dilatant"), ("cone", 8.0, "dilatant"))]
     assert dil == [7.3, 3.1, -6.5, 1.8]
-    assert all(by[k]["discharge_met"] for k in by if k[2] == "dilatant")
-    others = [r["ratio"] for r in rows if r["model"] in ("local", "nonlocal")]
-    assert round(100 * (min(others) - 1)) == 35 and round(100 * (max(others) - 1)) == 53
-    met = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in rows if r["velocity_l2"] <= 0.15)
+    assert all(r["discharge_met"] for r in ok if r["model"] == "dilatant")
+    others = [r["ratio"] for r in ok if r["model"] in ("local", "nonlocal")]
+    assert round(100 * (min(others) - 1)) == 29 and round(100 * (max(others) - 1)) == 53
+    for g in ("wedge", "cone"):  # "falling with D/d"
+        local = [r["ratio"] for r in sorted(ok, key=lambda r: r["D_over_d"]) if r["geometry"] == g and r["model"] == "local"]
+        assert len(local) == 3 and local == sorted(local, reverse=True)
+    met = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if r["velocity_l2"] <= 0.15)
     assert met == [("cone", 8.0, "dilatant"), ("wedge", 6.7, "dilatant")]  # the issue's limit: 15 %
-    missed = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in rows if r["wall_normal_l2"] > 0.2)
+    missed = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if r["wall_normal_l2"] > 0.2)
     assert missed == [("cone", 6.0, "dilatant"), ("cone", 6.0, "local"), ("cone", 8.0, "dilatant")]
+    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
+
+    def ci(e, name, nd):
+        return [round(e[name], nd)] + [round(x, nd) for x in e[name + "_ci"]]
+
+    assert ci(fits["wedge", "DEM"], "C", 2) == [1.30, 1.26, 1.35] and ci(fits["wedge", "DEM"], "k", 2) == [1.26, 1.01, 1.50]
+    assert ci(fits["cone", "DEM"], "C", 2) == [0.72, 0.47, 0.97] and ci(fits["cone", "DEM"], "k", 2) == [1.31, 0.23, 2.38]
+    wl, cl = fits["wedge", "FEM local"], fits["cone", "FEM local"]
+    assert (round(wl["C"], 2), round(wl["k"], 2), wl["C_in_dem_interval"], wl["k_in_dem_interval"]) == (1.52, 0.33, False, False)
+    assert (round(cl["C"], 2), round(cl["k"], 2), cl["C_in_dem_interval"], cl["k_in_dem_interval"]) == (0.78, 0.57, True, True)
+    assert all(e["n_points"] == 2 and "C" not in e for (g, s), e in fits.items() if s in ("FEM dilatant", "FEM nonlocal"))
+    assert rec["target_verdicts"]["local"]["beverloo_wedge"]["met"] is False
+    assert rec["target_verdicts"]["local"]["beverloo_cone"]["met"] is True
 
 
 def test_main_comparison_numbers_quoted_in_the_docs():
@@ -174,12 +203,18 @@ def test_dem_column_and_liggghts_records_quoted_in_the_readme():
 
 
 def test_outlet_study_targets_paragraph_of_docs_coupling():
-    """docs/coupling.md, "Targets": wedge D/d 6.7 local +47 %, nonlocal +46 %; cone D/d 6 local
-    +53 %, nonlocal +47 %; cone D/d 8 local +40 %, nonlocal +36 %; wedge D/d 10 local +36 %,
-    nonlocal +35 %; velocity 0.140 (wedge D/d 6.7) and 0.124 (cone D/d 8) for the dilatant law,
-    0.182 in its other two rows; wall normal stress 0.09–0.14 on the wedge, the dilatant cone rows
-    0.259, the cone's local D/d 6 row 0.216, the other cone rows 0.16–0.18."""
-    rows = _load("outlet_study.json")["rows"]
+    """docs/coupling.md, "Targets": wedge D/d 6.7 local +47 %, nonlocal +46 %; D/d 10 local +36 %,
+    nonlocal +35 %; D/d 15 local +29 %; cone D/d 6 local +53 %, nonlocal +47 %; D/d 8 local +40 %,
+    nonlocal +36 %; D/d 10 local +32 %; velocity 0.140 (wedge D/d 6.7) and 0.124 (cone D/d 8) for
+    the dilatant law, 0.182 in its other two rows, every local and nonlocal row 0.26–0.41; wall
+    normal stress 0.09–0.14 on the wedge, the dilatant cone rows 0.259, the cone's local D/d 6 row
+    0.216, the other cone rows 0.16–0.18; "What the numbers point to": the DEM's φ above the outlet
+    0.47, 0.50, 0.53 (wedge), 0.45, 0.48, 0.50 (cone); the scaled local/nonlocal velocity misfit
+    0.12–0.20 at D/d ≤ 10 (cone D/d 10: 0.141), 0.370 (unscaled 0.349) and φ 0.316 at wedge D/d 15,
+    where the DEM bed is at 160 mm against the FEM's 131.9 mm; the wedge local fit's C above the
+    DEM interval by 0.17 and k below it by 0.68."""
+    rec = _load("outlet_study.json")
+    rows = [r for r in rec["rows"] if r["error"] is None]
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
 
     def pct(key, digits=0):
@@ -187,11 +222,14 @@ def test_outlet_study_targets_paragraph_of_docs_coupling():
 
     assert (pct(("wedge", 6.7, "local")), pct(("wedge", 6.7, "nonlocal"))) == (47, 46)
     assert (pct(("wedge", 10.0, "local")), pct(("wedge", 10.0, "nonlocal"))) == (36, 35)
+    assert pct(("wedge", 15.0, "local")) == 29 and pct(("cone", 10.0, "local")) == 32
     assert (pct(("cone", 6.0, "local")), pct(("cone", 6.0, "nonlocal"))) == (53, 47)
     assert (pct(("cone", 8.0, "local")), pct(("cone", 8.0, "nonlocal"))) == (40, 36)
     vel = [round(by[g, D, "dilatant"]["velocity_l2"], 3) for g, D in (("wedge", 6.7), ("cone", 8.0), ("wedge", 10.0),
                                                                       ("cone", 6.0))]
     assert vel == [0.140, 0.124, 0.182, 0.182]
+    lv = [r["velocity_l2"] for r in rows if r["model"] != "dilatant"]
+    assert (round(min(lv), 2), round(max(lv), 2)) == (0.26, 0.41)
     wedge = [r["wall_normal_l2"] for r in rows if r["geometry"] == "wedge"]
     assert (round(min(wedge), 2), round(max(wedge), 2)) == (0.09, 0.14)
     assert [round(by["cone", D, "dilatant"]["wall_normal_l2"], 3) for D in (6.0, 8.0)] == [0.259, 0.259]
@@ -199,6 +237,18 @@ def test_outlet_study_targets_paragraph_of_docs_coupling():
     cone = [r["wall_normal_l2"] for r in rows if r["geometry"] == "cone" and r["model"] != "dilatant"
             and (round(r["D_over_d"], 1), r["model"]) != (6.0, "local")]
     assert (round(min(cone), 2), round(max(cone), 2)) == (0.16, 0.18)
+    phi = [round(by[g, D, "local"]["dem_solid_fraction_above_outlet"], 2)
+           for g, D in (("wedge", 6.7), ("wedge", 10.0), ("wedge", 15.0), ("cone", 6.0), ("cone", 8.0), ("cone", 10.0))]
+    assert phi == [0.47, 0.50, 0.53, 0.45, 0.48, 0.50]
+    scaled = [r["velocity_l2_scaled"] for r in rows if r["model"] != "dilatant" and r["D_over_d"] < 10.5]
+    assert (round(min(scaled), 2), round(max(scaled), 2)) == (0.12, 0.20)
+    assert round(by["cone", 10.0, "local"]["velocity_l2_scaled"], 3) == 0.141
+    w15 = by["wedge", 15.0, "local"]
+    assert (round(w15["velocity_l2_scaled"], 3), round(w15["velocity_l2"], 3), round(w15["phi_l2"], 3)) == (0.370, 0.349, 0.316)
+    assert (round(1e3 * w15["dem_bed_height"]), round(1e3 * w15["fem_fill_height"], 1)) == (160, 131.9)
+    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
+    dem, loc = fits["wedge", "DEM"], fits["wedge", "FEM local"]
+    assert round(loc["C"] - dem["C_ci"][1], 2) == 0.17 and round(dem["k_ci"][0] - loc["k"], 2) == 0.68
 
 
 def test_mesh_convergence_table_of_docs_meshing_is_the_record():
