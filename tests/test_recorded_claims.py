@@ -27,8 +27,8 @@ def test_outlet_study_numbers_quoted_in_the_readme():
     """README: recorded for the wedge at D/d 6.7, 10, 15 and the cone at D/d 6, 8, 10 (the new two
     with the local law, the wedge D/d 15 also with a dilatant row without solution): "the dilatant
     law meets the discharge targets in its four solved rows: wedge +7.3 % (D/d 6.7), +3.1 % (D/d 10),
-    cone −6.5 % (D/d 6), +1.8 % (D/d 8), and has no solution at wedge D/d 15 (its path stops at 0.906
-    of the law); the local and nonlocal laws +29–53 %, falling with D/d; velocity met only by the
+    cone −6.5 % (D/d 6), +1.8 % (D/d 8), and has no solution at wedge D/d 15 and cone D/d 10 (its path
+    stops at 0.906 and 0.797 of the law); the local and nonlocal laws +29–53 %, falling with D/d; velocity met only by the
     dilatant law at wedge D/d 6.7 and cone D/d 8; wall normal stress met but by the cone's local D/d 6
     row and both dilatant cone rows"; the Beverloo fits (95 %) "DEM wedge C = 1.30 [1.26, 1.35],
     k = 1.26 [1.01, 1.50], the local law's C = 1.52, k = 0.33 both outside (MISSED); DEM cone
@@ -41,9 +41,12 @@ def test_outlet_study_numbers_quoted_in_the_readme():
                                                    ("wedge", 10.0), ("wedge", 15.0)]
     assert [k for k in by if k[1] in (10.0, 15.0) and k not in (("wedge", 10.0, "dilatant"),
                                                                    ("wedge", 10.0, "nonlocal"))] == \
-        [("cone", 10.0, "local"), ("wedge", 10.0, "local"), ("wedge", 15.0, "local"), ("wedge", 15.0, "dilatant")]
+        [("cone", 10.0, "local"), ("cone", 10.0, "dilatant"), ("wedge", 10.0, "local"), ("wedge", 15.0, "local"),
+         ("wedge", 15.0, "dilatant")]
     failed = [k for k, r in by.items() if r["error"] is not None]
-    assert failed == [("wedge", 15.0, "dilatant")] and "stopped at 0.9062 of the law" in by[failed[0]]["error"]
+    assert failed == [("cone", 10.0, "dilatant"), ("wedge", 15.0, "dilatant")]
+    assert "stopped at 0.9062 of the law" in by["wedge", 15.0, "dilatant"]["error"]
+    assert "stopped at 0.7969 of the law" in by["cone", 10.0, "dilatant"]["error"]
     ok = [r for k, r in by.items() if k not in failed]
     dil = [round(100 * (by[k]["ratio"] - 1), 1) for k in
            (("wedge", 6.7, "dilatant"), ("wedge", 10.0, "dilatant"), ("cone", 6.0, "dilatant"), ("cone", 8.0, "dilatant"))]
