@@ -180,8 +180,7 @@ def test_results_section_of_docs_coupling_is_the_record():
     claims.append("on the 7.6k-unknown wedge30 and the 3.2k-unknown cone30 of the law-cost benchmark "
                   "(`benchmarks/results/law_cost.json`, A = 0.5) the outer iteration does not reach rtol 1e-4 in 100 "
                   "iterations")
-    missing = [x for x in claims if x not in flat]
-    assert not missing, "docs/coupling.md does not say (the records do):\n" + "\n".join(missing)
+    _assert_says(flat, claims, "docs/coupling.md", "the records do")
 
 @pytest.mark.parametrize("name, C, k, passed", [("dem_beverloo_cone30", 0.63, 1.14, True),
                                                 ("dem_beverloo_flat_silo", 0.49, None, False)])
@@ -567,8 +566,7 @@ def test_calibration_what_these_numbers_say_is_the_record():
         f"{recorded[s1]:.0f} t_i) is extension of windows that were not steady after W ({extended[s1]} of "
         f"{len([p for p in A['points'] if p['seed'] == s1])} points)",
     ]
-    missing = [c for c in claims if c not in flat]
-    assert not missing, "docs/calibration.md does not say (the records do):\n" + "\n".join(missing)
+    _assert_says(flat, claims, "docs/calibration.md", "the records do")
 
 
 
@@ -1063,8 +1061,7 @@ def test_readme_benchmark_row_quotes_its_records(command):
         commit, date = _commit_and_date(name)
         assert commit in cell and date in cell, f"{name}: commit {commit}, date {date} not in the row"
         assert any(fnmatch.fnmatch(name, Path(c).name) for c in re.findall(r"`([^`]+)`", cell)), f"{name} not cited"
-    missing = [c for c in claims if c not in cell]
-    assert not missing, "the README row does not say (the records do):\n" + "\n".join(missing)
+    _assert_says(cell, claims, "the README row", "the records do")
 
 
 # --- docs/dem.md and docs/dem_walls_benchmark.md: the settled-bed and wall benchmarks' records.
@@ -1153,8 +1150,7 @@ def test_settled_bed_paragraphs_of_docs_dem_are_the_records():
         f"({listed(per['speedup_2_threads_wall'])}); two fixed threads {ratio['speedup_2_threads_fixed_wall']:.2f}× "
         f"({listed(per['speedup_2_threads_fixed_wall'])})",
     ]
-    missing = [c for c in claims if c not in flat]
-    assert not missing, "docs/dem.md does not say (dem_bed.json does):\n" + "\n".join(missing)
+    _assert_says(flat, claims, "docs/dem.md", "dem_bed.json does")
     assert abs(rec["params"]["steps"] - 2000) == 0 and abs(lig["listed_pairs"] - runs["ours_1"]["listed_pairs"]) < 10
     r7 = _load("dem_bed_run7_1916.json")["results"]
     rows = _table(_doc("dem.md"), "| N | ours 1 thread | ours 2 threads |")
@@ -1518,6 +1514,12 @@ def _fit_cells(fit, free=True):
     fx, fr = fit["fixed_exponent"], fit["free_exponent"]
     cells = [[fx["C"], *fx["C_ci"]], [fx["k"], *fx["k_ci"]], [fr["exponent"], *fr["exponent_ci"]]]
     return cells + ([[fr["C"], *fr["C_ci"]], [fr["k"], *fr["k_ci"]]] if free else [])
+
+
+def _assert_says(text, claims, where, source):
+    """Every claim (a record's number formatted as the text writes it) is in ``text``."""
+    missing = [c for c in claims if c not in text]
+    assert not missing, f"{where} does not say ({source}):\n" + "\n".join(missing)
 
 
 def _check_rows(rows, expected):
