@@ -14,7 +14,7 @@ from hopperfem.provenance import markdown_line, provenance
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 FILES = sorted(p for p in RESULTS.rglob("*") if p.is_file() and p.suffix in (".json", ".md"))
 COMMIT = re.compile(r"^[0-9a-f]{7,40}([-+]dirty)?$")
-MD_LINE = re.compile(r"^Provenance: commit ([0-9a-f]{7,40}(?:-dirty)?), date (\S+?)[\s(]", re.M)
+MD_LINE = re.compile(r"^Provenance: commit ([0-9a-f]{7,40}(?:-dirty)?), date (\S+?)(?: to (\S+?))?[\s(]", re.M)
 
 
 def record_of(path: Path) -> dict:
@@ -25,7 +25,14 @@ def record_of(path: Path) -> dict:
         assert isinstance(data, dict), f"{path.name}: top level must be an object"
         return data.get("provenance", data)
     match = MD_LINE.search(path.read_text() + "\n")
-    return {"commit": match.group(1), "date": match.group(2)} if match else {}
+    return _of_match(match) if match else {}
+
+
+def _of_match(match) -> dict:
+    """``{"commit", "date"}`` of a ``Provenance:`` line; the date "<start> to <end>" of a long run
+    as the JSON records write it."""
+    date = match.group(2) + (f" to {match.group(3)}" if match.group(3) else "")
+    return {"commit": match.group(1), "date": date}
 
 
 def test_there_are_results_files():
@@ -49,7 +56,7 @@ def test_provenance_of_a_run_is_the_checkout():
 
 def record_of_line(line: str) -> dict:
     match = MD_LINE.search(line + "\n")
-    return {"commit": match.group(1), "date": match.group(2)}
+    return _of_match(match)
 
 
 def figure_of_a_record(path: Path) -> bool:
@@ -80,6 +87,51 @@ def test_results_file_commit_is_a_commit_of_this_repository(path):
     found = subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=RESULTS,
                            capture_output=True)
     assert found.returncode == 0, f"{path.name}: commit {commit!r} is not in this repository"
+
+
+def _interval(date: str) -> tuple[datetime.datetime, datetime.datetime]:
+    """Start and end of a record's date (an ISO 8601 time, or "<start> to <end>"; no time zone
+    means UTC); a single time is both."""
+    def parse(x):
+        t = datetime.datetime.fromisoformat(x.rstrip("."))
+        return t if t.tzinfo else t.replace(tzinfo=datetime.timezone.utc)
+
+    start, _, end = date.partition(" to ")
+    return parse(start), parse(end or start)
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(RESULTS)))
+def test_results_file_commit_is_in_the_history_of_head_and_the_run_ends_after_it(path):
+    """The recorded commit is an ancestor of HEAD (not a commit of a dropped branch, whose code the
+    history no longer holds), and the run cannot have ended before that commit existed (a record
+    that names a later commit than the code it ran, or a date copied from an older record, fails).
+    A run of uncommitted code names the commit its code went into and ends after it (a start date
+    alone then is before the commit: the record says "<start> to <end>")."""
+    import subprocess
+
+    record = record_of(path)
+    commit = re.split(r"[-+]", str(record.get("commit")))[0]
+    ancestor = subprocess.run(["git", "merge-base", "--is-ancestor", commit, "HEAD"], cwd=RESULTS,
+                              capture_output=True)
+    assert ancestor.returncode == 0, f"{path.name}: commit {commit!r} is not an ancestor of HEAD"
+    committed = _commit_time(commit)
+    _, ended = _interval(str(record.get("date")))
+    assert ended >= committed - datetime.timedelta(seconds=1), (
+        f"{path.name}: run dated {record.get('date')} ends before its commit {commit} was committed ({committed})")
+
+
+PAIRS = sorted({p.with_suffix("") for p in FILES if p.suffix == ".md"}
+               & {p.with_suffix("") for p in FILES if p.suffix == ".json"})
+
+
+@pytest.mark.parametrize("stem", PAIRS, ids=lambda p: str(p.relative_to(RESULTS)))
+def test_markdown_and_json_of_one_record_name_the_same_run(stem):
+    """``<stem>.md`` beside ``<stem>.json`` is the same run's summary: the same commit and the same
+    start (a JSON re-recorded under an old Markdown, or the reverse, fails)."""
+    md, js = record_of(stem.with_suffix(".md")), record_of(stem.with_suffix(".json"))
+    assert md.get("commit") == js.get("commit"), f"{stem.name}: md {md.get('commit')} vs json {js.get('commit')}"
+    assert _interval(str(md.get("date")))[0] == _interval(str(js.get("date")))[0], (
+        f"{stem.name}: md {md.get('date')} vs json {js.get('date')}")
 
 
 @pytest.mark.parametrize("path", [p for p in FILES if p.suffix == ".json"],
