@@ -56,9 +56,13 @@ sim.run(20)
 
 WORKLOADS = {
     "simulation": [sys.executable, "-c", SIMULATION_SNIPPET],
-    "compare_quick": [sys.executable, "-m", "hopperfem", "compare", "--quick", "--model",
-                      "dilatant", "--no-cache", "--no-progress"],
+    "compare_quick": [sys.executable, "-c", "import sys; from hopperfem.cli import main; sys.exit(main())",
+                      "compare", "--quick", "--model", "dilatant", "--no-cache", "--no-progress"],
 }
+
+
+COMMANDS = {"simulation": "python -c <one 1-thread Simulation, 125 grains, 20 steps>",
+            "compare_quick": "hopperfem compare --quick --model dilatant --no-cache --no-progress"}
 
 
 def timed_child(cmd: list[str], env: dict, cwd: Path) -> dict:
@@ -83,7 +87,7 @@ def measure(name: str) -> dict:
         print(f"{name}: cold {cold['cpu_s']:.1f} s CPU ({cold['wall_s']:.1f} s wall)", flush=True)
         warm = timed_child(WORKLOADS[name], env, Path(work))
         print(f"{name}: warm {warm['cpu_s']:.1f} s CPU ({warm['wall_s']:.1f} s wall)", flush=True)
-    return {"workload": name, "command": " ".join(WORKLOADS[name][:2] + (["<snippet>"] if name == "simulation" else WORKLOADS[name][2:])),
+    return {"workload": name, "command": COMMANDS[name],
             "cold": cold, "warm": warm, "compile_cpu_s": cold["cpu_s"] - warm["cpu_s"]}
 
 
