@@ -835,18 +835,34 @@ def _range(values, fmt=".0f"):
 
 
 def _dem_bed():
-    r = _load("dem_bed.json")
-    res, m = r["results"]["5000"], r["machine"]
-    ratio, per = res["ratios"], res["ratios_per_repeat"]
-    runs = res["runs"]
-    assert res["liggghts_credited"] == "liggghts_serial_skin0.25d"
-    assert runs["liggghts_serial_skin0.25d"]["psps_cpu"] > runs["liggghts_serial_skin0.5d"]["psps_cpu"]
-    return ["dem_bed.json"], [
-        f"load {_range(m['load_before'] + m['load_after'])} (shared machine)",
-        f"1 thread **{ratio['ours_1_over_liggghts_cpu']:.2f}×** LIGGGHTS in CPU time (per repeat "
-        f"{', '.join(f'{x:.2f}' for x in per['ours_1_over_liggghts_cpu'])}; LIGGGHTS faster at 0.25 d)",
-        f"measured thread choice {ratio['speedup_2_threads_wall']:.2f}× our 1 thread, 2 fixed threads "
-        f"{ratio['speedup_2_threads_fixed_wall']:.2f}×"]
+    r, busy = _load("dem_bed.json"), _load("dem_bed_busy.json")
+    m = r["machine"]
+    assert busy["provenance"]["commit"].endswith("-dirty") and busy["machine"]["busy_processes"] == 0
+    per = {n: r["results"][n]["ratios_per_repeat"] for n in ("5000", "20000")}
+    ratio = {n: r["results"][n]["ratios"] for n in ("5000", "20000")}
+    assert r["results"]["5000"]["liggghts_credited"] == "liggghts_serial_skin0.25d"
+    assert r["results"]["20000"]["liggghts_credited"] == "liggghts_serial_skin0.5d"
+    assert (m["busy_processes"], m["threading_layer"], r["params"]["steps"]) == (0, "omp", 2000)
+    loads = [m["load_before"][0]] + [x[0] for x in m["load_after_each_size"]]
+
+    def listed(xs):
+        return ", ".join(f"{x:.2f}" for x in xs)
+
+    return ["dem_bed.json", "dem_bed_busy.json"], [
+        f"nothing else running (load {min(loads):.2f}–{max(loads):.2f})",
+        f"N = 5,000: 1 thread **{ratio['5000']['ours_1_over_liggghts_cpu']:.2f}×** LIGGGHTS in CPU time (per repeat "
+        f"{listed(per['5000']['ours_1_over_liggghts_cpu'])}; LIGGGHTS faster at 0.25 d), 2 threads with the measured "
+        f"thread choice {ratio['5000']['speedup_2_threads_wall']:.2f}× our 1 thread (per repeat "
+        f"{listed(per['5000']['speedup_2_threads_wall'])}), 2 fixed threads {ratio['5000']['speedup_2_threads_fixed_wall']:.2f}×",
+        f"N = 20,000: 1 thread **{ratio['20000']['ours_1_over_liggghts_cpu']:.2f}×** (per repeat "
+        f"{listed(per['20000']['ours_1_over_liggghts_cpu'])}; LIGGGHTS faster at 0.5 d), measured thread choice "
+        f"{ratio['20000']['speedup_2_threads_wall']:.2f}× (per repeat {listed(per['20000']['speedup_2_threads_wall'])}), "
+        f"2 fixed threads {ratio['20000']['speedup_2_threads_fixed_wall']:.2f}×",
+        f"({r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, `benchmarks/results/dem_bed.*`)",
+        f"busy machine (load {_range(busy['machine']['load_before'] + busy['machine']['load_after'])}, N = 5,000, "
+        f"{busy['provenance']['commit'][:7]}-dirty, {busy['provenance']['date'][:10]}, `dem_bed_busy.*`): 2 fixed threads "
+        f"{busy['results']['5000']['ratios']['speedup_2_threads_fixed_wall']:.2f}× one thread, the measured choice "
+        f"{busy['results']['5000']['ratios']['speedup_2_threads_wall']:.2f}×"]
 
 
 def _dem_walls():
@@ -1124,10 +1140,11 @@ def test_dem_walls_table_of_docs_dem_walls_benchmark_is_the_records():
 
 
 def test_settled_bed_paragraphs_of_docs_dem_are_the_records():
-    """docs/dem.md: the thread paragraph and "Latest record" quote dem_bed.json; the quiet-machine
-    table's second figures are dem_bed_run7_1916.json (the first, run 6, is in git only)."""
+    """docs/dem.md: the thread paragraph and "Busy-machine record" quote dem_bed_busy.json, "Latest
+    record" dem_bed.json; the quiet-machine table's second figures are dem_bed_run7_1916.json (the
+    first, run 6, is in git only)."""
     flat = _flat(_doc("dem.md"))
-    rec = _load("dem_bed.json")
+    rec = _load("dem_bed_busy.json")
     res = rec["results"]["5000"]
     per, ratio, runs = res["ratios_per_repeat"], res["ratios"], res["runs"]
 
@@ -1150,7 +1167,31 @@ def test_settled_bed_paragraphs_of_docs_dem_are_the_records():
         f"({listed(per['speedup_2_threads_wall'])}); two fixed threads {ratio['speedup_2_threads_fixed_wall']:.2f}× "
         f"({listed(per['speedup_2_threads_fixed_wall'])})",
     ]
-    _assert_says(flat, claims, "docs/dem.md", "dem_bed.json does")
+    _assert_says(flat, claims, "docs/dem.md", "dem_bed_busy.json does")
+    idle = _load("dem_bed.json")["results"]
+    lig = idle["5000"]["runs"]["liggghts_serial_skin0.25d"]
+    i_claims = [
+        f"**{idle['5000']['ratios']['ours_1_over_liggghts_cpu']:.2f}×** at N = 5,000 (per repeat "
+        f"{listed(idle['5000']['ratios_per_repeat']['ours_1_over_liggghts_cpu'])}) and "
+        f"**{idle['20000']['ratios']['ours_1_over_liggghts_cpu']:.2f}×** at N = 20,000 "
+        f"({listed(idle['20000']['ratios_per_repeat']['ours_1_over_liggghts_cpu'])})",
+        f"{idle['5000']['ratios']['speedup_2_threads_wall']:.2f}× one thread at N = 5,000 "
+        f"({listed(idle['5000']['ratios_per_repeat']['speedup_2_threads_wall'])}) and "
+        f"{idle['20000']['ratios']['speedup_2_threads_wall']:.2f}× at N = 20,000 "
+        f"({listed(idle['20000']['ratios_per_repeat']['speedup_2_threads_wall'])}); two fixed threads "
+        f"{idle['5000']['ratios']['speedup_2_threads_fixed_wall']:.2f}× and "
+        f"{idle['20000']['ratios']['speedup_2_threads_fixed_wall']:.2f}×",
+        f"({lig['listed_pairs']:,} listed pairs against {idle['5000']['runs']['liggghts_serial_skin0.5d']['listed_pairs']:,} at",
+        f"(135,720 against {idle['20000']['runs']['liggghts_serial_skin0.25d']['listed_pairs']:,} listed pairs)",
+        f"ranged over {min(lig['cpu_s']):.2f}–{max(lig['cpu_s']):.2f} s at 0.25 d",
+    ]
+    assert idle["20000"]["runs"]["liggghts_serial_skin0.5d"]["listed_pairs"] == 135720
+    _assert_says(flat, i_claims, "docs/dem.md", "dem_bed.json does")
+    wb = _flat(_doc("dem_walls_benchmark.md"))
+    assert (f"one thread {idle['5000']['ratios']['ours_1_over_liggghts_cpu']:.2f}× and "
+            f"{idle['20000']['ratios']['ours_1_over_liggghts_cpu']:.2f}× in CPU time at N = 5,000 / 20,000; at load "
+            f"8–15, `dem_bed_busy.*`, {ratio['ours_1_over_liggghts_cpu']:.2f}×") in wb
+
     assert abs(rec["params"]["steps"] - 2000) == 0 and abs(lig["listed_pairs"] - runs["ours_1"]["listed_pairs"]) < 10
     r7 = _load("dem_bed_run7_1916.json")["results"]
     rows = _table(_doc("dem.md"), "| N | ours 1 thread | ours 2 threads |")
