@@ -229,36 +229,56 @@ def wedge_discharges(A, **mesh_changes):
     return local.discharge_rate, result
 
 
+def nonlocal_wedge(A, **mesh_changes):
+    """`wedge_discharges` summarized: "W_local", "W" [kg/(s m)], "ratio" W / W_local, "converged",
+    "outer_iterations", the last coupled "relative_residual" and relative change of g
+    ("fluidity_change"), the fluidity's smallest value over its largest ("undershoot", P2 dips
+    below 0 where g_loc has its kink) and "cpu_seconds" of the process for both solves."""
+    import time
+
+    cpu = time.process_time()
+    w_local, result = wedge_discharges(A, **mesh_changes)
+    g = result.fluidity
+    return {"A": A, "mesh_changes": mesh_changes, "W_local": float(w_local), "W": float(result.discharge_rate),
+            "ratio": float(result.discharge_rate / w_local), "converged": bool(result.converged),
+            "outer_iterations": len(result.history), "relative_residual": float(result.history[-1].relative_residual),
+            "fluidity_change": float(result.fluidity_changes[-1]),
+            "finite": bool(np.all(np.isfinite(g))), "undershoot": float(g.min() / g.max()),
+            "cpu_seconds": time.process_time() - cpu}
+
+
+NONLOCAL_WEDGES = {"reduced": {"element_size": 0.016, "outlet_element_size": 0.004},
+                   "coarse": {"element_size": 0.008, "outlet_element_size": 0.002}, "default": {}}
+"""The wedge30 meshes of the standard-wedge tests (mesh option changes; default: the case's)."""
+
+
 def test_nonlocal_solve_converges_on_the_standard_wedge_reduced():
     """Reduced twin of the two slow standard-wedge tests: the wedge30 geometry on a 16 mm mesh
     (outlet 4 mm), A = 0.2, against the local law's solution on the same mesh. Same bounds as the
-    full test: converged to 1e-4, 1.0 < W / W_local < 1.05 (measured 1.0088: 18.152 against
-    17.993 kg/(m s), 36 outer iterations, 20 s CPU / 70 s wall at load 10); the P2 undershoot of
-    the fluidity at the kink of g_loc is larger on this mesh: > -6 % of the maximum (measured
-    -4.4 %, -0.9 % at 8 mm)."""
-    w_local, result = wedge_discharges(0.2, element_size=0.016, outlet_element_size=0.004)
-    assert result.converged and result.history[-1].relative_residual <= 1e-4
-    assert np.all(np.isfinite(result.fluidity)) and result.fluidity.min() > -0.06 * result.fluidity.max()
-    assert 1.0 < result.discharge_rate / w_local < 1.05
+    full test: converged to 1e-4, 1.0 < W / W_local < 1.05; the P2 undershoot of the fluidity at
+    the kink of g_loc is larger on this mesh: > -6 % of the maximum. Measured values:
+    benchmarks/results/verification_fluidity.json (docs/fluidity.md)."""
+    r = nonlocal_wedge(0.2, **NONLOCAL_WEDGES["reduced"])
+    assert r["converged"] and r["relative_residual"] <= 1e-4
+    assert r["finite"] and r["undershoot"] > -0.06
+    assert 1.0 < r["ratio"] < 1.05
 
 
 @pytest.mark.slow
 def test_nonlocal_solve_converges_on_a_coarse_standard_wedge():
     """About 60 s alone, 200 s on a loaded machine: in the slow set."""
-    w_local, result = wedge_discharges(0.2, element_size=0.008, outlet_element_size=0.002)
-    assert result.converged and result.history[-1].relative_residual <= 1e-4
-    # P2 undershoots a little where g_loc has its kink (mu = mu_s): -0.9 % of the maximum here
-    assert np.all(np.isfinite(result.fluidity)) and result.fluidity.min() > -0.02 * result.fluidity.max()
-    assert 0.9 < result.discharge_rate / w_local < 1.1
+    r = nonlocal_wedge(0.2, **NONLOCAL_WEDGES["coarse"])
+    assert r["converged"] and r["relative_residual"] <= 1e-4
+    # P2 undershoots a little where g_loc has its kink (mu = mu_s)
+    assert r["finite"] and r["undershoot"] > -0.02
+    assert 0.9 < r["ratio"] < 1.1
 
 
 @pytest.mark.slow
 def test_nonlocal_solve_converges_on_the_standard_wedge():
-    """Measured (d9c0a39): W = 19.109 against 18.965 kg/(m s) for the local law at A = 0.2
-    (52 outer iterations to a coupled residual of 1e-5, 178 s)."""
-    w_local, result = wedge_discharges(0.2)
-    assert result.converged and result.history[-1].relative_residual <= 1e-4
-    assert 1.0 < result.discharge_rate / w_local < 1.05
+    r = nonlocal_wedge(0.2, **NONLOCAL_WEDGES["default"])
+    assert r["converged"] and r["relative_residual"] <= 1e-4
+    assert 1.0 < r["ratio"] < 1.05
 
 
 def test_nonlocal_fields_are_written_for_paraview_and_plotted(tmp_path):

@@ -1680,3 +1680,37 @@ def test_calibration_cost_sentence_of_docs_calibration_is_the_record():
                   f"({new['stages_cpu_seconds']['rheometer']:.0f} s the rheometer)",
                   f"took {cost['quick_ratio_of_medians_new_over_base']:.2f}× its CPU time"):
         assert claim in text, claim
+
+
+def test_standard_hoppers_paragraph_of_docs_flow_is_the_records():
+    """docs/flow.md, the dilatant law "On the standard hoppers": the main comparison's discharge
+    and outlet solid fraction (compare_wedge30.json), the local law's W on every law-cost mesh and
+    how far apart they are, and the two converged dilatant solves of the law-cost records."""
+    rec = _load("compare_wedge30.json")
+    fem = rec["parameters"]["fem_solver"]
+    assert rec["model"] == "dilatant" and fem["solver"]["pressure_jump_stabilization"] == 2.5
+    d, o = rec["discharge"], rec["metrics"]["outlet"]
+    cost = {(x["case"], x["n_unknowns"], x["law"]): x for x in _load("law_cost.json")["summary"]}
+    stab = {(x["case"], x["n_unknowns"], x["law"]): x for x in _load("law_cost_stabilized.json")["summary"]}
+    wedge = [cost["wedge30", n, "local"]["discharge_rate"] for n in (7629, 26908, 84113)]
+    cone = [cost["cone30", n, "local"]["discharge_rate"] for n in (3160, 23602)]
+    assert all(cost[k]["converged"] for k in cost if k[2] == "local" and k[1])
+
+    def apart(w):
+        return 100 * (max(w) - min(w)) / min(w)
+
+    small, stabilized = cost["cone30", 3160, "dilatant"], stab["wedge30", 26908, "dilatant"]
+    assert small["converged"] and stabilized["converged"]
+    _assert_says(_flat(_doc("flow.md")), [
+        f"`mu_w` {fem['boundary_conditions']['wall']['wall_friction']:.3f}) gives on the default wedge30 mesh "
+        f"({fem['n_unknowns']} unknowns) W = {d['fem']:.2f} kg/(s m) against the DEM's {d['dem']:.2f} ± "
+        f"{d['dem_error']:.2f} ({100 * d['fem_vs_dem']:+.0f} %), and a solid fraction above the outlet of "
+        f"{o['fem_solid_fraction_above_outlet']:.3f} against the DEM's {o['dem_solid_fraction_above_outlet']:.3f}.",
+        f"wedge30 {wedge[0]:.2f}, {wedge[1]:.2f}, {wedge[2]:.2f} kg/(s m) at 7629, 26908, 84113 unknowns "
+        f"({apart(wedge):.2f} % apart), cone30 {cone[0]:.4f} and {cone[1]:.4f} kg/s at 3160 and 23602 "
+        f"({apart(cone):.2f} %)",
+        f"3160-unknown cone without the stabilization (W {small['discharge_rate']:.4f} kg/s) and on the "
+        f"26908-unknown wedge with it (W {stabilized['discharge_rate']:.3f} kg/(s m))",
+        f"converges on the wedge's own default mesh, {fem['n_unknowns']} unknowns with the case's refinement "
+        f"distance, in the main comparison, `compare_wedge30.json`",
+    ], "docs/flow.md", "compare_wedge30.json and the law-cost records do")

@@ -54,23 +54,36 @@ def fitted_rate(hs, errors):
     return np.polyfit(np.log(hs), np.log(errors), 1)[0]
 
 
-@pytest.mark.parametrize("axisymmetric", [False, True])
-def test_linear_column_converges_with_p1_rates(axisymmetric):
+def column_p1_rates(axisymmetric):
+    """Fitted L2 rates (sigma_zz, sigma_xx, u) of the P1 column on 4, 8, 16 cells across, and the
+    finest mesh's sigma_zz error."""
     ns = [4, 8, 16]
     errs = np.array([column_errors(n, 1, axisymmetric, penalty=1e7)[:3] for n in ns])
     hs = 1.0 / np.array(ns)
-    assert fitted_rate(hs, errs[:, 0]) == pytest.approx(1.0, abs=0.1)  # stress: O(h)
-    assert fitted_rate(hs, errs[:, 1]) == pytest.approx(1.0, abs=0.1)
-    assert fitted_rate(hs, errs[:, 2]) == pytest.approx(2.0, abs=0.15)  # displacement: O(h^2)
-    assert errs[-1, 0] < 0.02
+    return {"rates": [float(fitted_rate(hs, errs[:, k])) for k in range(3)],
+            "finest_stress_error": float(errs[-1, 0])}
+
+
+@pytest.mark.parametrize("axisymmetric", [False, True])
+def test_linear_column_converges_with_p1_rates(axisymmetric):
+    c = column_p1_rates(axisymmetric)
+    stress_zz, stress_xx, displacement = c["rates"]
+    assert stress_zz == pytest.approx(1.0, abs=0.1)  # stress: O(h)
+    assert stress_xx == pytest.approx(1.0, abs=0.1)
+    assert displacement == pytest.approx(2.0, abs=0.15)  # displacement: O(h^2)
+    assert c["finest_stress_error"] < 0.02
+
+
+def column_p2_penalty_errors(axisymmetric):
+    """The P2 column's errors (sigma_zz, sigma_xx, u, result) at wall penalty 1e5 and 1e7."""
+    return column_errors(4, 2, axisymmetric, penalty=1e5), column_errors(4, 2, axisymmetric, penalty=1e7)
 
 
 @pytest.mark.parametrize("axisymmetric", [False, True])
 def test_linear_column_is_exact_with_p2_up_to_the_penalty(axisymmetric):
     """The exact column (u_x = 0, u_z quadratic) lies in P2: the only error is the wall penalty,
     which falls as 1/penalty; sigma_zz = -rho g (H - z), sigma_xx = nu/(1-nu) sigma_zz."""
-    e5 = column_errors(4, 2, axisymmetric, penalty=1e5)
-    e7 = column_errors(4, 2, axisymmetric, penalty=1e7)
+    e5, e7 = column_p2_penalty_errors(axisymmetric)
     for a, b in zip(e5[:3], e7[:3]):
         assert b < 1e-6
         assert a / b == pytest.approx(100.0, rel=0.05)
@@ -89,41 +102,65 @@ def test_layer_filling_of_an_elastic_column_equals_one_gravity_step():
     np.testing.assert_allclose(layered.stress, once.stress, atol=1e-6 * RHO * G)
 
 
-@pytest.mark.parametrize(
-    "axisymmetric, phi, n_layers, normal_tolerance, vertical_tolerance",
-    [(False, 30.0, 0, 0.035, 0.07), (True, 60.0, 0, 0.03, 0.015), (False, 30.0, 8, 0.04, 0.07)])
-def test_tall_bin_follows_janssen(axisymmetric, phi, n_layers, normal_tolerance, vertical_tolerance):
-    """Gravity at once (plane: 97 % of the bin at yield; axisymmetric: elastic), and a
-    cohesionless plane bin filled in 8 layers, against Janssen with K from theory: Jaky's
-    1 - sin(phi) where the bin yields, nu / (1 - nu) where it stays elastic. Measured maximum
-    deviations (wall normal / mean vertical stress, of their saturation values): 3.0 / 6.6 %,
-    2.7 / 1.05 %, 3.6 / 6.7 %."""
+def janssen_deviations(axisymmetric, phi, n_layers=0):
+    """`janssen_bin` against Janssen with K from theory, over z > 0.15 H (away from the glued
+    bottom): the maximum deviations of the wall normal stress and of the mean vertical stress, of
+    their saturation values ("normal", "vertical"); the mean deep wall normal stress (depth > 4
+    Janssen lengths) against the saturation rho g R_h / mu_w, which does not depend on K
+    ("deep", relative); the largest |tau_w / (mu_w sigma_n) - 1| where the wall slips (z > 0.1 H,
+    "slip"); the FE stress ratio mean(sigma_n / sigma_v) ("fe_ratio", for information) and the
+    fraction of the bin at yield ("plastic"); "janssen" is `janssen_bin`'s dict."""
     j = janssen_bin(axisymmetric, phi, n_layers)
     z, vertical, normal, shear, K = j["z"], j["vertical"], j["normal"], j["shear"], j["K"]
     H, mu_w, hydraulic_radius = JANSSEN_BIN["height"], j["wall_friction"], j["hydraulic_radius"]
     rho_g = JANSSEN_BIN["bulk_density"] * JANSSEN_BIN["g"]
-    depth = H - z
-    # the wall slips everywhere but at the glued bottom: tau_w = mu_w sigma_n
     slipping = z > 0.1 * H
-    np.testing.assert_allclose(shear[slipping], mu_w * normal[slipping], rtol=0.01)
-    assert j["elastic"] == axisymmetric
     wall_saturation = rho_g * hydraulic_radius / mu_w  # independent of K
-    vertical_stress = j["janssen_vertical"]
     away_from_plug = z > 0.15 * H
-    normal_dev = np.max(np.abs(normal - K * vertical_stress)[away_from_plug]) / wall_saturation
-    vertical_dev = np.max(np.abs(vertical - vertical_stress)[away_from_plug]) / (wall_saturation / K)
-    print(f"K = {K:.3f}: max deviation wall normal {normal_dev:.4f}, vertical {vertical_dev:.4f}")
-    assert normal_dev < normal_tolerance
-    assert vertical_dev < vertical_tolerance
+    deep = (H - z > 4 * hydraulic_radius / (mu_w * K)) & away_from_plug
+    return {
+        "K": K,
+        "normal": float(np.max(np.abs(normal - K * j["janssen_vertical"])[away_from_plug]) / wall_saturation),
+        "vertical": float(np.max(np.abs(vertical - j["janssen_vertical"])[away_from_plug])
+                          / (wall_saturation / K)),
+        "deep": float(np.mean(normal[deep]) / wall_saturation - 1),
+        "slip": float(np.max(np.abs(shear[slipping] / (mu_w * normal[slipping]) - 1))),
+        "fe_ratio": float(np.mean((normal / vertical)[away_from_plug])),
+        "plastic": float(j["result"].plastic_zone().mean()),
+        "janssen": j,
+    }
+
+
+JANSSEN_CASES = [(False, 30.0, 0, 0.035, 0.07), (True, 60.0, 0, 0.03, 0.015), (False, 30.0, 8, 0.04, 0.07)]
+"""(axisymmetric, phi [deg], n_layers, tolerance of the wall normal and of the mean vertical
+stress deviation) of `test_tall_bin_follows_janssen`."""
+
+
+@pytest.mark.parametrize("axisymmetric, phi, n_layers, normal_tolerance, vertical_tolerance", JANSSEN_CASES)
+def test_tall_bin_follows_janssen(axisymmetric, phi, n_layers, normal_tolerance, vertical_tolerance):
+    """Gravity at once (plane: the bin yields; axisymmetric: elastic), and a cohesionless plane
+    bin filled in 8 layers, against Janssen with K from theory: Jaky's 1 - sin(phi) where the bin
+    yields, nu / (1 - nu) where it stays elastic. The measured deviations are recorded in
+    benchmarks/results/verification_static.json (docs/static.md)."""
+    d = janssen_deviations(axisymmetric, phi, n_layers)
+    j, K = d["janssen"], d["K"]
+    H, mu_w, hydraulic_radius = JANSSEN_BIN["height"], j["wall_friction"], j["hydraulic_radius"]
+    rho_g = JANSSEN_BIN["bulk_density"] * JANSSEN_BIN["g"]
+    assert d["slip"] < 0.01  # the wall slips everywhere but at the glued bottom: tau_w = mu_w sigma_n
+    assert j["elastic"] == axisymmetric
+    print(f"K = {K:.3f}: max deviation wall normal {d['normal']:.4f}, vertical {d['vertical']:.4f}")
+    assert d["normal"] < normal_tolerance
+    assert d["vertical"] < vertical_tolerance
     assert H * mu_w * K / hydraulic_radius > 4.5  # tall enough to saturate
-    deep = depth > 4 * hydraulic_radius / (mu_w * K)
-    # measured -1.6 % (plastic: 1 - exp(-depth/l) still short of 1 above the plug), -0.35 % (elastic)
-    assert np.mean(normal[deep & away_from_plug]) == pytest.approx(wall_saturation, rel=0.02)
+    assert abs(d["deep"]) < 0.02
     # the weight not carried by the walls arrives at the bottom
-    assert vertical[depth > 0.8 * H].max() < 0.5 * rho_g * H
+    assert j["vertical"][H - j["z"] > 0.8 * H].max() < 0.5 * rho_g * H
 
 
-def test_jacobian_matches_finite_difference_of_the_residual():
+def jacobian_difference():
+    """``(relative error, plastic points)``: the global Jacobian (bulk + contact + friction)
+    applied to a random direction against the central difference of the residual on the free
+    dofs, at a state with plastic points."""
     mesh = bin_mesh(0.2, 0.4, 3, 6, False)
     material = ElastoPlasticMaterial(1e6, 0.3, 30.0, dilatancy_angle_deg=10.0, cohesion=100.0,
                                      bulk_density=RHO)
@@ -145,13 +182,18 @@ def test_jacobian_matches_finite_difference_of_the_residual():
         return disc.internal_force(stress, active) + f_c, disc.stiffness(tangent, active) + k_c, new
 
     r, K, new = residual(du)
-    assert np.count_nonzero(new.mode == 1) > 20  # the check covers plastic points
     free = disc.free_dofs(active)
     v = rng.standard_normal(disc.n_dofs)
     v[disc.dirichlet] = 0.0
     h = 1e-9
     fd = (residual(du + h * v)[0] - residual(du - h * v)[0]) / (2 * h)
-    assert np.linalg.norm((fd - K @ v)[free]) < 1e-6 * np.linalg.norm(fd[free])
+    return float(np.linalg.norm((fd - K @ v)[free]) / np.linalg.norm(fd[free])), int(np.count_nonzero(new.mode == 1))
+
+
+def test_jacobian_matches_finite_difference_of_the_residual():
+    error, plastic = jacobian_difference()
+    assert plastic > 20  # the check covers plastic points
+    assert error < 1e-6
 
 
 def test_newton_converges_in_one_step_on_a_linear_problem():

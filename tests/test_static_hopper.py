@@ -25,38 +25,54 @@ def filled(name, n_layers=0, cohesion=0.0):
     return hopper_fill_against_slice(name, n_layers=n_layers, cohesion=cohesion)
 
 
-@pytest.mark.parametrize(
-    "name, n_layers, cohesion, rms_tolerance",
-    [("wedge30", 0, 0.0, 0.09), ("cone30", 0, 0.0, 0.09), ("wedge30", 5, 0.0, 0.05),
-     ("cone30", 6, 0.0, 0.05), ("cone30", 6, 16.0, 0.06)],
-)
-def test_hopper_wall_stress_follows_the_slice_method(name, n_layers, cohesion, rms_tolerance):
-    """Cohesionless sand under gravity load steps or filled layer by layer (with the default
-    filling cohesion, removed at the end), and a slightly cohesive sand filled in layers.
-    Measured rms differences (docs/static.md): 7.9, 8.3, 3.7, 4.2, 5.0 %."""
+def slice_differences(name, n_layers=0, cohesion=0.0):
+    """The filled hopper (`filled`) against the slice method over 0.1-0.8 z_t: the relative
+    difference of the wall normal stress at the 15 heights ("relative", at "z_over_zt"), its rms
+    and mean; the largest |tau_w / (mu_w sigma_n) - 1| ("slip"); the largest relative difference of
+    the contact wall pressure from the projected bulk stress n.sigma.n below 0.6 z_t ("bulk"); the
+    largest yield function over the largest stress ("yield"); the number of elements and the
+    largest FE wall normal stress over 0.1-0.8 z_t [Pa]."""
     h = filled(name, n_layers, cohesion)
     result, material, z, normal = h["result"], h["material"], h["z"], h["normal"]
-    predicted, zt = h["predicted"], h["geometry"].transition_height
+    zt = h["geometry"].transition_height
     right = result.wall.x > 0
-    rel = (normal - predicted) / predicted
-    rms = float(np.sqrt(np.mean(rel**2)))
-    print(f"{name} layers={n_layers}: rms relative difference FE vs slice = {rms:.3f}, "
-          f"mean {np.mean(rel):+.3f}")
-    assert rms < rms_tolerance
-    assert abs(np.mean(rel)) < 0.03  # no overall bias; the shape differs (docs/static.md)
-    # the wall slips: tau_w = mu_w sigma_n in the hopper section
-    np.testing.assert_allclose(h["shear"], math.tan(math.radians(PHI_W)) * normal, rtol=0.02)
-    # the wall tractions of the penalty contact equal the projected bulk stress n.sigma.n
-    # (away from the kink at the transition, where the contact tractions oscillate)
+    rel = (normal - h["predicted"]) / h["predicted"]
     bulk = result.bulk_wall_stress()
-    smooth = z < 0.6 * zt
+    smooth = z < 0.6 * zt  # away from the kink at the transition, where the contact tractions oscillate
     bulk_normal = np.interp(z[smooth], bulk.z[right], bulk.normal_stress[right])
-    np.testing.assert_allclose(normal[smooth], bulk_normal, rtol=0.02)
-    assert result.history[-1].converged
-    # the final state belongs to the true (cohesionless) material: admissible everywhere
     from hopperfem.elastoplastic import yield_function
 
-    assert yield_function(result.stress, material).max() <= 1e-8 * np.abs(result.stress).max()
+    return {"relative": rel.tolist(), "z_over_zt": (z / zt).tolist(), "rms": float(np.sqrt(np.mean(rel**2))),
+            "mean": float(np.mean(rel)),
+            "slip": float(np.max(np.abs(h["shear"] / (math.tan(math.radians(PHI_W)) * normal) - 1))),
+            "bulk": float(np.max(np.abs(normal[smooth] / bulk_normal - 1))),
+            "yield": float(yield_function(result.stress, material).max() / np.abs(result.stress).max()),
+            "converged": bool(result.history[-1].converged), "elements": int(result.mesh.t.shape[1]),
+            "max_normal": float(normal.max())}
+
+
+SLICE_CASES = [("wedge30", 0, 0.0, 0.09), ("cone30", 0, 0.0, 0.09), ("wedge30", 5, 0.0, 0.05),
+               ("cone30", 6, 0.0, 0.05), ("cone30", 6, 16.0, 0.06)]
+"""(case, n_layers, cohesion [Pa], rms tolerance) of `test_hopper_wall_stress_follows_the_slice_method`."""
+
+
+@pytest.mark.parametrize("name, n_layers, cohesion, rms_tolerance", SLICE_CASES)
+def test_hopper_wall_stress_follows_the_slice_method(name, n_layers, cohesion, rms_tolerance):
+    """Cohesionless sand under gravity load steps or filled layer by layer (with the default
+    filling cohesion, removed at the end), and a slightly cohesive sand filled in layers. The
+    measured differences are recorded in benchmarks/results/verification_static.json
+    (docs/static.md)."""
+    d = slice_differences(name, n_layers, cohesion)
+    print(f"{name} layers={n_layers}: rms relative difference FE vs slice = {d['rms']:.3f}, "
+          f"mean {d['mean']:+.3f}")
+    assert d["rms"] < rms_tolerance
+    assert abs(d["mean"]) < 0.03  # no overall bias; the shape differs (docs/static.md)
+    assert d["slip"] < 0.02  # the wall slips: tau_w = mu_w sigma_n in the hopper section
+    # the wall tractions of the penalty contact equal the projected bulk stress n.sigma.n
+    assert d["bulk"] < 0.02
+    assert d["converged"]
+    # the final state belongs to the true (cohesionless) material: admissible everywhere
+    assert d["yield"] <= 1e-8
 
 
 def test_slice_reference_fails_on_a_wrong_wall_friction():
@@ -161,28 +177,27 @@ def wall_pressure_change_on_halving(name, coarse=None):
 @pytest.mark.parametrize("name", ["wedge30", "cone30"])
 def test_hopper_wall_stress_is_mesh_converged(name):
     """Halving the case's mesh size changes the hopper wall pressure (0.1-0.6 z_t) by < 3 %
-    (cone30 measured 1.7 %)."""
+    (measured: benchmarks/results/verification_static.json)."""
     assert wall_pressure_change_on_halving(name) < 0.03
 
 
 def test_hopper_wall_stress_is_mesh_converged_reduced():
     """Reduced twin of the slow mesh-convergence test: cone30 at 6 mm and 3 mm changes by < 4 %
-    (measured 2.6 %)."""
+    (measured: benchmarks/results/verification_static.json)."""
     assert wall_pressure_change_on_halving("cone30", coarse=0.006) < 0.04
 
 
 def test_hopper_wall_stress_is_mesh_converged_reduced_wedge30():
     """Reduced twin of the slow mesh-convergence test for wedge30: 8 mm and 4 mm (outlet 2 / 1 mm)
-    change the hopper wall pressure (0.1-0.6 z_t) by < 4.5 % (measured 3.2 %, 4 s of CPU)."""
+    change the hopper wall pressure (0.1-0.6 z_t) by < 4.5 % (measured: verification_static.json)."""
     assert wall_pressure_change_on_halving("wedge30", coarse=0.008) < 0.045
 
 
-@pytest.mark.parametrize("name", ["wedge30", "cone30"])
-def test_walls_and_plug_carry_the_weight(name):
-    """Vertical force balance of the filled hopper from the reported wall stresses and the
-    stress on the plug: wall support + plug force = weight, to 2 %. The fill is the slice test's
-    gravity-loaded one (SLICE_MATERIAL: E 5 MPa, nu 0.3, phi 30 deg, phi_w 20 deg, the case's mesh)."""
-    h = filled(name)
+def wall_and_plug_support(name):
+    """Vertical force balance of the filled hopper (`filled`, gravity loaded) from the reported
+    wall stresses and the stress on the plug: ``(wall support, plug force)`` as fractions of the
+    weight."""
+    h = filled(name, 0, 0.0)  # the slice test's key: one solve per process for both tests
     result, geometry = h["result"], h["geometry"]
     assert result.material == ElastoPlasticMaterial(5e6, 0.3, 30.0, bulk_density=RHO)
     axi = geometry.axisymmetric
@@ -205,6 +220,15 @@ def test_walls_and_plug_carry_the_weight(name):
     s_zz = result.sample(result.nodal_stress()[1], x_in, np.full_like(x, 1e-7))
     plug = np.trapezoid(-s_zz * (2 * np.pi * x if axi else 1.0), x)
     weight = RHO * G * (geometry.volume if axi else geometry.area)  # plane: per unit depth
-    print(f"{name}: wall {wall_support / weight:.3f} + plug {plug / weight:.3f} of the weight")
-    assert (wall_support + plug) == pytest.approx(weight, rel=0.02)
-    assert 0.05 < plug / weight < 0.5
+    return float(wall_support / weight), float(plug / weight)
+
+
+@pytest.mark.parametrize("name", ["wedge30", "cone30"])
+def test_walls_and_plug_carry_the_weight(name):
+    """Vertical force balance of the filled hopper from the reported wall stresses and the
+    stress on the plug: wall support + plug force = weight, to 2 %. The fill is the slice test's
+    gravity-loaded one (SLICE_MATERIAL: E 5 MPa, nu 0.3, phi 30 deg, phi_w 20 deg, the case's mesh)."""
+    wall, plug = wall_and_plug_support(name)
+    print(f"{name}: wall {wall:.3f} + plug {plug:.3f} of the weight")
+    assert wall + plug == pytest.approx(1.0, rel=0.02)
+    assert 0.05 < plug < 0.5

@@ -47,9 +47,10 @@ def _peak(z, values):
     return z[k] + shift * h
 
 
-def test_elastic_pulse_travels_at_p_wave_speed():
-    """A velocity pulse in a laterally confined elastic column splits into two fronts that move
-    at sqrt(M / rho), M = K + 4 G / 3 (1D strain)."""
+def p_wave_speed():
+    """``(speed, sqrt(M / rho))`` [m/s]: the fitted speed of the upper front of a velocity pulse
+    in a laterally confined elastic column (E = 1 MPa, nu = 0.3, 60 x 2 cells, dt = h / (2 c_p)),
+    and the P-wave speed, M = K + 4 G / 3 (1D strain)."""
     width, height, n_z = 0.02, 1.0, 60
     material = ElastoPlasticMaterial(youngs_modulus=1e6, poisson_ratio=0.3, friction_angle_deg=30.0,
                                      cohesion=1e9, bulk_density=1500.0)  # cohesion: never yields
@@ -79,9 +80,15 @@ def test_elastic_pulse_travels_at_p_wave_speed():
     tr.march(problem, state, options, callback=callback)
     times, peaks = np.array(times), np.array(peaks)
     use = times > 0.1 / c_p
-    speed = np.polyfit(times[use], peaks[use], 1)[0]
+    return float(np.polyfit(times[use], peaks[use], 1)[0]), c_p
+
+
+def test_elastic_pulse_travels_at_p_wave_speed():
+    """A velocity pulse in a laterally confined elastic column splits into two fronts that move
+    at sqrt(M / rho), M = K + 4 G / 3 (1D strain)."""
+    speed, c_p = p_wave_speed()
     print(f"pulse speed {speed:.4g} m/s, sqrt(M/rho) = {c_p:.4g} m/s, ratio {speed / c_p:.4f}")
-    assert speed == pytest.approx(c_p, rel=0.01)  # measured -0.93 % (60 cells, dt = h / (2 c_p))
+    assert speed == pytest.approx(c_p, rel=0.01)
 
 
 @pytest.fixture(scope="module")

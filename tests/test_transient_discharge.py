@@ -27,8 +27,12 @@ from hopperfem.conditions import WallContact
 from hopperfem.static import FillOptions, solve_static
 
 
-def _steady_comparison(mesh, *, youngs_modulus=1e8, friction_angle_deg=1.0, cohesion=30.0,
-                       viscous_part=10.0, end_time=1.0, axisymmetric=False):
+def _steady_comparison(mesh, *, youngs_modulus=1e8, friction_angle_deg=30.0, cohesion=0.0,
+                       viscous_part=5.0, end_time=1.0, axisymmetric=False):
+    """Transient run from the static fill against the steady solver on ``mesh``: "status" of the
+    march, the last "discharge_rate" and the steady solver's "steady_rate" [kg/(s m) or kg/s],
+    their relative difference "rate_difference", the relative L2 velocity difference "l2" and the
+    end "time" [s]."""
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
 
     material = ElastoPlasticMaterial(youngs_modulus, 0.3, friction_angle_deg, cohesion=cohesion,
@@ -46,55 +50,59 @@ def _steady_comparison(mesh, *, youngs_modulus=1e8, friction_angle_deg=1.0, cohe
     Us, _ = problem.velocity_at_quadrature(steady.velocity)  # same P2 space on the same mesh
     w = problem.weights
     l2 = np.sqrt(np.sum(((U - Us) ** 2).sum(axis=0) * w) / np.sum((Us**2).sum(axis=0) * w))
-    return status, history.rows[-1]["discharge_rate"], steady.discharge_rate, l2
+    rate = history.rows[-1]["discharge_rate"]
+    return {"status": status, "discharge_rate": float(rate), "steady_rate": float(steady.discharge_rate),
+            "rate_difference": float(rate / steady.discharge_rate - 1), "l2": float(l2), "time": float(end.time)}
+
+
+def steady_comparison(name):
+    """`_steady_comparison` on the mesh of :data:`STEADY_CASES` ``name`` (phi = 30 deg, c = 0,
+    viscous part 5 Pa s, E = 1e8 Pa, frictionless walls)."""
+    from hopperfem.cases import load_case
+
+    if name == "small_plane_silo":
+        geometry = WedgeHopper(half_angle_deg=90.0, outlet_width=0.02, bin_width=0.06,
+                               bin_height=0.03, depth=0.01)  # flat-bottomed silo
+        return _steady_comparison(geometry.mesh(MeshOptions(element_size=0.01, outlet_element_size=0.005,
+                                                            symmetric=True)))
+    if name == "small_axisymmetric_silo":
+        geometry = ConicalHopper(half_angle_deg=90.0, outlet_diameter=0.02, bin_diameter=0.06,
+                                 bin_height=0.03)
+        return _steady_comparison(geometry.mesh(MeshOptions(element_size=0.006, outlet_element_size=0.003)),
+                                  axisymmetric=True)
+    sizes = {"silo2d_reduced": (0.012, 0.004), "silo2d": (0.006, 0.002)}[name]
+    mesh = load_case("silo2d").with_mesh_options(element_size=sizes[0], outlet_element_size=sizes[1]).mesh()
+    return _steady_comparison(mesh, end_time=1.5)
+
+
+STEADY_CASES = ("small_plane_silo", "small_axisymmetric_silo", "silo2d_reduced", "silo2d")
+"""The stiff comparisons: the first three in the default run, silo2d slow."""
+
+
+def _assert_settles(c):
+    assert c["status"] == "steady"
+    assert c["discharge_rate"] == pytest.approx(c["steady_rate"], rel=0.05)
+    assert c["l2"] < 0.10
 
 
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_small_silo():
-    geometry = WedgeHopper(half_angle_deg=90.0, outlet_width=0.02, bin_width=0.06,
-                           bin_height=0.03, depth=0.01)  # flat-bottomed silo
-    mesh = geometry.mesh(MeshOptions(element_size=0.01, outlet_element_size=0.005, symmetric=True))
-    status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
-                                                       viscous_part=5.0)
-    assert status == "steady"
-    assert rate == pytest.approx(steady_rate, rel=0.05)
-    assert l2 < 0.10
+    _assert_settles(steady_comparison("small_plane_silo"))
 
 
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_small_axisymmetric_silo():
-    geometry = ConicalHopper(half_angle_deg=90.0, outlet_diameter=0.02, bin_diameter=0.06,
-                             bin_height=0.03)
-    mesh = geometry.mesh(MeshOptions(element_size=0.006, outlet_element_size=0.003))
-    status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
-                                                       viscous_part=5.0, axisymmetric=True)
-    assert status == "steady"
-    assert rate == pytest.approx(steady_rate, rel=0.05)
-    assert l2 < 0.10
+    _assert_settles(steady_comparison("small_axisymmetric_silo"))
 
 
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_silo2d_reduced():
     """Reduced twin of the slow silo2d test: the silo2d case on a 12 mm mesh (outlet 4 mm, 254
-    elements), same tolerances (5 % in W, 10 % relative L2 in velocity). Measured: transient
-    W = 3.1701 against steady 3.1555 kg/(s m) (+0.46 %), velocity relative L2 2.5 %, 19 s CPU /
-    61 s wall at load 10."""
-    from hopperfem.cases import load_case
-
-    mesh = load_case("silo2d").with_mesh_options(element_size=0.012, outlet_element_size=0.004).mesh()
-    status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
-                                                       viscous_part=5.0, end_time=1.5)
-    assert status == "steady"
-    assert rate == pytest.approx(steady_rate, rel=0.05)
-    assert l2 < 0.10
+    elements), same tolerances (5 % in W, 10 % relative L2 in velocity). The measured values are
+    recorded in benchmarks/results/verification_transient.json (docs/transient.md)."""
+    _assert_settles(steady_comparison("silo2d_reduced"))
 
 
 @pytest.mark.slow
 def test_stiff_elastic_discharge_settles_on_the_steady_flow_solution_silo2d():
-    from hopperfem.cases import load_case
-
-    mesh = load_case("silo2d").with_mesh_options(element_size=0.006, outlet_element_size=0.002).mesh()
-    status, rate, steady_rate, l2 = _steady_comparison(mesh, friction_angle_deg=30.0, cohesion=0.0,
-                                                       viscous_part=5.0, end_time=1.5)
-    print(f"silo2d: transient W = {rate:.5g}, steady W = {steady_rate:.5g}, "
-          f"rel. diff {rate / steady_rate - 1:+.3%}, velocity rel. L2 {l2:.3%}")
-    assert status == "steady"
-    assert rate == pytest.approx(steady_rate, rel=0.05)
-    assert l2 < 0.10
+    c = steady_comparison("silo2d")
+    print(f"silo2d: transient W = {c['discharge_rate']:.5g}, steady W = {c['steady_rate']:.5g}, "
+          f"rel. diff {c['rate_difference']:+.3%}, velocity rel. L2 {c['l2']:.3%}")
+    _assert_settles(c)
