@@ -32,8 +32,8 @@ from hopperfem.linalg import (  # noqa: F401
     PardisoSolver, default_linear_solver, iterative_solver, linear_solver_by_name, superlu_solver)
 from hopperfem.material import Material, Regularization, is_dilatant
 from hopperfem.nonlinear import (  # noqa: F401
-    ContinuationDriver, IterationRecord, NewtonStall, SolveDivergedError, continuation_steps,
-    regularization_of)
+    ContinuationDriver, IterationRecord, NewtonStall, SolveDivergedError, _LinearFailure,
+    continuation_steps, regularization_of)
 from hopperfem.profiles import WallProfile, wall_profile
 from hopperfem.typecheck import check_types
 
@@ -75,7 +75,8 @@ class SolverOptions:
                                         whole continuation), then by Newton along its path in
                                         steps of at most 1/n of the dilatancy, n = this (a step
                                         whose Newton fails is halved, down to 1/64; an easy one
-                                        lets the next double; a secant predictor):
+                                        lets the next double; a secant predictor; where 1/64
+                                        fails, pseudo-arclength continuation takes over):
                                         pseudo-time steps with a pressure-dependent density diverge
     pressure_jump_stabilization : float >= 0  gamma of the pressure-gradient jump penalty of a
                                         dilatant law's continuity equation
@@ -568,7 +569,9 @@ def _follow_dilatancy(driver, problem, material, y, step, reg, inertia, log=None
     :data:`_MIN_DILATANCY_STEP`; a step converged within :data:`_PATH_EASY_ITERATIONS` lets
     the next one double (up to the first size). From the second step on Newton starts from the
     secant predictor through the last two converged states when its residual at the new ``s``
-    is below that of the last state. ``log`` gets one dict per attempt. Leaves
+    is below that of the last state. Where a step of the smallest size fails after at least one
+    converged step, :func:`_arclength_dilatancy` continues (:data:`ARCLENGTH_FALLBACK`); paths
+    that converge without it are unchanged. ``log`` gets one dict per attempt. Leaves
     ``problem.material`` the full law."""
     options = problem.options
     log = [] if log is None else log
@@ -595,6 +598,10 @@ def _follow_dilatancy(driver, problem, material, y, step, reg, inertia, log=None
             log.append({**entry, "converged": False, "records": len(driver.history) - h0,
                         "message": type(exc).__name__})
             if fraction - done <= _MIN_DILATANCY_STEP:
+                if ARCLENGTH_FALLBACK and done > 0.0:
+                    y = _arclength_dilatancy(driver, problem, material, y, done, step, reg, inertia,
+                                             fraction - done, log)
+                    break
                 problem.material = material
                 error = SolveDivergedError(
                     f"the dilatancy path stopped at {done:.4g} of the law (Newton failed from there "
@@ -613,6 +620,169 @@ def _follow_dilatancy(driver, problem, material, y, step, reg, inertia, log=None
             size = min(2.0 * size, largest)
     problem.material = material
     return y
+
+
+ARCLENGTH_FALLBACK = True
+"""Where the step control of :func:`_follow_dilatancy` fails down to its smallest step, continue
+by pseudo-arclength (:func:`_arclength_dilatancy`) instead of stopping (tests switch it off)."""
+_ARCLENGTH_MAX_STEPS = 200
+_ARCLENGTH_MIN_FACTOR = 1.0 / 256  # smallest arclength step, relative to the first
+
+
+def _pressure_mask(driver, n_u):
+    """Reduced unknowns that are pressure DOFs (the constraints never mix u and p)."""
+    T = driver.T.tocsr()
+    mask = np.zeros(T.shape[1], dtype=bool)
+    mask[T[n_u:].indices] = True
+    return mask
+
+
+def _arclength_dilatancy(driver, problem, material, y, s, step, reg, inertia, ds0, log):
+    """Pseudo-arclength continuation (Keller) of the dilatancy path from the converged state
+    ``(y, s)`` to ``s = 1``, where the natural path's smallest step failed.
+
+    Unknowns ``z = (y, s)``; inner product ``<a, b> = sum_i w_i a_i b_i / n + a_s b_s`` with
+    ``w = 1/U^2`` on velocity and ``1/P^2`` on pressure unknowns (``U``, ``P``: the largest
+    ``|u|``, ``|p|`` of ``y``). Tangent ``tau ~ (t, 1)``, ``J t = -dR/ds`` (``dR/ds`` by a forward
+    difference), oriented along the previous one; predictor ``z + dsigma tau``; corrector Newton on
+    ``R(y, s) = 0``, ``<tau, z - z_pred> = 0`` by block elimination (two solves with one
+    factorization: ``J a = -R``, ``J b = -dR/ds``), a backtracking line search on ``|R|``, to the
+    intermediate tolerance within :data:`_PATH_NEWTON_ITERATIONS`. A failed corrector halves
+    ``dsigma`` (down to :data:`_ARCLENGTH_MIN_FACTOR` of the first, which makes the predictor
+    advance ``s`` by ``ds0``), one within :data:`_PATH_EASY_ITERATIONS` doubles it. When the
+    predictor would pass ``s = 1`` the step ends with Newton at the law itself (``s = 1``, to
+    ``rtol``) from the tangent predictor. A tangent with ``ds/dsigma <= 0`` is a fold of the path:
+    raised as :class:`SolveDivergedError` naming the turning point. Log entries carry
+    ``"arclength": True`` and the tangent's ``ds/dsigma``."""
+    options = problem.options
+    tol = max(options.intermediate_rtol, options.rtol) * driver.r_ref
+    pmask = _pressure_mask(driver, problem.n_u)
+    u_scale = float(np.max(np.abs(y[~pmask]), initial=0.0)) or 1.0
+    p_scale = float(np.max(np.abs(y[pmask]), initial=0.0)) or 1.0
+    weight = np.where(pmask, 1.0 / p_scale**2, 1.0 / u_scale**2) / y.size
+
+    def inner(a, a_s, b, b_s):
+        return float(np.dot(weight * a, b)) + a_s * b_s
+
+    def at(fraction):
+        problem.material = material.dilatancy_path(min(max(fraction, 0.0), 1.0))
+
+    def r_s(y_, s_, r_):  # dR/ds, forward difference (backward at s = 1)
+        h = 1e-6 if s_ + 1e-6 <= 1.0 else -1e-6
+        at(s_ + h)
+        r2 = driver._residual(y_, reg, inertia)
+        at(s_)
+        return (r2 - r_) / h
+
+    def fail(message, state):
+        problem.material = material
+        error = SolveDivergedError(message, driver.history, (step, reg.epsilon, inertia), driver.full(state))
+        error.dilatancy_path = log
+        return error
+
+    def tangent(y_, s_, previous=None, linearized=None):
+        at(s_)
+        r, j = linearized if linearized is not None else driver._linearize(y_, reg, inertia, newton=True)[:2]
+        t, ts = driver._solve(j, -r_s(y_, s_, r))
+        norm = math.sqrt(inner(t, 1.0, t, 1.0))
+        tau, tau_s = t / norm, 1.0 / norm
+        if previous is not None and inner(tau, tau_s, *previous) < 0:
+            tau, tau_s = -tau, -tau_s
+        return tau, tau_s
+
+    s_start = s
+    try:
+        tau, tau_s = tangent(y, s)
+    except _LinearFailure as exc:
+        raise fail(f"the dilatancy path stopped at {s:.4g} of the law (pseudo-arclength: the tangent's "
+                   f"linear solve failed: {exc})", y) from None
+    first = ds0 / tau_s
+    dsigma, smallest = first, first * _ARCLENGTH_MIN_FACTOR
+    for _ in range(_ARCLENGTH_MAX_STEPS):
+        to_end = tau_s > 0 and s + dsigma * tau_s >= 1.0 - 1e-9
+        h0 = len(driver.history)
+        entry = {"from": s, "arclength": True, "tangent_s": tau_s, "dsigma": dsigma}
+        if to_end:  # the law itself, Newton from the tangent predictor
+            at(1.0)
+            guess = y + ((1.0 - s) / tau_s) * tau
+            try:
+                y_end = driver.converge(guess, step, reg, inertia, options.rtol, newton_first=True, stall=True,
+                                        max_newton=options.max_newton_iterations)
+            except (NewtonStall, SolveDivergedError) as exc:
+                log.append({**entry, "to": 1.0, "converged": False, "records": len(driver.history) - h0,
+                            "message": type(exc).__name__})
+                dsigma = 0.5 * min(dsigma, (1.0 - s) / tau_s)
+                if dsigma < smallest:
+                    raise fail(f"the dilatancy path stopped at {s:.4g} of the law (pseudo-arclength from "
+                               f"{s_start:.4g}: Newton at the law failed from every step down to the smallest)",
+                               y) from None
+                continue
+            log.append({**entry, "to": 1.0, "converged": True, "records": len(driver.history) - h0,
+                        "newton_iterations": sum(r.stage == "newton" for r in driver.history[h0:])})
+            problem.material = material
+            return y_end
+        y_c, s_c = y + dsigma * tau, s + dsigma * tau_s
+        y_p, s_p = y_c.copy(), s_c
+        converged, it, reason, linearized = False, 0, "corrector", None
+        try:
+            while it < _PATH_NEWTON_ITERATIONS:
+                if not 0.0 < s_c <= 1.0:
+                    reason = f"s = {s_c:.4g} left (0, 1]"
+                    break
+                at(s_c)
+                r, j, ta = driver._linearize(y_c, reg, inertia, newton=True)
+                res = float(np.linalg.norm(r))
+                constraint = inner(tau, tau_s, y_c - y_p, s_c - s_p)
+                if res <= tol and abs(constraint) <= 1e-8:
+                    converged, linearized = True, (r, j)
+                    break
+                a, b, ts = driver._solve_pair(j, -r, -r_s(y_c, s_c, r))
+                d_s = -(constraint + inner(tau, 0.0, a, 0.0)) / (tau_s + inner(tau, 0.0, b, 0.0))
+                d_y = a + d_s * b
+                alpha, accepted = 1.0, False
+                while alpha >= 1.0 / 16:
+                    s_try = s_c + alpha * d_s
+                    if 0.0 < s_try <= 1.0:
+                        at(s_try)
+                        res_try = float(np.linalg.norm(driver._residual(y_c + alpha * d_y, reg, inertia)))
+                        if np.isfinite(res_try) and res_try <= (1.0 - 1e-4 * alpha) * res:
+                            accepted = True
+                            break
+                    alpha *= 0.5
+                it += 1
+                driver._record(step, reg, inertia, "arclength", it, res_try if accepted else res, math.inf,
+                               alpha if accepted else 0.0, ta, ts)
+                if not accepted:
+                    reason = "line search"
+                    break
+                y_c, s_c = y_c + alpha * d_y, s_try
+        except _LinearFailure as exc:
+            reason = f"linear solve: {exc}"
+        if converged:
+            try:
+                tau_new, tau_s_new = tangent(y_c, s_c, (tau, tau_s), linearized)
+            except _LinearFailure as exc:
+                converged, reason = False, f"tangent: {exc}"
+        if not converged:
+            log.append({**entry, "to": s_p, "converged": False, "records": len(driver.history) - h0,
+                        "message": reason})
+            dsigma *= 0.5
+            if dsigma < smallest:
+                raise fail(f"the dilatancy path stopped at {s:.4g} of the law (pseudo-arclength from "
+                           f"{s_start:.4g}: the corrector failed down to the smallest step; last: {reason})",
+                           y) from None
+            continue
+        log.append({**entry, "to": s_c, "converged": True, "records": len(driver.history) - h0,
+                    "newton_iterations": it, "tangent_s_after": tau_s_new})
+        if tau_s_new <= 0:
+            raise fail(f"the dilatancy path turns back at s = {max(s, s_c):.4g} of the law (a fold: "
+                       f"pseudo-arclength from {s_start:.4g}, ds/dsigma {tau_s:.3g} -> {tau_s_new:.3g}); the "
+                       "steady equations have no solution on this branch beyond it", y_c) from None
+        y, s, tau, tau_s = y_c, s_c, tau_new, tau_s_new
+        if it <= _PATH_EASY_ITERATIONS:
+            dsigma *= 2.0
+    raise fail(f"the dilatancy path stopped at {s:.4g} of the law (pseudo-arclength from {s_start:.4g}: "
+               f"{_ARCLENGTH_MAX_STEPS} steps)", y)
 
 
 def _mean(problem, p):

@@ -114,6 +114,7 @@ class PardisoSolver:
         self._pattern = None  # (n, indptr, indices) of the analysed matrix
         self.analyses = 0
         self.factorizations = 0
+        self._factored = None  # the last factorized matrix (solve_again)
 
     def _call(self, phase, a, rhs, out):
         error = ctypes.c_int32(0)
@@ -160,10 +161,28 @@ class PardisoSolver:
                 raise RuntimeError(f"PARDISO analysis failed (error {error})")
             self._pattern = (a.shape[0], a.indptr.copy(), a.indices.copy())
             self.analyses += 1
+        self._factored = None
         error = self._call(23, a, b, x)
         self.factorizations += 1
         if error != 0:
             raise RuntimeError(f"PARDISO factorization/solve failed (error {error})")
+        self._factored = a  # kept alive for solve_again
+        return x
+
+    def solve_again(self, rhs):
+        """Solve with the matrix of the last call, reusing its factorization (PARDISO phase 33:
+        forward and back substitution only; the pseudo-arclength corrector of the dilatancy path
+        solves two right-hand sides per Jacobian)."""
+        a = getattr(self, "_factored", None)
+        if a is None:
+            raise RuntimeError("solve_again needs a successful factorization first")
+        b = np.ascontiguousarray(rhs, dtype=np.float64)
+        if b.shape != (a.shape[0],):
+            raise ValueError(f"rhs of shape {b.shape} does not match the matrix {a.shape}")
+        x = np.zeros_like(b)
+        error = self._call(33, a, b, x)
+        if error != 0:
+            raise RuntimeError(f"PARDISO solve failed (error {error})")
         return x
 
     def _release(self):
@@ -174,6 +193,7 @@ class PardisoSolver:
             a.indices = np.zeros(0, dtype=np.int32)
             self._call(-1, a, empty, empty.copy())
             self._pattern = None
+            self._factored = None
 
     def __del__(self):
         try:

@@ -233,6 +233,25 @@ class ContinuationDriver:
             raise _LinearFailure("linear solve returned non-finite values")
         return dy, dt
 
+    def _solve_pair(self, matrix, rhs, rhs2):
+        """``(matrix^-1 rhs, matrix^-1 rhs2, seconds)``: one factorization when the solver has
+        ``solve_again`` (:class:`hopperfem.linalg.PardisoSolver`), else two solves."""
+        x, ts = self._solve(matrix, rhs)
+        again = getattr(self.solver, "solve_again", None)
+        if again is None:
+            x2, ts2 = self._solve(matrix, rhs2)
+            return x, x2, ts + ts2
+        t0 = time.perf_counter()
+        try:
+            x2 = again(rhs2)
+        except Exception as exc:
+            raise _LinearFailure(str(exc)) from exc
+        dt = time.perf_counter() - t0
+        self.solve_time += dt
+        if not np.all(np.isfinite(x2)):
+            raise _LinearFailure("linear solve returned non-finite values")
+        return x, x2, ts + dt
+
     def _record(self, step, reg, inertia, stage, it, res, dtau, alpha, ta, ts):
         rec = IterationRecord(step, reg.epsilon, inertia, stage, it, float(res),
                               float(res / self.r_ref), float(dtau), float(alpha), ta, ts)

@@ -42,3 +42,19 @@ def test_singular_matrix_gives_nan_and_bad_arguments_are_refused():
         PardisoSolver(refinement_steps=-1)
     with pytest.raises(ValueError, match="rhs"):
         solver(sp.eye(3, format="csr"), np.ones(4))
+
+
+def test_solve_again_reuses_the_last_factorization_for_another_right_hand_side():
+    rng = np.random.default_rng(3)
+    a, other = _matrix(3), _matrix(4)
+    b, c = rng.standard_normal(a.shape[0]), rng.standard_normal(a.shape[0])
+    solver = PardisoSolver()
+    with pytest.raises(RuntimeError, match="factorization first"):
+        solver.solve_again(c)
+    solver(other, b)
+    solver(a, b)
+    x = solver.solve_again(c)  # the matrix of the last call, a, not other
+    assert solver.factorizations == 2
+    np.testing.assert_allclose(x, superlu_solver(a, c), rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match="rhs"):
+        solver.solve_again(np.ones(3))
