@@ -875,24 +875,43 @@ def _dem_walls():
         f"(kernels of {new['provenance']['code_commit']})"]
 
 
+def _compile_workloads():
+    r = _load("compile_time.json")
+    w = {x["workload"]: x for x in r["results"]}
+    for x in w.values():
+        assert x["compile_cpu_s"] == x["cold"]["cpu_s"] - x["warm"]["cpu_s"]
+    return w["simulation"], w["compare_quick"]
+
+
 def _compile_time():
-    md = _flat((RESULTS / "compile_time.md").read_text())
-    for token in ("| 213 | 94–100 |", "| ~180 | 0 |", "(289 tests)", "**all 289: 309 s user CPU**",
-                  "734 s user CPU (714 s compilation)", "**3.44 (1.12×)**"):
-        assert token in md, token
-    return ["compile_time.md"], ["**94–100 s** (was 213 s, and ~180 s more", "(289 tests) cold **309 s user CPU**",
-                                 "took 734 s (714 s compiling)", "step cost 1.12× the previous code"]
+    sim, cq = _compile_workloads()
+    old = _flat((RESULTS / "compile_time_73bae7a.md").read_text())
+    for token in ("| 213 | 94–100 |", "**all 289: 309 s user CPU**"):
+        assert token in old, token
+    return ["compile_time.json"], [
+        f"one 1-thread Simulation **{sim['compile_cpu_s']:.1f} s** of compilation ({sim['cold']['cpu_s']:.1f} s cold "
+        f"against {sim['warm']['cpu_s']:.1f} s warm)",
+        f"on a tiny case, **{cq['compile_cpu_s']:.1f} s** ({cq['cold']['cpu_s']:.1f} against {cq['warm']['cpu_s']:.1f})",
+        "load 4.7–6.1", "from 213 s to 94–100 s and the DEM-heavy test set cold to 309 s user CPU"]
 
 
 def _dem_discharge():
-    new, old = _load("dem_discharge.json"), _load("dem_discharge_4c18362.json")
+    new, mid, old = _load("dem_discharge.json"), _load("dem_discharge_682e71c.json"), _load("dem_discharge_4c18362.json")
     r = {1e3 * x["outlet_m"]: x["ratio_discharge_to_rest"] for x in new["results"]}
+    m = [x["ratio_discharge_to_rest"] for x in mid["results"]]
     o = [x["ratio_discharge_to_rest"] for x in old["results"]]
     assert (new["meta"]["grains"], new["meta"]["threads"]) == (5000, 1)
     assert all(x["n_escaped"] == 0 for x in new["results"])
-    return ["dem_discharge.json", "dem_discharge_4c18362.json"], [
-        f"**{r[20]:.2f} (D = 20 mm), {r[40]:.2f} (D = 40 mm)**; {o[0]:.2f} / {o[1]:.2f} with a list rebuild",
-        f"(same script on {old['provenance']['code_commit']}", f"(code {new['provenance']['code_commit']})"]
+    rest = [x["median"]["rest"]["ms_per_step"] for x in new["results"]]
+    rest_mid = [x["median"]["rest"]["ms_per_step"] for x in mid["results"]]
+    lig_now = _load("dem_bed.json")["results"]["5000"]["runs"]["liggghts_serial_skin0.25d"]["psps_cpu"]
+    lig_then = _load("dem_bed_run7_1916.json")["results"]["5000"]["runs"]["liggghts_serial"]["psps_cpu"]
+    return ["dem_discharge.json", "dem_discharge_682e71c.json", "dem_discharge_4c18362.json"], [
+        f"**{r[20]:.2f} (D = 20 mm), {r[40]:.2f} (D = 40 mm)**",
+        f"{m[0]:.2f} / {m[1]:.2f} at {mid['provenance']['code_commit']} and {o[0]:.2f} / {o[1]:.2f} with a list rebuild "
+        f"per outlet crossing at {old['provenance']['code_commit']}",
+        f"step cost at rest is {rest[0] / rest_mid[0]:.1f}× that of 2026-12-12 (LIGGGHTS on the settled bed "
+        f"{lig_then / lig_now:.1f}× slower too"]
 
 
 def _averaging():
@@ -1048,7 +1067,7 @@ def _calibration_row():
 BENCHMARK_ROWS = {
     "python benchmarks/dem_bed.py --threading-layer omp --fixed-threads": _dem_bed,
     "python benchmarks/dem_walls.py": _dem_walls,
-    "NUMBA_CACHE_DIR=$(mktemp -d) python -m pytest tests/test_dem_simulation.py": _compile_time,
+    "python benchmarks/compile_time.py": _compile_time,
     "python benchmarks/dem_discharge.py": _dem_discharge,
     "python benchmarks/averaging_bench.py --baseline DIR": _averaging,
     "python benchmarks/flow_scaling.py --sizes 0.001 0.002 0.004 --cases wedge30 --solvers pardiso --profile "
@@ -1395,13 +1414,15 @@ def test_main_job_time_quoted_in_the_readme_quick_start():
 
 
 def test_compile_time_sentence_of_the_readme_is_the_record():
-    """README: "about 100 s of CPU for a first single-thread `Simulation` and ~25 s more for the
-    first multi-thread one (... `benchmarks/results/compile_time.md`)"."""
-    md = _flat((RESULTS / "compile_time.md").read_text())
-    assert "| one 1-thread Simulation, all kernels | 213 | 94–100 |" in md and "| ~25 (18 + 7), cached |" in md
+    """README: "about N s of CPU for a first single-thread `Simulation`, M s for the kernels of the
+    main job (`compile_time.md`) and ~25 s more for a first multi-thread run (`compile_time_73bae7a.md`)"."""
+    sim, cq = _compile_workloads()
+    md = _flat((RESULTS / "compile_time_73bae7a.md").read_text())
+    assert "| ~25 (18 + 7), cached |" in md
     flat = _flat((ROOT / "README.md").read_text())
-    assert ("about 100 s of CPU for a first single-thread `Simulation` and ~25 s more for the first multi-thread one "
-            "(measured on the shared 2-core box, `benchmarks/results/compile_time.md`)") in flat
+    assert (f"about {sim['compile_cpu_s']:.0f} s of CPU for a first single-thread `Simulation`, {cq['compile_cpu_s']:.0f} s "
+            "for the kernels of the main job (`benchmarks/results/compile_time.md`) and ~25 s more for a first "
+            "multi-thread run (`benchmarks/results/compile_time_73bae7a.md`)") in flat
 
 
 def test_flow_scaling_paragraph_of_docs_flow_is_the_record():
@@ -1505,23 +1526,33 @@ def test_benchmark_section_of_docs_averaging_is_the_record():
 
 
 def test_discharge_throughput_table_of_docs_dem_is_the_records():
-    new, old = _load("dem_discharge.json"), _load("dem_discharge_4c18362.json")
+    recs = [_load(f"dem_discharge{x}.json") for x in ("_4c18362", "_682e71c", "")]
     rows = _table(_doc("dem.md"), "| outlet D | 4c18362: rest / discharge [ms/step] |")
-    assert len(rows) == len(new["results"]) == len(old["results"]) == 2
-    d = new["meta"]["diameter_m"]
-    for row, n, o in zip(rows, new["results"], old["results"]):
-        assert n["outlet_m"] == o["outlet_m"]
+    assert len(rows) == 2 and all(len(r["results"]) == 2 for r in recs)
+    d = recs[-1]["meta"]["diameter_m"]
+    for k, row in enumerate(rows):
+        res = [r["results"][k] for r in recs]
+        assert len({x["outlet_m"] for x in res}) == 1
         cells = [c.strip().strip("*") for c in row.strip("|").split(" | ")]
-        mn, mo = n["median"], o["median"]
-        assert cells == [f"{1e3 * n['outlet_m']:.0f} mm (D/d = {n['outlet_m'] / d:.0f})",
-                         f"{mo['rest']['ms_per_step']:.3f} / {mo['discharge']['ms_per_step']:.3f}",
-                         f"{o['ratio_discharge_to_rest']:.2f}",
-                         f"{mn['rest']['ms_per_step']:.3f} / {mn['discharge']['ms_per_step']:.3f}",
-                         f"{n['ratio_discharge_to_rest']:.2f}", f"{mn['discharge']['rebuilds_per_1000']:.0f}"], row
+        expected = [f"{1e3 * res[0]['outlet_m']:.0f} mm (D/d = {res[0]['outlet_m'] / d:.0f})"]
+        for x in res:
+            expected += [f"{x['median']['rest']['ms_per_step']:.3f} / {x['median']['discharge']['ms_per_step']:.3f}",
+                         f"{x['ratio_discharge_to_rest']:.2f}"]
+        expected.append(f"{res[-1]['median']['discharge']['rebuilds_per_1000']:.0f}")
+        assert cells == expected, row
     flat = _flat(_doc("dem.md"))
+    old, mid, new = recs
     assert "(before deferred leaving; 2026-12-12 21:49 UTC" in (RESULTS / "dem_discharge_4c18362.md").read_text()
     assert (f"at commit {old['provenance']['code_commit']} (21:49 UTC" in flat and
-            f"at {new['provenance']['code_commit']} ({new['meta']['date_utc'][11:16]} UTC" in flat)
+            f"at {mid['provenance']['code_commit']} ({mid['meta']['date_utc'][11:16]} UTC" in flat and
+            f"the current code at {new['provenance']['code_commit']} ({new['meta']['date_utc'][:10]} "
+            f"{new['meta']['date_utc'][11:16]} UTC" in flat)
+    lig_now = _load("dem_bed.json")["results"]["5000"]["runs"]["liggghts_serial_skin0.25d"]["psps_cpu"]
+    lig_then = _load("dem_bed_run7_1916.json")["results"]["5000"]["runs"]["liggghts_serial"]["psps_cpu"]
+    rest = [x["results"][0]["median"]["rest"]["ms_per_step"] for x in (mid, new)]
+    assert (f"rest is {rest[1] / rest[0]:.1f}× that of 2026-12-12 for the same 5000 grains" in flat and
+            f"LIGGGHTS itself {lig_then / lig_now:.1f}× slower than then ({lig_now / 1e6:.2f} million against "
+            f"{lig_then / 1e6:.2f} million particle-steps per CPU second" in flat)
 
 
 # --- docs/sweeps.md: the studies' recorded reports (coupling_studies/studies/reports/).
