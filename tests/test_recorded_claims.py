@@ -931,43 +931,67 @@ def _averaging():
         f"peak {r['case']['peak_rss_mb']:.0f} MB"]
 
 
-def _flow_scaling():
+def _git_text(commit, name):
+    """A results file's text as commit ``commit`` of this repository holds it."""
+    import subprocess
+
+    return subprocess.run(["git", "show", f"{commit}:benchmarks/results/{name}"], cwd=ROOT, capture_output=True,
+                          text=True, check=True).stdout
+
+
+def _flow_scaling_numbers():
+    """The steady-solve record (one tree, no ``--compare-tree``) and the ladder record: rows by
+    size, the fitted exponents, PARDISO's profile entry at 101k, the assembly share of the wall
+    time, the load and the ladder's cases."""
     import numpy as np
 
     r, ladder = _load("flow_scaling.json"), _load("flow_ladder.json")
-    md = _flat((RESULTS / "flow_scaling.md").read_text())
-    by = {(x["code"], x["size"]): x for x in r["rows"]}
-    sizes = (0.001, 0.002, 0.004)
-    for s in sizes:
-        assert by["before", s]["linear_solves"] == by["current", s]["linear_solves"]
-        assert by["before", s]["discharge_rate"] == by["current", s]["discharge_rate"]
-    cur = [by["current", s] for s in sizes]
-    order = np.polyfit(np.log([x["n_unknowns"] for x in cur]), np.log([x["solve_cpu_time"] for x in cur]), 1)[0]
-    share = [x["assembly_time"] / x["solve_wall_time"] for x in cur]
-    for token in ("| PARDISO (1 analysis + 38 factorizations/solves) [s] | 47.3 | 48.6 |",
-                  "A factorization costs 1.25 s CPU at 101k", "110 s CPU instead of 75", "about 20 % at 101k"):
-        assert token in md, token
+    assert r["compared_tree"] is None and all(x["code"] == "current" for x in r["rows"])
+    by = {x["size"]: x for x in r["rows"]}
+    cur = [by[s] for s in (0.001, 0.002, 0.004)]
+    n = np.log([x["n_unknowns"] for x in cur])
+    order = {k: np.polyfit(n, np.log([x[k] for x in cur]), 1)[0] for k in ("solve_cpu_time", "solve_wall_time")}
+    (pardiso,) = [p for p in cur[0]["profile_top"]
+                  if p["function"].startswith("linalg.py:") and p["function"].endswith("(_call)")]
+    share = [100 * x["assembly_time"] / x["solve_wall_time"] for x in cur]
+    load = _range([r["machine"]["load_average_before"][0], r["machine"]["load_average_after"][0]], ".1f")
     cases = {(c["case"], c["outlet_width"]): c for c in ladder["cases"]}
-    wedge = cases["wedge30", 0.02]
+    return r, by, cur, order, pardiso, share, load, cases
+
+
+def _flow_scaling():
+    r, by, cur, order, pardiso, share, load, cases = _flow_scaling_numbers()
+    md = _flat((RESULTS / "flow_scaling.md").read_text())
+    big, wedge = by[0.001], cases["wedge30", 0.02]
+    assert f"| PARDISO (`linalg.py` `_call`: 1 analysis + {big['factorizations']} factorizations/solves, " in md
     assert all(c["converged"] for k, c in cases.items() if k[0] in ("wedge30", "cone30"))
     assert all(len(c["level_elements"]) == 3 for c in cases.values())
     assert cases["silo_issue21", 0.31]["converged"] and not cases["silo_issue21", 1.1]["converged"]
     assert not any(a["converged"] for a in cases["silo_issue21", 1.1]["attempts"] if a["level"] == 2)
     finest = wedge["attempts"][-1]
-    assert abs(finest["discharge_rate"] / by["current", 0.001]["discharge_rate"] - 1) < 1e-12
+    assert abs(finest["discharge_rate"] / big["discharge_rate"] - 1) < 1e-12
+    # "the discharge bitwise the previous record's", "every attempt's solves and W bitwise"
+    before = {x["size"]: x for x in _git_record("b37c47b", "flow_scaling.json")["rows"] if x["code"] == "current"}
+    assert all((before[s]["linear_solves"], before[s]["discharge_rate"]) == (x["linear_solves"], x["discharge_rate"])
+               for s, x in by.items())
+    old = _git_record("3eeacbe", "flow_ladder.json")["cases"]
+    assert [[(a["linear_solves"], a["discharge_rate"]) for a in c["attempts"]] for c in old] == \
+        [[(a["linear_solves"], a["discharge_rate"]) for a in c["attempts"]] for c in _load("flow_ladder.json")["cases"]]
+
+    def row(x, k):
+        return (f"{x['n_unknowns'] / 1e3:{k}}k {x['solve_cpu_time']:.1f} s CPU ({x['solve_wall_time']:.0f} s wall)")
+
     return ["flow_scaling.json", "flow_ladder.json"], [
-        f"before ({r['compared_tree']['commit'][:7]}) / after (2bf6326)",
-        f"load {r['machine']['load_average_before'][0]:.1f}, CPU times): "
-        f"{by['current', 0.001]['n_unknowns'] / 1e3:.0f}k unknowns **{by['before', 0.001]['solve_cpu_time']:.1f} → "
-        f"{by['current', 0.001]['solve_cpu_time']:.1f} s CPU** ({by['current', 0.001]['solve_wall_time']:.0f} s wall), "
-        f"{by['current', 0.002]['n_unknowns'] / 1e3:.0f}k {by['before', 0.002]['solve_cpu_time']:.1f} → "
-        f"{by['current', 0.002]['solve_cpu_time']:.1f} s, {by['current', 0.004]['n_unknowns'] / 1e3:.1f}k "
-        f"{by['before', 0.004]['solve_cpu_time']:.1f} → {by['current', 0.004]['solve_cpu_time']:.1f} s; same "
-        f"{' / '.join(str(x['linear_solves']) for x in cur)} linear solves and discharge (bitwise); CPU ∝ "
-        f"unknowns^{order:.2f}",
+        f"load {load}, 1 thread, one process per solve): {big['n_unknowns'] / 1e3:.0f}k unknowns "
+        f"**{big['solve_cpu_time']:.1f} s CPU** ({big['solve_wall_time']:.0f} s wall), {row(by[0.002], '.0f')}, "
+        f"{row(by[0.004], '.1f')}; {' / '.join(str(x['linear_solves']) for x in cur)} linear solves",
+        f"CPU ∝ unknowns^{order['solve_cpu_time']:.2f} (wall ^{order['solve_wall_time']:.2f})",
+        f"at {big['n_unknowns'] / 1e3:.0f}k PARDISO {pardiso['tottime']:.1f} s of the CPU ({big['factorizations']} "
+        f"factorizations), {big['solve_cpu_time'] / big['linear_solves']:.2f} s CPU per linear solve",
         f"the 101k wedge sequenced in {finest['linear_solves']} solves, {wedge['cpu_time']:.1f} s CPU with its coarse "
-        f"levels (cold {by['current', 0.001]['solve_cpu_time']:.1f}), same W",
-        f"(met at 101k: {_range([100 * x for x in share])} % of wall at every size"]
+        f"levels (cold {big['solve_cpu_time']:.1f}), same W",
+        f"100k unknowns < 30 s wall (not met: {big['solve_wall_time']:.0f} s wall, {big['solve_cpu_time']:.0f} s CPU)",
+        f"assembly ≤ 25 % (met: {_range(share)} % of wall at every size)"]
 
 
 def _law_cost():
@@ -1070,8 +1094,8 @@ BENCHMARK_ROWS = {
     "python benchmarks/compile_time.py": _compile_time,
     "python benchmarks/dem_discharge.py": _dem_discharge,
     "python benchmarks/averaging_bench.py --baseline DIR": _averaging,
-    "python benchmarks/flow_scaling.py --sizes 0.001 0.002 0.004 --cases wedge30 --solvers pardiso --profile "
-    "--compare-tree DIR": _flow_scaling,
+    "python benchmarks/flow_scaling.py --sizes 0.001 0.002 0.004 --cases wedge30 --solvers pardiso --profile":
+        _flow_scaling,
     "python benchmarks/law_cost.py --sizes wedge30=0.004,0.002,0.0011 cone30=0.003,0.001": _law_cost,
     "python benchmarks/sweep_speedup.py": _sweep_speedup,
     "python benchmarks/liggghts_crosscheck.py": _liggghts,
@@ -1427,30 +1451,30 @@ def test_compile_time_sentence_of_the_readme_is_the_record():
 
 def test_flow_scaling_paragraph_of_docs_flow_is_the_record():
     """docs/flow.md, "The current record": the same numbers as README's row, from flow_scaling.json
-    (and its Markdown's profile table)."""
-    import numpy as np
-
-    r = _load("flow_scaling.json")
+    (and its Markdown's profile table), and the ladder's sequenced 101k wedge from flow_ladder.json."""
+    r, by, cur, order, pardiso, share, load, cases = _flow_scaling_numbers()
+    big, wedge = by[0.001], cases["wedge30", 0.02]
+    finest = wedge["attempts"][-1]
     md = _flat((RESULTS / "flow_scaling.md").read_text())
-    assert "| of which the scatter into the reduced pattern [s] | 4.6 (" in md and "| 1.7 (" in md
-    by = {(x["code"], x["size"]): x for x in r["rows"]}
-    cur = [by["current", s] for s in (0.001, 0.002, 0.004)]
-    order = np.polyfit(np.log([x["n_unknowns"] for x in cur]), np.log([x["solve_cpu_time"] for x in cur]), 1)[0]
-
-    def cpu(code, size):
-        return f"{by[code, size]['solve_cpu_time']:.1f}"
-
+    assert (f"| PARDISO (`linalg.py` `_call`: 1 analysis + {big['factorizations']} factorizations/solves, "
+            f"{pardiso['calls']} calls) | {pardiso['tottime']:.1f} |") in md
+    assert f"| solve in all | {big['solve_cpu_time']:.1f} |" in md
     flat = _flat(_doc("flow.md"))
-    assert (f"(`benchmarks/results/flow_scaling.md`, {r['provenance']['date'][:10]}, `--compare-tree` with the tree of "
-            f"{r['compared_tree']['commit'][:7]} run beside this one, load {r['machine']['load_average_before'][0]:.1f})"
-            ) in flat
-    assert (f"4.6 → 1.7 s of the 101k solve), 101k unknowns {cpu('before', 0.001)} → {cpu('current', 0.001)} s CPU "
-            f"({by['current', 0.001]['solve_wall_time']:.0f} s wall), 27k {cpu('before', 0.002)} → {cpu('current', 0.002)} s, "
-            f"7.6k {cpu('before', 0.004)} → {cpu('current', 0.004)} s, with the same "
-            f"{' / '.join(str(x['linear_solves']) for x in cur)} linear solves and bitwise the same discharge; CPU ∝ "
-            f"unknowns^{order:.2f} over 7.6k–101k. At 101k PARDISO's {cur[0]['factorizations']} factorizations are "
-            f"48.6 s") in flat
-    assert "| PARDISO (1 analysis + 38 factorizations/solves) [s] | 47.3 | 48.6 |" in md
+    assert (f"(`benchmarks/results/flow_scaling.md`, {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, "
+            f"one tree with `--profile`, load {load}): {big['n_unknowns'] / 1e3:.0f}k unknowns {big['solve_cpu_time']:.1f} s "
+            f"CPU ({big['solve_wall_time']:.0f} s wall), {by[0.002]['n_unknowns'] / 1e3:.0f}k "
+            f"{by[0.002]['solve_cpu_time']:.1f} s, {by[0.004]['n_unknowns'] / 1e3:.1f}k {by[0.004]['solve_cpu_time']:.1f} s, "
+            f"with {' / '.join(str(x['linear_solves']) for x in cur)} linear solves; CPU ∝ "
+            f"unknowns^{order['solve_cpu_time']:.2f} over 7.6k–101k. At 101k PARDISO's {big['factorizations']} "
+            f"factorizations are {pardiso['tottime']:.1f} s of the CPU: a linear solve costs "
+            f"{big['solve_cpu_time'] / big['linear_solves']:.2f} s CPU, {pardiso['tottime'] / big['factorizations']:.2f} s "
+            f"of it PARDISO") in flat
+    rel = abs(finest["discharge_rate"] / big["discharge_rate"] - 1)
+    assert (f"solves the 101k wedge in {finest['linear_solves']} linear solves from the 2 mm level's solution, "
+            f"{wedge['cpu_time']:.1f} s CPU with both coarse levels against {big['solve_cpu_time']:.1f} s cold, the same "
+            f"W to {rel:.0e} (relative)") in flat
+    # the previous record it points to holds the compiled-scatter comparison the paragraph quotes
+    assert "| of which the scatter into the reduced pattern [s] | 4.6 (" in _flat(_git_text("b37c47b", "flow_scaling.md"))
 
 
 # --- docs/averaging.md: the kernel-width sweep and the benchmark.
