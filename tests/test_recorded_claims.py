@@ -1769,3 +1769,163 @@ def test_standard_hoppers_paragraph_of_docs_flow_is_the_records():
         f"converges on the wedge's own default mesh, {fem['n_unknowns']} unknowns with the case's refinement "
         f"distance, in the main comparison, `compare_wedge30.json`",
     ], "docs/flow.md", "compare_wedge30.json and the law-cost records do")
+
+
+# --- the verification records (benchmarks/verification_record.py): the tests' own measurements
+
+
+def _minus(text):
+    """A number as the documents print it: Unicode minus."""
+    return text.replace("-", "−")
+
+
+def _verification(area):
+    """``(record, {check name: measured values}, "`file` (commit, date)")`` of
+    verification_<area>.json; every check ran without error."""
+    rec = _load(f"verification_{area}.json")
+    checks = {c["name"]: c["measured"] for c in rec["checks"]}
+    failed = {k: v["error"] for k, v in checks.items() if "error" in v}
+    assert not failed, failed
+    prov = rec["provenance"]
+    return rec, checks, f"`benchmarks/results/verification_{area}.json` ({prov['commit'][:7]}, {prov['date'][:10]})"
+
+
+def _sci(x, fmt):
+    """Scientific notation as the documents print it: 2e-8, not 2e-08."""
+    return f"{x:{fmt}}".replace("e-0", "e-").replace("e+0", "e+")
+
+
+def _range_of(values, fmt, unit=""):
+    lo, hi = f"{min(values):{fmt}}", f"{max(values):{fmt}}"
+    return _minus(lo if lo == hi else f"{lo}–{hi}") + unit
+
+
+def test_verification_section_of_docs_static_is_the_record():
+    """docs/static.md, Verification, the slice-method section and the slow tests: every measured
+    value is verification_static.json's at the digits shown (the tolerances are the tests')."""
+    rec, m, cite = _verification("static")
+    assert rec["slow"]
+    jac = m["jacobian_difference"]
+    p1 = [m[f"column_p1_rates_{k}"]["rates"] for k in ("plane", "axisymmetric")]
+    p2 = [m[f"column_p2_penalty_{k}"] for k in ("plane", "axisymmetric")]
+    e7 = [e for c in p2 for e in c["errors_at_penalty_1e7"]]
+    ratios = [r for c in p2 for r in c["ratio_1e5_over_1e7"]]
+    jp, ja, jl = (m[k] for k in ("janssen_plane_phi30_layers0", "janssen_axisymmetric_phi60_layers0",
+                                 "janssen_plane_phi30_layers8"))
+    ws, cs = m["wall_support_wedge30"], m["wall_support_cone30"]
+
+    def pct(x, fmt=".1f"):
+        return _minus(f"{100 * x:{fmt}}")
+
+    claims = [
+        cite,
+        f"| global Jacobian (bulk + contact + friction) vs finite difference of the residual | {_sci(jac['relative_error'], '.0e')} "
+        f"relative (asserted 1e-6) |",
+        "| frictionless elastic column, P1: fitted L2 rates σ_zz, σ_xx, u (plane, axisymmetric) | "
+        + " / ".join(", ".join(f"{r:.2f}" for r in rates) for rates in p1) + " (asserted 1 ± 0.1, 1 ± 0.1, 2 ± 0.15) |",
+        f"error ∝ 1/penalty | largest {_sci(max(e7), '.1e')} at penalty 1e7 (asserted 1e-6), ratio {_range_of(ratios, '.1f')} "
+        f"per 100× (asserted 100 ± 5 %) |",
+        f"(plastic, {pct(jp['plastic'], '.0f')} % of the bin at yield), ℓ = W/(2 μ_w K) with Jaky's K = 1 − sin φ = "
+        f"{jp['K']:.1f} (FE ratio σ_n/σ̄_v: {jp['fe_ratio']:.3f}) | max deviation of the wall normal stress "
+        f"{pct(jp['normal'])} % of ρgW/(2μ_w) (asserted 3.5 %), of the mean vertical stress {pct(jp['vertical'])} % of "
+        f"its saturation (asserted 7 %); 8 layers: {pct(jl['normal'])} / {pct(jl['vertical'])} % (asserted 4 / 7 %); "
+        f"deep wall pressure {pct(jp['deep'])} % (8 layers {pct(jl['deep'])} %, asserted 2 %); τ_w = μ_w σ_n to "
+        f"{_range_of([100 * jp['slip'], 100 * jl['slip']], '.2f')} % (asserted 1 %) |",
+        f"K = ν/(1−ν) = {ja['K']:.3f} (FE {ja['fe_ratio']:.3f}) | max deviation wall normal {pct(ja['normal'])} % "
+        f"(asserted 3 %), mean vertical {pct(ja['vertical'], '.2f')} % (asserted 1.5 %); deep wall pressure ρgD/(4μ_w), "
+        f"independent of K:",
+        f"| filled wedge30 / cone30: wall support (∫ of reported σ_n, τ_w) + plug force = weight | {ws['wall']:.3f} + "
+        f"{ws['plug']:.3f} / {cs['wall']:.3f} + {cs['plug']:.3f} (asserted: the sum within 2 %) |",
+    ]
+    labels = {("wedge30", 0, 0.0): "gravity, 2 steps", ("cone30", 0, 0.0): "gravity, 2 steps",
+              ("wedge30", 5, 0.0): "5 layers (filling c 16 Pa, removed)",
+              ("cone30", 6, 0.0): "6 layers (filling c 16 Pa, removed)", ("cone30", 6, 16.0): "6 layers"}
+    rows = []
+    for (case, n, c), label in labels.items():
+        s = m[f"slice_{case}_layers{n}_c{c:g}"]
+        tol = {0: 9, 5: 5, 6: 6 if c else 5}[n]
+        rows.append(f"| {case} | {label} | {c:g} | {s['elements']} | {pct(s['rms'])} % | {tol} % | "
+                    f"{pct(s['mean'], '+.1f')} % | {s['max_normal']:.0f} |")
+    assert _table(_doc("static.md"), "| case | loading | c [Pa] | elements | rms diff |") == rows
+    slices = [m[k] for k in m if k.startswith("slice_")]
+    gw, gc = m["slice_wedge30_layers0_c0"], m["slice_cone30_layers0_c0"]
+    claims += [
+        f"near the outlet ({pct(gw['relative'][0], '+.0f')} % on wedge30, {pct(gc['relative'][0], '+.0f')} % on cone30 "
+        f"at 0.1 z_t, gravity-loaded;",
+        f"just below the transition ({pct(gw['relative'][-1], '+.0f')} % and {pct(gc['relative'][-1], '+.0f')} % at "
+        f"0.8 z_t,",
+        f"agree to 2 % (asserted in the hopper test; measured {_range_of([100 * s['bulk'] for s in slices], '.1f')} % "
+        f"below 0.6 z_t over the five fills)",
+        f"halving the case's mesh size changes the hopper wall pressure by < 3 % over 0.1–0.6 z_t (measured: wedge30 "
+        f"{pct(m['mesh_halving_wedge30']['change'])} %, cone30 {pct(m['mesh_halving_cone30']['change'])} %;",
+        f"cone30 6 → 3 mm (< 4 %, measured {pct(m['mesh_halving_cone30_6mm']['change'])} %) and wedge30 8 → 4 mm "
+        f"(< 4.5 %, measured {pct(m['mesh_halving_wedge30_8mm']['change'])} %)",
+    ]
+    _assert_says(_flat(_doc("static.md")), claims, "docs/static.md", "verification_static.json does")
+
+
+def _stiff(c, unit):
+    """A stiff comparison as docs/transient.md prints it."""
+    diff = _minus(f"{100 * c['rate_difference']:+.2f}")
+    return (f"W {c['discharge_rate']:.5g} vs {c['steady_rate']:.5g} {unit} ({diff} %), L2 {100 * c['l2']:.1f} %, "
+            f"steady at {c['time']:.2f} s")
+
+
+def test_tests_and_results_of_docs_transient_are_the_record():
+    """docs/transient.md, Tests and Results: the pulse speed and the four stiff comparisons are
+    verification_transient.json's at the digits shown; the silos' W agree within the range the
+    Known limitations give."""
+    rec, m, cite = _verification("transient")
+    assert rec["slow"]
+    cpu = {c["name"]: c["cpu_seconds"] for c in rec["checks"]}
+    pulse = m["p_wave_pulse"]
+    c = {k: m[f"steady_comparison_{k}"] for k in ("small_plane_silo", "small_axisymmetric_silo", "silo2d_reduced",
+                                                   "silo2d")}
+    assert all(x["status"] == "steady" for x in c.values())
+    rel = _minus(f"{100 * pulse['relative']:.1f}")
+    rows = _table(_doc("transient.md"), "| check | result |")
+    assert rows[0] == (f"| P-wave pulse, confined elastic column (E = 1 MPa, ν = 0.3, 60 × 2 cells) | {pulse['speed']:.2f} "
+                       f"m/s vs √(M/ρ) = {pulse['p_wave_speed']:.2f} m/s ({rel} %; asserted 1 %) |")
+    claims = [
+        cite, f"vs √(M/ρ) (asserted 1 %; measured {rel} %)",
+        f"| small plane flat silo (outlet 0.02, bin 0.06 × 0.03 m, mesh 0.01 m), φ = 30°, c = 0, η_v = 5 Pa s | "
+        f"{_stiff(c['small_plane_silo'], 'kg/(m s)')} |",
+        f"| small axisymmetric flat silo (mesh 0.006 m), same material | {_stiff(c['small_axisymmetric_silo'], 'kg/s')} |",
+        f"| silo2d geometry, reduced twin (mesh 0.012 / 0.004 m, 254 elements), same material | "
+        f"{_stiff(c['silo2d_reduced'], 'kg/(m s)')} |",
+        f"| silo2d geometry (mesh 0.006 / 0.002 m), same material, slow test | {_stiff(c['silo2d'], 'kg/(m s)')} |",
+        f"the flat-bottomed silos of the tests agree to {_range_of([abs(100 * x['rate_difference']) for x in c.values()], '.1f')} % "
+        f"in W",
+        f"(`pytest -m slow tests/test_transient_discharge.py -s`, {cpu['steady_comparison_silo2d']:.0f} s CPU in the "
+        f"record's run)",
+    ]
+    _assert_says(_flat(_doc("transient.md")), claims, "docs/transient.md", "verification_transient.json does")
+
+
+def test_standard_wedge_and_tests_of_docs_fluidity_are_the_record():
+    """docs/fluidity.md, "Measured on the standard wedge" and the Tests' reduced twin: the
+    nonlocal solves of verification_fluidity.json at the digits shown."""
+    rec, m, cite = _verification("fluidity")
+    assert rec["slow"]
+    d2, d5 = m["nonlocal_wedge30_default_A0.2"], m["nonlocal_wedge30_default_A0.5"]
+    coarse, reduced = m["nonlocal_wedge30_coarse_A0.2"], m["nonlocal_wedge30_reduced_A0.2"]
+    assert d2["W_local"] == d5["W_local"]
+
+    def row(mesh, r):
+        return (f"| {mesh} | {r['A']:g} | {r['outer_iterations']} | {_sci(r['relative_residual'], '.1e')} | "
+                f"{_sci(r['fluidity_change'], '.1e')} | {r['W']:.3f} | {r['ratio']:.4f} | {r['cpu_seconds']:.0f} |")
+
+    rows = _table(_doc("fluidity.md"), "| mesh | A | outer iterations |")
+    assert rows == [f"| default | 0 (local μ(I)) | – | – | – | {d2['W_local']:.3f} | 1 | – |", row("default", d2),
+                    row("default", d5), row("coarse (8 / 2 mm)", coarse), row("reduced (16 / 4 mm)", reduced)]
+    assert d2["ratio"] < d5["ratio"] and all(r["ratio"] > 1 for r in (d2, d5, coarse, reduced))  # "rises with A"
+    pct = {k: _minus(f"{100 * r['undershoot']:.1f}") for k, r in (("coarse", coarse), ("default", d2),
+                                                                  ("reduced", reduced))}
+    _assert_says(_flat(_doc("fluidity.md")), [
+        cite, f"A = 0.5 took {d5['outer_iterations']} outer iterations",
+        f"{pct['coarse']} % of the maximum on the coarse wedge30 (8 / 2 mm); on the default mesh the fluidity's "
+        f"minimum is {pct['default']} % of its maximum" + (" (no undershoot)" if d2["undershoot"] > 0 else ""),
+        f"(measured {reduced['ratio']:.4f}: {reduced['W']:.3f} against {reduced['W_local']:.3f} kg/(m s), "
+        f"{reduced['outer_iterations']} outer iterations)",
+        f"fluidity undershoot > −6 % of its maximum (measured {pct['reduced']} %)",
+    ], "docs/fluidity.md", "verification_fluidity.json does")
