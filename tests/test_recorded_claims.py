@@ -1250,6 +1250,7 @@ def test_settled_bed_paragraphs_of_docs_dem_are_the_records():
 
 def test_liggghts_crosscheck_of_docs_liggghts_is_the_records():
     r = _load("liggghts_crosscheck.json")
+    load = "4-6"  # the notes' load, the table's and the paragraph's
     p, lg = r["project"], r["liggghts"]
     rho_s = r["options"]["grain"]["particle_density"]
     d, db = r["rate_difference"], r["bulk_density_difference"]
@@ -1266,14 +1267,15 @@ def test_liggghts_crosscheck_of_docs_liggghts_is_the_records():
             f"{1e6 * lg['cpu_per_particle_step']:.2f} | LIGGGHTS / project = "
             f"{lg['cpu_per_particle_step'] / p['cpu_per_particle_step']:.1f} |",
             f"| wall time per particle-step [µs] | {1e6 * p['wall_per_particle_step']:.2f} | "
-            f"{1e6 * lg['wall_per_particle_step']:.2f} | (machine at load 5–11) |"]
+            f"{1e6 * lg['wall_per_particle_step']:.2f} | (machine at load {load.replace('-', '–')}) |"]
     text = _doc("liggghts.md")
     assert _table(text, "| | project DEM | LIGGGHTS 3.8 | difference |") == rows
-    assert "load average 5-11" in " ".join(r["notes"])
+    assert f"load average {load} " in " ".join(r["notes"])
+    assert f"load average was {load.replace('-', '–')} during the run" in _flat(text)
     flat = _flat(text)
-    settle, *discharge = [loop[1] for loop in lg["loops"][1:]]
-    assert f"code of commit {r['commit']}, 2026-12-17, dt = {r['dt'] * 1e5:.2f}·10⁻⁵ s" in flat
-    assert f"about {round(settle, -1):.0f} settling and {round(sum(discharge), -1):.0f} discharge steps" in flat
+    settle, discharge = (r["options"][k] / r["dt"] for k in ("settle_time", "discharge_time"))
+    assert f"code of commit {r['commit']}, {r['date'][:10]}, dt = {r['dt'] * 1e5:.2f}·10⁻⁵ s" in flat
+    assert f"about {round(settle, -1):.0f} settling and {round(discharge, -1):.0f} discharge steps" in flat
     assert (f"{p['particle_steps'] / 1e6:.1f} (project) and {lg['particle_steps'] / 1e6:.1f} (LIGGGHTS) million "
             f"particle-steps") in flat
     assert f"{p['seconds']['compile']:.0f} s of wall time on that machine" in flat
@@ -1284,7 +1286,11 @@ def test_liggghts_crosscheck_of_docs_liggghts_is_the_records():
             f"({100 * v['relative_error']:.1f} %, {vd['rate_difference']['in_sigmas']:.1f} combined σ), ρ_b "
             f"{vp['bulk_density']:.0f} ± {vp['bulk_density_error']:.0f} against {vl['bulk_density']:.0f} ± "
             f"{vl['bulk_density_error']:.0f} kg/m³ ({vd['bulk_density_difference']['in_sigmas']:.1f} σ)") in flat
-    assert (vl["rate"], vl["bulk_density"]) == (lg["rate"], lg["bulk_density"])  # "identical to the first run's"
+    assert (vl["rate"], vl["bulk_density"]) == (lg["rate"], lg["bulk_density"])  # "identical in all three"
+    assert (vp["rate"], vp["bulk_density"]) == (p["rate"], p["bulk_density"])  # "the same values as this record"
+    first = _git_record("d5937c7", "liggghts_crosscheck.json")
+    assert (first["liggghts"]["rate"], first["liggghts"]["bulk_density"]) == (lg["rate"], lg["bulk_density"])
+    assert f"had the project at {first['project']['rate']:.4f} ± {first['project']['rate_error']:.4f} kg/s" in flat
 
 
 def test_law_cost_table_of_docs_flow_is_the_records():
