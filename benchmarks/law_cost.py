@@ -93,6 +93,17 @@ class _CountingSolver:
         from hopperfem.linalg import default_linear_solver
 
         self.solver, self.calls, self.cpu_seconds = default_linear_solver(), 0, 0.0
+        self.substitutions = 0  # solves with the last factorization (the arclength corrector's second)
+        if hasattr(self.solver, "solve_again"):
+            self.solve_again = self._solve_again
+
+    def _solve_again(self, rhs):
+        c0 = time.process_time()
+        try:
+            return self.solver.solve_again(rhs)
+        finally:
+            self.substitutions += 1
+            self.cpu_seconds += time.process_time() - c0
 
     def __call__(self, matrix, rhs):
         c0 = time.process_time()
@@ -113,6 +124,7 @@ def profile(history, path, timings, solver) -> dict:
     for r in history:
         stages[r.stage] = stages.get(r.stage, 0) + 1
     out = {"linear_solves": solver.calls, "linear_solve_cpu_seconds": solver.cpu_seconds,
+           "substitutions": getattr(solver, "substitutions", 0),
            "analyses": getattr(solver.solver, "analyses", None),
            "factorizations": getattr(solver.solver, "factorizations", None),
            "stages": stages,

@@ -693,6 +693,7 @@ def _arclength_dilatancy(driver, problem, material, y, s, step, reg, inertia, ds
     s_start = s
     try:
         tau, tau_s = tangent(y, s)
+        tau_s_start = tau_s
     except _LinearFailure as exc:
         raise fail(f"the dilatancy path stopped at {s:.4g} of the law (pseudo-arclength: the tangent's "
                    f"linear solve failed: {exc})", y) from None
@@ -769,8 +770,9 @@ def _arclength_dilatancy(driver, problem, material, y, s, step, reg, inertia, ds
             dsigma *= 0.5
             if dsigma < smallest:
                 raise fail(f"the dilatancy path stopped at {s:.4g} of the law (pseudo-arclength from "
-                           f"{s_start:.4g}: the corrector failed down to the smallest step; last: {reason})",
-                           y) from None
+                           f"{s_start:.4g}: the corrector failed down to the smallest step; last: {reason}; "
+                           f"the tangent's ds/dsigma {tau_s_start:.3g} -> {tau_s:.3g}"
+                           f"{', turning: a fold close ahead' if tau_s < 0.9 * tau_s_start else ''})", y) from None
             continue
         log.append({**entry, "to": s_c, "converged": True, "records": len(driver.history) - h0,
                     "newton_iterations": it, "tangent_s_after": tau_s_new})
