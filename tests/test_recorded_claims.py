@@ -1022,7 +1022,15 @@ def _law_cost():
     s27, s84, sc = (st["wedge30", 0.002, "dilatant"], st["wedge30", 0.0011, "dilatant"], st["cone30", 0.001, "dilatant"])
     assert s27["converged"] and not sc["converged"] and not s84["converged"] and "stopped at" in s84["error"]
     assert _load("law_cost_stabilized.json")["arguments"]["stabilization"] == 2.5
-    return ["law_cost.json", "law_cost_stabilized.json"], [
+    at = table("law_cost_arclength.json")
+    ac, al = at["cone30", 0.001, "dilatant"], at["cone30", 0.001, "local"]
+    aw, awl = at["wedge30", 0.0011, "dilatant"], at["wedge30", 0.0011, "local"]
+    assert not ac["converged"] and not aw["converged"] and "pseudo-arclength" in ac["error"] + aw["error"]
+
+    def stop4(row):
+        return re.search(r"stopped at ([0-9.]+)", row["error"]).group(1)
+
+    return ["law_cost.json", "law_cost_stabilized.json", "law_cost_arclength.json"], [
         f"cone30 {c3['local']['n_unknowns'] / 1e3:.1f}k local {cpu(c3['local'])} s, dilatant **converged "
         f"{cpu(c3['dilatant'])} s ({x(c3['dilatant'])})**, W {c3['dilatant']['discharge_rate']:.4f} vs "
         f"{c3['local']['discharge_rate']:.4f} kg/s; nonlocal {cpu(c3['nonlocal'], '.0f')} s "
@@ -1040,7 +1048,10 @@ def _law_cost():
         f"{cpu(st['wedge30', 0.002, 'local'])} s), W {s27['discharge_rate']:.2f} vs "
         f"{st['wedge30', 0.002, 'local']['discharge_rate']:.2f}; 84k stops at {stop(s84)} of the path, "
         f"{cpu(s84, '.0f')} s CPU ({x(s84)} local {cpu(st['wedge30', 0.0011, 'local'], '.0f')} s); cone30 "
-        f"{sc['n_unknowns'] / 1e3:.0f}k stops at {stop(sc)} of the path"]
+        f"{sc['n_unknowns'] / 1e3:.0f}k stops at {stop(sc)} of the path",
+        f"the same two stop at folds of the solution branch (docs/flow.md): cone30 {ac['n_unknowns'] / 1e3:.0f}k at "
+        f"{stop4(ac)}, {cpu(ac)} s CPU ({x(ac)} local {cpu(al)} s), wedge30 {aw['n_unknowns'] / 1e3:.0f}k at "
+        f"{stop4(aw)}, {cpu(aw, '.0f')} s CPU ({x(aw)} local {cpu(awl, '.0f')} s)"]
 
 
 def _sweep_speedup():
