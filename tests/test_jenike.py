@@ -10,8 +10,8 @@ cone ceases to exist.  No digitised copy of those charts was available to this p
 the chart curves are recomputed here from the same theory (``conical_radial_field_limit``:
 Mohr–Coulomb at yield, hoop stress = major principal stress, stresses ∝ distance from the
 apex, integrated from the axis).  That solver shares no code or formula with the closed form;
-the test checks that the closed form reproduces the chart points within 1° over
-δ = 40…70°, φ_w = 0…30°.  (At δ = 30° the closed form is 1.1° low - documented in
+the test checks that the closed form reproduces the chart points of docs/sweeps.md's table within
+1° over δ = 40…70°, φ_w = 0…30°, and that the table is these values.  (At δ = 30° the closed form is 1.1° low - documented in
 docs/sweeps.md - and is checked to 1.5° only.)
 """
 
@@ -26,18 +26,41 @@ from coupling_studies.jenike import (
     wedge_mass_flow_limit,
 )
 
-CHART_POINTS = [(40.0, 10.0), (50.0, 0.0), (50.0, 20.0), (60.0, 30.0), (70.0, 15.0)]
+def _doc_table():
+    """docs/sweeps.md's table of the closed form against the radial field: {(δ, φ_w): (closed, field)}."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "sweeps.md").read_text()
+    lines = text[text.index("| δ [°] | φ_w [°] | closed form [°] | radial field [°] |"):].splitlines()[2:]
+    rows = {}
+    for line in lines:
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 4:
+            break
+        rows[float(cells[0]), float(cells[1])] = (cells[2], cells[3])
+    return rows
+
+
+DOC_TABLE = _doc_table()
+CHART_POINTS = [k for k in DOC_TABLE if k[0] >= 40.0]
 
 
 @pytest.mark.parametrize("delta,phi_w", CHART_POINTS)
 def test_conical_closed_form_matches_radial_stress_field_within_1_degree(delta, phi_w):
-    chart = conical_radial_field_limit(delta, phi_w, n_scan=24)
-    assert abs(conical_mass_flow_limit(delta, phi_w) - chart) < 1.0
+    """Within 1° (docs/sweeps.md: within 0.25° over its table's δ = 40…70° rows); the table's
+    values are these at the digits shown."""
+    closed, chart = conical_mass_flow_limit(delta, phi_w), conical_radial_field_limit(delta, phi_w, n_scan=24)
+    assert abs(closed - chart) < 1.0
+    assert abs(closed - chart) <= 0.255
+    assert DOC_TABLE[delta, phi_w] == (f"{closed:.2f}", f"{chart:.2f}")
 
 
 def test_conical_closed_form_at_low_effective_friction_within_1p5_degrees():
-    chart = conical_radial_field_limit(30.0, 10.0, n_scan=24)
-    assert abs(conical_mass_flow_limit(30.0, 10.0) - chart) < 1.5
+    """Within 1.5° (docs/sweeps.md: 1.1° at δ = 30°, its table's first row)."""
+    closed, chart = conical_mass_flow_limit(30.0, 10.0), conical_radial_field_limit(30.0, 10.0, n_scan=24)
+    assert abs(closed - chart) < 1.5
+    assert round(abs(closed - chart), 1) == 1.1
+    assert DOC_TABLE[30.0, 10.0] == (f"{closed:.2f}", f"{chart:.2f}")
 
 
 def test_wall_stress_angle_satisfies_mohr_circle_at_wall():
