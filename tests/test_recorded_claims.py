@@ -1591,6 +1591,8 @@ def test_discharge_throughput_table_of_docs_dem_is_the_records():
     lig_now = _load("dem_bed.json")["results"]["5000"]["runs"]["liggghts_serial_skin0.25d"]["psps_cpu"]
     lig_then = _load("dem_bed_run7_1916.json")["results"]["5000"]["runs"]["liggghts_serial"]["psps_cpu"]
     rest = [x["results"][0]["median"]["rest"]["ms_per_step"] for x in (mid, new)]
+    assert (f"one build per ~{1000 / new['results'][1]['median']['discharge']['rebuilds_per_1000']:.0f} steps at "
+            "D = 40 mm in the latest record") in flat
     assert (f"rest is {rest[1] / rest[0]:.1f}× that of 2026-12-12 for the same 5000 grains" in flat and
             f"LIGGGHTS itself {lig_then / lig_now:.1f}× slower than then ({lig_now / 1e6:.2f} million against "
             f"{lig_then / 1e6:.2f} million particle-steps per CPU second" in flat)
