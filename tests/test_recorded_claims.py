@@ -1988,3 +1988,65 @@ def test_kernel_figures_of_docs_dem_are_the_73bae7a_record():
         "the step of the settled 5,000-grain bed cost 3.44 CPU ms against 3.07 for the previous, model-specialized code "
         "(1.12×), side by side; of the 213 s a first Simulation compiled before, the specialized `finish_chunk` took 66 s",
     ], "docs/dem.md", "compile_time_73bae7a.md does")
+
+
+def test_dilatant_law_regularization_numbers_of_docs_flow_are_the_code():
+    """docs/flow.md, the dilatant law's list: the cap's and the confinement's effect on the
+    inertial number and the one-grain-layer floor p0, computed here by the code's own functions
+    (material.capped_inertial_number, MuPhiI.confinement, inertial_number,
+    MuPhiI.density_pressure_floor) at the digits the text shows."""
+    import numpy as np
+
+    from hopperfem.material import MuPhiI, capped_inertial_number, inertial_number
+
+    law = MuPhiI(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=3e-3, particle_density=2500.0,
+                 phi_max=0.597, I_phi=5.0)
+    p0 = law.density_pressure_floor
+
+    def lower(k):  # relative drop of I at p = k p0 when p_eff replaces p
+        p = k * p0
+        p_eff = float(law.confinement(np.array([p]))[0][0])
+        return 1 - inertial_number(10.0, p_eff, 3e-3, 2500.0) / inertial_number(10.0, p, 3e-3, 2500.0)
+
+    cap = 1 - float(capped_inertial_number(1.0, 2.0)[0])
+    _assert_says(_flat(_doc("flow.md")), [
+        f"The cap lowers `I` by {100 * cap:.1f} % at `I_max / 2`.",
+        f"(the inertial number {100 * lower(4):.1f} % lower at `p = 4 p0`, {lower(100):.0e} at 100 p0)".replace("e-0", "e-"),
+        f"the weight of one grain layer, {p0:.1f} Pa for 3 mm grains at `phi_max` 0.597, `rho_s` 2500 kg/m³.",
+    ], "docs/flow.md", "the law's functions give")
+
+
+def test_arclength_law_cost_sentence_of_docs_flow_is_the_record():
+    """docs/flow.md, Benchmark: the law-cost run with the pseudo-arclength fallback is
+    law_cost_arclength.json (stop fractions, natural-path end, converged arclength attempts,
+    the tangent's ds/dsigma, CPU seconds and ratios, linear solves and substitutions)."""
+    import re
+
+    rec = _load("law_cost_arclength.json")
+    s = {(x["case"], x["law"]): x for x in rec["summary"]}
+    pr = {(x["case"], x["law"]): x["profile"] for x in rec["rows"]}
+
+    def parts(case):
+        row, p = s[case, "dilatant"], pr[case, "dilatant"]
+        assert not row["converged"]
+        stop = float(re.search(r"stopped at ([0-9.]+)", row["error"]).group(1))
+        natural = float(re.search(r"pseudo-arclength from ([0-9.]+)", row["error"]).group(1))
+        arc = [e for e in p["dilatancy_path"] if e.get("arclength")]
+        done = [e for e in arc if e["converged"]]
+        return row, p, stop, natural, arc, done
+
+    row, p, stop, natural, arc, done = parts("cone30")
+    cone = (f"cone30 24k, local {s['cone30', 'local']['cpu_seconds']:.1f} s CPU (W "
+            f"{s['cone30', 'local']['discharge_rate']:.4f} kg/s), dilatant stops at {stop:.4f} (natural path "
+            f"{natural:.4f}, {len(done)} of {len(arc)} arclength attempts converged, `ds/dsigma` "
+            f"{arc[0]['tangent_s']:.4f} → {done[-1]['tangent_s_after']:.4f}), {row['cpu_seconds']:.1f} s CPU "
+            f"({row['cpu_vs_local']:.1f}x; {p['linear_solves']} linear solves and {p['substitutions']} substitutions)")
+    row, p, stop, natural, arc, done = parts("wedge30")
+    tangents = {f"{e['tangent_s']:.4f}" for e in arc} | {f"{e['tangent_s_after']:.4f}" for e in done}
+    assert len(tangents) == 1
+    wedge = (f"wedge30 84k, local {s['wedge30', 'local']['cpu_seconds']:.1f} s (W "
+             f"{s['wedge30', 'local']['discharge_rate']:.4f} kg/(s m)), dilatant stops at {stop:.4f} (natural "
+             f"{natural:.4f}, {len(done)} of {len(arc)} converged, `ds/dsigma` {tangents.pop()}), "
+             f"{row['cpu_seconds']:.1f} s CPU ({row['cpu_vs_local']:.1f}x; {p['linear_solves']} linear solves, "
+             f"{p['substitutions']} substitutions)")
+    _assert_says(_flat(_doc("flow.md")), [cone, wedge], "docs/flow.md", "law_cost_arclength.json does")
