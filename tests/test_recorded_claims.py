@@ -2050,3 +2050,43 @@ def test_arclength_law_cost_sentence_of_docs_flow_is_the_record():
              f"{row['cpu_seconds']:.1f} s CPU ({row['cpu_vs_local']:.1f}x; {p['linear_solves']} linear solves, "
              f"{p['substitutions']} substitutions)")
     _assert_says(_flat(_doc("flow.md")), [cone, wedge], "docs/flow.md", "law_cost_arclength.json does")
+
+
+def test_older_flow_scaling_table_of_docs_flow_is_the_09654bb_record():
+    """docs/flow.md, Benchmark: the older flow_scaling table (commit 09654bb) is that commit's
+    record, row by row, with its machine line, fitted exponents, the target sentence and the
+    SuperLU comparison at 27k."""
+    md = _git_text("09654bb", "flow_scaling.md")
+    rec = json.loads(_git_text("09654bb", "flow_scaling.json"))
+    text = _doc("flow.md")
+    start = text.index("older record (commit 09654bb")
+    lines = text[start:].splitlines()
+    first = next(k for k, line in enumerate(lines) if line.startswith("| case | solver |"))
+    rows = []
+    for line in lines[first:]:
+        if not line.startswith("|"):
+            break
+        rows.append(line)
+    for line in rows:
+        assert line in md.splitlines(), line
+    assert len(rows) == 12
+    ex = rec["time_exponent_vs_unknowns"]
+    by = {(r["case"], r["solver"], r["n_unknowns"]): r for r in rec["rows"]}
+    big = by["wedge30", "pardiso", 100813]
+    sl, pd = by["wedge30", "superlu", 26908], by["wedge30", "pardiso", 26908]
+    wp, cp, ws = ex["wedge30 pardiso"], ex["cone30 pardiso"], ex["wedge30 superlu"]
+    _assert_says(_flat(text), [
+        next(line for line in md.splitlines() if line.startswith("Machine: 2 CPUs")),
+        f"Fitted time ∝ unknowns^{wp['solve_total_time']:.2f} (wedge, PARDISO; assembly ^{wp['assembly_time']:.2f}, "
+        f"linear solve ^{wp['linear_solve_time']:.2f}) and ^{cp['solve_total_time']:.2f} (cone); with SuperLU "
+        f"^{ws['solve_total_time']:.2f} (wedge, linear solve ^{ws['linear_solve_time']:.2f}).",
+        f"**Target met with PARDISO: {big['n_unknowns']:,} unknowns in {big['solve_wall_time']:.1f} s wall "
+        f"({big['solve_cpu_time']:.1f} s CPU), {big['linear_solves']} linear solves; assembly "
+        f"({big['assembly_time']:.1f} s) below the linear solve ({big['linear_solve_time']:.1f} s) at every size.**",
+        f"the 101k mesh's W in this record {big['discharge_rate']:.4f}",
+        f"run only up to 27k unknowns: {sl['solve_cpu_time']:.1f} s CPU there, "
+        f"{sl['solve_cpu_time'] / pd['solve_cpu_time']:.1f}x PARDISO, and its ^{ws['linear_solve_time']:.2f} scaling",
+        f"are {big['ptc_iterations']} pseudo-time steps of the first continuation step and "
+        f"{big['newton_iterations']} Newton steps (at 101k).",
+    ], "docs/flow.md", "the 09654bb flow_scaling record does")
+    assert all(r["assembly_time"] < r["linear_solve_time"] for r in rec["rows"] if r["solver"] == "pardiso")
