@@ -2090,3 +2090,22 @@ def test_older_flow_scaling_table_of_docs_flow_is_the_09654bb_record():
         f"{big['newton_iterations']} Newton steps (at 101k).",
     ], "docs/flow.md", "the 09654bb flow_scaling record does")
     assert all(r["assembly_time"] < r["linear_solve_time"] for r in rec["rows"] if r["solver"] == "pardiso")
+
+
+def test_previous_flow_scaling_records_quoted_by_docs_flow_are_in_git():
+    """docs/flow.md, "The current record": what it quotes of the earlier flow_scaling records
+    (b37c47b: the compiled scatter and the factorization-reuse trial; e07c5d7: the compiled
+    element kernels; b120d1b: the analysis reuse) is in those commits' flow_scaling.md."""
+    b37, e07, b12 = (_flat(_git_text(c, "flow_scaling.md")) for c in ("b37c47b", "e07c5d7", "b120d1b"))
+    for claim in ("| total solve CPU [s] | 75.2 | 72.5 |", "| of which the scatter into the reduced pattern [s] | 4.6 (",
+                  "| 1.7 (`element_kernels.scatter_add`) |", "110 s CPU instead of 75",
+                  "about 1/8–1/10 of a factorization"):
+        assert claim in b37, claim
+    assert "| total solve CPU [s] | 95.5 | 72.6 |" in e07
+    assert "cpu_fresh_over_reuse 1.89," in b12 and "cpu_fresh_over_reuse 1.77," in b12
+    _assert_says(_flat(_doc("flow.md")), [
+        "(`element_kernels.scatter_add`; 4.6 → 1.7 s of the 101k solve, 75.2 → 72.5 s CPU)",
+        "110 s instead of 75, a substitution costs 1/8–1/10 of a factorization on these systems",
+        "(PARDISO's analysis reused, 1.77–1.89× less CPU than redone per matrix, b120d1b; the compiled "
+        "element kernels, 95.5 → 72.6 s at 101k, e07c5d7)",
+    ], "docs/flow.md", "the earlier flow_scaling records do")
