@@ -2109,3 +2109,17 @@ def test_previous_flow_scaling_records_quoted_by_docs_flow_are_in_git():
         "(PARDISO's analysis reused, 1.77–1.89× less CPU than redone per matrix, b120d1b; the compiled "
         "element kernels, 95.5 → 72.6 s at 101k, e07c5d7)",
     ], "docs/flow.md", "the earlier flow_scaling records do")
+
+
+def test_law_cost_conditions_of_docs_flow_are_the_records():
+    """docs/flow.md, "Cost of each law": the law_cost record's load and its wall/CPU spread, and the
+    3160-unknown stabilized cone's load, as the records hold them."""
+    rows = [x for x in _load("law_cost.json")["summary"] if x.get("cpu_seconds")]
+    ratio = [x["wall_seconds"] / x["cpu_seconds"] for x in rows]
+    assert "load 7-13 (about 5 other jobs on 2 cores" in (RESULTS / "law_cost.md").read_text()
+    cone = (RESULTS / "law_cost_stabilized_cone30_3k.md").read_text()
+    assert "load average 5.64 at the start, 5.30 at the end" in cone
+    _assert_says(_flat(_doc("flow.md")), [
+        f"load 7–13 on the 2 cores, so wall times are {min(ratio):.0f}–{max(ratio):.0f} times the CPU times",
+        "(c21208f, warm kernels, load 5.3–5.6,",
+    ], "docs/flow.md", "law_cost.json, law_cost.md and law_cost_stabilized_cone30_3k.md do")
