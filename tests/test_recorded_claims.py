@@ -1702,6 +1702,26 @@ def test_beverloo_sweep_tables_of_docs_sweeps_are_the_reports():
     assert all(_report(n)["n_failed"] == 0 and _report(n)["n_cases"] == 15 for n in ("beverloo", "beverloo_phiw15"))
 
 
+# The reports re-run at the current code (docs/sweeps.md, "Results"); the others are of 2026-12-12.
+RERUN_REPORTS = ("beverloo_phiw15",)
+
+
+def test_rerun_sentence_of_docs_sweeps_is_the_reports():
+    flat = _flat(_doc("sweeps.md"))
+    heads = {_report(n, "parameters.json")["git_head"] for n in RERUN_REPORTS}
+    prints = {_report(n, "parameters.json")["code_fingerprint"] for n in RERUN_REPORTS}
+    dates = {_report(n, "parameters.json")["date"][:10] for n in RERUN_REPORTS}
+    assert len(heads) == len(prints) == len(dates) == 1
+    (head,), (fingerprint,), (date,) = heads, prints, dates
+    assert f"Re-run at {head[:7]} on {date} (fingerprint `{fingerprint}`;" in flat
+    runs = ", ".join(f"`{n}` ({_report(n)['n_cases']} cases, {_report(n)['wall_time_s']:.0f} s)" for n in RERUN_REPORTS)
+    assert f"is the report folders being rewritten): {runs}." in flat
+    for n in RERUN_REPORTS:
+        assert _report(n)["n_failed"] == 0 and _report(n, "parameters.json")["cluster"]["n_workers"] == 1
+    others = [d.name for d in REPORTS.iterdir() if (d / "parameters.json").is_file() and d.name not in RERUN_REPORTS]
+    assert others and all(_report(n, "parameters.json")["date"].startswith("2026-12-12") for n in others), others
+
+
 def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
     text = _doc("sweeps.md")
     flat = _flat(text)
