@@ -24,56 +24,160 @@ def _load(name):
 
 
 def test_outlet_study_numbers_quoted_in_the_readme():
-    """README: recorded for the wedge at D/d 6.7, 10, 15 and the cone at D/d 6, 8, 10 (the new two
-    with the local law, the wedge D/d 15 also with a dilatant row without solution): "the dilatant
-    law meets the discharge targets in its four solved rows: wedge +7.3 % (D/d 6.7), +3.1 % (D/d 10),
-    cone −6.5 % (D/d 6), +1.8 % (D/d 8), and has no solution at wedge D/d 15 and cone D/d 10 (its path
-    stops at 0.906 and 0.797 of the law); the local and nonlocal laws +29–53 %, falling with D/d; velocity met only by the
-    dilatant law at wedge D/d 6.7 and cone D/d 8; wall normal stress met but by the cone's local D/d 6
-    row and both dilatant cone rows"; the Beverloo fits (95 %) "DEM wedge C = 1.30 [1.26, 1.35],
-    k = 1.26 [1.01, 1.50], the local law's C = 1.52, k = 0.33 both outside (MISSED); DEM cone
-    C = 0.72 [0.47, 0.97], k = 1.31 [0.23, 2.38], the local law's 0.78, 0.57 inside (MET); the other
-    laws have two points"."""
+    """README's outlet-study bullet: the hoppers and models recorded (26f5c74: local and dilatant at
+    wedge D/d 6.7, 10, 15 and cone D/d 6, 8, 10), the dilatant rows' discharge errors and its one
+    failure, the local law's range and trend, which rows meet the velocity and wall targets, and
+    the three-point Beverloo fits with their verdicts."""
     rec = _load("outlet_study.json")
-    rows = rec["rows"]
-    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
-    assert sorted({(g, D) for g, D, _ in by}) == [("cone", 6.0), ("cone", 8.0), ("cone", 10.0), ("wedge", 6.7),
-                                                   ("wedge", 10.0), ("wedge", 15.0)]
-    assert [k for k in by if k[1] in (10.0, 15.0) and k not in (("wedge", 10.0, "dilatant"),
-                                                                   ("wedge", 10.0, "nonlocal"))] == \
-        [("cone", 10.0, "local"), ("cone", 10.0, "dilatant"), ("wedge", 10.0, "local"), ("wedge", 15.0, "local"),
-         ("wedge", 15.0, "dilatant")]
+    assert rec["commit"].startswith("26f5c74")
+    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rec["rows"]}
+    assert sorted(by) == sorted((g, D, m) for g, Ds in (("wedge", (6.7, 10.0, 15.0)), ("cone", (6.0, 8.0, 10.0)))
+                                for D in Ds for m in ("local", "dilatant"))
     failed = [k for k, r in by.items() if r["error"] is not None]
-    assert failed == [("cone", 10.0, "dilatant"), ("wedge", 15.0, "dilatant")]
-    assert "stopped at 0.9062 of the law" in by["wedge", 15.0, "dilatant"]["error"]
-    assert "stopped at 0.7969 of the law" in by["cone", 10.0, "dilatant"]["error"]
+    assert failed == [("wedge", 15.0, "dilatant")]
     ok = [r for k, r in by.items() if k not in failed]
-    dil = [round(100 * (by[k]["ratio"] - 1), 1) for k in
-           (("wedge", 6.7, "dilatant"), ("wedge", 10.0, "dilatant"), ("cone", 6.0, "dilatant"), ("cone", 8.0, "dilatant"))]
-    assert dil == [7.3, 3.1, -6.5, 1.8]
     assert all(r["discharge_met"] for r in ok if r["model"] == "dilatant")
-    others = [r["ratio"] for r in ok if r["model"] in ("local", "nonlocal")]
-    assert round(100 * (min(others) - 1)) == 29 and round(100 * (max(others) - 1)) == 53
+    assert not any(r["discharge_met"] for r in ok if r["model"] == "local")
     for g in ("wedge", "cone"):  # "falling with D/d"
         local = [r["ratio"] for r in sorted(ok, key=lambda r: r["D_over_d"]) if r["geometry"] == g and r["model"] == "local"]
         assert len(local) == 3 and local == sorted(local, reverse=True)
-    met = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if r["velocity_l2"] <= 0.15)
-    assert met == [("cone", 8.0, "dilatant"), ("wedge", 6.7, "dilatant")]  # the issue's limit: 15 %
-    missed = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if r["wall_normal_l2"] > 0.2)
-    assert missed == [("cone", 6.0, "dilatant"), ("cone", 6.0, "local"), ("cone", 8.0, "dilatant")]
+    met = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if r["velocity_met"])
+    assert met == [("cone", 8.0, "dilatant"), ("cone", 10.0, "dilatant"), ("wedge", 6.7, "dilatant")]
+    missed = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if not r["wall_normal_met"])
+    assert missed == [("cone", 6.0, "dilatant"), ("cone", 6.0, "local"), ("cone", 8.0, "dilatant"),
+                      ("cone", 10.0, "dilatant")]
+    local = [r["ratio"] for r in ok if r["model"] == "local"]
     fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
 
-    def ci(e, name, nd):
-        return [round(e[name], nd)] + [round(x, nd) for x in e[name + "_ci"]]
+    def pct(g, D):
+        return f"{100 * (by[g, D, 'dilatant']['ratio'] - 1):+.1f} %".replace("-", "−")
 
-    assert ci(fits["wedge", "DEM"], "C", 2) == [1.30, 1.26, 1.35] and ci(fits["wedge", "DEM"], "k", 2) == [1.26, 1.01, 1.50]
-    assert ci(fits["cone", "DEM"], "C", 2) == [0.72, 0.47, 0.97] and ci(fits["cone", "DEM"], "k", 2) == [1.31, 0.23, 2.38]
+    def ci(e, name):
+        return f"{e[name]:.2f} [{e[name + '_ci'][0]:.2f}, {e[name + '_ci'][1]:.2f}]"
+
+    stop = by["wedge", 15.0, "dilatant"]["error"].split("stopped at ")[1].split(" ")[0]
     wl, cl = fits["wedge", "FEM local"], fits["cone", "FEM local"]
-    assert (round(wl["C"], 2), round(wl["k"], 2), wl["C_in_dem_interval"], wl["k_in_dem_interval"]) == (1.52, 0.33, False, False)
-    assert (round(cl["C"], 2), round(cl["k"], 2), cl["C_in_dem_interval"], cl["k_in_dem_interval"]) == (0.78, 0.57, True, True)
-    assert all(e["n_points"] == 2 and "C" not in e for (g, s), e in fits.items() if s in ("FEM dilatant", "FEM nonlocal"))
-    assert rec["target_verdicts"]["local"]["beverloo_wedge"]["met"] is False
-    assert rec["target_verdicts"]["local"]["beverloo_cone"]["met"] is True
+    assert (wl["C_in_dem_interval"], wl["k_in_dem_interval"], cl["C_in_dem_interval"], cl["k_in_dem_interval"]) == \
+        (False, False, True, True)
+    _assert_says(_flat((ROOT / "README.md").read_text()), [
+        f"wedge {pct('wedge', 6.7)} (D/d 6.7), {pct('wedge', 10.0)} (D/d 10), cone {pct('cone', 6.0)} (D/d 6), "
+        f"{pct('cone', 8.0)} (D/d 8), {pct('cone', 10.0)} (D/d 10)",
+        f"no solution at wedge D/d 15 (its path stops at {float(stop):.3f} of the law)",
+        f"the local law {100 * (min(local) - 1):+.0f}–{100 * (max(local) - 1):.0f} %, falling with D/d",
+        f"DEM wedge C = {ci(fits['wedge', 'DEM'], 'C')}, k = {ci(fits['wedge', 'DEM'], 'k')}, the local law's "
+        f"C = {wl['C']:.2f}, k = {wl['k']:.2f} both outside (MISSED); DEM cone C = {ci(fits['cone', 'DEM'], 'C')}, "
+        f"k = {ci(fits['cone', 'DEM'], 'k')}, the local law's {cl['C']:.2f}, {cl['k']:.2f} inside (MET, a wide interval)",
+        f"the dilatant law's {fits['cone', 'FEM dilatant']['C']:.2f}, {fits['cone', 'FEM dilatant']['k']:.2f} inside (MET)",
+    ], "README.md", "outlet_study.json does")
+
+
+# --- docs/coupling.md, "Outlet-size study": its tables regenerated from outlet_study.json at the
+# digits the document shows (rates: 2 decimals for the wedge slab [kg/(s m)], 4 for the cone [kg/s];
+# the ratio's error is the DEM rate's relative error), and the prose's numbers.
+
+
+def _mm(flag):
+    return "MET" if flag else "MISSED"
+
+
+def _dd(x):
+    return f"{round(x, 1):g}"
+
+
+def _outlet_row(r, rows):
+    """One row; a model without a solution carries no DEM rate: the hopper's other rows give it."""
+    f = ".2f" if r["geometry"] == "wedge" else ".4f"
+    dem = next((q for q in [r] + rows if q["W_dem"] is not None and q["geometry"] == r["geometry"]
+                and q["outlet_size"] == r["outlet_size"]), None)
+    head = (f"| {_dd(r['D_over_d'])} ({1e3 * r['bin_size']:.0f} mm) | {r['model']} | "
+            + (f"{dem['W_dem']:{f}} ± {dem['W_dem_err']:{f}} |" if dem else "— |"))
+    if r["error"] is not None:
+        return head + f" no solution ({r['error'].splitlines()[0].split(': ', 1)[-1]}) | — | — | — | — | — |"
+    return head + (f" {r['W_fem']:{f}} | {r['ratio']:.3f} ± {r['ratio'] * r['W_dem_err'] / r['W_dem']:.3f} "
+                   f"{_mm(r['discharge_met'])} | {r['velocity_l2']:.3f} ({r['velocity_l2_scaled']:.3f}) "
+                   f"{_mm(r['velocity_met'])} | {r['wall_normal_l2']:.3f} {_mm(r['wall_normal_met'])} | "
+                   f"{r['wall_shear_l2']:.3f} | {r['phi_l2']:.3f} |")
+
+
+def _outlet_bed_rows(rec):
+    seen, rows = set(), []
+    for r in rec["rows"]:
+        key = (r["geometry"], round(r["D_over_d"], 1))
+        if r.get("dem_bed_height") is None or key in seen:
+            continue
+        seen.add(key)
+        d = r["outlet_size"] / r["D_over_d"]
+        rows.append(f"| {r['geometry']} | {_dd(r['D_over_d'])} | {r['n_particles']} | {1e3 * r['dem_bed_height']:.1f} | "
+                    f"{1e3 * r['fem_fill_height']:.1f} | {(r['dem_bed_height'] - r['fem_fill_height']) / d:+.1f} |")
+    return rows
+
+
+def _outlet_fit_rows(rec):
+    rows = []
+    for e in rec["beverloo"]:
+        pts = f"{e['n_points']} ({', '.join(_dd(D / 0.003) for D in e['outlet_sizes'])})"  # d = 3 mm
+        if "C" not in e:
+            rows.append(f"| {e['geometry']} | {e['source']} | {pts} | — | — | — | — |")
+            continue
+        inside = "— | —" if e["source"] == "DEM" else f"{_mm(e['C_in_dem_interval'])} | {_mm(e['k_in_dem_interval'])}"
+        rows.append(f"| {e['geometry']} | {e['source']} | {pts} | {e['C']:.3f} [{e['C_ci'][0]:.3f}, {e['C_ci'][1]:.3f}] | "
+                    f"{e['k']:.2f} [{e['k_ci'][0]:.2f}, {e['k_ci'][1]:.2f}] | {inside} |")
+    return rows
+
+
+def test_outlet_study_tables_of_docs_coupling_are_the_record():
+    rec = _load("outlet_study.json")
+    text = _doc("coupling.md")
+    for g in ("wedge", "cone"):
+        assert _table(text, f"| {g} D/d (bin) | model |") == [_outlet_row(r, rec["rows"]) for r in rec["rows"]
+                                                              if r["geometry"] == g]
+    assert _table(text, "| geometry | D/d | grains | DEM bed surface [mm] |") == _outlet_bed_rows(rec)
+    assert _table(text, "| geometry | source | points (D/d) |") == _outlet_fit_rows(rec)
+    nr = {(q["geometry"], q["outlet_size"], q["model"]) for q in rec["not_run"]}
+    assert nr == {(g, D, m) for g, D in (("wedge", 0.06), ("wedge", 0.09), ("cone", 0.036))
+                  for m in ("local", "dilatant", "nonlocal")} | {(g, D, "nonlocal") for g, D in (
+                      ("wedge", 0.02), ("wedge", 0.03), ("wedge", 0.045), ("cone", 0.018), ("cone", 0.024), ("cone", 0.03))}
+
+
+def test_outlet_study_prose_of_docs_coupling_is_the_record():
+    """docs/coupling.md's recorded outlet study: the run, the DEM cone D/d 12 numbers (the record's
+    not_run entry), the targets and what the numbers point to, at the digits shown."""
+    rec = _load("outlet_study.json")
+    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rec["rows"]}
+    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
+
+    def pct(g, D, m="dilatant"):
+        return f"{100 * (by[g, D, m]['ratio'] - 1):+.1f} %".replace("-", "−")
+
+    def v(g, D, key, m="dilatant"):
+        return f"{by[g, D, m][key]:.3f}"
+
+    cone12 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.036)
+    for token in ("26006 grains", "574 s CPU / 1356 s wall", "W_DEM = 0.6122 +- 0.0023 kg/s",
+                  "126.8 mm against the FEM fill of 118.8 mm, +2.7 d"):
+        assert token in cone12, token
+    assert rec["commit"].startswith("26f5c74") and rec["code_fingerprint"] == "f5d6040192179be2"
+    dem, loc, dil = fits["wedge", "DEM"], fits["wedge", "FEM local"], fits["cone", "FEM dilatant"]
+    phi = ", ".join(f"{by[g, D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for g, D in
+                    (("wedge", 6.7), ("wedge", 10.0), ("wedge", 15.0)))
+    _assert_says(_flat(_doc("coupling.md")), [
+        "with the code of 26f5c74 in a clean clone (case-cache fingerprint f5d6040192179be2",
+        "**574 s CPU, 1356 s wall**", "W_DEM = 0.6122 ± 0.0023 kg/s", "126.8 mm against the FEM fill of 118.8 mm (+2.7 d)",
+        f"wedge D/d 10 ({pct('wedge', 10.0)}) and cone D/d 10 ({pct('cone', 10.0)})",
+        f"wedge D/d 6.7 {pct('wedge', 6.7)}, cone D/d 6 {pct('cone', 6.0)}, cone D/d 8 {pct('cone', 8.0)}",
+        f"wedge D/d 6.7 ({v('wedge', 6.7, 'velocity_l2')}), cone D/d 8 ({v('cone', 8.0, 'velocity_l2')}) and cone D/d 10 "
+        f"({v('cone', 10.0, 'velocity_l2')})",
+        f"all three dilatant cone rows ({v('cone', 6.0, 'wall_normal_l2')}, {v('cone', 8.0, 'wall_normal_l2')}, "
+        f"{v('cone', 10.0, 'wall_normal_l2')})",
+        f"0.{round(100 * (loc['C'] - dem['C_ci'][1])):02d} above its upper end",
+        f"0.{round(100 * (dem['k_ci'][0] - loc['k'])):02d} below its lower end",
+        f"(C {dil['C']:.2f} in [0.47, 0.97], k {dil['k']:.2f} in [0.23, 2.38])",
+        f"k = {dil['k']:.2f} [{dil['k_ci'][0]:.2f}, {dil['k_ci'][1]:.2f}] and C = {dil['C']:.2f}",
+        f"to φ {phi} (wedge D/d 6.7, 10, 15)",
+        f"({v('wedge', 15.0, 'velocity_l2', 'local')}, scaled {v('wedge', 15.0, 'velocity_l2_scaled', 'local')}) and its "
+        f"φ misfit is {v('wedge', 15.0, 'phi_l2', 'local')} ({v('wedge', 10.0, 'phi_l2', 'local')} at D/d 10)",
+        f"({v('wedge', 10.0, 'velocity_l2')}) does not fall when scaled ({v('wedge', 10.0, 'velocity_l2_scaled')})",
+    ], "docs/coupling.md", "outlet_study.json does")
 
 
 def test_main_comparison_numbers_quoted_in_the_docs():
@@ -202,55 +306,6 @@ def test_dem_column_and_liggghts_records_quoted_in_the_readme():
     lig = _load("validation/liggghts_crosscheck_cone30.json")
     assert lig["tolerance"] == 0.05 and round(100 * lig["relative_error"], 1) == 0.8
     assert round(lig["details"]["rate_difference"]["in_sigmas"], 1) == 0.4
-
-
-def test_outlet_study_targets_paragraph_of_docs_coupling():
-    """docs/coupling.md, "Targets": wedge D/d 6.7 local +47 %, nonlocal +46 %; D/d 10 local +36 %,
-    nonlocal +35 %; D/d 15 local +29 %; cone D/d 6 local +53 %, nonlocal +47 %; D/d 8 local +40 %,
-    nonlocal +36 %; D/d 10 local +32 %; velocity 0.140 (wedge D/d 6.7) and 0.124 (cone D/d 8) for
-    the dilatant law, 0.182 in its other two rows, every local and nonlocal row 0.26–0.41; wall
-    normal stress 0.09–0.14 on the wedge, the dilatant cone rows 0.259, the cone's local D/d 6 row
-    0.216, the other cone rows 0.16–0.18; "What the numbers point to": the DEM's φ above the outlet
-    0.47, 0.50, 0.53 (wedge), 0.45, 0.48, 0.50 (cone); the scaled local/nonlocal velocity misfit
-    0.12–0.20 at D/d ≤ 10 (cone D/d 10: 0.141), 0.370 (unscaled 0.349) and φ 0.316 at wedge D/d 15,
-    where the DEM bed is at 160 mm against the FEM's 131.9 mm; the wedge local fit's C above the
-    DEM interval by 0.17 and k below it by 0.68."""
-    rec = _load("outlet_study.json")
-    rows = [r for r in rec["rows"] if r["error"] is None]
-    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
-
-    def pct(key, digits=0):
-        return round(100 * (by[key]["ratio"] - 1), digits)
-
-    assert (pct(("wedge", 6.7, "local")), pct(("wedge", 6.7, "nonlocal"))) == (47, 46)
-    assert (pct(("wedge", 10.0, "local")), pct(("wedge", 10.0, "nonlocal"))) == (36, 35)
-    assert pct(("wedge", 15.0, "local")) == 29 and pct(("cone", 10.0, "local")) == 32
-    assert (pct(("cone", 6.0, "local")), pct(("cone", 6.0, "nonlocal"))) == (53, 47)
-    assert (pct(("cone", 8.0, "local")), pct(("cone", 8.0, "nonlocal"))) == (40, 36)
-    vel = [round(by[g, D, "dilatant"]["velocity_l2"], 3) for g, D in (("wedge", 6.7), ("cone", 8.0), ("wedge", 10.0),
-                                                                      ("cone", 6.0))]
-    assert vel == [0.140, 0.124, 0.182, 0.182]
-    lv = [r["velocity_l2"] for r in rows if r["model"] != "dilatant"]
-    assert (round(min(lv), 2), round(max(lv), 2)) == (0.26, 0.41)
-    wedge = [r["wall_normal_l2"] for r in rows if r["geometry"] == "wedge"]
-    assert (round(min(wedge), 2), round(max(wedge), 2)) == (0.09, 0.14)
-    assert [round(by["cone", D, "dilatant"]["wall_normal_l2"], 3) for D in (6.0, 8.0)] == [0.259, 0.259]
-    assert round(by["cone", 6.0, "local"]["wall_normal_l2"], 3) == 0.216
-    cone = [r["wall_normal_l2"] for r in rows if r["geometry"] == "cone" and r["model"] != "dilatant"
-            and (round(r["D_over_d"], 1), r["model"]) != (6.0, "local")]
-    assert (round(min(cone), 2), round(max(cone), 2)) == (0.16, 0.18)
-    phi = [round(by[g, D, "local"]["dem_solid_fraction_above_outlet"], 2)
-           for g, D in (("wedge", 6.7), ("wedge", 10.0), ("wedge", 15.0), ("cone", 6.0), ("cone", 8.0), ("cone", 10.0))]
-    assert phi == [0.47, 0.50, 0.53, 0.45, 0.48, 0.50]
-    scaled = [r["velocity_l2_scaled"] for r in rows if r["model"] != "dilatant" and r["D_over_d"] < 10.5]
-    assert (round(min(scaled), 2), round(max(scaled), 2)) == (0.12, 0.20)
-    assert round(by["cone", 10.0, "local"]["velocity_l2_scaled"], 3) == 0.141
-    w15 = by["wedge", 15.0, "local"]
-    assert (round(w15["velocity_l2_scaled"], 3), round(w15["velocity_l2"], 3), round(w15["phi_l2"], 3)) == (0.370, 0.349, 0.316)
-    assert (round(1e3 * w15["dem_bed_height"]), round(1e3 * w15["fem_fill_height"], 1)) == (160, 131.9)
-    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
-    dem, loc = fits["wedge", "DEM"], fits["wedge", "FEM local"]
-    assert round(loc["C"] - dem["C_ci"][1], 2) == 0.17 and round(dem["k_ci"][0] - loc["k"], 2) == 0.68
 
 
 def test_mesh_convergence_table_of_docs_meshing_is_the_record():
@@ -1703,7 +1758,7 @@ def test_beverloo_sweep_tables_of_docs_sweeps_are_the_reports():
 
 
 # The reports re-run at the current code (docs/sweeps.md, "Results"); the others are of 2026-12-12.
-RERUN_REPORTS = ("beverloo_phiw15",)
+RERUN_REPORTS = ("beverloo_phiw15", "beverloo")
 
 
 def test_rerun_sentence_of_docs_sweeps_is_the_reports():
