@@ -1743,8 +1743,8 @@ def test_flow_pattern_maps_of_docs_sweeps_are_the_reports():
     assert (f"{coarse['n_cases'] - coarse['n_failed']}/{coarse['n_cases']} converged (cone 10°, φ_w 20° diverged"
             in flat)
     assert f"with the solver's default 1 % floor {default['n_failed']} of {default['n_cases']} solves diverged" in flat
-    assert (f"10, 15, …, 70° ({fine['n_cases']} cases, all converged, {fine['wall_time_s']:.0f} s on 2 workers" in flat
-            and fine["n_failed"] == 0)
+    assert (f"10, 15, …, 70° ({fine['n_cases']} cases, all converged, {fine['wall_time_s']:.0f} s on 1 worker, none "
+            f"from a cache)" in flat and fine["n_failed"] == 0 and fine["n_cached"] == 0)
 
 
 def test_beverloo_sweep_tables_of_docs_sweeps_are_the_reports():
@@ -1758,7 +1758,7 @@ def test_beverloo_sweep_tables_of_docs_sweeps_are_the_reports():
 
 
 # The reports re-run at the current code (docs/sweeps.md, "Results"); the others are of 2026-12-12.
-RERUN_REPORTS = ("beverloo_phiw15", "beverloo")
+RERUN_REPORTS = ("beverloo_phiw15", "beverloo", "flow_pattern_map_fine")
 
 
 def test_rerun_sentence_of_docs_sweeps_is_the_reports():
