@@ -1737,11 +1737,8 @@ def test_flow_pattern_maps_of_docs_sweeps_are_the_reports():
     e = coarse["effective_friction_deg"]
     assert (f"Jenike at δ from μ_s ({e['wedge']['from_mu_static']:.1f}° wedge, {e['cone']['from_mu_static']:.1f}° cone), "
             f"and at δ from μ_2 ({e['wedge']['from_mu_dynamic']:.1f}° / {e['cone']['from_mu_dynamic']:.1f}°)") in flat
-    (failed,) = coarse["failed"]
-    p = failed["parameters"]
-    assert (p["geometry"], p["half_angle_deg"], p["wall_friction_deg"]) == ("cone", 10.0, 20.0)
-    assert (f"{coarse['n_cases'] - coarse['n_failed']}/{coarse['n_cases']} converged (cone 10°, φ_w 20° diverged"
-            in flat)
+    assert coarse["failed"] == [] and coarse["n_failed"] == 0
+    assert f"). All {coarse['n_cases']} converged. FEM limit" in flat
     assert f"with the solver's default 1 % floor {default['n_failed']} of {default['n_cases']} solves diverged" in flat
     assert (f"10, 15, …, 70° ({fine['n_cases']} cases, all converged, {fine['wall_time_s']:.0f} s on 1 worker, none "
             f"from a cache)" in flat and fine["n_failed"] == 0 and fine["n_cached"] == 0)
@@ -1758,7 +1755,7 @@ def test_beverloo_sweep_tables_of_docs_sweeps_are_the_reports():
 
 
 # The reports re-run at the current code (docs/sweeps.md, "Results"); the others are of 2026-12-12.
-RERUN_REPORTS = ("beverloo_phiw15", "beverloo", "flow_pattern_map_fine")
+RERUN_REPORTS = ("beverloo_phiw15", "beverloo", "flow_pattern_map_fine", "flow_pattern_map")
 
 
 def test_rerun_sentence_of_docs_sweeps_is_the_reports():
