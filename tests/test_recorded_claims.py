@@ -1739,7 +1739,26 @@ def test_flow_pattern_maps_of_docs_sweeps_are_the_reports():
             f"and at δ from μ_2 ({e['wedge']['from_mu_dynamic']:.1f}° / {e['cone']['from_mu_dynamic']:.1f}°)") in flat
     assert coarse["failed"] == [] and coarse["n_failed"] == 0
     assert f"). All {coarse['n_cases']} converged. FEM limit" in flat
-    assert f"with the solver's default 1 % floor {default['n_failed']} of {default['n_cases']} solves diverged" in flat
+    import csv
+
+    def cases(name):
+        with open(REPORTS / name / "flow_pattern_cases.csv") as f:
+            return {(r["geometry"], float(r["half_angle_deg"]), float(r["wall_friction_deg"])): r
+                    for r in csv.DictReader(f)}
+
+    full, low = cases("flow_pattern_map"), cases("flow_pattern_map_default_floor")
+    assert default["n_failed"] == 0 and default["n_cases"] == len(full) == len(low) == 30 and set(full) == set(low)
+    assert all(full[k]["flow_pattern"] == low[k]["flow_pattern"] for k in full)
+    shift = max(abs(a["fem_limit_deg"] - b["fem_limit_deg"]) for a, b in zip(coarse["boundaries"], default["boundaries"]))
+    ratio = {k: (float(full[k]["wall_to_axis_ratio"]), float(low[k]["wall_to_axis_ratio"])) for k in full}
+    within = sum(abs(b - a) <= 0.02 * a for a, b in ratio.values())
+    worst = max(ratio, key=lambda k: max(ratio[k]) / min(ratio[k]))
+    a, b = ratio[worst]
+    assert worst == ("wedge", 70.0, 5.0)
+    assert (f"converges in all {default['n_cases']} cases too, with the same flow pattern in every case and boundaries "
+            f"up to {shift:.1f}° from the table below; its wall/axis ratios are within 2 % of these in {within} cases and "
+            f"up to {max(a, b) / min(a, b):.1f}× apart where they are small (wedge 70°, φ_w 5°: {b:.3f} against {a:.3f})"
+            ) in flat
     assert (f"10, 15, …, 70° ({fine['n_cases']} cases, all converged, {fine['wall_time_s']:.0f} s on 1 worker, none "
             f"from a cache)" in flat and fine["n_failed"] == 0 and fine["n_cached"] == 0)
 
@@ -1755,7 +1774,8 @@ def test_beverloo_sweep_tables_of_docs_sweeps_are_the_reports():
 
 
 # The reports re-run at the current code (docs/sweeps.md, "Results"); the others are of 2026-12-12.
-RERUN_REPORTS = ("beverloo_phiw15", "beverloo", "flow_pattern_map_fine", "flow_pattern_map")
+RERUN_REPORTS = ("beverloo_phiw15", "beverloo", "flow_pattern_map_fine", "flow_pattern_map",
+                 "flow_pattern_map_default_floor")
 
 
 def test_rerun_sentence_of_docs_sweeps_is_the_reports():
