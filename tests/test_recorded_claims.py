@@ -2215,3 +2215,23 @@ def test_law_cost_conditions_of_docs_flow_are_the_records():
         f"load 7–13 on the 2 cores, so wall times are {min(ratio):.0f}–{max(ratio):.0f} times the CPU times",
         "(c21208f, warm kernels, load 5.3–5.6,",
     ], "docs/flow.md", "law_cost.json, law_cost.md and law_cost_stabilized_cone30_3k.md do")
+
+
+def test_test_run_paragraph_of_the_readme_is_the_ci_time_record():
+    """README, "Install and run the test suite": the counts, times, load and commit of the latest
+    `benchmarks/ci_time.py` record."""
+    r = _load("ci_time.json")
+    assert r["exit_code"] == 0 and "failed" not in r["counts"] and r["cpus"] == 2
+
+    def mmss(s):
+        return f"{int(s // 60)} min {int(round(s % 60)):02d} s"
+
+    flat = _flat((ROOT / "README.md").read_text())
+    claims = [
+        f"on a clean clone of {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, load average "
+        f"{r['loadavg_before'][0]:.1f} before and {r['loadavg_after'][0]:.1f} after",
+        f"exit code 0, {r['counts']['passed']} passed, {r['counts']['xfailed']} xfailed, "
+        f"**{mmss(r['test_seconds'])} of tests, {mmss(r['total_seconds'])} in all**",
+        f"{r['user_cpu_seconds']:.0f} s user CPU (`benchmarks/results/ci_time.*`",
+    ]
+    _assert_says(flat, claims, "README", "ci_time.json does")
