@@ -1619,6 +1619,16 @@ def test_benchmark_section_of_docs_averaging_is_the_record():
         assert cells[3] == chain(xs, "cpu_seconds", ".2f") and cells[4] == ratios(xs, "cpu_seconds"), row
         assert cells[5] == ratios(xs, size[name]), row
     assert len(rows) == 3
+    pts, par, both = (sc[k] for k in ("points", "particles", "both"))
+
+    def r(xs, key, k=-1):
+        return xs[k][key] / xs[0][key]
+
+    assert (f"({r(pts, 'cpu_seconds'):.2f}× for {r(pts, 'n_points'):.2f}× the points)" in flat and
+            f"({min(r(par, 'cpu_seconds', 1), r(par, 'cpu_seconds')):.2f}–{max(r(par, 'cpu_seconds', 1), r(par, 'cpu_seconds')):.2f}×:"
+            in flat and
+            f"({r(both, 'cpu_seconds'):.2f}× for {r(both, 'n_points'):.2f}×" in flat and
+            f"(which would be {r(both, 'n_points') * r(both, 'n_particles'):.0f}×)" in flat)
 
 
 def test_discharge_throughput_table_of_docs_dem_is_the_records():
