@@ -925,8 +925,8 @@ def _dem_walls():
     assert (new["n_particles"], new["params"]["n_around"], new["params"]["threads"]) == (15000, 48, 1)
     return ["dem_walls.json", "dem_walls_68bee07.json"], [
         f"**{new['ratio_mesh_to_analytic_cpu']:.2f}** in CPU time (per repeat "
-        f"{', '.join(f'{x:.2f}' for x in new['ratio_per_repeat_cpu'])}), {old['ratio_mesh_to_analytic_cpu']:.2f} before "
-        f"the listed triangles ({old['provenance']['code_commit']}, same time",
+        f"{', '.join(f'{x:.2f}' for x in new['ratio_per_repeat_cpu'])}), {old['ratio_mesh_to_analytic_cpu']:.2f} for the "
+        f"code of {old['provenance']['code_commit']}, without the listed triangles (same time",
         f"(kernels of {new['provenance']['code_commit']})"]
 
 
