@@ -2245,3 +2245,48 @@ def test_test_run_paragraph_of_the_readme_is_the_ci_time_record():
         f"{r['user_cpu_seconds']:.0f} s user CPU (`benchmarks/results/ci_time.*`",
     ]
     _assert_says(flat, claims, "README", "ci_time.json does")
+
+
+def _git_message(commit):
+    import subprocess
+
+    return subprocess.run(["git", "show", "-s", "--format=%B", commit], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout
+
+
+def test_stabilized_and_arclength_law_cost_conditions_are_the_records():
+    """docs/flow.md and README's law-cost row: law_cost_stabilized's load is what the commit that
+    recorded the file (40cfddd, whose file is the current one) says; law_cost_arclength's load was
+    not recorded; both records' wall/CPU spread at the digits shown."""
+    for name, commit in (("law_cost_stabilized.json", "40cfddd"), ("law_cost_arclength.json", "6681b64")):
+        assert _git_text(commit, name) == (RESULTS / name).read_text(), f"{name} is not the file of {commit}"
+    assert "1 thread, nice 5, load 7-13)" in _git_message("40cfddd")
+
+    def spread(name):
+        ratio = [x["wall_seconds"] / x["cpu_seconds"] for x in _load(name)["summary"] if x.get("cpu_seconds")]
+        return f"wall times {min(ratio):.1f}–{max(ratio):.1f} times the CPU times"
+
+    _assert_says(_flat(_doc("flow.md")), [
+        f"`nice -n 5`, load 7–13 as its commit 40cfddd notes, {spread('law_cost_stabilized.json')}, sizes in the order",
+        f"`nice -n 5`, load not recorded, {spread('law_cost_arclength.json')}) neither refined mesh reaches the law",
+    ], "docs/flow.md", "law_cost_stabilized.json, its commit 40cfddd and law_cost_arclength.json do")
+    row = _benchmark_rows()["python benchmarks/law_cost.py --sizes wedge30=0.004,0.002,0.0011 cone30=0.003,0.001"]
+    _assert_says(row, ["compiled dilatant blocks, path step control), load 7–13, `law_cost_stabilized.*`",
+                       "(26f5c74-dirty, 2026-12-17, load not recorded, `law_cost_arclength.*`)"],
+                 "README's law-cost row", "40cfddd's message and law_cost_arclength.json do")
+
+
+def test_refined_cone_unknowns_of_docs_flow_are_the_mesh():
+    """docs/flow.md: "the once-refined cone30 (both element sizes of the case mesh halved, 10578
+    unknowns)": the Taylor-Hood unknowns of that mesh as the mesh generator makes it (about 1 s)."""
+    from skfem import Basis, ElementTriP2, ElementVector
+
+    from hopperfem.cases import load_case
+
+    case = load_case("cone30")
+    o = case.mesh_options
+    mesh = case.geometry.mesh(case.with_mesh_options(element_size=o.element_size / 2,
+                                                     outlet_element_size=o.outlet_element_size / 2).mesh_options)
+    n = Basis(mesh, ElementVector(ElementTriP2())).N + mesh.p.shape[1]
+    assert (f"On the once-refined cone30 (both element sizes of the case mesh halved, {n} unknowns) the path stops "
+            f"before the law") in _flat(_doc("flow.md"))
