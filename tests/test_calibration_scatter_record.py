@@ -62,6 +62,10 @@ def test_docs_section_states_the_record():
         f"current errors scatter by {Lc['sd']['mu_s']:.4f}",
         f"{cost(L):.0f} recorded t_i per seed against {cost(base):.0f}",
         f"L gives {Lp['sd']['mu_s']:.4f} against ~0.004",
+        # two independent single-seed runs of standard deviation s differ by at most 0.01 with the
+        # probability erf(0.01 / (2 s)): at L's s and at the target's 0.004
+        f"(two single seeds then agree within 0.01 in about {100 * math.erf(0.01 / (2 * Lp['sd']['mu_s'])):.0f} % of "
+        f"trials, not {100 * math.erf(0.01 / (2 * 0.004)):.0f} %)",
         f"at {100 * (cost(L) / cost(base) - 1):.0f} % more simulated time",
         "becomes " + " / ".join(f"{c['mu_s']:.4f}" for c in bp["combined"]),
         "L's pairs " + " / ".join(f"{c['mu_s']:.4f}" for c in Lp["combined"]),
