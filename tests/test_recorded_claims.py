@@ -2290,3 +2290,80 @@ def test_refined_cone_unknowns_of_docs_flow_are_the_mesh():
     n = Basis(mesh, ElementVector(ElementTriP2())).N + mesh.p.shape[1]
     assert (f"On the once-refined cone30 (both element sizes of the case mesh halved, {n} unknowns) the path stops "
             f"before the law") in _flat(_doc("flow.md"))
+
+
+def _bad_input_checks(path):
+    """The bad inputs a test module checks, counted from its source: ``{"refused": n, "status_2": n,
+    "raises": n}``: calls of its ``refused`` helper (`dem run` refuses: status 2, one line, no
+    traceback, no result folder), ``main(...) == 2`` assertions and ``pytest.raises`` checks, each
+    counted once per parameter set of the test's ``parametrize`` marks it depends on (through the
+    parameter's name or a local name assigned from it), once if it depends on none."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    lists = {t.id: len(node.value.elts) for node in tree.body if isinstance(node, ast.Assign)
+             and isinstance(node.value, (ast.List, ast.Tuple)) for t in node.targets if isinstance(t, ast.Name)}
+
+    def size(arg):
+        if isinstance(arg, (ast.List, ast.Tuple)):
+            return len(arg.elts)
+        if isinstance(arg, ast.Name):
+            return lists[arg.id]
+        assert isinstance(arg, ast.Call) and arg.func.id == "range" and len(arg.args) == 1, ast.dump(arg)
+        return arg.args[0].value
+
+    def names(node):
+        return {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
+
+    counts = {"refused": 0, "status_2": 0, "raises": 0}
+    for fn in tree.body:
+        if not (isinstance(fn, ast.FunctionDef) and fn.name.startswith("test_")):
+            continue
+        params = []  # (the names a parametrize mark binds, how many parameter sets)
+        for d in fn.decorator_list:
+            if isinstance(d, ast.Call) and ast.unparse(d.func) == "pytest.mark.parametrize":
+                params.append(({s.strip() for s in d.args[0].value.split(",")}, size(d.args[1])))
+        depends = {p: {p} for ps, _ in params for p in ps}
+        changed = True
+        while changed:  # local names assigned from a parameter (or from such a name) depend on it
+            changed = False
+            for node in ast.walk(fn):
+                if isinstance(node, ast.Assign):
+                    src = set().union(*(depends[n] for n in names(node.value) if n in depends))
+                    for t in node.targets:
+                        for n in names(t):
+                            if src - depends.get(n, set()):
+                                depends[n] = depends.get(n, set()) | src
+                                changed = True
+
+        def times(node):
+            used = set().union(*(depends[n] for n in names(node) if n in depends))
+            k = 1
+            for ps, n in params:
+                k *= n if ps & used else 1
+            return k
+
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Call) and ast.unparse(node.func) == "refused":
+                counts["refused"] += times(node)
+            elif isinstance(node, ast.Call) and ast.unparse(node.func) == "pytest.raises":
+                counts["raises"] += times(node)
+            elif (isinstance(node, ast.Compare) and isinstance(node.left, ast.Call)
+                  and ast.unparse(node.left.func) == "main" and ast.unparse(node.comparators[0]) == "2"):
+                counts["status_2"] += times(node)
+    return counts
+
+
+def test_bad_input_counts_of_docs_dem_are_the_reliability_tests():
+    """docs/dem.md, Reliability: the numbers of bad inputs are those the reliability tests check
+    (counted from their source by `_bad_input_checks`)."""
+    dem, walls = (_bad_input_checks(ROOT / "tests" / f"test_reliability_{n}.py") for n in ("dem", "walls"))
+    assert walls["refused"] == walls["status_2"] == 0
+    assert dem["refused"] > 20 and dem["status_2"] > 0 and dem["raises"] + walls["raises"] > 10  # the counter counts
+    _assert_says(_flat(_doc("dem.md")), [
+        f"{dem['refused']} bad case, particle and restart files and option values through `dem run` exit with status 2 "
+        f"and one line naming the key, value or file, no traceback and no result folder left ({dem['status_2']} more, "
+        f"a missing case file, an unwritable or non-folder `--out` and `--resume` without a restart, exit with "
+        f"status 2 by name); {dem['raises'] + walls['raises']} bad arguments to the constructors and readers raise "
+        f"an error naming the field or file;",
+    ], "docs/dem.md", "tests/test_reliability_dem.py and test_reliability_walls.py do")
