@@ -2367,3 +2367,38 @@ def test_bad_input_counts_of_docs_dem_are_the_reliability_tests():
         f"status 2 by name); {dem['raises'] + walls['raises']} bad arguments to the constructors and readers raise "
         f"an error naming the field or file;",
     ], "docs/dem.md", "tests/test_reliability_dem.py and test_reliability_walls.py do")
+
+
+def test_layered_fill_verdicts_of_docs_static_are_the_record_and_the_2026_12_12_runs():
+    """docs/static.md, "Filling cohesion for layered fills": the layered fills the tests make
+    converge as verification_static.json records them; the table's verdicts are the single runs of
+    2026-12-12 as docs/static.md of 9217d6c (the c = 0 columns) and of 25c82b1 (the default
+    filling cohesion, without its times) gives them."""
+    import re
+    import subprocess
+
+    rec, m, cite = _verification("static")
+    assert "janssen_plane_phi30_layers8" in m  # ran without error: the fill converged (a failure raises)
+    assert m["slice_wedge30_layers5_c0"]["converged"] and m["slice_cone30_layers6_c0"]["converged"]
+    assert m["slice_wedge30_layers0_c0"]["converged"] and m["slice_cone30_layers0_c0"]["converged"]
+
+    def cells(rows):
+        return {r.strip("| ").split(" | ")[0]: [c.strip() for c in r.strip().strip("|").split(" | ")[1:]] for r in rows}
+
+    def table(text):  # the table is indented in its bullet
+        return cells(_table("\n".join(line.strip() for line in text.splitlines()), "| case | c = 0, 5 layers |"))
+
+    old = {c: table(subprocess.run(["git", "show", f"{c}:docs/static.md"], cwd=ROOT, capture_output=True, text=True,
+                                   check=True).stdout) for c in ("9217d6c", "25c82b1")}
+    now = table(_doc("static.md"))
+    assert sorted(now) == ["cone30", "silo2d", "siloaxi", "wedge30"]
+    for case, (c5, c10, default) in now.items():
+        assert [c5, c10] == old["9217d6c"][case][:2], case
+        assert default == re.sub(r" \(.*\)$", "", old["25c82b1"][case][2]), case
+    _assert_says(_flat(_doc("static.md")), [
+        "The layered fills the tests make with the default filling cohesion converge (asserted, and recorded in "
+        "`benchmarks/results/verification_static.json`): the tall plane bin in 8 layers "
+        "(`test_tall_bin_follows_janssen`), wedge30 in 5 and cone30 in 6 layers",
+        "Gravity load steps (`n_layers = 0`, the default) converge for c = 0 on wedge30 and cone30 (asserted, the same "
+        "record)",
+    ], "docs/static.md", "verification_static.json does")
