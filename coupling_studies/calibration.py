@@ -26,7 +26,7 @@ Fit: μ(I) = μ_s + (μ_2 − μ_s) / (I_0/I + 1) by ``scipy.optimize.curve_fit`
 errors, with one-sigma uncertainties from the covariance with the errors taken as absolute,
 widened by max(1, χ²/dof) (`_chi2_widening`).
 
-Length: about 1100 lines in one module: the three cells (rheometer flow curve, wall-friction
+Length: about 1900 lines in one module: the three cells (rheometer flow curve, wall-friction
 layer, inclined layers for h_stop) share the material options, the fits and the calibration.json
 writer, and `hopperfem calibrate` and the comparison read all of them through this one module.
 """
@@ -1166,12 +1166,15 @@ def analyse_points(points: list, dense_I_max: float, error_model: str | None = N
     return out
 
 
-def reanalyse(result: dict, error_model: str | None = None) -> dict:
+def reanalyse(result: dict, error_model: str | None = None, shape: str | None = None,
+              error_floor: dict | None = None) -> dict:
     """A recorded calibration re-analysed with this code's analysis (`analyse_points` on its
     points, with their own errors restored, and `nonlocal_amplitude_block`): the DEM data are
     not re-run; ``reanalysis`` records the analysis commit and date beside the run's ``commit``.
     A file widened by `widen_to_realizations` loses the widening and its reproducibility block
-    (re-run ``--reproducibility`` with the other runs). Returns a new dict."""
+    (re-run ``--reproducibility`` with the other runs). With ``shape`` (`SHAPES`) or
+    ``error_floor`` (e.g. `STRAIN_NOISE_FLOOR`) the analysis option `analyse_points_shape`
+    instead (not the default analysis; ``analysis`` names it). Returns a new dict."""
     import copy
 
     res = copy.deepcopy(result)
@@ -1186,7 +1189,14 @@ def reanalyse(result: dict, error_model: str | None = None) -> dict:
         p["phi_err"] = p.pop("phi_own_err", p["phi_err"])
     wall = {k: res.get(k) for k in ("wall_friction", "wall_friction_err")}
     run_notes = [n for n in res.get("notes", []) if n.startswith("wall cell")]
-    res.update(analyse_points(points, float(res.get("options", {}).get("dense_I_max", 0.3)), error_model))
+    dense = float(res.get("options", {}).get("dense_I_max", 0.3))
+    if shape is None and error_floor is None:
+        res.update(analyse_points(points, dense, error_model))
+    else:  # an analysis option: the default analysis' derived keys would be stale
+        for k in FITTED:
+            res.pop(k + "_seed_spread", None)
+            res.pop(k + "_fit_err", None)
+        res.update(analyse_points_shape(points, dense, shape or "per_seed", error_floor))
     res.update({k: v for k, v in wall.items() if v is not None})
     res["notes"] += run_notes
     res["nonlocal_A"] = nonlocal_amplitude_block(res)
@@ -1194,6 +1204,379 @@ def reanalyse(result: dict, error_model: str | None = None) -> dict:
                          "what": "points' errors, fits and the nonlocal A re-computed from the recorded points and "
                                  "h_stop rows (coupling_studies.calibration.reanalyse); DEM not re-run"}
     return res
+
+
+# ----------------------------------------------------------------------------- analysis options (not the default)
+# floored errors and one μ(I), Φ(I) shape per run (docs/calibration.md, "Floored errors and a shared
+# shape"); `analyse_points` above is the default analysis and is not changed by these options.
+
+#: the strain noise of a 400-grain cell's window means per √(window strain), the floor of the points'
+#: errors with ``error_floor`` (measured at I = 0.02, six seeds × 6 strain: the standard deviation of μ
+#: over windows of strain γ ≈ 0.009/√γ, of φ ≈ 0.0025 at γ = 1; calibration_scatter.json, long run e1a)
+STRAIN_NOISE_FLOOR = {"mu": 0.009, "phi": 0.0025}
+
+#: the analyses of `analyse_points_shape`: "per_seed" (each seed its own 3-parameter μ(I) and
+#: 2-parameter Φ(I) fits, the default), "shared" (one shape per run: μ_2 − μ_s, I_0, a and I_φ
+#: shared by its seeds, each seed's level μ_s, φ_max fitted), "dense_slope" (each seed's μ_s and
+#: initial slope b on I ≤ dense_I_max with I_0 of the shared fit; the run's constants and Φ(I) those
+#: of "shared")
+SHAPES = ("per_seed", "shared", "dense_slope")
+
+#: the constants a single seed determines on its own under each analysis: the per-seed checks of
+#: `shape_reproducibility` compare only these (a shared constant is the same for both seeds)
+PER_SEED_CONSTANTS = {"per_seed": ("mu_s", "mu_2", "I_0", "phi_max"), "shared": ("mu_s", "phi_max"),
+                      "dense_slope": ("mu_s", "phi_max")}
+
+
+def floor_errors(points: list, dense_I_max: float = 0.3, mu_floor: float = STRAIN_NOISE_FLOOR["mu"],
+                 phi_floor: float = STRAIN_NOISE_FLOOR["phi"], mu_min_strain: float = 0.0,
+                 phi_min_strain: float = 0.0) -> list:
+    """In place: each point's own errors (``*_own_err`` if present, else ``mu_err``, ``phi_err``)
+    kept as ``mu_window_err``, ``phi_window_err``; ``mu_err``, ``phi_err`` = max(own, c/√max(γ,
+    γ_min)) for points with target I < ``dense_I_max`` (γ the window strain ``strain``; c, γ_min =
+    ``mu_floor``, ``mu_min_strain`` and ``phi_floor``, ``phi_min_strain``), the own error above.
+    Why: the own error σ√(2τ_int/n) of a window shorter than the cell's slow fluctuations misses
+    them (the quasi-static points scatter 1.3–3.3 times their own errors between realizations),
+    while the strain noise of long steady runs says what a window of γ strain can give (γ_min > 0:
+    a noise that stops growing below γ_min strain, as φ's does in the long runs). Returns
+    ``points``; ValueError for a negative floor or a point without a positive strain."""
+    for name, v in (("mu_floor", mu_floor), ("phi_floor", phi_floor), ("mu_min_strain", mu_min_strain),
+                    ("phi_min_strain", phi_min_strain)):
+        check_range("floor_errors", name, v, isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, "[0, inf)")
+    for p in points:
+        for key, c, g_min in (("mu", mu_floor, mu_min_strain), ("phi", phi_floor, phi_min_strain)):
+            own = p.pop(key + "_own_err", None)
+            own = p[key + "_err"] if own is None else own
+            p[key + "_window_err"] = own
+            if float(p["target_I"]) < dense_I_max:
+                g = p.get("strain")
+                check_range("floor_errors", "strain", g, g is not None and math.isfinite(g) and g > 0,
+                            f"(0, inf) (point seed {p.get('seed')}, target I {p['target_I']:g})")
+                own = max(own, c / math.sqrt(max(g, g_min)))
+            p[key + "_err"] = own
+    return points
+
+
+def _joint_fit(model, I, y, sig, group, n_levels, p0, lo, hi):
+    """Weighted least squares of ``model(I, level, *shared)`` where each point's ``level`` is the
+    parameter of its group (``group`` an index in range(n_levels)) and the shared parameters are
+    common: (parameters, covariance widened by max(1, χ²/dof) as `_chi2_widening`, χ²/dof)."""
+    from scipy.optimize import curve_fit
+
+    def f(x, *p):
+        k = np.asarray(x).astype(int)
+        return model(I[k], np.asarray(p[:n_levels])[group[k]], *p[n_levels:])
+
+    x = np.arange(I.size, dtype=float)
+    try:
+        popt, pcov = curve_fit(f, x, y, p0=p0, sigma=sig, absolute_sigma=True, bounds=(lo, hi), maxfev=20000)
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(f"the shared-shape fit did not converge ({exc})") from None
+    r = y - f(x, *popt)
+    pcov = pcov * _chi2_widening(r, sig, len(p0))
+    chi2 = float(np.sum((r / sig) ** 2) / max(1, I.size - len(p0)))
+    return popt, pcov, chi2, float(np.sqrt(np.mean(r**2)))
+
+
+def _groups(seeds):
+    keys = sorted({int(s) for s in seeds})
+    return keys, np.array([keys.index(int(s)) for s in seeds])
+
+
+def fit_mu_I_shared(I, mu, mu_err, seeds, target_I=None, min_targets: int = 5) -> dict:
+    """The Jop law with one shape for all seeds: μ_k(I) = `mu_of_I`(I, μ_s,k, μ_s,k + Δ, I_0), a
+    level μ_s,k per seed and Δ = μ_2 − μ_s, I_0 shared, fitted to all points together (errors as
+    absolute, widened by max(1, χ²/dof)); over the widest range from the lowest I where χ² has a
+    p-value ≥ `MU_FIT_P_VALUE` (the highest target I dropped for all seeds at a time, at least
+    ``min_targets`` target I kept), as `fit_mu_I_range`. Returns {"seeds", "mu_s": {seed: value},
+    "delta", "I_0", "covariance" (of μ_s,1 … μ_s,n, Δ, I_0), "chi2_reduced", "n_points",
+    "I_range", "note"}; ValueError with fewer points than parameters + 1."""
+    from scipy.stats import chi2 as chi2_dist
+
+    I, mu, sig = (np.asarray(v, float) for v in (I, mu, mu_err))
+    tI = I if target_I is None else np.asarray(target_I, float)
+    keys, group = _groups(seeds)
+    n = len(keys)
+    first = fit_mu_I(I, mu, sig).constants  # the start: one law for all points
+    targets = sorted(set(tI.tolist()))
+    use = len(targets)
+    note = ""
+    while True:
+        sel = tI <= targets[use - 1]
+        if sel.sum() < n + 3:
+            raise ValueError(f"fit_mu_I_shared needs more than {n + 2} points, got {int(sel.sum())}")
+        p0 = [first.mu_s] * n + [max(first.mu_2 - first.mu_s, 1e-3), math.log(first.I_0)]
+        lo = [1e-6] * n + [1e-6, math.log(1e-4)]
+        hi = [2.0] * n + [3.0, math.log(100.0)]
+        popt, pcov, chi2, rms = _joint_fit(lambda i, lv, d, li0: mu_of_I(i, lv, lv + d, np.exp(li0)), I[sel], mu[sel],
+                                           sig[sel], group[sel], n, p0, lo, hi)
+        dof = max(1, int(sel.sum()) - n - 2)
+        if chi2_dist.sf(chi2 * dof, dof) >= MU_FIT_P_VALUE or use - 1 < min_targets:
+            if chi2_dist.sf(chi2 * dof, dof) < MU_FIT_P_VALUE:
+                note = f"the shared Jop shape does not fit within the errors on any range (chi2/dof = {chi2:.2f})"
+            break
+        use -= 1
+        note = f"the shared Jop shape fits target I <= {targets[use - 1]:.3g}; the points above are left out"
+    J = np.eye(n + 2)
+    J[-1, -1] = math.exp(popt[-1])
+    cov = J @ pcov @ J.T
+    return {"seeds": keys, "mu_s": {k: float(v) for k, v in zip(keys, popt[:n])}, "delta": float(popt[n]),
+            "I_0": float(math.exp(popt[-1])), "covariance": cov.tolist(), "chi2_reduced": chi2,
+            "rms_residual": rms, "n_points": int(sel.sum()),
+            "I_range": [float(I[sel].min()), float(I[sel].max())], "note": note}
+
+
+def fit_phi_shared(I, phi, phi_err, seeds, form: str = "linear", I_max: float = math.inf) -> dict:
+    """Φ(I) with one shape for all seeds: ``form`` "linear" (`phi_of_I_linear`(I, φ_max,k, a), on
+    I ≤ ``I_max``) or "positive" (`phi_of_I`(I, φ_max,k, I_φ)): a level φ_max,k per seed, the second
+    constant shared. Returns {"seeds", "phi_max": {seed: value}, "second", "covariance" (of
+    φ_max,1 … φ_max,n, second), "chi2_reduced", "n_points", "I_range"}; ValueError as `fit_phi`."""
+    if form not in ("linear", "positive"):
+        raise ValueError(f"fit_phi_shared: form = {form!r}; choose 'linear' or 'positive'")
+    I, phi, sig = (np.asarray(v, float) for v in (I, phi, phi_err))
+    seeds = np.asarray(seeds)
+    sel = I <= I_max
+    keys, group = _groups(seeds[sel])
+    n = len(keys)
+    if sel.sum() < n + 2:
+        raise ValueError(f"fit_phi_shared({form}) needs more than {n + 1} points with I <= {I_max:g}, got {int(sel.sum())}")
+    first = fit_phi(I[sel], phi[sel], sig[sel], form, I_max)
+    model = ((lambda i, lv, a: phi_of_I_linear(i, lv, a)) if form == "linear"
+             else (lambda i, lv, ip: phi_of_I(i, lv, ip)))
+    lo, hi = ([0.0] * n + ([-10.0] if form == "linear" else [1e-3]), [1.0] * n + ([10.0] if form == "linear" else [1e3]))
+    popt, pcov, chi2, rms = _joint_fit(model, I[sel], phi[sel], sig[sel], group, n, [first.phi_max] * n + [first.second],
+                                       lo, hi)
+    return {"seeds": keys, "phi_max": {k: float(v) for k, v in zip(keys, popt[:n])}, "second": float(popt[n]),
+            "covariance": pcov.tolist(), "chi2_reduced": chi2, "rms_residual": rms, "n_points": int(sel.sum()),
+            "I_range": [float(I[sel].min()), float(I[sel].max())]}
+
+
+def _mean_of_levels(levels: dict, cov) -> tuple:
+    """(mean of the seeds' levels, its error: the larger of the covariance error and the seeds'
+    standard deviation / √seeds, the covariance error alone)."""
+    v = np.array(list(levels.values()), float)
+    n = v.size
+    g = np.zeros(len(cov))
+    g[:n] = 1.0 / n
+    e_cov = math.sqrt(max(float(g @ np.asarray(cov) @ g), 0.0))
+    e = max(e_cov, float(np.std(v, ddof=1)) / math.sqrt(n)) if n > 1 else e_cov
+    return float(v.mean()), e, e_cov
+
+
+def _pair_errors(keys, cov) -> dict:
+    """{"a-b": error of level_a − level_b} from the joint covariance (the shared parameters'
+    uncertainty moves both levels and cancels in part)."""
+    C = np.asarray(cov)
+    out = {}
+    for i, a in enumerate(keys):
+        for j, b in enumerate(keys):
+            if i < j:
+                out[f"{a}-{b}"] = math.sqrt(max(C[i, i] + C[j, j] - 2 * C[i, j], 0.0))
+    return out
+
+
+def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "shared",
+                         error_floor: dict | None = STRAIN_NOISE_FLOOR) -> dict:
+    """The rheometer constants of a run's points under an analysis option (not the default one):
+    the points' own errors restored (``*_own_err``), with ``error_floor`` ({"mu": c_μ, "phi": c_φ},
+    optionally "mu_min_strain", "phi_min_strain"; or None) floored by `floor_errors`, then
+    ``shape`` (`SHAPES`):
+
+    * "per_seed": `analyse_points` (per-seed fits, scale factors) on the (floored) errors;
+    * "shared": μ(I) by `fit_mu_I_shared`, Φ(I) by `fit_phi_shared` (linear on I ≤ dense_I_max,
+      positive on all) on the steady points with the (floored) errors, no scale factor (the joint
+      fits' χ² widening covers scatter beyond the errors). The run's μ_s, φ_max are the means of
+      the seeds' levels (errors the larger of the covariance error and the seeds' standard
+      deviation/√seeds), μ_2 = μ_s + Δ, I_0, b = Δ/I_0, a, I_φ the shared constants;
+    * "dense_slope": as "shared", but each seed's μ_s and b from its own fit on I ≤ dense_I_max
+      with I_0 held at the shared fit's (the run's constants are those of "shared").
+
+    Returns the constants as `analyse_points` names them (``mu_s``, ``mu_s_err``, …), ``per_seed``
+    (only the constants a seed determines: `PER_SEED_CONSTANTS`, plus b for "dense_slope"),
+    ``seed_pair_errors`` {"a-b": {constant: error of the difference}} (None for "per_seed": the
+    per-seed fits are independent), ``analysis`` {shape, error_floor, chi2 of the joint fits}."""
+    import copy
+
+    if shape not in SHAPES:
+        raise ValueError(f"shape = {shape!r}; choose one of {', '.join(SHAPES)}")
+    pts = copy.deepcopy(points)
+    for p in pts:
+        for key in ("mu", "phi"):
+            own = p.pop(key + "_own_err", None)
+            if own is not None:
+                p[key + "_err"] = own
+    if error_floor is not None:
+        floor_errors(pts, dense_I_max, error_floor["mu"], error_floor["phi"], error_floor.get("mu_min_strain", 0.0),
+                     error_floor.get("phi_min_strain", 0.0))
+    if shape == "per_seed":
+        out = analyse_points(pts, dense_I_max)
+        out["seed_pair_errors"] = None
+        out["analysis"].update(shape=shape, error_floor=error_floor, per_seed_constants=list(PER_SEED_CONSTANTS[shape]))
+        return out
+    st = [p for p in pts if p["steady"]]
+    arr = {k: np.array([p[k] for p in st], float) for k in ("I", "mu", "phi", "target_I")}
+    mu_e = np.array([max(p["mu_err"], 1e-4) for p in st])
+    phi_e = np.array([max(p["phi_err"], 1e-4) for p in st])
+    seeds = np.array([int(p["seed"]) for p in st])
+    m = fit_mu_I_shared(arr["I"], arr["mu"], mu_e, seeds, arr["target_I"])
+    lin = fit_phi_shared(arr["I"], arr["phi"], phi_e, seeds, "linear", dense_I_max)
+    pos = fit_phi_shared(arr["I"], arr["phi"], phi_e, seeds, "positive")
+    keys, n = m["seeds"], len(m["seeds"])
+    C = np.asarray(m["covariance"])
+    out = {"points": [{k: p.get(k) for k in POINT_KEYS + ("mu_window_err", "phi_window_err") if k in p} for p in pts],
+           "notes": [f"mu(I): {m['note']}"] if m["note"] else []}
+    mu_s, mu_s_err, mu_s_cov = _mean_of_levels(m["mu_s"], C)
+    g2 = np.zeros(n + 2)
+    g2[:n], g2[n] = 1.0 / n, 1.0
+    gb = np.zeros(n + 2)
+    gb[n], gb[n + 1] = 1.0 / m["I_0"], -m["delta"] / m["I_0"] ** 2
+    out.update(mu_s=mu_s, mu_s_err=mu_s_err, mu_s_fit_err=mu_s_cov, mu_2=mu_s + m["delta"],
+               mu_2_err=math.sqrt(max(float(g2 @ C @ g2), 0.0)), I_0=m["I_0"], I_0_err=math.sqrt(max(C[-1, -1], 0.0)),
+               mu_b=m["delta"] / m["I_0"], mu_b_err=math.sqrt(max(float(gb @ C @ gb), 0.0)), mu_I_range=m["I_range"],
+               mu_chi2_reduced=m["chi2_reduced"], mu_rms_residual=m["rms_residual"], mu_n_points=m["n_points"])
+    phi_max, phi_max_err, phi_max_cov = _mean_of_levels(lin["phi_max"], lin["covariance"])
+    pm_pos, pm_pos_err, _ = _mean_of_levels(pos["phi_max"], pos["covariance"])
+    out.update(phi_max=phi_max, phi_max_err=phi_max_err, phi_max_fit_err=phi_max_cov, phi_a=lin["second"],
+               phi_a_err=math.sqrt(max(lin["covariance"][-1][-1], 0.0)), phi_linear_I_range=lin["I_range"],
+               phi_max_positive=pm_pos, phi_max_positive_err=pm_pos_err, I_phi=pos["second"],
+               I_phi_err=math.sqrt(max(pos["covariance"][-1][-1], 0.0)), phi_positive_I_range=pos["I_range"])
+    per_seed = {}
+    Cl, Cp = np.asarray(lin["covariance"]), np.asarray(pos["covariance"])
+    for i, k in enumerate(keys):
+        rows = [p for p in pts if int(p["seed"]) == k]
+        li, pi = lin["seeds"].index(k), pos["seeds"].index(k)
+        per_seed[str(k)] = {"mu_s": m["mu_s"][k], "mu_s_err": math.sqrt(max(C[i, i], 0.0)),
+                            "phi_max": lin["phi_max"][k], "phi_max_err": math.sqrt(max(Cl[li, li], 0.0)),
+                            "phi_max_positive": pos["phi_max"][k], "phi_max_positive_err": math.sqrt(max(Cp[pi, pi], 0.0)),
+                            "n_steady": sum(p["steady"] for p in rows), "n_points": len(rows)}
+    pair = {ab: {"mu_s": e} for ab, e in _pair_errors(keys, C).items()}
+    for ab, e in _pair_errors(lin["seeds"], Cl).items():
+        pair.setdefault(ab, {})["phi_max"] = e
+    for ab, e in _pair_errors(pos["seeds"], Cp).items():
+        pair.setdefault(ab, {})["phi_max_positive"] = e
+    if shape == "dense_slope":
+        I0 = m["I_0"]
+        for k in keys:
+            d = [p for p in st if int(p["seed"]) == k and p["I"] <= dense_I_max]
+            x = np.array([p["I"] for p in d])
+            popt, err, _ = _curve_fit(lambda i, ms, b: mu_of_I(i, ms, ms + b * I0, I0), x, np.array([p["mu"] for p in d]),
+                                      np.array([max(p["mu_err"], 1e-4) for p in d]),
+                                      (m["mu_s"][k], m["delta"] / I0), ([1e-6, 0.0], [2.0, 100.0]))
+            per_seed[str(k)].update(mu_s=float(popt[0]), mu_s_err=float(err[0]), mu_b=float(popt[1]),
+                                    mu_b_err=float(err[1]), mu_s_shared_shape=m["mu_s"][k], n_dense=len(d))
+        for ab in pair:  # independent per-seed fits (I_0 held): the errors of a difference add
+            a, b = ab.split("-")
+            pair[ab]["mu_s"] = math.hypot(per_seed[a]["mu_s_err"], per_seed[b]["mu_s_err"])
+    out["per_seed"] = per_seed
+    out["seed_pair_errors"] = pair
+    out["steady_points"] = {"steady": len(st), "total": len(pts)}
+    out["analysis"] = {"shape": shape, "error_floor": error_floor, "per_seed_constants": list(PER_SEED_CONSTANTS[shape]),
+                       "mu_chi2_reduced": m["chi2_reduced"], "phi_linear_chi2_reduced": lin["chi2_reduced"],
+                       "phi_positive_chi2_reduced": pos["chi2_reduced"],
+                       "shared": ["mu_2 - mu_s", "I_0", "mu_b", "phi_a", "I_phi"] if shape == "shared"
+                       else ["I_0", "phi_a", "I_phi"]}
+    return out
+
+
+def shape_reproducibility(runs: list, shape: str = "shared", error_floor: dict | None = STRAIN_NOISE_FLOOR) -> dict:
+    """The issue's reproducibility check under an analysis option, by a rule that a shared shape
+    cannot meet trivially. ``runs`` = [(label, calibration.json dict)], each re-analysed from its
+    own points by `analyse_points_shape` (runs share no point and no fitted constant).
+
+    * "seeds": the two seeds of a run (every pair of its seeds), only in the constants a seed
+      determines on its own (`PER_SEED_CONSTANTS`: μ_s and φ_max when the shape is shared; the
+      shared μ_2, I_0 get a row with verdict "shared", never MET); the error of the difference
+      from the joint fit's covariance (``seed_pair_errors``) when the fit is joint;
+    * "same seed": one seed number in two runs with other thread counts, the same constants;
+    * "runs": every pair of runs in μ_s, μ_2, I_0, φ_max (`REPRODUCIBILITY_TARGETS`).
+
+    A check is MET when |difference| ≤ the issue's target and ≤ 2 one-sigma errors of the
+    difference, with the errors as each run's analysis states them (not widened to the
+    realizations: that would use the values compared). ``summary`` per level and "all" (MET when
+    every check of every level is). ``realizations``: per constant compared per seed, the
+    standard deviation of the per-seed values over all the runs' seeds against their rms stated
+    error (ratio > 2: the stated errors are too small; < 0.5: so large that 'within the errors'
+    says little), and the same over the runs' values."""
+    check_range("shape_reproducibility", "runs", runs, len(runs) >= 1, "at least one (label, calibration) pair")
+    analysed = [(label, analyse_points_shape(r["points"], float(r.get("options", {}).get("dense_I_max", 0.3)),
+                                             shape, error_floor), r) for label, r in runs]
+    compared = PER_SEED_CONSTANTS[shape]
+    checks = []
+    for label, a, _ in analysed:
+        keys = sorted(a["per_seed"], key=int)
+        for i, s1 in enumerate(keys):
+            for s2 in keys[i + 1:]:
+                f1, f2 = a["per_seed"][s1], a["per_seed"][s2]
+                pe = (a["seed_pair_errors"] or {}).get(f"{s1}-{s2}", {})
+                for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
+                    name = f"{k}: {label} seed {s1} vs seed {s2}"
+                    if k not in compared:
+                        checks.append({"compared": name, "level": "seeds", "verdict": "shared",
+                                       "note": "shared by the run's seeds: not a per-seed constant"})
+                        continue
+                    checks.append(dict(_compare(name, f1[k], f1[k + "_err"], f2[k], f2[k + "_err"], kind, tol,
+                                                combined_err=pe.get(k)), level="seeds"))
+    for i, (la, a, ra) in enumerate(analysed):
+        for lb, b, rb in analysed[i + 1:]:
+            ta, tb = ra.get("options", {}).get("n_threads"), rb.get("options", {}).get("n_threads")
+            for s in sorted(set(a["per_seed"]) & set(b["per_seed"]), key=int):
+                if ta == tb:
+                    continue
+                fa, fb = a["per_seed"][s], b["per_seed"][s]
+                for k in compared:
+                    kind, tol = REPRODUCIBILITY_TARGETS[k]
+                    checks.append(dict(_compare(f"{k}: seed {s}, {la} (threads {ta}) vs {lb} (threads {tb})", fa[k],
+                                                fa[k + "_err"], fb[k], fb[k + "_err"], kind, tol), level="same seed"))
+            for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items():
+                checks.append(dict(_compare(f"{k}: {la} vs {lb}", a[k], a[k + "_err"], b[k], b[k + "_err"], kind, tol),
+                                   level="runs"))
+
+    def verdict(rows):
+        rows = [c for c in rows if c["verdict"] != "shared"]
+        return None if not rows else ("MET" if all(c["verdict"] == "MET" for c in rows) else "MISSED")
+
+    summary = {lv: {k: verdict([c for c in checks if c["level"] == lv and c["compared"].startswith(k + ":")])
+                    for k in REPRODUCIBILITY_TARGETS} for lv in ("seeds", "same seed", "runs")}
+    summary["all"] = verdict(checks)
+    real = {}
+    for k in sorted(set(compared) | set(REPRODUCIBILITY_TARGETS)):
+        row = {}
+        if k in compared:
+            v = np.array([a["per_seed"][s][k] for _, a, _ in analysed for s in sorted(a["per_seed"], key=int)])
+            e = np.array([a["per_seed"][s][k + "_err"] for _, a, _ in analysed for s in sorted(a["per_seed"], key=int)])
+            if v.size > 1:
+                sd, rms = float(np.std(v, ddof=1)), float(np.sqrt(np.mean(e**2)))
+                row["seeds"] = {"n": int(v.size), "mean": float(v.mean()), "sd": sd, "rms_stated_err": rms,
+                                "ratio": sd / rms if rms > 0 else None}
+        v = np.array([a[k] for _, a, _ in analysed])
+        e = np.array([a[k + "_err"] for _, a, _ in analysed])
+        if v.size > 1:
+            sd, rms = float(np.std(v, ddof=1)), float(np.sqrt(np.mean(e**2)))
+            row["runs"] = {"n": int(v.size), "mean": float(v.mean()), "sd": sd, "rms_stated_err": rms,
+                           "ratio": sd / rms if rms > 0 else None}
+        real[k] = row
+    return {"shape": shape, "error_floor": error_floor, "per_seed_constants": list(compared),
+            "targets": {k: f"±{tol:g}{'' if kind == 'abs' else ' (relative)'}"
+                        for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items()},
+            "rule": SHAPE_CHECK_RULE, "checks": checks, "summary": summary, "realizations": real,
+            "runs": [{"label": label, **{k: a.get(k) for k in ("mu_s", "mu_s_err", "mu_2", "mu_2_err", "I_0", "I_0_err",
+                                                                "mu_b", "mu_b_err", "phi_max", "phi_max_err", "phi_a",
+                                                                "phi_a_err", "phi_max_positive", "phi_max_positive_err",
+                                                                "I_phi", "I_phi_err", "mu_I_range", "mu_chi2_reduced",
+                                                                "notes")},
+                      "threads": r.get("options", {}).get("n_threads"), "seeds": r.get("options", {}).get("seeds"),
+                      "per_seed": a["per_seed"], "seed_pair_errors": a["seed_pair_errors"], "analysis": a["analysis"]}
+                     for label, a, r in analysed]}
+
+
+#: the rule of `shape_reproducibility` (recorded with its checks)
+SHAPE_CHECK_RULE = (
+    "single seeds (two seeds of a run; one seed at 1 vs 2 threads) are compared only in the constants a seed "
+    "determines on its own under the analysis (per-seed fits: mu_s, mu_2, I_0, phi_max; shared shape or dense slope: "
+    "mu_s and phi_max; the shared mu_2, I_0 are marked 'shared', never MET); runs (each analysed from its own seeds, "
+    "sharing nothing) in mu_s, mu_2, I_0, phi_max; MET = |difference| <= the issue's target and <= 2 one-sigma errors of "
+    "the difference, the errors as each run's analysis states them (not widened to the realizations), the error of "
+    "two seeds' difference under a joint fit from its covariance; the target is met when every check is MET")
 
 
 def _cpu_seconds() -> float:
@@ -1319,10 +1702,13 @@ REPRODUCIBILITY_TARGETS = {"mu_s": ("abs", 0.01), "mu_2": ("rel", 0.2), "I_0": (
                            "phi_max": ("abs", 0.005)}
 
 
-def _compare(label, a, a_err, b, b_err, kind, tol) -> dict:
+def _compare(label, a, a_err, b, b_err, kind, tol, combined_err=None) -> dict:
+    """One check: b − a against the target (``kind`` "abs": ``tol``; "rel": ``tol`` × the mean
+    magnitude) and against 2 one-sigma errors of the difference, ``combined_err`` (default
+    hypot(a_err, b_err): independent values)."""
     diff = b - a
     allowed = tol if kind == "abs" else tol * 0.5 * (abs(a) + abs(b))
-    comb = math.hypot(a_err, b_err)
+    comb = math.hypot(a_err, b_err) if combined_err is None else float(combined_err)
     within_tol = abs(diff) <= allowed
     within_err = abs(diff) <= 2.0 * comb
     return {"compared": label, "a": a, "a_err": a_err, "b": b, "b_err": b_err, "difference": diff,
@@ -1549,7 +1935,10 @@ def main(argv=None) -> int:
     """``python -m coupling_studies.calibration [--out DIR] [--quick]``: the rheometer calibration;
     ``--reproducibility A.json B.json [C.json ...]``: add the reproducibility check of A (its
     seeds, each other run's seeds, A vs each other run: the same protocol on another thread count
-    or with other seeds) and the spread over all realizations to A.json."""
+    or with other seeds) and the spread over all realizations to A.json. With ``--shape`` and/or
+    ``--floor-errors`` (analysis options, not the default) ``--reproducibility`` prints
+    `shape_reproducibility` of the runs and writes nothing; ``--reanalyse`` re-analyses in place
+    with the option."""
     import argparse
     import json
     from pathlib import Path
@@ -1564,11 +1953,36 @@ def main(argv=None) -> int:
                          "(the same protocol on another thread count or with other seeds) to A.json")
     ap.add_argument("--reanalyse", nargs="+", metavar="JSON",
                     help="re-analyse recorded calibration.json files in place (reanalyse); DEM not re-run")
+    ap.add_argument("--shape", choices=SHAPES, default=None,
+                    help="with --reanalyse / --reproducibility: an analysis option (not the default): 'shared' "
+                         "(one mu(I), Phi(I) shape per run, a level per seed), 'dense_slope', or 'per_seed'")
+    ap.add_argument("--floor-errors", action="store_true",
+                    help="with --reanalyse / --reproducibility: floor the points' errors at the strain noise "
+                         "(STRAIN_NOISE_FLOOR / sqrt(window strain), I < dense_I_max)")
     a = ap.parse_args(argv)
+    floor = STRAIN_NOISE_FLOOR if a.floor_errors else None
+    if a.reproducibility and (a.shape is not None or floor is not None):
+        runs = [(Path(f).stem, json.loads(Path(f).read_text())) for f in a.reproducibility]
+        rep = shape_reproducibility(runs, a.shape or "per_seed", floor)
+        print(f"analysis: shape {rep['shape']}, error floor {rep['error_floor']}; rule: {rep['rule']}")
+        for r in rep["runs"]:
+            print(f"{r['label']}: mu_s {r['mu_s']:.4f} ± {r['mu_s_err']:.4f}, mu_2 {r['mu_2']:.3f} ± {r['mu_2_err']:.3f}, "
+                  f"I_0 {r['I_0']:.3f} ± {r['I_0_err']:.3f}, phi_max {r['phi_max']:.4f} ± {r['phi_max_err']:.4f}; "
+                  "per seed " + ", ".join(f"{s}: mu_s {v['mu_s']:.4f}, phi_max {v['phi_max']:.4f}"
+                                          for s, v in r["per_seed"].items()))
+        for c in rep["checks"]:
+            if c["verdict"] == "shared":
+                print(f"{c['compared']}: shared (not compared)")
+                continue
+            print(f"{c['compared']}: {c['a']:.4g} ± {c['a_err']:.2g} vs {c['b']:.4g} ± {c['b_err']:.2g} "
+                  f"(diff {c['difference']:+.3g}, target {c['target']:.3g}, 2 x error of the difference "
+                  f"{2 * c['combined_err']:.3g}) {c['verdict']}")
+        print("summary:", rep["summary"])
+        return 0
     if a.reanalyse:
         for f in a.reanalyse:
             path = Path(f)
-            res = reanalyse(json.loads(path.read_text()))
+            res = reanalyse(json.loads(path.read_text()), shape=a.shape, error_floor=floor)
             path.write_text(json.dumps(to_jsonable(res), indent=1))
             A = res["nonlocal_A"]
             print(f"{f}: mu_s {res['mu_s']:.4f} ± {res['mu_s_err']:.4f}, phi_max {res['phi_max']:.4f} ± "
