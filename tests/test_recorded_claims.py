@@ -1800,8 +1800,72 @@ def test_rerun_sentence_of_docs_sweeps_is_the_reports():
     assert f"is the report folders being rewritten): {runs}." in flat
     for n in RERUN_REPORTS:
         assert _report(n)["n_failed"] == 0 and _report(n, "parameters.json")["cluster"]["n_workers"] == 1
-    others = [d.name for d in REPORTS.iterdir() if (d / "parameters.json").is_file() and d.name not in RERUN_REPORTS]
-    assert others and all(_report(n, "parameters.json")["date"].startswith("2026-12-12") for n in others), others
+    others = [d.name for d in REPORTS.iterdir() if (d / "parameters.json").is_file()
+              and d.name not in RERUN_REPORTS + DEM_RERUN_REPORTS]
+    assert all(_report(n, "parameters.json")["date"].startswith("2026-12-12") for n in others), others
+    not_rerun = [n for n in ("dem_beverloo", "dem_beverloo_cone30", "dem_beverloo_wedge30") if n in others]
+    if not_rerun:
+        names = ", ".join(f"`{n}`" for n in not_rerun[:-1]) + (" and " if len(not_rerun) > 1 else "") + f"`{not_rerun[-1]}`"
+        assert (f"The DEM report{'s' if len(not_rerun) > 1 else ''} {names} "
+                f"{'are' if len(not_rerun) > 1 else 'is'} still th{'ose' if len(not_rerun) > 1 else 'at'} of the code "
+                f"of 2026-12-12 (not re-run).") in flat
+
+
+# The DEM reports re-run at the current DEM code (docs/sweeps.md, "Results").
+DEM_RERUN_REPORTS = ("dem_beverloo_n3000",)
+
+
+def test_dem_rerun_sentence_of_docs_sweeps_is_the_reports():
+    """The DEM reports named as re-run share one clean commit (``-dirty``: the report folders being
+    rewritten in the clone), fingerprint and day; each ran on 1 worker with 1 numba thread, fresh."""
+    flat = _flat(_doc("sweeps.md"))
+    params = [_report(n, "parameters.json") for n in DEM_RERUN_REPORTS]
+    heads, prints = {p["git_head"] for p in params}, {p["code_fingerprint"] for p in params}
+    dates = {p["date"][:10] for p in params}
+    assert len(heads) == len(prints) == len(dates) == 1
+    (head,), (fingerprint,), (date,) = heads, prints, dates
+    assert f"The DEM reports re-run at {head[:7]} on {date} (fingerprint `{fingerprint}`, of `dem.*` and" in flat
+    runs = ", ".join(f"`{n}` ({_report(n)['n_cases']} cases, {_report(n)['wall_time_s']:.0f} s)" for n in DEM_RERUN_REPORTS)
+    assert f"the clone's first case compiled the numba kernels): {runs}." in flat
+    for n, p in zip(DEM_RERUN_REPORTS, params):
+        s = _report(n)
+        assert s["n_failed"] == 0 and s["n_cached"] == 0 and s["n_computed"] == s["n_cases"]
+        assert p["cluster"]["n_workers"] == 1 and p["cluster"]["threads_per_worker"] == 1
+        assert p["study"]["n_threads"] == 1
+
+
+def test_dem_beverloo_n3000_paragraph_of_docs_sweeps_is_the_report():
+    """The 3000-grain silo: its config is the report's sweep.toml, and the paragraph's rates,
+    errors, densities, fits and times are the report's."""
+    import tomllib
+
+    name = "dem_beverloo_n3000"
+    flat = _flat(_doc("sweeps.md"))
+    config = tomllib.loads((ROOT / "coupling_studies" / "studies" / "configs" / f"{name}.toml").read_text())
+    recorded = tomllib.loads((REPORTS / name / "sweep.toml").read_text())
+    assert config == recorded and config["out"] == f"coupling_studies/studies/reports/{name}"
+    params = _report(name, "parameters.json")["study"]
+    assert all(params[k] == v for k, v in config["parameters"].items())
+    cases, s = _cases(name), _report(name)
+    (fit,) = [f for f in s["fits"] if f["geometry"] == "dem_flat"]
+    fx, fr = fit["fixed_exponent"], fit["free_exponent"]
+    secs, se = [c["seconds"] for c in cases], [c["discharge_rate_se"] for c in cases]
+    rho = [c["bulk_density"] for c in cases]
+    assert secs[0] == max(secs)  # the first case compiled the kernels
+    assert [1e3 * c["outlet_size"] for c in cases] == pytest.approx([20, 23, 26, 29, 32])
+    assert fr["exponent_ci"][1] < 2.5  # "excludes 5/2"
+    assert fx["rms_residual"] < min(se)  # "below the per-case standard errors"
+    rates = ", ".join(f"{c['discharge_rate']:.4f}" for c in cases)
+    claim = (f"`reports/{name}/`, {s['wall_time_s']:.0f} s wall, {min(secs):.0f}–{max(secs):.0f} s a case, the first "
+             f"including the numba compilation): W = {rates} kg/s at D = 20…32 mm, standard errors "
+             f"{min(se):.4f}–{max(se):.4f} kg/s, ρ_b {min(rho):.0f}–{max(rho):.0f} kg/m³. With n = 5/2 it gives "
+             f"C = {fx['C']:.2f} [{fx['C_ci'][0]:.2f}, {fx['C_ci'][1]:.2f}], k = {fx['k']:.2f} [{fx['k_ci'][0]:.2f}, "
+             f"{fx['k_ci'][1]:.2f}]; its free exponent, {fr['exponent']:.2f} [{fr['exponent_ci'][0]:.2f}, "
+             f"{fr['exponent_ci'][1]:.2f}], has an interval that excludes 5/2 (C = {_minus(format(fr['C'], '.2f'))} "
+             f"[{_minus(format(fr['C_ci'][0], '.2f'))}, {_minus(format(fr['C_ci'][1], '.2f'))}], k = {_minus(format(fr['k'], '.1f'))} "
+             f"[{_minus(format(fr['k_ci'][0], '.1f'))}, {_minus(format(fr['k_ci'][1], '.1f'))}] with it). The fixed-exponent fit's rms "
+             f"residual, {fx['rms_residual']:.4f} kg/s, is below the per-case standard errors")
+    assert claim in flat, claim
 
 
 def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
