@@ -921,13 +921,15 @@ def _dem_bed():
 
 
 def _dem_walls():
-    new, old = _load("dem_walls.json"), _load("dem_walls_68bee07.json")
+    new = _load("dem_walls.json")
     assert (new["n_particles"], new["params"]["n_around"], new["params"]["threads"]) == (15000, 48, 1)
-    return ["dem_walls.json", "dem_walls_68bee07.json"], [
-        f"**{new['ratio_mesh_to_analytic_cpu']:.2f}** in CPU time (per repeat "
-        f"{', '.join(f'{x:.2f}' for x in new['ratio_per_repeat_cpu'])}), {old['ratio_mesh_to_analytic_cpu']:.2f} for the "
-        f"code of {old['provenance']['code_commit']}, without the listed triangles (same time",
-        f"(kernels of {new['provenance']['code_commit']})"]
+    assert not new["provenance"]["commit"].endswith("dirty")
+    listed = lambda xs: ", ".join(f"{x:.2f}" for x in xs)  # noqa: E731
+    return ["dem_walls.json"], [
+        f"**{new['ratio_mesh_to_analytic_cpu']:.2f}** in CPU time (per repeat {listed(new['ratio_per_repeat_cpu'])}), "
+        f"wall-clock {new['ratio_mesh_to_analytic']:.2f} (per repeat {listed(new['ratio_per_repeat'])}), the two "
+        f"measured side by side in one run",
+        f"load {new['load_before'][0]:.1f} → {new['load_after'][0]:.1f} on {new['cpus']} cores"]
 
 
 def _compile_workloads():
@@ -1231,21 +1233,30 @@ def test_dem_bed_run3_detail_table_is_its_record():
 
 
 def test_dem_walls_table_of_docs_dem_walls_benchmark_is_the_records():
-    rows = _table(_doc("dem_walls_benchmark.md"), "| code | analytic [CPU ms/step] |")
-    for row, name in zip(rows, ("dem_walls_68bee07", "dem_walls")):
-        r = _load(f"{name}.json")
-        c = r["median_cpu_ms_per_step"]
-        assert row.startswith(f"| {r['provenance']['code_commit']} ")
-        assert (f"| {c['analytic']:.2f} | {c['mesh']:.2f} | **{r['ratio_mesh_to_analytic_cpu']:.2f}** "
-                f"({', '.join(f'{x:.2f}' for x in r['ratio_per_repeat_cpu'])}) | {r['ratio_mesh_to_analytic']:.2f} "
-                f"({', '.join(f'{x:.2f}' for x in r['ratio_per_repeat'])}) | `benchmarks/results/{name}.*` |") in row
-    new = _load("dem_walls.json")
+    (row,) = _table(_doc("dem_walls_benchmark.md"), "| code | analytic [CPU ms/step] |")
+    r = _load("dem_walls.json")
+    c = r["median_cpu_ms_per_step"]
+    assert row.startswith(f"| {r['provenance']['commit'][:7]} ")
+    assert (f"| {c['analytic']:.2f} | {c['mesh']:.2f} | **{r['ratio_mesh_to_analytic_cpu']:.2f}** "
+            f"({', '.join(f'{x:.2f}' for x in r['ratio_per_repeat_cpu'])}) | {r['ratio_mesh_to_analytic']:.2f} "
+            f"({', '.join(f'{x:.2f}' for x in r['ratio_per_repeat'])}) | `benchmarks/results/dem_walls.*` |") in row
     flat = _flat(_doc("dem_walls_benchmark.md"))
-    assert f"{new['triangles']} triangles" in flat and f"{new['n_particles']:,} spheres".replace(",", ",") in flat
-    assert f"Target ≤ 1.3: **not met** ({new['ratio_mesh_to_analytic_cpu']:.2f})" in flat
-    assert f"({new['list_builds_timed']['mesh']} list builds in the 1000 timed steps, equal for both)" in flat
-    assert new["list_builds_timed"]["mesh"] == new["list_builds_timed"]["analytic"]
-    assert new["params"]["steps"] * new["params"]["repeats"] == 1000
+    p, builds, timed = r["params"], r["list_builds_timed"], r["params"]["steps"] * r["params"]["repeats"]
+    per = r["ratio_per_repeat_cpu"]
+    assert f"{r['triangles']} triangles" in flat and f"{r['n_particles']:,} spheres" in flat
+    assert (f"{p['extra_settle']:g} s more settling after the pour (`--extra-settle`). {p['warmup']} untimed steps" in flat
+            and f"then {p['repeats']} segments of {p['steps']} steps alternating" in flat)
+    assert (f"in a clean clone of {r['provenance']['commit'][:7]}, nice 5, load average {r['load_before'][0]:.1f} "
+            f"before and {r['load_after'][0]:.1f} after") in flat and r["provenance"]["date"][:10] in flat
+    assert f"its repeats spread over {min(per):.2f}–{max(per):.2f} at that load" in flat
+    assert f"Target ≤ 1.3: **not met** ({r['ratio_mesh_to_analytic_cpu']:.2f})" in flat
+    assert r["ratio_mesh_to_analytic_cpu"] > 1.3
+    assert (builds["analytic"], builds["mesh"]) == (0, 12)
+    assert f"rebuilt its pair and wall lists {builds['mesh']} times in the {timed} timed steps, the analytic one not at all" in flat
+    w = r["wall_contacts"]
+    assert f"({w['mesh']} mesh and {w['analytic']} analytic wall contacts at the end)" in flat
+    old = _load("dem_walls_68bee07.json")
+    assert old["provenance"]["code_commit"] == "68bee07" and "`benchmarks/results/dem_walls_68bee07.*`" in flat
 
 
 def test_settled_bed_paragraphs_of_docs_dem_are_the_records():
