@@ -1384,8 +1384,11 @@ def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "s
 
     * "per_seed": `analyse_points` (per-seed fits, scale factors) on the (floored) errors;
     * "shared": μ(I) by `fit_mu_I_shared`, Φ(I) by `fit_phi_shared` (linear on I ≤ dense_I_max,
-      positive on all) on the steady points with the (floored) errors, no scale factor (the joint
-      fits' χ² widening covers scatter beyond the errors). The run's μ_s, φ_max are the means of
+      positive on all) on the steady points, their (floored) errors times the between-seed scale
+      factors of `include_seed_spread` as in the default analysis (without them the fast points'
+      φ errors are the own errors, ~5 times too small, and the positive form's fit had χ²/dof 54
+      on the recorded run A; the factor compares the seeds at each I, so a seed's level offset
+      widens the points' errors as well as being fitted). The run's μ_s, φ_max are the means of
       the seeds' levels (errors the larger of the covariance error and the seeds' standard
       deviation/√seeds), μ_2 = μ_s + Δ, I_0, b = Δ/I_0, a, I_φ the shared constants;
     * "dense_slope": as "shared", but each seed's μ_s and b from its own fit on I ≤ dense_I_max
@@ -1413,6 +1416,7 @@ def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "s
         out["seed_pair_errors"] = None
         out["analysis"].update(shape=shape, error_floor=error_floor, per_seed_constants=list(PER_SEED_CONSTANTS[shape]))
         return out
+    factors = include_seed_spread(pts, error_model="scaled", dense_I_max=dense_I_max)  # as the default analysis
     st = [p for p in pts if p["steady"]]
     arr = {k: np.array([p[k] for p in st], float) for k in ("I", "mu", "phi", "target_I")}
     mu_e = np.array([max(p["mu_err"], 1e-4) for p in st])
@@ -1471,7 +1475,7 @@ def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "s
     out["seed_pair_errors"] = pair
     out["steady_points"] = {"steady": len(st), "total": len(pts)}
     out["analysis"] = {"shape": shape, "error_floor": error_floor, "per_seed_constants": list(PER_SEED_CONSTANTS[shape]),
-                       "mu_chi2_reduced": m["chi2_reduced"], "phi_linear_chi2_reduced": lin["chi2_reduced"],
+                       "error_model": "scaled", "scale_factors": factors, "mu_chi2_reduced": m["chi2_reduced"], "phi_linear_chi2_reduced": lin["chi2_reduced"],
                        "phi_positive_chi2_reduced": pos["chi2_reduced"],
                        "shared": ["mu_2 - mu_s", "I_0", "mu_b", "phi_a", "I_phi"] if shape == "shared"
                        else ["I_0", "phi_a", "I_phi"]}

@@ -115,6 +115,15 @@ def test_shared_analysis_of_a_run_reports_the_levels_and_the_run_constants():
         assert abs(f["mu_s"] - TRUE["mu_s"] - off) < 3 * f["mu_s_err"] and abs(f["mu_b"] - b_true) < 3 * f["mu_b_err"]
     with pytest.raises(ValueError, match="shape"):
         cal.analyse_points_shape(pts, 0.3, "free")
+    # errors stated 3 times too small (seeds without offsets: the factor compares the seeds at each
+    # I, so an offset would enter it too): the default analysis' between-seed scale factor (about
+    # 3) widens them before the joint fit, and the levels' errors are those of the true noise
+    same = _seed_points(rng, 1) + _seed_points(rng, 2)
+    right = cal.analyse_points_shape(same, 0.3, "shared", error_floor=None)
+    small = [dict(p, mu_err=p["mu_err"] / 3, phi_err=p["phi_err"] / 3) for p in same]
+    s = cal.analyse_points_shape(small, 0.3, "shared", error_floor=None)
+    assert 2.0 < s["analysis"]["scale_factors"]["mu"]["dense"]["used"] < 4.5
+    assert s["per_seed"]["1"]["mu_s_err"] > 0.6 * right["per_seed"]["1"]["mu_s_err"]
 
 
 def test_per_seed_option_without_a_floor_is_the_default_analysis_of_the_record():

@@ -1,0 +1,283 @@
+"""Issue 15's reproducibility under the analysis options of the rheometer calibration (floored
+errors, one μ(I), Φ(I) shape per run): the record benchmarks/results/calibration_shared_shape.json
+and .md (docs/calibration.md, "Floored errors and a shared shape").
+
+    python benchmarks/calibration_shared_shape.py [--out benchmarks/results]
+
+No DEM run: the stored points of the three recorded default runs (A calibration.json: seeds 1, 2,
+1 thread; B calibration_threads2.json: seeds 1, 2, 2 threads; C calibration_seeds34.json: seeds 3,
+4, 1 thread) and of the scatter study's schedules L and L2 (calibration_scatter.json, seeds 1–4, 1
+thread) are re-analysed by `coupling_studies.calibration.shape_reproducibility` under each analysis
+of `VARIANTS`, beside the recorded verdicts of the default analysis (calibration.json's
+``reproducibility`` block, errors widened to the six realizations).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+RUNS = (("A", "calibration.json"), ("B", "calibration_threads2.json"), ("C", "calibration_seeds34.json"))
+
+
+def variants():
+    """(key, label, shape, error floor, named in the brief before any verdict was computed) of the
+    analyses compared. Every analysis but "current" multiplies the (floored) errors by the
+    between-seed scale factors of the default analysis (`include_seed_spread`)."""
+    from coupling_studies.calibration import STRAIN_NOISE_FLOOR as F
+
+    return [
+        ("current", "default analysis (per-seed fits, own errors × scale factor), errors as each run states them",
+         "per_seed", None, True),
+        ("floored", "per-seed fits, errors floored (μ 0.009/√γ, φ 0.0025/√γ)", "per_seed", F, True),
+        ("shared", "shared shape, errors floored (μ 0.009/√γ, φ 0.0025/√γ): the candidate", "shared", F, True),
+        ("dense_slope", "per-seed μ_s and b on I ≤ 0.3 with I_0 of the shared fit, errors floored", "dense_slope", F,
+         True),
+        ("shared_unfloored", "shared shape, errors not floored", "shared", None, False),
+        ("shared_phi_floor", "shared shape, only φ's errors floored (0.0025/√γ)", "shared", {"mu": 0.0, "phi": F["phi"]},
+         False),
+        ("shared_phi_flat", "shared shape, errors floored with φ's floor flat below one strain (0.0025/√max(γ, 1))",
+         "shared", dict(F, phi_min_strain=1.0), False),
+    ]
+
+
+def _recorded_runs():
+    return [(label, json.loads((RESULTS / f).read_text())) for label, f in RUNS]
+
+
+def _scatter_runs(tag):
+    """The scatter study's flow curves ``tag`` as two runs of two seeds (1, 2 and 3, 4; 1 thread),
+    their points with their own errors."""
+    sc = json.loads((RESULTS / "calibration_scatter.json").read_text())["flow_curves"][tag]
+    out = []
+    for seeds in ((1, 2), (3, 4)):
+        pts = [dict(p) for p in sc["points"] if p["seed"] in seeds]
+        out.append((f"{tag} {seeds[0]},{seeds[1]}", {"options": {"n_threads": 1, "seeds": list(seeds), "dense_I_max": 0.3},
+                                                     "points": pts}))
+    return out
+
+
+def _slim(rep):
+    """A `shape_reproducibility` result without the per-point data (the runs' constants, per-seed
+    values, checks, summary, realizations)."""
+    return {k: rep[k] for k in ("shape", "error_floor", "per_seed_constants", "rule", "targets", "checks", "summary",
+                                "realizations", "runs")}
+
+
+def record(out_dir) -> dict:
+    from coupling_studies.calibration import (reanalyse, shape_reproducibility,
+                                              widen_to_realizations)
+    from coupling_studies.report import to_jsonable
+    from hopperfem.provenance import markdown_line, provenance  # noqa: F401  (markdown_line: markdown())
+
+    runs = _recorded_runs()
+    rec = {"provenance": provenance(ROOT),
+           "what": ("Issue 15's reproducibility target under analysis options of the rheometer calibration (errors "
+                    "floored at the strain noise, one mu(I), Phi(I) shape per run with a level per seed), by the rule "
+                    "below, from the stored points of the three recorded default runs and of the scatter study's "
+                    "schedules L and L2"),
+           "command": "python benchmarks/calibration_shared_shape.py --out benchmarks/results",
+           "runs": {label: {"file": f, "commit": r.get("commit"), "date": r.get("date"),
+                            "threads": r["options"]["n_threads"], "seeds": r["options"]["seeds"]}
+                    for (label, f), (_, r) in zip(RUNS, runs)},
+           "variants": {}}
+    for key, label, shape, floor, named in variants():
+        rec["variants"][key] = dict(label=label, named_before=named, **_slim(shape_reproducibility(runs, shape, floor)))
+    A = runs[0][1]
+    rep = A["reproducibility"]
+    rec["recorded_default"] = {
+        "errors": rep["errors"], "summary_runs": rep["summary_runs"], "summary_seeds": rep["summary_seeds"],
+        "checks": [{k: c[k] for k in ("compared", "a", "b", "difference", "target", "combined_err", "verdict")}
+                   for c in rep["checks"]],
+        "constants": {k: A[k] for k in ("mu_s", "mu_s_err", "mu_2", "mu_2_err", "I_0", "I_0_err", "mu_b", "mu_b_err",
+                                        "phi_max", "phi_max_err", "phi_a", "phi_a_err", "phi_max_positive",
+                                        "phi_max_positive_err", "I_phi", "I_phi_err")},
+        "nonlocal_A": {k: A["nonlocal_A"].get(k) for k in ("A", "A_err")}}
+    # what the default calibration (A) would become under each shared analysis: the option
+    # re-analysis of its points, and its errors widened to the six realizations' per-seed levels
+    # as --reproducibility widens the default's
+    from coupling_studies.calibration import realization_spread
+
+    keys = ("mu_s", "mu_2", "I_0", "mu_b", "phi_max", "phi_a", "phi_max_positive", "I_phi")
+    rec["default_would_become"] = {}
+    for key, label, shape, floor, _ in variants():
+        if shape != "shared":
+            continue
+        new, *others = [reanalyse(r, shape=shape, error_floor=floor) for _, r in runs]
+        spread = realization_spread([(lab, r) for lab, r in zip(("A", "B", "C"), [new] + others)])
+        wide = widen_to_realizations(new, spread, ["A", "B", "C"])
+        rec["default_would_become"][key] = {
+            "analysis": label, "constants": {k: new[k] for k in keys} | {k + "_err": new[k + "_err"] for k in keys},
+            "widened_errors": {k: wide[k + "_err"] for k in keys if wide.get(k + "_err") is not None},
+            "widened": list(wide["realization_errors"]["constants"]),
+            "mu_I_range": new["mu_I_range"], "mu_chi2_reduced": new["mu_chi2_reduced"],
+            "phi_positive_chi2_reduced": new["analysis"]["phi_positive_chi2_reduced"],
+            "nonlocal_A": {k: wide["nonlocal_A"].get(k) for k in ("A", "A_err")},
+            "wall_friction": new["wall_friction"], "wall_friction_err": new["wall_friction_err"]}
+    rec["scatter_study"] = {}
+    for tag in ("L", "L2"):
+        sr = _scatter_runs(tag)
+        rec["scatter_study"][tag] = {key: _slim(shape_reproducibility(sr, shape, floor))
+                                     for key, _, shape, floor, _ in variants()}
+    out = Path(out_dir)
+    (out / "calibration_shared_shape.json").write_text(json.dumps(to_jsonable(rec), indent=1))
+    (out / "calibration_shared_shape.md").write_text(markdown(json.loads(json.dumps(to_jsonable(rec)))))
+    return rec
+
+
+def _fmt(v, d):
+    return "—" if v is None else f"{v:.{d}f}"
+
+
+DIGITS = {"mu_s": 4, "mu_2": 3, "I_0": 3, "mu_b": 3, "phi_max": 4, "phi_a": 3, "phi_max_positive": 4, "I_phi": 3}
+
+
+def markdown(r: dict) -> str:
+    from hopperfem.provenance import markdown_line
+
+    L = []
+    w = L.append
+    w("# Calibration: issue 15's reproducibility under floored errors and a shared shape")
+    w("")
+    w(markdown_line(r["provenance"]))
+    w("")
+    w(r["what"] + ". No DEM run: the stored points re-analysed.")
+    w("")
+    w(f"Command: `{r['command']}`")
+    w("")
+    w("Runs: " + "; ".join(f"{k} `{v['file']}` (seeds {', '.join(map(str, v['seeds']))}, {v['threads']} thread"
+                           f"{'s' if v['threads'] > 1 else ''}, commit {v['commit'][:7]})" for k, v in r["runs"].items()))
+    w("")
+    rule = r["variants"]["shared"]["rule"]
+    w(f"Rule (written before the verdicts were computed): {rule}.")
+    w("")
+    w("## Constants per run and per seed")
+    w("")
+    w("| analysis | run | μ_s | μ_2 | I_0 | φ_max | a | φ_max (positive form) | I_φ | μ(I) χ²/dof | per seed μ_s | "
+      "per seed φ_max |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for key, v in r["variants"].items():
+        for run in v["runs"]:
+            seeds = sorted(run["per_seed"], key=int)
+            w(f"| {key} | {run['label']} | {run['mu_s']:.4f} ± {run['mu_s_err']:.4f} | {run['mu_2']:.3f} ± "
+              f"{run['mu_2_err']:.3g} | {run['I_0']:.3f} ± {run['I_0_err']:.3g} | {run['phi_max']:.4f} ± "
+              f"{run['phi_max_err']:.4f} | {run['phi_a']:.3f} | {run['phi_max_positive']:.4f} ± "
+              f"{run['phi_max_positive_err']:.4f} | {run['I_phi']:.3f} | {run['mu_chi2_reduced']:.2f} | "
+              + ", ".join(f"{s}: {run['per_seed'][s]['mu_s']:.4f} ± {run['per_seed'][s]['mu_s_err']:.4f}" for s in seeds)
+              + " | " + ", ".join(f"{s}: {run['per_seed'][s]['phi_max']:.4f} ± {run['per_seed'][s]['phi_max_err']:.4f}"
+                                  for s in seeds) + " |")
+    w("")
+    w("Analyses: " + "; ".join(f"**{k}**: {v['label']}" + ("" if v["named_before"] else " (added after the first "
+                                                                                   "verdicts were seen)")
+                               for k, v in r["variants"].items())
+      + ". All but current multiply the (floored) errors by the default analysis' between-seed scale factors.")
+    w("")
+    w("## Checks (MET / MISSED under the rule; 'shared': not a per-seed constant of that analysis)")
+    w("")
+    names = [c["compared"] for c in r["variants"]["current"]["checks"]]
+    keys = list(r["variants"])
+    w("| check | target | " + " | ".join(keys) + " |")
+    w("|---|---|" + "---|" * len(keys))
+    by = {k: {c["compared"]: c for c in v["checks"]} for k, v in r["variants"].items()}
+    for n in names:
+        cells = []
+        for k in keys:
+            c = by[k].get(n)
+            if c is None:
+                cells.append("—")
+            elif c["verdict"] == "shared":
+                cells.append("shared")
+            else:
+                d = 4 if n.split(":")[0] in ("mu_s", "phi_max") else 3
+                cells.append(f"{c['difference']:+.{d}f} (2σ {2 * c['combined_err']:.{d}f}) {c['verdict']}")
+        t = next(c["target"] for c in r["variants"]["current"]["checks"] if c["compared"] == n)
+        w(f"| {n} | {t:.3g} | " + " | ".join(cells) + " |")
+    w("")
+    w("| summary | " + " | ".join(keys) + " |")
+    w("|---|" + "---|" * len(keys))
+    for lv in ("seeds", "same seed", "runs"):
+        w(f"| {lv} | " + " | ".join(", ".join(f"{c} {v['summary'][lv][c]}" for c in v["summary"][lv]
+                                              if v["summary"][lv][c] is not None) for v in r["variants"].values()) + " |")
+    w("| all | " + " | ".join(v["summary"]["all"] for v in r["variants"].values()) + " |")
+    w("")
+    rd = r["recorded_default"]
+    w(f"Recorded verdicts of the default analysis (calibration.json's reproducibility block, errors {rd['errors']}): "
+      f"runs {rd['summary_runs']}, single seeds {rd['summary_seeds']}.")
+    w("")
+    w("## Spread over the realizations against the stated errors")
+    w("")
+    w("| analysis | constant | per-seed sd (n) | rms stated per-seed error | ratio | sd of the run values | rms run error |")
+    w("|---|---|---|---|---|---|---|")
+    for key, v in r["variants"].items():
+        for c, row in v["realizations"].items():
+            s, u = row.get("seeds"), row.get("runs")
+            d = DIGITS.get(c, 3) + 1
+            w(f"| {key} | {c} | " + ("shared | — | —" if s is None else
+                                     f"{s['sd']:.{d}f} ({s['n']}) | {s['rms_stated_err']:.{d}f} | {s['ratio']:.2f}")
+              + f" | {u['sd']:.{d}f} | {u['rms_stated_err']:.{d}f} |")
+    w("")
+    w("## The default calibration (A) under the shared analyses")
+    w("")
+    w("Its errors as stated, and widened (w.) to the spread of the six realizations' per-seed levels as "
+      "`--reproducibility` widens the default's (" + ", ".join(next(iter(r["default_would_become"].values()))["widened"])
+      + "); the recorded default is widened.")
+    w("")
+    nbs = r["default_would_become"]
+    w("| constant | now (recorded) | " + " | ".join(nbs) + " |")
+    w("|---|---|" + "---|" * len(nbs))
+    rd = r["recorded_default"]
+    now = rd["constants"]
+    for k, d in DIGITS.items():
+        cells = []
+        for nb in nbs.values():
+            wid = nb["widened_errors"].get(k)
+            cells.append(f"{nb['constants'][k]:.{d}f} ± {nb['constants'][k + '_err']:.{d}f}"
+                         + ("" if wid is None or round(wid, d) == round(nb["constants"][k + "_err"], d)
+                            else f" (w. {wid:.{d}f})"))
+        w(f"| {k} | {now[k]:.{d}f} ± {now[k + '_err']:.{d}f} | " + " | ".join(cells) + " |")
+    na = rd["nonlocal_A"]
+    w(f"| nonlocal A (w.) | {_fmt(na['A'], 3)} ± {_fmt(na['A_err'], 3)} | "
+      + " | ".join(f"{_fmt(nb['nonlocal_A']['A'], 3)} ± {_fmt(nb['nonlocal_A']['A_err'], 3)}" for nb in nbs.values()) + " |")
+    w("| μ(I) range, χ²/dof | | " + " | ".join(f"{nb['mu_I_range'][0]:.3g} … {nb['mu_I_range'][1]:.3g}, "
+                                               f"{nb['mu_chi2_reduced']:.2f}" for nb in nbs.values()) + " |")
+    w("| positive-form χ²/dof | | " + " | ".join(f"{nb['phi_positive_chi2_reduced']:.2f}" for nb in nbs.values()) + " |")
+    w(f"| μ_w | {next(iter(nbs.values()))['wall_friction']:.3f} ± {next(iter(nbs.values()))['wall_friction_err']:.3f} "
+      "| unchanged (wall cell) |" + " |" * (len(nbs) - 1))
+    w("")
+    w("## The scatter study's schedules L and L2 (seeds 1–4, 1 thread, in pairs 1,2 and 3,4)")
+    w("")
+    w("| schedule | analysis | per seed μ_s | per seed φ_max | seed checks | the two pairs' μ_s, I_0 | MISSED between "
+      "the pairs |")
+    w("|---|---|---|---|---|---|---|")
+    for tag, vv in r["scatter_study"].items():
+        for key, v in vv.items():
+            ps = {s: f for run in v["runs"] for s, f in run["per_seed"].items()}
+            seeds = sorted(ps, key=int)
+            sc = [c for c in v["checks"] if c["level"] == "seeds" and c["verdict"] != "shared"
+                  and c["compared"].split(":")[0] in ("mu_s", "phi_max")]
+            w(f"| {tag} | {key} | " + ", ".join(f"{ps[s]['mu_s']:.4f}" for s in seeds) + " | "
+              + ", ".join(f"{ps[s]['phi_max']:.4f}" for s in seeds) + " | "
+              + "; ".join(f"{c['compared'].split(':')[0]} {c['compared'].split(': ')[1]}: {c['difference']:+.4f} "
+                          f"{c['verdict']}" for c in sc) + " | "
+              + ", ".join(f"{run['mu_s']:.4f}, {run['I_0']:.3f}" for run in v["runs"]) + " | "
+              + (", ".join(f"{c['compared'].split(':')[0]} ({c['difference']:+.4g}, "
+                           f"{'beyond the target' if not c['within_target'] else 'beyond 2σ'})" for c in v["checks"]
+                           if c["level"] == "runs" and c["verdict"] == "MISSED") or "none") + " |")
+    w("")
+    return "\n".join(L)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(RESULTS))
+    a = ap.parse_args(argv)
+    record(a.out)
+    print(f"wrote {Path(a.out) / 'calibration_shared_shape.json'} and .md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
