@@ -179,8 +179,10 @@ def markdown(r: dict) -> str:
     w("")
     names = [c["compared"] for c in r["variants"]["current"]["checks"]]
     keys = list(r["variants"])
-    w("| check | target | " + " | ".join(keys) + " |")
-    w("|---|---|" + "---|" * len(keys))
+    w("Each cell: difference (target; 2 one-sigma errors of the difference) verdict.")
+    w("")
+    w("| check | " + " | ".join(keys) + " |")
+    w("|---|" + "---|" * len(keys))
     by = {k: {c["compared"]: c for c in v["checks"]} for k, v in r["variants"].items()}
     for n in names:
         cells = []
@@ -192,9 +194,8 @@ def markdown(r: dict) -> str:
                 cells.append("shared")
             else:
                 d = 4 if n.split(":")[0] in ("mu_s", "phi_max") else 3
-                cells.append(f"{c['difference']:+.{d}f} (2σ {2 * c['combined_err']:.{d}f}) {c['verdict']}")
-        t = next(c["target"] for c in r["variants"]["current"]["checks"] if c["compared"] == n)
-        w(f"| {n} | {t:.3g} | " + " | ".join(cells) + " |")
+                cells.append(f"{c['difference']:+.{d}f} ({c['target']:.{d}f}; {2 * c['combined_err']:.{d}f}) {c['verdict']}")
+        w(f"| {n} | " + " | ".join(cells) + " |")
     w("")
     w("| summary | " + " | ".join(keys) + " |")
     w("|---|" + "---|" * len(keys))
