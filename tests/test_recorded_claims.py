@@ -863,6 +863,100 @@ def test_scatter_times_root_strain_and_trial_odds_of_docs_calibration():
     assert (f"With σ(μ_s) = 0.0039 per run, two runs differ by more than 0.01 in ~{odds(0.0039):.0f} % of trials "
             f"({odds(0.0044):.0f} % at 0.0044)") in flat
 
+def test_shared_shape_section_of_docs_calibration_is_the_record():
+    """docs/calibration.md, "Floored errors and a shared shape": the checks, constants, spreads and
+    the φ points of seeds 3 and 4 it quotes are benchmarks/results/calibration_shared_shape.json's
+    (and calibration_seeds34.json's, and the six realizations' points) at the digits shown."""
+    import statistics
+
+    r = _load("calibration_shared_shape.json")
+    V = r["variants"]
+
+    def chk(key, name):
+        return next(c for c in V[key]["checks"] if c["compared"] == name)
+
+    def d(key, name, fmt=".4f"):
+        return f"{abs(chk(key, name)['difference']):{fmt}}"
+
+    def sd(key, name, fmt=".4f"):
+        return f"{chk(key, name)['difference']:{fmt}}".replace("-", "−")
+
+    pairs = ("A seed 1 vs seed 2", "B seed 1 vs seed 2", "C seed 3 vs seed 4")
+    runs = {k: {x["label"]: x for x in V[k]["runs"]} for k in V}
+    sh, cur = "shared", "current"
+    missed = [c["compared"] for c in V[sh]["checks"] if c["verdict"] == "MISSED"]
+    assert V[sh]["summary"]["seeds"] == {"mu_s": "MET", "mu_2": None, "I_0": None, "phi_max": "MET"}
+    assert V[sh]["summary"]["same seed"]["mu_s"] == "MET" and V[sh]["summary"]["all"] == "MISSED"
+    assert missed == ["mu_s: A vs C", "I_0: A vs C", "mu_s: B vs C", "I_0: B vs C", "phi_max: B vs C"]
+    assert all(v["summary"]["all"] == "MISSED" for v in V.values())
+    unf = [c["compared"] for c in V["shared_unfloored"]["checks"] if c["verdict"] == "MISSED"]
+    assert all(c.startswith("phi_max:") for c in unf) and "phi_max: C seed 3 vs seed 4" in unf and len(unf) == 5
+    assert [c["compared"] for c in V["shared_phi_floor"]["checks"] if c["verdict"] == "MISSED"] == ["phi_max: B vs C"]
+    assert not chk(sh, "phi_max: B vs C")["within_errors"] and chk(sh, "phi_max: B vs C")["within_target"]
+    dsl = [c["compared"] for c in V["dense_slope"]["checks"] if c["verdict"] == "MISSED" and c["level"] == "seeds"]
+    assert dsl == ["mu_s: C seed 3 vs seed 4"]
+    L = {t: {c["compared"]: c for c in r["scatter_study"][t]["shared_phi_floor"]["checks"]} for t in ("L", "L2")}
+    assert L["L"]["mu_s: L 1,2 seed 1 vs seed 2"]["verdict"] == "MISSED"
+    assert L["L2"]["mu_s: L2 1,2 vs L2 3,4"]["verdict"] == "MISSED" and L["L2"]["I_0: L2 1,2 vs L2 3,4"]["verdict"] == "MISSED"
+    # φ of seeds 3 and 4 (C's points) and of the six realizations at I <= 0.008
+    C = _load("calibration_seeds34.json")
+    phi = {s: {p["target_I"]: p["phi"] for p in C["points"] if p["seed"] == s} for s in (3, 4)}
+    low = [t for t in phi[3] if t <= 0.008]
+    high = [t for t in phi[3] if 0.0125 <= t <= 0.3]
+    diffs = [phi[4][t] - phi[3][t] for t in high]
+    assert min(diffs) < 0 < max(diffs)
+    six = [p for f in ("calibration.json", "calibration_threads2.json", "calibration_seeds34.json") for p in _load(f)["points"]]
+    sds = [statistics.stdev([p["phi"] for p in six if p["target_I"] == t]) for t in low]
+    owns = [p["phi_own_err"] for p in six if p["target_I"] <= 0.008]
+    real = V[sh]["realizations"]
+    nb = r["default_would_become"][sh]["constants"]
+    pf = r["default_would_become"]["shared_phi_floor"]["constants"]
+    A = r["default_would_become"][sh]["nonlocal_A"]
+    run_phi_err = [runs[sh][k]["phi_max_err"] for k in "ABC"]
+    claims = [
+        "no DEM run: the stored points of A, B, C and of the scatter study's schedules L and L2 re-analysed; 6 s CPU",
+        "μ_s of A 1 v 2, B 1 v 2, C 3 v 4 differ by " + ", ".join(d(sh, "mu_s: " + p) for p in pairs)
+        + " (" + ", ".join(d(cur, "mu_s: " + p) for p in pairs) + " with the default analysis), φ_max by "
+        + ", ".join(d(sh, "phi_max: " + p) for p in pairs) + " (" + ", ".join(d(cur, "phi_max: " + p) for p in pairs) + ")",
+        f"one seed at 1 vs 2 threads by {d(sh, 'mu_s: seed 1, A (threads 1) vs B (threads 2)')} and "
+        f"{d(sh, 'mu_s: seed 2, A (threads 1) vs B (threads 2)')} in μ_s",
+        "μ_s A {:.4f}, B {:.4f}, C {:.4f}".format(*(runs[sh][k]["mu_s"] for k in "ABC"))
+        + f" (A v C {sd(sh, 'mu_s: A vs C')}, B v C {sd(sh, 'mu_s: B vs C')}, beyond ±0.01), I_0 "
+        + ", ".join(f"{runs[sh][k]['I_0']:.3f}" for k in "ABC")
+        + f" (A v C {sd(sh, 'I_0: A vs C', '.3f')} against a target of {chk(sh, 'I_0: A vs C')['target']:.3f}, B v C "
+        f"{sd(sh, 'I_0: B vs C', '.3f')} against {chk(sh, 'I_0: B vs C')['target']:.3f}), and φ_max B v C "
+        f"{sd(sh, 'phi_max: B vs C')} against 2 errors of {2 * chk(sh, 'phi_max: B vs C')['combined_err']:.4f}",
+        f"misses C 3 v 4 in μ_s ({sd('dense_slope', 'mu_s: C seed 3 vs seed 4')})",
+        "μ_s, μ_2, I_0 MET at every level of A, B, C (μ_s "
+        + ", ".join(f"{runs['shared_unfloored'][k]['mu_s']:.4f}" for k in "ABC") + ")",
+        f"only φ_max B v C misses ({sd('shared_phi_floor', 'phi_max: B vs C')} against "
+        f"{2 * chk('shared_phi_floor', 'phi_max: B vs C')['combined_err']:.4f}), without any floor φ_max misses C 3 v 4 "
+        f"({sd('shared_unfloored', 'phi_max: C seed 3 vs seed 4')}) and four more",
+        f"L's seeds 1 v 2 in μ_s ({L['L']['mu_s: L 1,2 seed 1 vs seed 2']['difference']:.4f}) and L2's two pairs in μ_s "
+        f"({L['L2']['mu_s: L2 1,2 vs L2 3,4']['difference']:.4f})".replace("-", "−"),
+        f"(φ {min(phi[4][t] for t in low):.4f}–{max(phi[4][t] for t in low):.4f} at I ≤ 0.008 against "
+        f"{min(phi[3][t] for t in low):.4f}–{max(phi[3][t] for t in low):.4f} for seed 3)",
+        f"(differences of either sign, up to {max(abs(x) for x in diffs):.4f})",
+        f"φ at I ≤ 0.008 scatters by {min(sds):.4f}–{max(sds):.4f}, while those points' own errors are "
+        f"{min(owns):.4f}–{max(owns):.4f}",
+        f"φ_max agree within {d(sh, 'phi_max: C seed 3 vs seed 4')} (shared shape), {d('floored', 'phi_max: C seed 3 vs seed 4')}"
+        f" (per-seed fits) and {d('shared_phi_flat', 'phi_max: C seed 3 vs seed 4')} with the φ floor flat",
+        f"per-seed μ_s scatter {real['mu_s']['seeds']['ratio']:.2f} times their stated error under the shared shape with "
+        f"floors and φ_max {real['phi_max']['seeds']['ratio']:.2f} times; the runs' φ_max errors "
+        f"({min(run_phi_err):.4f}–{max(run_phi_err):.4f}) are below the runs' spread ({real['phi_max']['runs']['sd']:.4f})",
+        f"μ_s = {_pm(nb['mu_s'], nb['mu_s_err'], '.4f')}, μ_2 = {_pm(nb['mu_2'], nb['mu_2_err'], '.3f')}, "
+        f"I_0 = {_pm(nb['I_0'], nb['I_0_err'], '.3f')}, b = {_pm(nb['mu_b'], nb['mu_b_err'], '.3f')}, "
+        f"φ_max = {_pm(nb['phi_max'], nb['phi_max_err'], '.4f')}, a = {_pm(nb['phi_a'], nb['phi_a_err'], '.3f')}, the "
+        f"positive form {nb['phi_max_positive']:.4f}/(1 + I/{nb['I_phi']:.3f}) (χ²/dof "
+        f"{r['default_would_become'][sh]['phi_positive_chi2_reduced']:.2f}), A = {_pm(A['A'], A['A_err'], '.3f')}",
+        f"only φ floored μ_s = {_pm(pf['mu_s'], pf['mu_s_err'], '.4f')}, μ_2 = {_pm(pf['mu_2'], pf['mu_2_err'], '.3f')}, "
+        f"I_0 = {_pm(pf['I_0'], pf['I_0_err'], '.3f')} with the candidate's Φ(I)",
+    ]
+    assert pf["phi_max"] == nb["phi_max"] and pf["I_phi"] == nb["I_phi"]
+    assert r["runs"]["A"]["file"] == "calibration.json" and V[sh]["error_floor"] == {"mu": 0.009, "phi": 0.0025}
+    _assert_says(_flat(_doc("calibration.md")), claims, "docs/calibration.md", "calibration_shared_shape.json does")
+
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
