@@ -138,14 +138,16 @@ def long_runs(d, tag):
 
 
 def floored(pts, floor_mu, floor_phi=PHI_FLOOR):
-    """The points with their own errors (``*_err``) floored at c/√(window strain) for I < 0.3."""
+    """The points with their own errors (``*_err``) floored at c/√(window strain) for I < 0.3
+    (`coupling_studies.calibration.floor_errors`; the own errors in ``*_err`` as given)."""
+    from coupling_studies.calibration import floor_errors
+
     pts = copy.deepcopy(pts)
     for p in pts:
         p.pop("mu_own_err", None)
         p.pop("phi_own_err", None)
-        if floor_mu is not None and p["target_I"] < 0.3:
-            p["mu_err"] = max(p["mu_err"], floor_mu / math.sqrt(p["strain"]))
-            p["phi_err"] = max(p["phi_err"], floor_phi / math.sqrt(p["strain"]))
+    if floor_mu is not None:
+        floor_errors(pts, 0.3, floor_mu, floor_phi)
     return pts
 
 
