@@ -2571,3 +2571,60 @@ def test_layered_fill_verdicts_of_docs_static_are_the_record_and_the_2026_12_12_
         "Gravity load steps (`n_layers = 0`, the default) converge for c = 0 on wedge30 and cone30 (asserted, the same "
         "record)",
     ], "docs/static.md", "verification_static.json does")
+
+
+def test_what_the_outlet_numbers_point_to_in_docs_coupling_is_the_record():
+    """docs/coupling.md, "Where the continuum holds, and what the numbers point to": each model's
+    rate errors, the DEM's φ above the outlet in the cone, the local fits' k and C against the
+    DEM's, the bed offsets, the scaled local velocity misfits, the φ and wall-stress misfit ranges
+    are outlet_study.json's at the digits shown."""
+    rec = _load("outlet_study.json")
+    ok = [r for r in rec["rows"] if r["error"] is None]
+    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in ok}
+    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
+    hoppers = {"wedge": (6.7, 10.0, 15.0), "cone": (6.0, 8.0, 10.0)}
+
+    def pcts(g, m, fmt):
+        return ", ".join(_minus(f"{100 * (by[g, D, m]['ratio'] - 1):{fmt}}") for D in hoppers[g] if (g, D, m) in by)
+
+    def rng(rows, key):
+        return _range_of([r[key] for r in rows], ".2f")
+
+    dil = [r for r in ok if r["model"] == "dilatant"]
+    local = [r for r in ok if r["model"] == "local"]
+    offset = {(r["geometry"], round(r["D_over_d"], 1)): (r["dem_bed_height"] - r["fem_fill_height"])
+              / (r["outlet_size"] / r["D_over_d"]) for r in local}
+    cone12 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.036 and q["model"] == "local")
+    assert "+2.7 d" in cone12
+    cone_bed = [v for (g, _), v in offset.items() if g == "cone"] + [2.7]
+    w15 = by["wedge", 15.0, "local"]
+    phi_gap = max(abs(r["phi_l2"] - by[r["geometry"], round(r["D_over_d"], 1), "local"]["phi_l2"]) for r in dil)
+    assert phi_gap < 0.01
+    loc = {g: fits[g, "FEM local"] for g in hoppers}
+    dem = {g: fits[g, "DEM"] for g in hoppers}
+    _assert_says(_flat(_doc("coupling.md")), [
+        f"predicts the rate within {100 * max(abs(r['ratio'] - 1) for r in dil):.1f} % in every row it solves",
+        f"(wedge {pcts('wedge', 'dilatant', '+.1f')} %; cone {pcts('cone', 'dilatant', '+.1f')} %)",
+        f"over-predicts by {_range_of([100 * (r['ratio'] - 1) for r in local], '.0f')} %, the excess falling with D/d "
+        f"(wedge {pcts('wedge', 'local', '+.0f')} %; cone {pcts('cone', 'local', '+.0f')} %)",
+        "and " + ", ".join(f"{by['cone', D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for D in hoppers["cone"])
+        + " (cone D/d 6, 8, 10)",
+        f"the local law's k is {loc['wedge']['k']:.2f} on the wedge and {loc['cone']['k']:.2f} on the cone against the "
+        f"DEM's {dem['wedge']['k']:.2f} and {dem['cone']['k']:.2f}",
+        f"its C ({loc['wedge']['C']:.2f}; {loc['cone']['C']:.2f}) is at or above the DEM's ({dem['wedge']['C']:.2f}; "
+        f"{dem['cone']['C']:.2f})",
+        f"stands {_range_of(cone_bed, '.1f')} d above the FEM fill in the cone and "
+        + ", ".join(f"{offset['wedge', D]:.1f}" for D in hoppers["wedge"]) + " d in the wedge",
+        f"the scaled local velocity fields are within "
+        f"{rng([r for r in local if r['D_over_d'] <= 10.01], 'velocity_l2_scaled')}",
+        f"the {1e3 * (w15['dem_bed_height'] - w15['fem_fill_height']):.0f} mm of bed above the FEM domain",
+        f"The φ fields differ by {rng(ok, 'phi_l2')} for every model, the dilatant φ L2 within 0.01 of the local law's",
+        f"cone wall normal stress misfit ({rng([r for r in dil if r['geometry'] == 'cone'], 'wall_normal_l2')}) is larger "
+        f"than the local law's ({rng([r for r in local if r['geometry'] == 'cone'], 'wall_normal_l2')}); the wedge rows "
+        f"are not affected ({rng([r for r in dil if r['geometry'] == 'wedge'], 'wall_normal_l2')})",
+        f"(the D/d 10 local case {cone12.split('(the D/d 10 local case: ')[1].split(')')[0]})",
+        "(D/d 15: 54 ms CPU per discharging step against the D/d 12 cone's",
+        f"at {26006 / w15['n_particles']:.1f} times the grains",
+    ], "docs/coupling.md", "outlet_study.json does")
+    w20 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.06 and q["model"] == "local")
+    assert "26006 grains" in cone12 and "(7285 grains, 729 s CPU, 54 ms CPU per discharging step" in w20
