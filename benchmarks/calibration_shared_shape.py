@@ -24,23 +24,25 @@ RUNS = (("A", "calibration.json"), ("B", "calibration_threads2.json"), ("C", "ca
 
 
 def variants():
-    """(key, label, shape, error floor, named in the brief before any verdict was computed) of the
-    analyses compared. Every analysis but "current" multiplies the (floored) errors by the
-    between-seed scale factors of the default analysis (`include_seed_spread`)."""
+    """(key, label, shape, error floor, scale factors, computed before any verdict was seen) of the
+    analyses compared. All but "shared_no_scale" multiply the (floored) errors by the default
+    analysis' between-seed scale factors (`include_seed_spread`)."""
     from coupling_studies.calibration import STRAIN_NOISE_FLOOR as F
 
     return [
         ("current", "default analysis (per-seed fits, own errors × scale factor), errors as each run states them",
-         "per_seed", None, True),
-        ("floored", "per-seed fits, errors floored (μ 0.009/√γ, φ 0.0025/√γ)", "per_seed", F, True),
-        ("shared", "shared shape, errors floored (μ 0.009/√γ, φ 0.0025/√γ): the candidate", "shared", F, True),
+         "per_seed", None, True, True),
+        ("floored", "per-seed fits, errors floored (μ 0.009/√γ, φ 0.0025/√γ)", "per_seed", F, True, True),
+        ("shared_no_scale", "shared shape, errors floored, without the scale factors (the option's first version)",
+         "shared", F, False, True),
+        ("shared", "shared shape, errors floored, with the scale factors (the candidate)", "shared", F, True, False),
         ("dense_slope", "per-seed μ_s and b on I ≤ 0.3 with I_0 of the shared fit, errors floored", "dense_slope", F,
-         True),
-        ("shared_unfloored", "shared shape, errors not floored", "shared", None, False),
+         True, True),
+        ("shared_unfloored", "shared shape, errors not floored", "shared", None, True, False),
         ("shared_phi_floor", "shared shape, only φ's errors floored (0.0025/√γ)", "shared", {"mu": 0.0, "phi": F["phi"]},
-         False),
+         True, False),
         ("shared_phi_flat", "shared shape, errors floored with φ's floor flat below one strain (0.0025/√max(γ, 1))",
-         "shared", dict(F, phi_min_strain=1.0), False),
+         "shared", dict(F, phi_min_strain=1.0), True, False),
     ]
 
 
@@ -63,7 +65,7 @@ def _scatter_runs(tag):
 def _slim(rep):
     """A `shape_reproducibility` result without the per-point data (the runs' constants, per-seed
     values, checks, summary, realizations)."""
-    return {k: rep[k] for k in ("shape", "error_floor", "per_seed_constants", "rule", "targets", "checks", "summary",
+    return {k: rep[k] for k in ("shape", "error_floor", "scale", "per_seed_constants", "rule", "targets", "checks", "summary",
                                 "realizations", "runs")}
 
 
@@ -84,8 +86,9 @@ def record(out_dir) -> dict:
                             "threads": r["options"]["n_threads"], "seeds": r["options"]["seeds"]}
                     for (label, f), (_, r) in zip(RUNS, runs)},
            "variants": {}}
-    for key, label, shape, floor, named in variants():
-        rec["variants"][key] = dict(label=label, named_before=named, **_slim(shape_reproducibility(runs, shape, floor)))
+    for key, label, shape, floor, scale, before in variants():
+        rec["variants"][key] = dict(label=label, computed_before_verdicts=before,
+                                    **_slim(shape_reproducibility(runs, shape, floor, scale)))
     A = runs[0][1]
     rep = A["reproducibility"]
     rec["recorded_default"] = {
@@ -103,8 +106,8 @@ def record(out_dir) -> dict:
 
     keys = ("mu_s", "mu_2", "I_0", "mu_b", "phi_max", "phi_a", "phi_max_positive", "I_phi")
     rec["default_would_become"] = {}
-    for key, label, shape, floor, _ in variants():
-        if shape != "shared":
+    for key, label, shape, floor, scale, _ in variants():
+        if shape != "shared" or not scale:
             continue
         new, *others = [reanalyse(r, shape=shape, error_floor=floor) for _, r in runs]
         spread = realization_spread([(lab, r) for lab, r in zip(("A", "B", "C"), [new] + others)])
@@ -120,8 +123,8 @@ def record(out_dir) -> dict:
     rec["scatter_study"] = {}
     for tag in ("L", "L2"):
         sr = _scatter_runs(tag)
-        rec["scatter_study"][tag] = {key: _slim(shape_reproducibility(sr, shape, floor))
-                                     for key, _, shape, floor, _ in variants()}
+        rec["scatter_study"][tag] = {key: _slim(shape_reproducibility(sr, shape, floor, scale))
+                                     for key, _, shape, floor, scale, _ in variants()}
     out = Path(out_dir)
     (out / "calibration_shared_shape.json").write_text(json.dumps(to_jsonable(rec), indent=1))
     (out / "calibration_shared_shape.md").write_text(markdown(json.loads(json.dumps(to_jsonable(rec)))))
@@ -170,10 +173,12 @@ def markdown(r: dict) -> str:
               + " | " + ", ".join(f"{s}: {run['per_seed'][s]['phi_max']:.4f} ± {run['per_seed'][s]['phi_max_err']:.4f}"
                                   for s in seeds) + " |")
     w("")
-    w("Analyses: " + "; ".join(f"**{k}**: {v['label']}" + ("" if v["named_before"] else " (added after the first "
-                                                                                   "verdicts were seen)")
+    w("Analyses: " + "; ".join(f"**{k}**: {v['label']}" + ("" if v["computed_before_verdicts"] else
+                                                             " (added after the first verdicts were seen)")
                                for k, v in r["variants"].items())
-      + ". All but current multiply the (floored) errors by the default analysis' between-seed scale factors.")
+      + ". The first verdicts seen were those of current, floored, shared_no_scale and dense_slope (without the "
+        "scale factors then); the scale factors were added to the shared analyses because the positive Φ(I) form "
+        "fitted with χ²/dof 54 on run A without them.")
     w("")
     w("## Checks (MET / MISSED under the rule; 'shared': not a per-seed constant of that analysis)")
     w("")

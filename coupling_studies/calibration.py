@@ -1376,7 +1376,7 @@ def _pair_errors(keys, cov) -> dict:
 
 
 def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "shared",
-                         error_floor: dict | None = STRAIN_NOISE_FLOOR) -> dict:
+                         error_floor: dict | None = STRAIN_NOISE_FLOOR, scale: bool = True) -> dict:
     """The rheometer constants of a run's points under an analysis option (not the default one):
     the points' own errors restored (``*_own_err``), with ``error_floor`` ({"mu": c_μ, "phi": c_φ},
     optionally "mu_min_strain", "phi_min_strain"; or None) floored by `floor_errors`, then
@@ -1388,7 +1388,8 @@ def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "s
       factors of `include_seed_spread` as in the default analysis (without them the fast points'
       φ errors are the own errors, ~5 times too small, and the positive form's fit had χ²/dof 54
       on the recorded run A; the factor compares the seeds at each I, so a seed's level offset
-      widens the points' errors as well as being fitted). The run's μ_s, φ_max are the means of
+      widens the points' errors as well as being fitted; ``scale`` False: without them, a
+      sensitivity check). The run's μ_s, φ_max are the means of
       the seeds' levels (errors the larger of the covariance error and the seeds' standard
       deviation/√seeds), μ_2 = μ_s + Δ, I_0, b = Δ/I_0, a, I_φ the shared constants;
     * "dense_slope": as "shared", but each seed's μ_s and b from its own fit on I ≤ dense_I_max
@@ -1412,11 +1413,12 @@ def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "s
         floor_errors(pts, dense_I_max, error_floor["mu"], error_floor["phi"], error_floor.get("mu_min_strain", 0.0),
                      error_floor.get("phi_min_strain", 0.0))
     if shape == "per_seed":
+        check_range("analyse_points_shape", "scale", scale, scale, "True with shape 'per_seed' (the default analysis)")
         out = analyse_points(pts, dense_I_max)
         out["seed_pair_errors"] = None
         out["analysis"].update(shape=shape, error_floor=error_floor, per_seed_constants=list(PER_SEED_CONSTANTS[shape]))
         return out
-    factors = include_seed_spread(pts, error_model="scaled", dense_I_max=dense_I_max)  # as the default analysis
+    factors = include_seed_spread(pts, error_model="scaled", dense_I_max=dense_I_max) if scale else None
     st = [p for p in pts if p["steady"]]
     arr = {k: np.array([p[k] for p in st], float) for k in ("I", "mu", "phi", "target_I")}
     mu_e = np.array([max(p["mu_err"], 1e-4) for p in st])
@@ -1475,17 +1477,20 @@ def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "s
     out["seed_pair_errors"] = pair
     out["steady_points"] = {"steady": len(st), "total": len(pts)}
     out["analysis"] = {"shape": shape, "error_floor": error_floor, "per_seed_constants": list(PER_SEED_CONSTANTS[shape]),
-                       "error_model": "scaled", "scale_factors": factors, "mu_chi2_reduced": m["chi2_reduced"], "phi_linear_chi2_reduced": lin["chi2_reduced"],
+                       "error_model": "scaled" if scale else "(floored) own errors", "scale_factors": factors,
+                       "mu_chi2_reduced": m["chi2_reduced"], "phi_linear_chi2_reduced": lin["chi2_reduced"],
                        "phi_positive_chi2_reduced": pos["chi2_reduced"],
                        "shared": ["mu_2 - mu_s", "I_0", "mu_b", "phi_a", "I_phi"] if shape == "shared"
                        else ["I_0", "phi_a", "I_phi"]}
     return out
 
 
-def shape_reproducibility(runs: list, shape: str = "shared", error_floor: dict | None = STRAIN_NOISE_FLOOR) -> dict:
+def shape_reproducibility(runs: list, shape: str = "shared", error_floor: dict | None = STRAIN_NOISE_FLOOR,
+                          scale: bool = True) -> dict:
     """The issue's reproducibility check under an analysis option, by a rule that a shared shape
     cannot meet trivially. ``runs`` = [(label, calibration.json dict)], each re-analysed from its
-    own points by `analyse_points_shape` (runs share no point and no fitted constant).
+    own points by `analyse_points_shape` (``scale``: its between-seed scale factors; runs share
+    no point and no fitted constant).
 
     * "seeds": the two seeds of a run (every pair of its seeds), only in the constants a seed
       determines on its own (`PER_SEED_CONSTANTS`: μ_s and φ_max when the shape is shared; the
@@ -1503,7 +1508,7 @@ def shape_reproducibility(runs: list, shape: str = "shared", error_floor: dict |
     says little), and the same over the runs' values."""
     check_range("shape_reproducibility", "runs", runs, len(runs) >= 1, "at least one (label, calibration) pair")
     analysed = [(label, analyse_points_shape(r["points"], float(r.get("options", {}).get("dense_I_max", 0.3)),
-                                             shape, error_floor), r) for label, r in runs]
+                                             shape, error_floor, scale), r) for label, r in runs]
     compared = PER_SEED_CONSTANTS[shape]
     checks = []
     for label, a, _ in analysed:
@@ -1559,7 +1564,7 @@ def shape_reproducibility(runs: list, shape: str = "shared", error_floor: dict |
             row["runs"] = {"n": int(v.size), "mean": float(v.mean()), "sd": sd, "rms_stated_err": rms,
                            "ratio": sd / rms if rms > 0 else None}
         real[k] = row
-    return {"shape": shape, "error_floor": error_floor, "per_seed_constants": list(compared),
+    return {"shape": shape, "error_floor": error_floor, "scale": scale, "per_seed_constants": list(compared),
             "targets": {k: f"±{tol:g}{'' if kind == 'abs' else ' (relative)'}"
                         for k, (kind, tol) in REPRODUCIBILITY_TARGETS.items()},
             "rule": SHAPE_CHECK_RULE, "checks": checks, "summary": summary, "realizations": real,

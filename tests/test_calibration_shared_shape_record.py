@@ -34,10 +34,10 @@ def test_recorded_checks_are_what_the_analysis_gives_on_the_recorded_points():
     mod, rec = _module(), _record()
     runs = mod._recorded_runs()
     assert [k for k, *_ in mod.variants()] == list(rec["variants"])
-    for key, _, shape, floor, named in mod.variants():
+    for key, _, shape, floor, scale, before in mod.variants():
         want = rec["variants"][key]
-        assert want["named_before"] == named and want["error_floor"] == floor
-        got = shape_reproducibility(runs, shape, floor)
+        assert want["computed_before_verdicts"] == before and want["error_floor"] == floor and want["scale"] == scale
+        got = shape_reproducibility(runs, shape, floor, scale)
         assert got["summary"] == want["summary"], key
         assert [c["compared"] for c in got["checks"]] == [c["compared"] for c in want["checks"]]
         for g, w in zip(got["checks"], want["checks"]):
