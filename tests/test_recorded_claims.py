@@ -11,6 +11,7 @@ record says it. Pure JSON and text (milliseconds), and records in git (`git show
 re-analyses two earlier calibration records (seconds).
 """
 
+import datetime
 import json
 from pathlib import Path
 
@@ -1908,7 +1909,7 @@ def test_rerun_sentence_of_docs_sweeps_is_the_reports():
     others = [d.name for d in REPORTS.iterdir() if (d / "parameters.json").is_file()
               and d.name not in RERUN_REPORTS + DEM_RERUN_REPORTS]
     assert all(_report(n, "parameters.json")["date"].startswith("2026-12-12") for n in others), others
-    not_rerun = [n for n in ("dem_beverloo", "dem_beverloo_cone30", "dem_beverloo_wedge30") if n in others]
+    not_rerun = [n for n in ("dem_beverloo_cone30", "dem_beverloo_wedge30") if n in others]
     if not_rerun:
         names = ", ".join(f"`{n}`" for n in not_rerun[:-1]) + (" and " if len(not_rerun) > 1 else "") + f"`{not_rerun[-1]}`"
         assert (f"The DEM report{'s' if len(not_rerun) > 1 else ''} {names} "
@@ -1917,7 +1918,7 @@ def test_rerun_sentence_of_docs_sweeps_is_the_reports():
 
 
 # The DEM reports re-run at the current DEM code (docs/sweeps.md, "Results").
-DEM_RERUN_REPORTS = ("dem_beverloo_n3000",)
+DEM_RERUN_REPORTS = ("dem_beverloo_n3000", "dem_beverloo")
 
 
 def test_dem_rerun_sentence_of_docs_sweeps_is_the_reports():
@@ -1971,6 +1972,13 @@ def test_dem_beverloo_n3000_paragraph_of_docs_sweeps_is_the_report():
              f"[{_minus(format(fr['k_ci'][0], '.1f'))}, {_minus(format(fr['k_ci'][1], '.1f'))}] with it). The fixed-exponent fit's rms "
              f"residual, {fx['rms_residual']:.4f} kg/s, is below the per-case standard errors")
     assert claim in flat, claim
+    (big,) = [f["fixed_exponent"] for f in _report("dem_beverloo")["fits"] if f["geometry"] == "dem_flat"]
+    for x, y in ((fx, big), (big, fx)):
+        assert x["C_ci"][0] <= y["C"] <= x["C_ci"][1] and x["k_ci"][0] <= y["k"] <= x["k_ci"][1]
+    (big_free,) = [f["free_exponent"] for f in _report("dem_beverloo")["fits"] if f["geometry"] == "dem_flat"]
+    assert big_free["exponent_ci"][0] < 2.5 < big_free["exponent_ci"][1]
+    assert ("Its C and k (n = 5/2) lie inside the intervals of the 5000-grain silo's and the reverse; its "
+            "free-exponent interval excludes 5/2 where the 5000-grain one does not.") in flat
 
 
 def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
@@ -1990,7 +1998,17 @@ def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
     assert f"{s['wall_time_s']:.0f} s wall time ({min(secs):.0f}–{max(secs):.0f} s a case)" in flat
     assert f"the rms residual of the fits, {dem_flat['fixed_exponent']['rms_residual']:.4f} kg/s" in flat
     ratio = dem_flat["fixed_exponent"]["rms_residual"] / (sum(c["discharge_rate_se"] for c in silo) / len(silo))
-    assert f"is ~{ratio:.0f}× the per-case standard error" in flat
+    assert f"is ~{ratio:.1f}× the per-case standard error" in flat and ratio < 1  # "no more than the counting noise"
+    fx, fr = dem_flat["fixed_exponent"], dem_flat["free_exponent"]
+    lo, hi = fr["exponent_ci"]
+    assert lo < 1.5 and 2.5 < hi  # "5/2 and 3/2 both inside"
+    assert f"data cannot pin a free exponent (interval {lo:.1f}…{hi:.1f}, 5/2 and 3/2 both inside)" in flat
+    assert f"empty-annulus k ≈ {fx['k']:.1f} (literature 1–3) and C ≈ {fx['C']:.2f} (literature 0.5–0.7, at its low end)" in flat
+    assert 0.5 <= round(fx["C"], 2) < 0.55
+    start = datetime.datetime.fromisoformat(_report("dem_beverloo", "parameters.json")["date"])
+    end = start + datetime.timedelta(seconds=s["wall_time_s"])
+    assert (f"### DEM Beverloo sweep (`reports/dem_beverloo/`, run {start:%Y-%m-%d %H:%M}–{end:%H:%M} UTC)"
+            in text.splitlines())
 
     cone = _cases("dem_beverloo_cone30")
     rates = ", ".join(f"{c['discharge_rate']:.4f}" for c in cone)
