@@ -5,7 +5,9 @@ the local, flowing fluidity), and the h_stop fit of the calibration
 (`coupling_studies.calibration.fit_nonlocal_amplitude`) on synthetic brackets made from that
 oracle (a round trip that never evaluates the relation under test to make its data)."""
 
+import functools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,6 +74,7 @@ def test_the_formula_has_no_finite_height_below_the_yield_angle_and_inverts():
         h_stop_over_d(25.0, LAW.mu_s, -1.0)
 
 
+@functools.cache
 def _oracle_h_stop(theta_deg, A, lo, hi, tol=0.05):
     """The thinnest flowing layer of the oracle by bisection in [lo, hi] (in d), to ``tol`` d."""
     assert not keeps_flowing(theta_deg, lo, A, n=100, t_end=4000.0)[0]
@@ -109,3 +112,14 @@ def test_fit_names_bad_input_and_reports_no_bracket():
         fit_nonlocal_amplitude([], 0.39, -1.0)
     none = fit_nonlocal_amplitude([{"theta_deg": 30.0, "below": None, "above": 3.0, "h_over_d": None}], 0.39, 0.01)
     assert none["A"] is None and "no closed bracket" in none["note"]
+
+
+def test_docs_fluidity_quotes_the_oracle_and_the_formula():
+    """docs/fluidity.md quotes the round trip's oracle heights (the bisection above, to 0.05 d on
+    100 points) and the formula's at A = 0.6, 23° / 25° / 28°, at the digits it shows."""
+    thetas = (23.0, 25.0, 28.0)
+    oracle = " / ".join(f"{_oracle_h_stop(t, 0.6, 1.0, 12.0):.2f}" for t in thetas)
+    formula = " / ".join(f"{float(h_stop_over_d(t, LAW.mu_s, 0.6)):.2f}" for t in thetas)
+    text = " ".join((Path(__file__).resolve().parents[1] / "docs" / "fluidity.md").read_text().split())
+    assert (f"(bisection to 0.05 d on 100 points: {oracle} d against the formula's {formula} d at A = 0.6, "
+            f"23° / 25° / 28°)") in text
