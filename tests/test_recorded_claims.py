@@ -914,6 +914,13 @@ def test_shared_shape_section_of_docs_calibration_is_the_record():
     pf = r["default_would_become"]["shared_phi_floor"]["constants"]
     A = r["default_would_become"][sh]["nonlocal_A"]
     run_phi_err = [runs[sh][k]["phi_max_err"] for k in "ABC"]
+    ns = "shared_no_scale"
+    assert V[ns]["computed_before_verdicts"] and not V[sh]["computed_before_verdicts"] and not V[ns]["scale"]
+    assert [c["compared"] for c in V[ns]["checks"] if c["verdict"] == "MISSED"] == ["phi_max: B vs C"]
+    ns_pos = next(x for x in V[ns]["runs"] if x["label"] == "A")["analysis"]["phi_positive_chi2_reduced"]
+    nsL = next(x for x in r["scatter_study"]["L"][ns]["runs"] if x["label"] == "L 3,4")
+    nsL2 = next(c for c in r["scatter_study"]["L2"][ns]["checks"] if c["compared"] == "mu_s: L2 1,2 vs L2 3,4")
+    assert nsL["mu_2_err"] > 1 and nsL2["verdict"] == "MISSED"
     claims = [
         "no DEM run: the stored points of A, B, C and of the scatter study's schedules L and L2 re-analysed; 6 s CPU",
         "μ_s of A 1 v 2, B 1 v 2, C 3 v 4 differ by " + ", ".join(d(sh, "mu_s: " + p) for p in pairs)
@@ -928,6 +935,15 @@ def test_shared_shape_section_of_docs_calibration_is_the_record():
         f"{sd(sh, 'I_0: B vs C', '.3f')} against {chk(sh, 'I_0: B vs C')['target']:.3f}), and φ_max B v C "
         f"{sd(sh, 'phi_max: B vs C')} against 2 errors of {2 * chk(sh, 'phi_max: B vs C')['combined_err']:.4f}",
         f"misses C 3 v 4 in μ_s ({sd('dense_slope', 'mu_s: C seed 3 vs seed 4')})",
+        f"(`shared_no_scale`: the option's first version, whose verdicts were the first seen; the factors were added "
+        f"because the positive Φ(I) form then fitted run A with χ²/dof {ns_pos:.0f},",
+        f"but φ_max B v C ({sd(ns, 'phi_max: B vs C')} against {2 * chk(ns, 'phi_max: B vs C')['combined_err']:.4f}): μ_s "
+        + ", ".join(f"{runs[ns][k]['mu_s']:.4f}" for k in "ABC")
+        + f" (A v C {sd(ns, 'mu_s: A vs C')}, B v C {sd(ns, 'mu_s: B vs C')}), I_0 "
+        + ", ".join(f"{runs[ns][k]['I_0']:.3f}" for k in "ABC")
+        + f" (A v C {sd(ns, 'I_0: A vs C', '.3f')}, B v C {sd(ns, 'I_0: B vs C', '.3f')})",
+        f"analysis keeps only I ≤ {nsL['mu_I_range'][1]:.2f} for the pair 3,4 (μ_2, I_0 undetermined) and L2's two pairs "
+        f"differ by {nsL2['difference']:.4f} in μ_s".replace("-", "−"),
         "μ_s, μ_2, I_0 MET at every level of A, B, C (μ_s "
         + ", ".join(f"{runs['shared_unfloored'][k]['mu_s']:.4f}" for k in "ABC") + ")",
         f"only φ_max B v C misses ({sd('shared_phi_floor', 'phi_max: B vs C')} against "
