@@ -921,8 +921,17 @@ def test_shared_shape_section_of_docs_calibration_is_the_record():
     nsL = next(x for x in r["scatter_study"]["L"][ns]["runs"] if x["label"] == "L 3,4")
     nsL2 = next(c for c in r["scatter_study"]["L2"][ns]["checks"] if c["compared"] == "mu_s: L2 1,2 vs L2 3,4")
     assert nsL["mu_2_err"] > 1 and nsL2["verdict"] == "MISSED"
+    # "by the tolerances alone": every A/B/C check within its target for these two, not for the candidate;
+    # on L or L2 every shared analysis misses a target
+    for k in (ns, "shared_phi_floor"):
+        assert all(c["within_target"] for c in V[k]["checks"] if c["verdict"] != "shared"), k
+    assert not all(c["within_target"] for c in V[sh]["checks"] if c["verdict"] != "shared")
+    for k in V:
+        if V[k]["shape"] == "shared":
+            assert any(not c["within_target"] for t in ("L", "L2") for c in r["scatter_study"][t][k]["checks"]
+                       if c["verdict"] != "shared"), k
     claims = [
-        "no DEM run: the stored points of A, B, C and of the scatter study's schedules L and L2 re-analysed; 6 s CPU",
+        "no DEM run: the stored points of A, B, C and of the scatter study's schedules L and L2 re-analysed, seconds of CPU",
         "μ_s of A 1 v 2, B 1 v 2, C 3 v 4 differ by " + ", ".join(d(sh, "mu_s: " + p) for p in pairs)
         + " (" + ", ".join(d(cur, "mu_s: " + p) for p in pairs) + " with the default analysis), φ_max by "
         + ", ".join(d(sh, "phi_max: " + p) for p in pairs) + " (" + ", ".join(d(cur, "phi_max: " + p) for p in pairs) + ")",
