@@ -11,15 +11,16 @@ four outlets D = 20…32 mm (0.5 s windows: the validation's outlet range with t
 and the fit of the validation record's own rates (its correlation, which that record does not
 keep).
 
-``--wide-bin B`` runs instead the bin-width experiment: the outlet ``--outlet`` (seed = its index
-in the six-outlet design) in a flat silo of diameter B with the grains scaled by the bin's area
-(fill height kept), the same window; it is compared with the same outlet of the 80 mm design
-record (same seed, read from ``flat_silo_design.json``) and written to ``flat_silo_bin_width.*``.
+``--wide-bin B ...`` runs instead the bin-width experiment: each outlet of ``--outlet D ...`` (seed
+= its index in the six-outlet design) in flat silos of diameter B with the grains scaled by the
+bin's area (fill height kept), the same window; each is compared with the same outlet of the
+80 mm design record (same seed, read from ``flat_silo_design.json``) and written to
+``flat_silo_bin_width.*``.
 
 Usage::
 
     PYTHONPATH=. NUMBA_NUM_THREADS=1 nice -n 5 python benchmarks/flat_silo_design.py       # ~40 min, 1 core
-    PYTHONPATH=. NUMBA_NUM_THREADS=1 nice -n 5 python benchmarks/flat_silo_design.py --wide-bin 0.12
+    PYTHONPATH=. NUMBA_NUM_THREADS=1 nice -n 5 python benchmarks/flat_silo_design.py --wide-bin 0.12 0.16 --outlet 0.028 0.04
 
 Writes ``benchmarks/results/flat_silo_design.{json,md}`` (or ``flat_silo_bin_width.{json,md}``).
 """
@@ -106,30 +107,40 @@ def design(out: Path) -> dict:
     return record
 
 
-def wide_bin(out: Path, bin_size: float, outlet: float) -> dict:
+def wide_bin(out: Path, bins, outlets) -> dict:
     from hopperfem.geometry import ConicalHopper
     from hopperfem.provenance import provenance
     from hopperfem.validate import CONE30_DEM_OUTLETS, dem_discharge
 
-    if outlet not in CONE30_DEM_OUTLETS:
-        raise SystemExit(f"--outlet = {outlet} must be one of the design's outlets {CONE30_DEM_OUTLETS} m")
+    for outlet in outlets:
+        if outlet not in CONE30_DEM_OUTLETS:
+            raise SystemExit(f"--outlet = {outlet} must be one of the design's outlets {CONE30_DEM_OUTLETS} m")
     base = json.loads((RESULTS / "flat_silo_design.json").read_text())
-    seed = list(CONE30_DEM_OUTLETS).index(outlet)
-    (ref,) = [r for r in base["runs"] if abs(r["outlet"] - outlet) < 1e-12]
-    n = int(round(GRAINS * (bin_size / BIN) ** 2))
     prov = provenance()
     load_before = [round(v, 2) for v in os.getloadavg()]
     t0, c0 = time.perf_counter(), time.process_time()
-    run = dem_discharge(ConicalHopper.flat_silo(outlet, bin_size, HEIGHT), n, seed,
-                        transient=TRANSIENT, window=WINDOW, n_threads=1)
+    cases = []
+    for outlet in outlets:
+        seed = list(CONE30_DEM_OUTLETS).index(outlet)
+        (ref,) = [r for r in base["runs"] if abs(r["outlet"] - outlet) < 1e-12]
+        cases.append({"bin": BIN, "n_particles": GRAINS, "seed": seed, "from": "flat_silo_design.json", **ref})
+        for bin_size in bins:
+            n = int(round(GRAINS * (bin_size / BIN) ** 2))
+            t1, c1 = time.perf_counter(), time.process_time()
+            run = dem_discharge(ConicalHopper.flat_silo(outlet, bin_size, HEIGHT), n, seed,
+                                transient=TRANSIENT, window=WINDOW, n_threads=1)
+            cases.append({"bin": bin_size, "n_particles": n, "seed": seed, **run,
+                          "wall_s": time.perf_counter() - t1, "cpu_s": time.process_time() - c1,
+                          "rate_ratio_to_80mm": run["rate"] / ref["rate"],
+                          "rate_per_bulk_density_ratio_to_80mm":
+                              (run["rate"] / run["bulk_density"]) / (ref["rate"] / ref["bulk_density"])})
+            print(f"D {outlet} bin {bin_size}: {run['rate']:.4f} kg/s (80 mm: {ref['rate']:.4f})", flush=True)
     record = {"provenance": prov, "timing": timing(t0, c0, load_before),
-              "design": {"outlet": outlet, "seed": seed, "transient_s": TRANSIENT, "window_s": WINDOW,
-                         "bin_height": HEIGHT, "n_threads": 1},
-              "narrow": {"bin": BIN, "n_particles": GRAINS, "record": "flat_silo_design.json",
-                         "record_commit": base["provenance"]["commit"], **ref},
-              "wide": {"bin": bin_size, "n_particles": n, **run},
-              "rate_ratio_wide_to_narrow": run["rate"] / ref["rate"],
-              "rate_per_bulk_density_ratio": (run["rate"] / run["bulk_density"]) / (ref["rate"] / ref["bulk_density"])}
+              "design": {"outlets": list(outlets), "bins": [BIN, *bins], "transient_s": TRANSIENT,
+                         "window_s": WINDOW, "bin_height": HEIGHT, "n_threads": 1,
+                         "grains": "5000 x (bin / 80 mm)^2 (fill height kept)",
+                         "seed": "the outlet's index in the six-outlet design"},
+              "design_record_commit": base["provenance"]["commit"], "cases": cases}
     write(out, record, bin_markdown(record))
     return record
 
@@ -187,33 +198,34 @@ def design_markdown(r: dict) -> str:
 def bin_markdown(r: dict) -> str:
     from hopperfem.provenance import markdown_line
 
-    lines = ["# Flat-bottomed silo: bin width at one outlet", "",
-             f"Outlet D = {1e3 * r['design']['outlet']:.0f} mm (seed {r['design']['seed']}), the rate over 0.5 s after "
-             f"0.15 s, bin height 70 mm, grains scaled with the bin's area (fill height kept); the 80 mm row is "
-             f"`flat_silo_design.json`'s run (commit {r['narrow']['record_commit'][:7]}). Wide run: "
-             + _machine(r["timing"]) + ".", "",
-             "| bin [mm] | grains | W [kg/s] | 1st half | 2nd half | ρ_b [kg/m³] | bed top [mm] | escaped |",
-             "|---|---|---|---|---|---|---|---|"]
-    for key in ("narrow", "wide"):
-        x = r[key]
-        lines.append(f"| {1e3 * x['bin']:.0f} | {x['n_particles']} | {x['rate']:.4f} | {x['halves'][0]:.4f} | "
-                     f"{x['halves'][1]:.4f} | {x['bulk_density']:.0f} | {1e3 * x['bed_top']:.1f} | {x['escaped']} |")
-    lines += ["", f"Wide / 80 mm: rate {r['rate_ratio_wide_to_narrow']:.3f}, rate / ρ_b "
-              f"{r['rate_per_bulk_density_ratio']:.3f}.", "", markdown_line(r["provenance"]), ""]
+    lines = ["# Flat-bottomed silo: the bin's width at fixed outlets", "",
+             "The rate over 0.5 s after 0.15 s, bin height 70 mm, grains scaled with the bin's area (fill height "
+             "kept), seed = the outlet's index in the six-outlet design; the 80 mm rows are `flat_silo_design.json`'s "
+             f"runs (commit {r['design_record_commit'][:7]}). Wider bins: " + _machine(r["timing"]) + ".", "",
+             "| D [mm] | bin [mm] | bin / D | grains | W [kg/s] | 1st half | 2nd half | ρ_b [kg/m³] | bed top [mm] | "
+             "escaped | W / W(80 mm) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for x in r["cases"]:
+        ratio = f"{x['rate_ratio_to_80mm']:.3f}" if "rate_ratio_to_80mm" in x else "1"
+        lines.append(f"| {1e3 * x['outlet']:.0f} | {1e3 * x['bin']:.0f} | {x['bin'] / x['outlet']:.2f} | "
+                     f"{x['n_particles']} | {x['rate']:.4f} | {x['halves'][0]:.4f} | {x['halves'][1]:.4f} | "
+                     f"{x['bulk_density']:.0f} | {1e3 * x['bed_top']:.1f} | {x['escaped']} | {ratio} |")
+    lines += ["", markdown_line(r["provenance"]), ""]
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--wide-bin", type=float, default=None, help="bin diameter [m] of the bin-width experiment")
-    ap.add_argument("--outlet", type=float, default=0.028, help="outlet [m] of the bin-width experiment")
+    ap.add_argument("--wide-bin", type=float, nargs="+", default=None,
+                    help="bin diameters [m] of the bin-width experiment")
+    ap.add_argument("--outlet", type=float, nargs="+", default=[0.028], help="outlets [m] of the bin-width experiment")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     if args.wide_bin is None:
         design(Path(args.out or RESULTS / "flat_silo_design"))
     else:
-        if not args.wide_bin > BIN:
-            raise SystemExit(f"--wide-bin = {args.wide_bin} must be > the validation's bin {BIN} m")
+        for b in args.wide_bin:
+            if not b > BIN:
+                raise SystemExit(f"--wide-bin = {b} must be > the validation's bin {BIN} m")
         wide_bin(Path(args.out or RESULTS / "flat_silo_bin_width"), args.wide_bin, args.outlet)
     return 0
 
