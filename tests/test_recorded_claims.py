@@ -1934,7 +1934,7 @@ def test_rerun_sentence_of_docs_sweeps_is_the_reports():
     others = [d.name for d in REPORTS.iterdir() if (d / "parameters.json").is_file()
               and d.name not in RERUN_REPORTS + DEM_RERUN_REPORTS]
     assert all(_report(n, "parameters.json")["date"].startswith("2026-12-12") for n in others), others
-    not_rerun = [n for n in ("dem_beverloo_cone30", "dem_beverloo_wedge30") if n in others]
+    not_rerun = [n for n in ("dem_beverloo_wedge30",) if n in others]
     if not_rerun:
         names = ", ".join(f"`{n}`" for n in not_rerun[:-1]) + (" and " if len(not_rerun) > 1 else "") + f"`{not_rerun[-1]}`"
         assert (f"The DEM report{'s' if len(not_rerun) > 1 else ''} {names} "
@@ -1943,7 +1943,7 @@ def test_rerun_sentence_of_docs_sweeps_is_the_reports():
 
 
 # The DEM reports re-run at the current DEM code (docs/sweeps.md, "Results").
-DEM_RERUN_REPORTS = ("dem_beverloo_n3000", "dem_beverloo")
+DEM_RERUN_REPORTS = ("dem_beverloo_n3000", "dem_beverloo", "dem_beverloo_cone30")
 
 
 def test_dem_rerun_sentence_of_docs_sweeps_is_the_reports():
@@ -2035,14 +2035,24 @@ def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
     assert (f"### DEM Beverloo sweep (`reports/dem_beverloo/`, run {start:%Y-%m-%d %H:%M}–{end:%H:%M} UTC)"
             in text.splitlines())
 
-    cone = _cases("dem_beverloo_cone30")
+    cone, sc = _cases("dem_beverloo_cone30"), _report("dem_beverloo_cone30")
     rates = ", ".join(f"{c['discharge_rate']:.4f}" for c in cone)
-    assert (f"`reports/dem_beverloo_cone30/`, 17:50–17:54 UTC, {_report('dem_beverloo_cone30')['wall_time_s']:.0f} s): "
-            f"W = {rates} kg/s at D = 20…32 mm (≈ "
+    start = datetime.datetime.fromisoformat(_report("dem_beverloo_cone30", "parameters.json")["date"])
+    end = start + datetime.timedelta(seconds=sc["wall_time_s"])
+    secs, se = [c["seconds"] for c in cone], [c["discharge_rate_se"] for c in cone]
+    assert (f"`reports/dem_beverloo_cone30/`, run {start:%Y-%m-%d %H:%M}–{end:%H:%M} UTC, {sc['wall_time_s']:.0f} s, "
+            f"{min(secs):.0f}–{max(secs):.0f} s a case): W = {rates} kg/s at D = 20…32 mm (≈ "
             f"{sum(a['discharge_rate'] / b['discharge_rate'] for a, b in zip(cone, silo)) / len(cone):.1f}× the flat "
-            f"silo), ρ_b {min(c['bulk_density'] for c in cone):.0f}–{max(c['bulk_density'] for c in cone):.0f} kg/m³"
+            f"silo), standard errors {min(se):.4f}–{max(se):.4f} kg/s, "
+            f"ρ_b {min(c['bulk_density'] for c in cone):.0f}–{max(c['bulk_density'] for c in cone):.0f} kg/m³"
             ) in flat
-    fits = {f["geometry"]: f for f in _report("dem_beverloo_cone30")["fits"]}
+    fits = {f["geometry"]: f for f in sc["fits"]}
+    lo, hi = fits["dem_cone"]["free_exponent"]["exponent_ci"]
+    rms = fits["dem_cone"]["fixed_exponent"]["rms_residual"]
+    assert lo < 1.5 and 2.5 < hi and rms < min(se)
+    assert (f"The five rates do not pin a free exponent (its interval {_minus(format(lo, '.1f'))}…{hi:.1f} holds 3/2 "
+            f"and 5/2); the fit with n = 5/2 has an rms residual of {rms:.4f} kg/s, below the per-case standard "
+            f"errors.") in flat
     _check_rows(_table(text, "| | C (n = 5/2) | k (n = 5/2) | n (free) |", whole=True),
                 [_fit_cells(fits["dem_cone"], free=False), _fit_cells(fits["fem_cone"], free=False)])
 
@@ -2054,6 +2064,9 @@ def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
     _check_rows(_table(text, "| | C (n = 3/2) | k (n = 3/2) |"), [_fit_cells(fits["dem_wedge"]),
                                                                   _fit_cells(fits["fem_wedge"])])
     sw = _report("dem_beverloo_wedge30")
+    kc = _report("dem_beverloo_cone30")["fits"]
+    (kc,) = [f["fixed_exponent"]["k"] for f in kc if f["geometry"] == "dem_cone"]
+    assert f"between the DEM cone's {kc:.2f} and the silo's {dem_flat['fixed_exponent']['k']:.2f} (n = 5/2)" in flat
     secs = [c["seconds"] for c in wedge]
     assert (f"{sw['wall_time_s'] / 60:.1f} min wall, {min(secs):.0f}–{max(secs):.0f} s a case" in flat and
             f"ρ_b = {fits['dem_wedge']['fixed_exponent']['bulk_density']:.0f} kg/m³ (mean)" in flat)
