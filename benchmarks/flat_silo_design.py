@@ -38,6 +38,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 RESULTS = ROOT / "benchmarks" / "results"
+FOUR_OUTLETS = (0.020, 0.024, 0.028, 0.032)
+"""The flat-silo validation's outlets before it took the six-outlet design (commit c0d7553's record)."""
 
 BIN, HEIGHT, GRAINS, D_PARTICLE = 0.08, 0.07, 5000, 0.004
 TRANSIENT, WINDOW = 0.15, 0.5  # the cone validation's window (dem_beverloo's defaults)
@@ -67,12 +69,12 @@ def design(out: Path) -> dict:
 
     from hopperfem.geometry import ConicalHopper
     from hopperfem.provenance import provenance
-    from hopperfem.validate import CONE30_DEM_OUTLETS, SILO_DEM_OUTLETS, beverloo_measurement, dem_beverloo
+    from hopperfem.validate import BEVERLOO_DEM_OUTLETS, beverloo_measurement, dem_beverloo
 
     prov = provenance()
     load_before = [round(v, 2) for v in os.getloadavg()]
     t0, c0 = time.perf_counter(), time.process_time()
-    outlets = CONE30_DEM_OUTLETS
+    outlets = BEVERLOO_DEM_OUTLETS
     result = dem_beverloo(lambda D: ConicalHopper.flat_silo(D, BIN, HEIGHT), outlets, GRAINS,
                           transient=TRANSIENT, window=WINDOW, n_threads=1)
     m = beverloo_measurement(result, 0.12)
@@ -80,8 +82,8 @@ def design(out: Path) -> dict:
     rates = [r["rate"] for r in runs]
     rho_b = float(np.mean([r["bulk_density"] for r in runs]))
     fit = {**result["fit"], "C_k_correlation": correlation(result["fit"])}
-    n4 = len(SILO_DEM_OUTLETS)
-    assert tuple(outlets[:n4]) == tuple(SILO_DEM_OUTLETS)
+    n4 = len(FOUR_OUTLETS)
+    assert tuple(outlets[:n4]) == FOUR_OUTLETS
     rho4 = float(np.mean([r["bulk_density"] for r in runs[:n4]]))
     four = fit_of(outlets[:n4], rates[:n4], rho4)
     val = json.loads((RESULTS / "validation" / "dem_beverloo_flat_silo.json").read_text())
@@ -110,18 +112,18 @@ def design(out: Path) -> dict:
 def wide_bin(out: Path, bins, outlets) -> dict:
     from hopperfem.geometry import ConicalHopper
     from hopperfem.provenance import provenance
-    from hopperfem.validate import CONE30_DEM_OUTLETS, dem_discharge
+    from hopperfem.validate import BEVERLOO_DEM_OUTLETS, dem_discharge
 
     for outlet in outlets:
-        if outlet not in CONE30_DEM_OUTLETS:
-            raise SystemExit(f"--outlet = {outlet} must be one of the design's outlets {CONE30_DEM_OUTLETS} m")
+        if outlet not in BEVERLOO_DEM_OUTLETS:
+            raise SystemExit(f"--outlet = {outlet} must be one of the design's outlets {BEVERLOO_DEM_OUTLETS} m")
     base = json.loads((RESULTS / "flat_silo_design.json").read_text())
     prov = provenance()
     load_before = [round(v, 2) for v in os.getloadavg()]
     t0, c0 = time.perf_counter(), time.process_time()
     cases = []
     for outlet in outlets:
-        seed = list(CONE30_DEM_OUTLETS).index(outlet)
+        seed = list(BEVERLOO_DEM_OUTLETS).index(outlet)
         (ref,) = [r for r in base["runs"] if abs(r["outlet"] - outlet) < 1e-12]
         cases.append({"bin": BIN, "n_particles": GRAINS, "seed": seed, "from": "flat_silo_design.json", **ref})
         for bin_size in bins:

@@ -696,8 +696,9 @@ def beverloo_measurement(result: dict, tolerance: float) -> Measurement:
                        tolerance, conditions=result["conditions"], details=details)
 
 
-CONE30_DEM_OUTLETS = (0.020, 0.024, 0.028, 0.032, 0.036, 0.040)  # D/d = 5 ... 10 for d = 4 mm
-SILO_DEM_OUTLETS = (0.020, 0.024, 0.028, 0.032)
+BEVERLOO_DEM_OUTLETS = (0.020, 0.024, 0.028, 0.032, 0.036, 0.040)  # D/d = 5 ... 10 for d = 4 mm
+"""The outlets of both DEM Beverloo validations (cone and flat silo): six sizes over D/d = 5-10,
+the span that separates C from k in the fit (four over D/d = 5-8 leave them correlated at 0.99)."""
 
 
 @validation("dem_beverloo_cone30", slow=True)
@@ -705,17 +706,16 @@ def dem_beverloo_cone30() -> Measurement:
     """DEM 30° cone, bin 80 × 70 mm, 5000 spheres d = 4 mm, D = 20–40 mm, 0.5 s windows: Beverloo C."""
     from hopperfem.geometry import ConicalHopper
 
-    result = dem_beverloo(lambda D: ConicalHopper(30.0, D, 0.08, 0.07), CONE30_DEM_OUTLETS, 5000)
+    result = dem_beverloo(lambda D: ConicalHopper(30.0, D, 0.08, 0.07), BEVERLOO_DEM_OUTLETS, 5000)
     return beverloo_measurement(result, 0.12)
 
 
 @validation("dem_beverloo_flat_silo", slow=True)
 def dem_beverloo_flat_silo() -> Measurement:
-    """DEM flat-bottomed silo, bin 80 × 70 mm, 5000 spheres d = 4 mm, D = 20–32 mm, 0.3 s windows: Beverloo C."""
+    """DEM flat-bottomed silo, bin 80 × 70 mm, 5000 spheres d = 4 mm, D = 20–40 mm, 0.5 s windows: Beverloo C."""
     from hopperfem.geometry import ConicalHopper
 
-    result = dem_beverloo(lambda D: ConicalHopper.flat_silo(D, 0.08, 0.07), SILO_DEM_OUTLETS, 5000,
-                          transient=0.1, window=0.3)
+    result = dem_beverloo(lambda D: ConicalHopper.flat_silo(D, 0.08, 0.07), BEVERLOO_DEM_OUTLETS, 5000)
     return beverloo_measurement(result, 0.12)
 
 
