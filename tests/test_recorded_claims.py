@@ -2629,6 +2629,40 @@ def test_layered_fill_verdicts_of_docs_static_are_the_record_and_the_2026_12_12_
     ], "docs/static.md", "verification_static.json does")
 
 
+# --- docs/dem.md "DEM discharge against Beverloo": the two validations' records and the flat silo
+# run with the cone's design (benchmarks/results/flat_silo_design.json).
+
+def _beverloo_rows(text, start, end):
+    """The rate-table rows of docs/dem.md between the markers ``start`` and ``end``."""
+    part = text[text.index(start):text.index(end)]
+    return [line for line in part.splitlines() if line.startswith("| ") and line[2].isdigit()]
+
+
+def _beverloo_row(run, d=0.004):
+    h0, h1 = run["halves"]
+    return (f"| {1e3 * run['outlet']:.0f} | {run['outlet'] / d:.0f} | {run['rate']:.4f} | {h0:.4f} | {h1:.4f} | "
+            f"{run['bulk_density']:.0f} |")
+
+
+def test_dem_beverloo_sections_of_docs_dem_are_the_validation_records():
+    """docs/dem.md's cone and flat-silo tables, headers and fits are the validation records."""
+    text = _doc("dem.md")
+    flat = _flat(text)
+    ends = {"dem_beverloo_cone30": ("**30° cone**", "**Flat-bottomed silo**"),
+            "dem_beverloo_flat_silo": ("**Flat-bottomed silo**", "The reduced twins")}
+    for name, (start, end) in ends.items():
+        rec = _load(f"validation/{name}.json")
+        rows = _beverloo_rows(text, start, end)
+        runs = rec["details"]["runs"]
+        assert rows[:len(runs)] == [_beverloo_row(r) for r in runs]
+        assert (f"(`{name}`, commit {rec['provenance']['commit'][:7]}, {rec['provenance']['date'][:10]}, "
+                f"{rec['wall_time_s']:.0f} s wall") in flat
+        det = rec["details"]
+        assert (f"C = {rec['measured']:.3f} [{det['C_ci'][0]:.3f}, {det['C_ci'][1]:.3f}]" in flat
+                and f"k = {det['k']:.2f} [{det['k_ci'][0]:.2f}, {det['k_ci'][1]:.2f}]" in flat)
+        assert rec["passed"] is (name == "dem_beverloo_cone30")
+
+
 def test_what_the_outlet_numbers_point_to_in_docs_coupling_is_the_record():
     """docs/coupling.md, "Where the continuum holds, and what the numbers point to": each model's
     rate errors, the DEM's φ above the outlet in the cone, the local fits' k and C against the
@@ -2684,3 +2718,56 @@ def test_what_the_outlet_numbers_point_to_in_docs_coupling_is_the_record():
     ], "docs/coupling.md", "outlet_study.json does")
     w20 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.06 and q["model"] == "local")
     assert "26006 grains" in cone12 and "(7285 grains, 729 s CPU, 54 ms CPU per discharging step" in w20
+
+
+def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
+    """docs/dem.md "Flat silo with the cone's design": the rates, fits, correlations, intervals,
+    verdict and timing of benchmarks/results/flat_silo_design.json, which ran the validation's
+    own machinery (its four-outlet re-fit is the validation record's C) on the validation's beds."""
+    text = _doc("dem.md")
+    flat = _flat(text)
+    r = _load("flat_silo_design.json")
+    val = _git_record("9bdff62", "validation/dem_beverloo_flat_silo.json")  # the four-outlet design's record
+    assert val["provenance"]["commit"].startswith("c0d7553") and len(val["details"]["runs"]) == 4
+    cone = _load("validation/dem_beverloo_cone30.json")
+    assert r["design"]["outlets"] == [x["outlet"] for x in cone["details"]["runs"]] and r["design"]["n_particles"] == 5000
+    assert (r["design"]["transient_s"], r["design"]["window_s"]) == (0.15, 0.5)
+    assert not r["provenance"]["commit"].endswith("dirty")
+    rows = _beverloo_rows(text, "**Flat silo with the cone's design**", "The reduced twins")
+    assert rows == [_beverloo_row(x) for x in r["runs"]]
+    f, four, v, m, t = (r["fit"], r["fit_first_four_outlets"], r["validation_record_refit"], r["measurement"],
+                        r["timing"])
+    assert abs(v["C"] - val["measured"]) < 1e-12 and v["commit"] == val["provenance"]["commit"]
+
+    def ci(x, fmt):
+        return f"[{x[0]:{fmt}}, {x[1]:{fmt}}]"
+
+    vruns = val["details"]["runs"]
+    same_beds = [(a["bulk_density"], a["bed_top"]) == (b["bulk_density"], b["bed_top"]) for a, b in zip(r["runs"], vruns)]
+    assert len(same_beds) == 4 and all(same_beds)
+    moved = [100 * (a["rate"] / b["rate"] - 1) for a, b in zip(r["runs"], vruns)]
+    half = lambda x: 0.5 * (x["C_ci"][1] - x["C_ci"][0])  # noqa: E731
+    free = r["free"]
+    claims = [
+        f"(`benchmarks/flat_silo_design.py`, commit {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, "
+        f"{t['wall_s']:.0f} s wall, {t['cpu_s']:.0f} s CPU, one thread, load average {t['load_before'][0]:.2f} before "
+        f"and {t['load_after'][0]:.2f} after",
+        f"C = {f['C']:.3f} {ci(f['C_ci'], '.3f')} ({100 * m['relative_error']:.1f} % below 0.58), "
+        f"k = {f['k']:.2f} {ci(f['k_ci'], '.2f')}, with the exponent free n = {free['exponent']:.2f} "
+        f"{ci(free['exponent_ci'], '.2f')}; every condition holds, so by the validation's tolerance and conditions "
+        f"this design passes",
+        f"moves those four rates by {min(moved):.1f} … +{max(moved):.1f} %".replace("-", "−"),
+        f"C = {four['C']:.3f} {ci(four['C_ci'], '.3f')} (correlation {four['C_k_correlation']:.3f}, as in the "
+        f"validation's fit)",
+        f"narrow C's interval to ±{half(f):.2f} (from ±{half(four):.2f})",
+        f"the six-outlet correlation is {f['C_k_correlation']:.3f}",
+        f"do not determine C to better than ±{half(four):.2f}–{half(v):.2f}",
+        f"(the cone's, {cone['details']['k']:.2f}, in the lower)",
+    ]
+    _assert_says(flat, claims, "docs/dem.md", "flat_silo_design.json does")
+    assert m["passed"] is True and all(m["conditions"].values()) and m["relative_error"] < m["tolerance"]
+    assert f["C_ci"][0] < 0.58 < f["C_ci"][1] and 1.5 < f["k"] < 2.0
+    assert round(v["C_k_correlation"], 3) == round(four["C_k_correlation"], 3)
+    assert f"{v['C_k_correlation']:.2f}" == "0.99"  # the validation paragraph's "correlation in the fit is 0.99"
+    assert "correlation in the fit is 0.99" in flat
+    assert val["passed"] is False and "The validation takes this design since b63f3a0" in flat
