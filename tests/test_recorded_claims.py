@@ -1933,17 +1933,14 @@ def test_rerun_sentence_of_docs_sweeps_is_the_reports():
         assert _report(n)["n_failed"] == 0 and _report(n, "parameters.json")["cluster"]["n_workers"] == 1
     others = [d.name for d in REPORTS.iterdir() if (d / "parameters.json").is_file()
               and d.name not in RERUN_REPORTS + DEM_RERUN_REPORTS]
-    assert all(_report(n, "parameters.json")["date"].startswith("2026-12-12") for n in others), others
-    not_rerun = [n for n in ("dem_beverloo_wedge30",) if n in others]
-    if not_rerun:
-        names = ", ".join(f"`{n}`" for n in not_rerun[:-1]) + (" and " if len(not_rerun) > 1 else "") + f"`{not_rerun[-1]}`"
-        assert (f"The DEM report{'s' if len(not_rerun) > 1 else ''} {names} "
-                f"{'are' if len(not_rerun) > 1 else 'is'} still th{'ose' if len(not_rerun) > 1 else 'at'} of the code "
-                f"of 2026-12-12 (not re-run).") in flat
+    assert not others, f"reports neither listed as re-run nor described: {others}"
+    assert "(not re-run)" not in flat and "## Results (every report re-run 2026-12-17)" in _doc("sweeps.md")
+    assert all(_report(n, "parameters.json")["date"].startswith("2026-12-17") and
+               "date_source" not in _report(n, "parameters.json") for n in RERUN_REPORTS + DEM_RERUN_REPORTS)
 
 
 # The DEM reports re-run at the current DEM code (docs/sweeps.md, "Results").
-DEM_RERUN_REPORTS = ("dem_beverloo_n3000", "dem_beverloo", "dem_beverloo_cone30")
+DEM_RERUN_REPORTS = ("dem_beverloo_n3000", "dem_beverloo", "dem_beverloo_cone30", "dem_beverloo_wedge30")
 
 
 def test_dem_rerun_sentence_of_docs_sweeps_is_the_reports():
@@ -2070,6 +2067,23 @@ def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
     secs = [c["seconds"] for c in wedge]
     assert (f"{sw['wall_time_s'] / 60:.1f} min wall, {min(secs):.0f}–{max(secs):.0f} s a case" in flat and
             f"ρ_b = {fits['dem_wedge']['fixed_exponent']['bulk_density']:.0f} kg/m³ (mean)" in flat)
+    start = datetime.datetime.fromisoformat(_report("dem_beverloo_wedge30", "parameters.json")["date"])
+    end = start + datetime.timedelta(seconds=sw["wall_time_s"])
+    assert f"`reports/dem_beverloo_wedge30/`, run {start:%Y-%m-%d %H:%M}–{end:%H:%M} UTC, " in flat
+    fx, fr = fits["dem_wedge"]["fixed_exponent"], fits["dem_wedge"]["free_exponent"]
+    lo, hi = fr["exponent_ci"]
+    assert lo < 1.5 < hi < 2.5  # "includes 3/2 and excludes 5/2"
+    assert (f"The DEM slot follows the plane 3/2 law (free exponent {fr['exponent']:.2f}, interval {lo:.2f}–{hi:.2f} "
+            f"includes 3/2 and excludes 5/2) with an empty-annulus k ≈ {fx['k']:.1f}, between the DEM cone's") in flat
+    assert kc < fx["k"] < dem_flat["fixed_exponent"]["k"]  # "between"
+    assert f"C ≈ {fx['C']:.1f} is close" in flat
+    se = [c["discharge_rate_se"] for c in wedge]
+    mean = sum(c["discharge_rate"] for c in wedge) / len(wedge)
+    assert fx["rms_residual"] < min(se)
+    assert (f"The fit's rms residual ({fx['rms_residual']:.3f} kg/(s m), {100 * fx['rms_residual'] / mean:.1f} % of the "
+            f"mean rate) is below the per-case standard errors ({min(se):.3f}–{max(se):.3f} kg/(s m))") in flat
+    laps = max(c["n_discharged"] for c in wedge) / _report("dem_beverloo_wedge30", "parameters.json")["study"]["n_particles"]
+    assert f"(each grain left up to ~{laps:.0f} times)" in flat
 
 
 def test_calibration_cost_sentence_of_docs_calibration_is_the_record():
