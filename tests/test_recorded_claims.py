@@ -2785,3 +2785,25 @@ def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
     assert f"{v['C_k_correlation']:.2f}" == "0.99"  # the validation paragraph's "correlation in the fit is 0.99"
     assert "correlation in the fit is 0.99" in flat
     assert val["passed"] is False and "The validation takes this design since b63f3a0" in flat
+
+
+def test_dem_hopper_runs_of_the_outlet_study_in_docs_coupling_are_the_record():
+    """docs/coupling.md, "Recorded": the DEM hoppers' grains and wall times are outlet_study.json's
+    (``n_particles``, ``dem_seconds``); the two 07e0332 runs' CPU times (and their wall times with
+    the compilation) are those of the message of 9c0f77f, which ran them."""
+    rec = _load("outlet_study.json")
+    dem = {}
+    for r in rec["rows"]:
+        if "n_particles" in r:  # a row without a solution carries no DEM fields
+            dem.setdefault((r["geometry"], round(r["D_over_d"], 1)), (r["n_particles"], r["dem_seconds"]))
+    first = [dem[k] for k in (("wedge", 6.7), ("wedge", 10.0), ("cone", 6.0), ("cone", 8.0))]
+    later = [dem[k] for k in (("wedge", 15.0), ("cone", 10.0))]
+    message = _flat(_git_message("9c0f77f"))
+    assert "wedge D/d 15 7285 grains 729 s CPU / 1825 s wall" in message
+    assert "cone D/d 10 15050 grains 414 s CPU / 836 s wall" in message
+    _assert_says(_flat(_doc("coupling.md")), [
+        "were run with the code of 7785328 (" + ", ".join(str(n) for n, _ in first) + " grains; "
+        + ", ".join(f"{s:.0f}" for _, s in first) + " s wall)",
+        f"with 07e0332 ({later[0][0]} and {later[1][0]} grains; {later[0][1]:.0f} and {later[1][1]:.0f} s wall, the "
+        "record's DEM times as for the others; 729 and 414 s CPU, 1825 and 836 s wall in 9c0f77f's message)",
+    ], "docs/coupling.md", "outlet_study.json and 9c0f77f's message do")
