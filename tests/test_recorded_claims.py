@@ -2018,8 +2018,14 @@ def test_dem_beverloo_sweeps_of_docs_sweeps_are_the_reports():
     s = _report("dem_beverloo")
     secs = [c["seconds"] for c in silo]
     assert f"{s['wall_time_s']:.0f} s wall time ({min(secs):.0f}–{max(secs):.0f} s a case)" in flat
-    assert f"the rms residual of the fits, {dem_flat['fixed_exponent']['rms_residual']:.4f} kg/s" in flat
+    assert f"the rms residual of the n = 5/2 fit, {dem_flat['fixed_exponent']['rms_residual']:.4f} kg/s" in flat
     ratio = dem_flat["fixed_exponent"]["rms_residual"] / (sum(c["discharge_rate_se"] for c in silo) / len(silo))
+    # measure_discharge runs DischargeProtocol(transient=, window=): its default sub-windows; the sample
+    # standard deviation of n values is uncertain by ~1/sqrt(2 (n - 1))
+    from dem.hopper import DischargeProtocol
+    n_batches = DischargeProtocol().n_batches
+    assert (f"an estimate with {n_batches - 1} degrees of freedom, so itself uncertain by "
+            f"~{100 / (2 * (n_batches - 1)) ** 0.5:.0f} %" in flat)
     assert f"is ~{ratio:.1f}× the per-case standard error" in flat and ratio < 1  # "no more than the counting noise"
     fx, fr = dem_flat["fixed_exponent"], dem_flat["free_exponent"]
     lo, hi = fr["exponent_ci"]
