@@ -1627,17 +1627,26 @@ def test_sweep_speedup_section_of_docs_sweeps_is_the_record():
 
 
 def test_main_job_time_quoted_in_the_readme_quick_start():
-    """README, quick start: "17 min 34 s at 1c42865 ... the run itself 606 s of that;
-    benchmarks/results/compare_wedge30.json"."""
+    """README, quick start: "17 min 34 s on a fresh clone of 1c42865 with the dilatant law at load
+    5.5–6.5 (...), the run itself 606 s of that" is compare_wedge30.json's provenance, and the
+    paragraph quotes no other run time (the earlier ones, 07e0332, 7343e08, 410c6ec, had no record:
+    CHANGELOG.md)."""
     import re
 
-    prov = _load("compare_wedge30.json")["provenance"]
+    rec = _load("compare_wedge30.json")
+    prov = rec["provenance"]
     minutes, seconds = divmod(round(prov["wall_time_s"]), 60)
-    run = re.search(r"\((\d+) s of it the run itself\)", prov["wall_time_includes"]).group(1)
+    includes = prov["wall_time_includes"]
+    run = re.search(r"\((\d+) s of it the run itself\)", includes).group(1)
+    load = re.search(r"at load ([\d.]+)-([\d.]+):", includes).groups()
+    beside = includes.split(": ", 1)[1]
+    assert "venv creation, pip install, numba's first compilation" in includes
     flat = _flat((ROOT / "README.md").read_text())
-    assert (f"{minutes} min {seconds:02d} s at {prov['commit'][:7]} with the {_load('compare_wedge30.json')['model']} "
-            f"law") in flat
-    assert f"the run itself {run} s of that; `benchmarks/results/compare_wedge30.json`" in flat
+    assert (f"(`benchmarks/results/compare_wedge30.json`): {minutes} min {seconds:02d} s on a fresh clone of "
+            f"{prov['commit'][:7]} with the {rec['model']} law at load {load[0]}–{load[1]} ({beside}), the run "
+            f"itself {run} s of that; earlier timings") in flat
+    quick = flat.split("## Quick start", 1)[1].split("```", 1)[0]
+    assert re.findall(r"\d+ min \d+ s", quick) == [f"{minutes} min {seconds:02d} s"], "an unrecorded run time"
 
 
 def test_compile_time_sentence_of_the_readme_is_the_record():
@@ -2733,11 +2742,14 @@ def test_what_the_outlet_numbers_point_to_in_docs_coupling_is_the_record():
         f"than the local law's ({rng([r for r in local if r['geometry'] == 'cone'], 'wall_normal_l2')}); the wedge rows "
         f"are not affected ({rng([r for r in dil if r['geometry'] == 'wedge'], 'wall_normal_l2')})",
         f"(the D/d 10 local case {cone12.split('(the D/d 10 local case: ')[1].split(')')[0]})",
-        "(D/d 15: 54 ms CPU per discharging step against the D/d 12 cone's",
-        f"at {26006 / w15['n_particles']:.1f} times the grains",
+        f"(D/d 15: 54 ms CPU per discharging step, 729 s CPU for {w15['n_particles']} grains, against the D/d 12 "
+        f"cone's 574 s CPU, about 90 s of it compilation, for {26006 / w15['n_particles']:.1f} times the grains)",
     ], "docs/coupling.md", "outlet_study.json does")
     w20 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.06 and q["model"] == "local")
-    assert "26006 grains" in cone12 and "(7285 grains, 729 s CPU, 54 ms CPU per discharging step" in w20
+    assert ("26006 grains, code of 1d22341, 574 s CPU / 1356 s wall at load 5-6 with about 90 s of numba compilation"
+            in cone12 and f"({w15['n_particles']} grains, 729 s CPU, 54 ms CPU per discharging step" in w20)
+    # the D/d 12 cone's CPU per discharging step is in no record (b0a5ed0's message only: CHANGELOG.md)
+    assert " ms CPU per" not in _flat(_doc("coupling.md")).replace("54 ms CPU per discharging step", "")
 
 
 def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
