@@ -2825,3 +2825,41 @@ def test_dem_hopper_runs_of_the_outlet_study_in_docs_coupling_are_the_record():
         f"with 07e0332 ({later[0][0]} and {later[1][0]} grains; {later[0][1]:.0f} and {later[1][1]:.0f} s wall, the "
         "record's DEM times as for the others; 729 and 414 s CPU, 1825 and 836 s wall in 9c0f77f's message)",
     ], "docs/coupling.md", "outlet_study.json and 9c0f77f's message do")
+
+
+def test_bin_width_paragraph_of_docs_dem_is_the_record():
+    """docs/dem.md "The bin's width": benchmarks/results/flat_silo_bin_width.json (the 80 mm rows
+    are flat_silo_design.json's runs, the same seeds)."""
+    flat = _flat(_doc("dem.md"))
+    r = _load("flat_silo_bin_width.json")
+    design = {x["outlet"]: x for x in _load("flat_silo_design.json")["runs"]}
+    t, cases = r["timing"], r["cases"]
+    assert not r["provenance"]["commit"].endswith("dirty")
+    assert r["design_record_commit"] == _load("flat_silo_design.json")["provenance"]["commit"]
+    narrow = [c for c in cases if c["bin"] == 0.08]
+    wide = [c for c in cases if c["bin"] > 0.08]
+    assert [c["outlet"] for c in narrow] == [0.028, 0.04] and len(wide) == 4
+    for c in narrow:
+        assert c["rate"] == design[c["outlet"]]["rate"] and c["halves"] == design[c["outlet"]]["halves"]
+    for c in wide:
+        assert c["n_particles"] == round(5000 * (c["bin"] / 0.08) ** 2)
+        assert c["seed"] == [0.020, 0.024, 0.028, 0.032, 0.036, 0.040].index(c["outlet"])
+        assert abs(c["rate_ratio_to_80mm"] - c["rate"] / design[c["outlet"]]["rate"]) < 1e-12
+    ratio = {(c["outlet"], c["bin"]): c["rate_ratio_to_80mm"] for c in wide}
+    split = max(abs(c["halves"][1] - c["halves"][0]) / c["rate"] for c in cases)
+    escaped = [(c["outlet"], c["bin"]) for c in cases if c["escaped"]]
+    claims = [
+        f"commit {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, {t['wall_s']:.0f} s wall, "
+        f"{t['cpu_s']:.0f} s CPU, one thread, load average {t['load_before'][0]:.2f} before and "
+        f"{t['load_after'][0]:.2f} after",
+        f"(where the 80 mm bin is {0.08 / 0.028:.1f} D and {0.08 / 0.04:.1f} D)",
+        f"({wide[0]['n_particles']}, {wide[1]['n_particles']}; bed top {1e3 * min(c['bed_top'] for c in wide):.1f}–"
+        f"{1e3 * max(c['bed_top'] for c in wide):.1f} mm against {1e3 * min(c['bed_top'] for c in narrow):.1f}–"
+        f"{1e3 * max(c['bed_top'] for c in narrow):.1f} mm)",
+        f"W / W(80 mm) = {ratio[0.028, 0.12]:.3f} and {ratio[0.028, 0.16]:.3f} at D = 28 mm, {ratio[0.04, 0.12]:.3f} "
+        f"and {ratio[0.04, 0.16]:.3f} at D = 40 mm",
+        f"differ by up to {100 * split:.1f} % of the rate",
+    ]
+    _assert_says(flat, claims, "docs/dem.md", "flat_silo_bin_width.json does")
+    assert max(ratio.values()) < 1 + split  # "the wider bins do not raise the rate" beyond a window's split
+    assert escaped == [(0.04, 0.16)] and "In the 160 mm bin at D = 40 mm one grain crossed a wall" in flat
