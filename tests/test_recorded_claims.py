@@ -1171,13 +1171,43 @@ def _flow_scaling():
         f"assembly ≤ 25 % (met: {_range(share)} % of wall at every size)"]
 
 
-def _law_cost():
-    import re
-
+def _law_cost_tables():
+    """law_cost.json (gamma 2.5, the three smaller meshes, three laws), law_cost_arclength.json
+    (gamma 2.5, the refined meshes, local and dilatant) and law_cost_unstabilized.json (gamma 0,
+    the smaller meshes, local and dilatant): {(case, size, law): summary row} each, with what the
+    docs say of them checked on the records."""
     def table(name):
         return {(x["case"], x["size"], x["law"]): x for x in _load(name)["summary"]}
 
-    t, st = table("law_cost.json"), table("law_cost_stabilized.json")
+    t, at, ut = table("law_cost.json"), table("law_cost_arclength.json"), table("law_cost_unstabilized.json")
+    assert _load("law_cost.json")["arguments"]["stabilization"] == 2.5
+    assert _load("law_cost_arclength.json")["arguments"]["stabilization"] == 2.5
+    assert _load("law_cost_unstabilized.json")["arguments"]["stabilization"] == 0.0
+    assert all(r["stabilization"] == 2.5 for r in _load("law_cost.json")["rows"] if r["law"] == "dilatant")
+    assert all(r["stabilization"] == 0.0 for r in _load("law_cost_unstabilized.json")["rows"] if r["law"] == "dilatant")
+    small = {("cone30", 0.003), ("wedge30", 0.004), ("wedge30", 0.002)}
+    assert {k[:2] for k in t} == {k[:2] for k in ut} == small and {k[:2] for k in at} == {("cone30", 0.001),
+                                                                                          ("wedge30", 0.0011)}
+    assert {k[2] for k in at} == {k[2] for k in ut} == {"local", "dilatant"}
+    assert all(t[k]["converged"] for k in t if k[2] != "nonlocal") and not any(t[k]["converged"] for k in t
+                                                                               if k[2] == "nonlocal")
+    assert "100 outer iterations" in t["cone30", 0.003, "nonlocal"]["error"] + t["wedge30", 0.004, "nonlocal"]["error"]
+    assert "outer iteration 7 failed" in t["wedge30", 0.002, "nonlocal"]["error"]
+    assert not at["cone30", 0.001, "dilatant"]["converged"] and not at["wedge30", 0.0011, "dilatant"]["converged"]
+    assert ut["cone30", 0.003, "dilatant"]["converged"] and not ut["wedge30", 0.004, "dilatant"]["converged"]
+    assert not ut["wedge30", 0.002, "dilatant"]["converged"]
+    return t, at, ut
+
+
+def _stop(row, fmt=None):
+    import re
+
+    text = re.search(r"stopped at ([0-9.]+) of the law", row["error"]).group(1)
+    return text if fmt is None else f"{float(text):{fmt}}"
+
+
+def _law_cost():
+    t, at, ut = _law_cost_tables()
 
     def cpu(row, fmt=".1f"):
         return f"{row['cpu_seconds']:{fmt}}"
@@ -1185,50 +1215,50 @@ def _law_cost():
     def x(row, fmt=".1f"):
         return f"{row['cpu_vs_local']:{fmt}}×"
 
-    def stop(row):
-        return f"{float(re.search(r'stopped at ([0-9.]+)', row['error']).group(1)):.2f}"
-
     c3 = {law: t["cone30", 0.003, law] for law in ("local", "dilatant", "nonlocal")}
-    w7 = {law: t["wedge30", 0.004, law] for law in ("dilatant", "nonlocal")}
+    w7 = {law: t["wedge30", 0.004, law] for law in ("local", "dilatant", "nonlocal")}
     w27 = {law: t["wedge30", 0.002, law] for law in ("local", "dilatant", "nonlocal")}
-    w84 = {law: t["wedge30", 0.0011, law] for law in ("local", "dilatant")}
-    c24 = {law: t["cone30", 0.001, law] for law in ("local", "dilatant", "nonlocal")}
-    assert c3["dilatant"]["converged"] and "100 outer iterations" in c3["nonlocal"]["error"]
-    assert "outer iteration 7" in w27["nonlocal"]["error"] and ("wedge30", 0.0011, "nonlocal") not in t
-    assert c24["nonlocal"]["error"] == f"timeout after {_load('law_cost.json')['arguments']['timeout']:.1f} s"
-    s27, s84, sc = (st["wedge30", 0.002, "dilatant"], st["wedge30", 0.0011, "dilatant"], st["cone30", 0.001, "dilatant"])
-    assert s27["converged"] and not sc["converged"] and not s84["converged"] and "stopped at" in s84["error"]
-    assert _load("law_cost_stabilized.json")["arguments"]["stabilization"] == 2.5
-    at = table("law_cost_arclength.json")
     ac, al = at["cone30", 0.001, "dilatant"], at["cone30", 0.001, "local"]
     aw, awl = at["wedge30", 0.0011, "dilatant"], at["wedge30", 0.0011, "local"]
-    assert not ac["converged"] and not aw["converged"] and "pseudo-arclength" in ac["error"] + aw["error"]
-
-    def stop4(row):
-        return re.search(r"stopped at ([0-9.]+)", row["error"]).group(1)
-
-    return ["law_cost.json", "law_cost_stabilized.json", "law_cost_arclength.json"], [
+    assert "pseudo-arclength" in ac["error"] and "pseudo-arclength" in aw["error"]
+    uc, uw7, uw27 = ut["cone30", 0.003, "dilatant"], ut["wedge30", 0.004, "dilatant"], ut["wedge30", 0.002, "dilatant"]
+    load = _law_cost_loads()
+    return ["law_cost.json", "law_cost_arclength.json", "law_cost_unstabilized.json"], [
+        f"2026-12-17, a clean clone, 1 thread, load {load['law_cost']}, the dilatant law with the comparison's "
+        f"pressure-jump stabilization (gamma {_load('law_cost.json')['arguments']['stabilization']:g})",
         f"cone30 {c3['local']['n_unknowns'] / 1e3:.1f}k local {cpu(c3['local'])} s, dilatant **converged "
         f"{cpu(c3['dilatant'])} s ({x(c3['dilatant'])})**, W {c3['dilatant']['discharge_rate']:.4f} vs "
-        f"{c3['local']['discharge_rate']:.4f} kg/s; nonlocal {cpu(c3['nonlocal'], '.0f')} s "
-        f"({x(c3['nonlocal'], '.0f')}) fails (100 outer iterations), as on the "
-        f"{w7['nonlocal']['n_unknowns'] / 1e3:.1f}k wedge ({cpu(w7['nonlocal'], '.0f')} s; dilatant fails at "
-        f"{stop(w7['dilatant'])} there)",
-        f"wedge30 {w27['local']['n_unknowns'] / 1e3:.0f}k local {cpu(w27['local'])} s, dilatant {cpu(w27['dilatant'])} s "
-        f"({x(w27['dilatant'])}) and nonlocal {cpu(w27['nonlocal'], '.0f')} s ({x(w27['nonlocal'], '.0f')}) **both fail** "
-        f"(path stops at {stop(w27['dilatant'])}; outer iteration 7)",
-        f"{w84['local']['n_unknowns'] / 1e3:.0f}k local {cpu(w84['local'], '.0f')} s, dilatant "
-        f"{cpu(w84['dilatant'], '.0f')} s ({x(w84['dilatant'])}) fails at {stop(w84['dilatant'])}, nonlocal not run",
-        f"cone30 {c24['local']['n_unknowns'] / 1e3:.0f}k local {cpu(c24['local'])} s, dilatant {cpu(c24['dilatant'], '.0f')} s "
-        f"({x(c24['dilatant'])}) fails at {stop(c24['dilatant'])}, nonlocal 1800 s wall timeout",
-        f"wedge30 {s27['n_unknowns'] / 1e3:.0f}k dilatant **converged**, {cpu(s27)} s CPU ({x(s27)} local "
-        f"{cpu(st['wedge30', 0.002, 'local'])} s), W {s27['discharge_rate']:.2f} vs "
-        f"{st['wedge30', 0.002, 'local']['discharge_rate']:.2f}; 84k stops at {stop(s84)} of the path, "
-        f"{cpu(s84, '.0f')} s CPU ({x(s84)} local {cpu(st['wedge30', 0.0011, 'local'], '.0f')} s); cone30 "
-        f"{sc['n_unknowns'] / 1e3:.0f}k stops at {stop(sc)} of the path",
-        f"the same two stop at folds of the solution branch (docs/flow.md): cone30 {ac['n_unknowns'] / 1e3:.0f}k at "
-        f"{stop4(ac)}, {cpu(ac)} s CPU ({x(ac)} local {cpu(al)} s), wedge30 {aw['n_unknowns'] / 1e3:.0f}k at "
-        f"{stop4(aw)}, {cpu(aw, '.0f')} s CPU ({x(aw)} local {cpu(awl, '.0f')} s)"]
+        f"{c3['local']['discharge_rate']:.4f} kg/s, nonlocal {cpu(c3['nonlocal'], '.0f')} s "
+        f"({x(c3['nonlocal'], '.0f')}) fails (100 outer iterations)",
+        f"wedge30 {w7['local']['n_unknowns'] / 1e3:.1f}k local {cpu(w7['local'])} s, dilatant **converged "
+        f"{cpu(w7['dilatant'])} s ({x(w7['dilatant'])})**, nonlocal {cpu(w7['nonlocal'], '.0f')} s "
+        f"({x(w7['nonlocal'], '.0f')}) fails (100 outer iterations)",
+        f"{w27['local']['n_unknowns'] / 1e3:.0f}k local {cpu(w27['local'])} s, dilatant **converged "
+        f"{cpu(w27['dilatant'])} s ({x(w27['dilatant'])})**, W {w27['dilatant']['discharge_rate']:.2f} vs "
+        f"{w27['local']['discharge_rate']:.2f}, nonlocal {cpu(w27['nonlocal'], '.0f')} s ({x(w27['nonlocal'], '.0f')}) "
+        f"fails (outer iteration 7) (`benchmarks/results/law_cost.*`",
+        f"stop at folds of the solution branch (docs/flow.md): cone30 {ac['n_unknowns'] / 1e3:.0f}k at "
+        f"{_stop(ac)}, {cpu(ac)} s CPU ({x(ac)} local {cpu(al)} s), wedge30 {aw['n_unknowns'] / 1e3:.0f}k at "
+        f"{_stop(aw)}, {cpu(aw, '.0f')} s CPU ({x(aw)} local {cpu(awl, '.0f')} s); nonlocal and the ~100k cone not run",
+        f"without the stabilization ({_load('law_cost_unstabilized.json')['provenance']['commit'][:7]}, load "
+        f"{load['law_cost_unstabilized']}, `law_cost_unstabilized.*`) the dilatant law converges on the 3.2k cone only "
+        f"({cpu(uc)} s, {x(uc)}, W {uc['discharge_rate']:.4f} kg/s), its path stops at {_stop(uw7, '.2f')} on the 7.6k "
+        f"wedge and at {_stop(uw27)} on the 27k",
+        f"MISSED (dilatant {x(w27['dilatant'])} at 27k against ≤ 1.5×; no converged ~100k solve of either new law)"]
+
+
+def _law_cost_loads():
+    """The load ranges the law_cost records' conditions give ("load average 3.3-4.2"), as the
+    docs write them ("3.3–4.2")."""
+    import re
+
+    out = {}
+    for name in ("law_cost", "law_cost_unstabilized"):
+        cond = _load(f"{name}.json")["conditions"]
+        assert cond in (RESULTS / f"{name}.md").read_text()
+        lo, hi = re.search(r"load average ([\d.]+)-([\d.]+) \(1-minute", cond).groups()
+        out[name] = f"{lo}–{hi}"
+    return out
 
 
 def _sweep_speedup():
@@ -1284,7 +1314,7 @@ BENCHMARK_ROWS = {
     "python benchmarks/averaging_bench.py --baseline DIR": _averaging,
     "python benchmarks/flow_scaling.py --sizes 0.001 0.002 0.004 --cases wedge30 --solvers pardiso --profile":
         _flow_scaling,
-    "python benchmarks/law_cost.py --sizes wedge30=0.004,0.002,0.0011 cone30=0.003,0.001": _law_cost,
+    "python benchmarks/law_cost.py --sizes cone30=0.003 wedge30=0.004,0.002 --stabilization 2.5": _law_cost,
     "python benchmarks/sweep_speedup.py": _sweep_speedup,
     "python benchmarks/liggghts_crosscheck.py": _liggghts,
     "hopperfem calibrate --out DIR": _calibration_row,
@@ -1491,78 +1521,87 @@ def test_liggghts_crosscheck_of_docs_liggghts_is_the_records():
 
 
 def test_law_cost_table_of_docs_flow_is_the_records():
-    """docs/flow.md, "Cost of each law": the table and the stabilized-run sentence are
-    law_cost.json and law_cost_stabilized.json at the digits shown (CPU seconds with one decimal
-    below 100 s, whole seconds above)."""
-    import re
+    """docs/flow.md, "Cost of each law": each table row is its record's (law_cost.json for the
+    three smaller meshes, law_cost_arclength.json for the refined ones) at the digits shown (CPU
+    seconds with one decimal below 100 s, whole seconds above); the profile sentence and the
+    unstabilized paragraph are law_cost.json's and law_cost_unstabilized.json's."""
+    t, at, ut = _law_cost_tables()
+    records = {"law_cost": t, "law_cost_arclength": at}
 
     def s(x):
         return f"{x:.1f}" if x < 100 else f"{x:.0f}"
 
-    def stop(row):
-        return float(re.search(r"stopped at ([0-9.]+)", row["error"]).group(1))
-
-    t = {(x["case"], x["size"], x["law"]): x for x in _load("law_cost.json")["summary"]}
-    rows = _table(_doc("flow.md"), "| case | unknowns | local CPU [s] (W) |")
+    rows = _table(_doc("flow.md"), "| case | unknowns | record | local CPU [s] (W) |")
     assert len(rows) == 5
+    seen = set()
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split(" | ")]
-        case, n = cells[0], int(cells[1])
-        (size,) = {k[1] for k, v in t.items() if k[0] == case and v["n_unknowns"] == n}
-        loc, dil, nl = (t.get((case, size, law)) for law in ("local", "dilatant", "nonlocal"))
+        case, n, rec = cells[0], int(cells[1]), records[cells[2]]
+        (size,) = {k[1] for k, v in rec.items() if k[0] == case and v["n_unknowns"] == n}
+        seen.add((case, size))
+        loc, dil, nl = (rec.get((case, size, law)) for law in ("local", "dilatant", "nonlocal"))
         W = f"{loc['discharge_rate']:.4f}" if case == "cone30" else f"{loc['discharge_rate']:.2f}"
-        assert cells[2].startswith(f"{s(loc['cpu_seconds'])} ({W}"), row
-        assert cells[3].startswith(f"{s(dil['cpu_seconds'])} ({dil['cpu_vs_local']:.1f}x), "), row
-        assert (f"converged: W {dil['discharge_rate']:.4f}" in cells[3] if dil["converged"]
-                else cells[3].endswith(f"{stop(dil):.2f}")), row
-        if nl is None:
-            assert cells[4].startswith("not run"), row
-        elif nl["cpu_seconds"] is None:
-            assert cells[4] == f"no result: {nl['error'].replace('timeout after ', '').replace('.0 s', ' s')} wall timeout"
+        assert cells[3].startswith(f"{s(loc['cpu_seconds'])} ({W}"), row
+        assert cells[4].startswith(f"{s(dil['cpu_seconds'])} ({dil['cpu_vs_local']:.1f}x), "), row
+        if dil["converged"]:
+            Wd = f"{dil['discharge_rate']:.4f}" if case == "cone30" else f"{dil['discharge_rate']:.2f}"
+            assert f"converged: W {Wd}" in cells[4], row
         else:
-            assert cells[4].startswith(f"{s(nl['cpu_seconds'])} ({nl['cpu_vs_local']:.0f}x), fails"), row
-    st = {(x["case"], x["size"], x["law"]): x for x in _load("law_cost_stabilized.json")["summary"]}
-    prof = {(x["case"], x["size"], x["law"]): x["profile"] for x in _load("law_cost_stabilized.json")["rows"]}
-    w27, w84, c24 = (("wedge30", 0.002), ("wedge30", 0.0011), ("cone30", 0.001))
-    flat = _flat(_doc("flow.md"))
+            assert cells[4].endswith(f"fails at {_stop(dil, '.2f')}"), row
+        if nl is None:
+            assert cells[5] == "not run", row
+        else:
+            assert not nl["converged"] and cells[5].startswith(f"{s(nl['cpu_seconds'])} ({nl['cpu_vs_local']:.0f}x), fails")
+            reason = "100 outer iterations" if "100 outer iterations" in nl["error"] else "outer iteration 7"
+            assert reason in nl["error"] and reason in cells[5], row
+    assert seen == {k[:2] for k in t} | {k[:2] for k in at}
+    prof = {(x["case"], x["size"], x["law"]): x["profile"] for x in _load("law_cost.json")["rows"]}
+    uprof = {(x["case"], x["size"], x["law"]): x["profile"] for x in _load("law_cost_unstabilized.json")["rows"]}
 
-    def failed(key):
-        row, pr = st[key + ("dilatant",)], prof[key + ("dilatant",)]
-        return (f"dilatant stops at {stop(row):.2f} of the path ({s(row['cpu_seconds'])} s; {pr['linear_solves']} "
-                f"linear solves, {pr['path_rejected']} of {pr['path_attempts']} path attempts rejected")
+    def ls(key):
+        return prof[key]["linear_solves"]
 
-    l27, d27 = st[w27 + ("local",)], st[w27 + ("dilatant",)]
-    assert d27["converged"] and not st[w84 + ("dilatant",)]["converged"] and not st[c24 + ("dilatant",)]["converged"]
-    assert (f"wedge30 27k: local {l27['cpu_seconds']:.1f} s CPU ({prof[w27 + ('local',)]['linear_solves']} linear "
-            f"solves), dilatant converged in {d27['cpu_seconds']:.1f} s ({d27['cpu_vs_local']:.2f}x; "
-            f"{prof[w27 + ('dilatant',)]['linear_solves']} linear solves;") in flat
-    assert (f"W {d27['discharge_rate']:.3f} against {l27['discharge_rate']:.3f} kg/(s m); 84k: local "
-            f"{st[w84 + ('local',)]['cpu_seconds']:.1f} s, {failed(w84)}; its PARDISO factorizations "
-            f"{prof[w84 + ('dilatant',)]['linear_solve_seconds']:.0f} s of wall); cone30 24k: local "
-            f"{st[c24 + ('local',)]['cpu_seconds']:.1f} s, {failed(c24)})") in flat
-    assert (f"(the 24k cone's dilatant solve took {t['cone30', 0.001, 'dilatant']['wall_seconds']:.0f} s wall on "
-            f"this machine)") in flat
-    assert (f"the path stops at {stop(t['wedge30', 0.004, 'dilatant']):.2f} of the law on its 7.6k-unknown wedge "
-            f"(4 / 1 mm), {stop(t['wedge30', 0.002, 'dilatant']):.2f} at 27k, {stop(t['wedge30', 0.0011, 'dilatant']):.2f} "
-            f"at 84k, and {stop(t['cone30', 0.001, 'dilatant']):.2f} on the 24k cone") in flat
+    w7, w27, c3 = ("wedge30", 0.004), ("wedge30", 0.002), ("cone30", 0.003)
+    pw7, pw27, pc3 = (prof[k + ("dilatant",)] for k in (w7, w27, c3))
+    assert pw7["path_rejected"] == pc3["path_rejected"] == 0 and pw27["path_rejected"] == 1
+    assert prof[w7 + ("nonlocal",)]["stages"]["fluidity"] == prof[c3 + ("nonlocal",)]["stages"]["fluidity"] == 100
+    uc, u7, u27 = ut[c3 + ("dilatant",)], ut[w7 + ("dilatant",)], ut[w27 + ("dilatant",)]
+    assert "pseudo-arclength" in u7["error"] and "Newton failed from there to 0.01562" in u27["error"]
+    assert [a["to"] for a in uprof[w27 + ("dilatant",)]["dilatancy_path"]] == [0.25, 0.125, 0.0625, 0.03125, 0.015625]
+    up7 = uprof[w7 + ("dilatant",)]
+    spread = [x["wall_seconds"] / x["cpu_seconds"] for x in ut.values()]
+    _assert_says(_flat(_doc("flow.md")), [
+        f"the dilatant solve takes {ls(w7 + ('dilatant',))} / {ls(w27 + ('dilatant',))} linear solves on the 7.6k / "
+        f"27k wedge against the local law's {ls(w7 + ('local',))} / {ls(w27 + ('local',))} ({pw7['path_attempts']} path "
+        f"steps; {pw27['path_attempts']}, {pw27['path_rejected']} of them rejected), {ls(c3 + ('dilatant',))} against "
+        f"{ls(c3 + ('local',))} on the cone ({pc3['path_attempts']} path steps); the nonlocal solve "
+        f"{ls(c3 + ('nonlocal',))} and {ls(w7 + ('nonlocal',))} in its 100 outer iterations on the cone and the 7.6k "
+        f"wedge, {ls(w27 + ('nonlocal',))} in the {prof[w27 + ('nonlocal',)]['stages']['fluidity']} it reaches on the "
+        f"27k wedge.",
+        f"local and dilatant, load {_law_cost_loads()['law_cost_unstabilized']}, wall times "
+        f"{min(spread):.1f}–{max(spread):.1f} times the CPU times) only the 3160-unknown cone converges: local "
+        f"{ut[c3 + ('local',)]['cpu_seconds']:.1f} s CPU, dilatant {uc['cpu_seconds']:.1f} s ({uc['cpu_vs_local']:.1f}x), "
+        f"W {uc['discharge_rate']:.4f} kg/s; the 7.6k wedge's path stops at {_stop(u7)} of the law "
+        f"({u7['cpu_seconds']:.1f} s, {u7['cpu_vs_local']:.1f}x; {up7['path_rejected']} of {up7['path_attempts']} path "
+        f"steps rejected, the pseudo-arclength corrector fails), the 27k wedge's at {_stop(u27)}: Newton fails the first "
+        f"path step down to 1/64 of the law ({u27['cpu_seconds']:.1f} s, {u27['cpu_vs_local']:.1f}x).",
+        f"the path stops at {_stop(u7)} of the law on the 7.6k-unknown wedge (4 / 1 mm) and at {_stop(u27)} on the 27k "
+        f"one (Newton fails the first path step down to 1/64 of the law)",
+        "its 3160-unknown cone converges)",
+    ], "docs/flow.md", "law_cost.json and law_cost_unstabilized.json do")
+    for doc in ("flow.md", "coupling.md", "fluidity.md"):  # the removed record is not cited
+        assert "law_cost_stabilized_cone30_3k" not in _doc(doc)
 
 
-def test_stabilized_small_cone_of_docs_flow_is_the_record():
-    """docs/flow.md, "Cost of each law": the 3160-unknown cone with the stabilization is
-    law_cost_stabilized_cone30_3k.json (local and dilatant CPU, ratio, both W, load)."""
-    import re
-
-    r = _load("law_cost_stabilized_cone30_3k.json")
-    assert r["arguments"]["stabilization"] == 2.5
-    t = {x["law"]: x for x in r["summary"]}
-    loc, dil = t["local"], t["dilatant"]
-    assert loc["n_unknowns"] == dil["n_unknowns"] == 3160 and loc["converged"] and dil["converged"]
-    lo, hi = sorted(float(x) for x in re.search(r"load average ([\d.]+) at the start, ([\d.]+) at the end",
-                                                  r["conditions"]).groups())
-    assert (f"the 3160-unknown cone ({r['provenance']['commit'][:7]}, warm kernels, load {lo:.1f}–{hi:.1f}, "
-            f"`benchmarks/results/law_cost_stabilized_cone30_3k.*`): local {loc['cpu_seconds']:.1f} s CPU, dilatant "
-            f"converged in {dil['cpu_seconds']:.1f} s ({dil['cpu_vs_local']:.1f}x), W {dil['discharge_rate']:.4f} "
-            f"against {loc['discharge_rate']:.4f} kg/s.") in _flat(_doc("flow.md"))
+def test_docs_fluidity_says_the_nonlocal_law_cost_rows_fail():
+    """docs/fluidity.md: "With the calibrated constants of the law-cost benchmark the nonlocal solve
+    does not converge on wedge30 (`benchmarks/results/law_cost.json`...)": no wedge30 nonlocal row
+    of the record converged."""
+    t, _, _ = _law_cost_tables()
+    rows = [v for k, v in t.items() if k[0] == "wedge30" and k[2] == "nonlocal"]
+    assert len(rows) == 2 and not any(r["converged"] for r in rows)
+    assert ("With the calibrated constants of the law-cost benchmark the nonlocal solve does not converge on wedge30 "
+            "(`benchmarks/results/law_cost.json`, docs/flow.md).") in _flat(_doc("fluidity.md"))
 
 def test_ladder_table_of_docs_meshing_is_the_records():
     """docs/meshing.md, "Refinement ladders": each row's level sizes, starts, linear solves, finest
@@ -2120,17 +2159,20 @@ def test_standard_hoppers_paragraph_of_docs_flow_is_the_records():
     fem = rec["parameters"]["fem_solver"]
     assert rec["model"] == "dilatant" and fem["solver"]["pressure_jump_stabilization"] == 2.5
     d, o = rec["discharge"], rec["metrics"]["outlet"]
-    cost = {(x["case"], x["n_unknowns"], x["law"]): x for x in _load("law_cost.json")["summary"]}
-    stab = {(x["case"], x["n_unknowns"], x["law"]): x for x in _load("law_cost_stabilized.json")["summary"]}
+    cost = {(x["case"], x["n_unknowns"], x["law"]): x for name in ("law_cost.json", "law_cost_arclength.json")
+            for x in _load(name)["summary"]}
+    unst = {(x["case"], x["n_unknowns"], x["law"]): x for x in _load("law_cost_unstabilized.json")["summary"]}
     wedge = [cost["wedge30", n, "local"]["discharge_rate"] for n in (7629, 26908, 84113)]
     cone = [cost["cone30", n, "local"]["discharge_rate"] for n in (3160, 23602)]
-    assert all(cost[k]["converged"] for k in cost if k[2] == "local" and k[1])
+    assert all(cost[k]["converged"] for k in cost if k[2] == "local") and len(cost) == 13
 
     def apart(w):
         return 100 * (max(w) - min(w)) / min(w)
 
-    small, stabilized = cost["cone30", 3160, "dilatant"], stab["wedge30", 26908, "dilatant"]
-    assert small["converged"] and stabilized["converged"]
+    c3, w7, w27 = cost["cone30", 3160, "dilatant"], cost["wedge30", 7629, "dilatant"], cost["wedge30", 26908, "dilatant"]
+    assert c3["converged"] and w7["converged"] and w27["converged"]
+    small = unst["cone30", 3160, "dilatant"]
+    assert small["converged"] and not any(v["converged"] for k, v in unst.items() if k[2] == "dilatant" and k[0] == "wedge30")
     _assert_says(_flat(_doc("flow.md")), [
         f"`mu_w` {fem['boundary_conditions']['wall']['wall_friction']:.3f}) gives on the default wedge30 mesh "
         f"({fem['n_unknowns']} unknowns) W = {d['fem']:.2f} kg/(s m) against the DEM's {d['dem']:.2f} ± "
@@ -2139,10 +2181,12 @@ def test_standard_hoppers_paragraph_of_docs_flow_is_the_records():
         f"wedge30 {wedge[0]:.2f}, {wedge[1]:.2f}, {wedge[2]:.2f} kg/(s m) at 7629, 26908, 84113 unknowns "
         f"({apart(wedge):.2f} % apart), cone30 {cone[0]:.4f} and {cone[1]:.4f} kg/s at 3160 and 23602 "
         f"({apart(cone):.2f} %)",
-        f"3160-unknown cone without the stabilization (W {small['discharge_rate']:.4f} kg/s) and on the "
-        f"26908-unknown wedge with it (W {stabilized['discharge_rate']:.3f} kg/(s m))",
-        f"converges on the wedge's own default mesh, {fem['n_unknowns']} unknowns with the case's refinement "
-        f"distance, in the main comparison, `compare_wedge30.json`",
+        f"the dilatant law converges there with the stabilization on the 3160-unknown cone (W "
+        f"{c3['discharge_rate']:.4f} kg/s) and the 7629- and 26908-unknown wedges (W {w7['discharge_rate']:.3f} and "
+        f"{w27['discharge_rate']:.3f} kg/(s m)), without it on the cone only (W {small['discharge_rate']:.4f} kg/s, "
+        f"`law_cost_unstabilized`)",
+        f"converges on the three smaller meshes above and on the wedge's own default mesh, {fem['n_unknowns']} "
+        f"unknowns with the case's refinement distance, in the main comparison (`compare_wedge30.json`)",
     ], "docs/flow.md", "compare_wedge30.json and the law-cost records do")
 
 
@@ -2468,17 +2512,20 @@ def test_previous_flow_scaling_records_quoted_by_docs_flow_are_in_git():
 
 
 def test_law_cost_conditions_of_docs_flow_are_the_records():
-    """docs/flow.md, "Cost of each law": the law_cost record's load and its wall/CPU spread, and the
-    3160-unknown stabilized cone's load, as the records hold them."""
-    rows = [x for x in _load("law_cost.json")["summary"] if x.get("cpu_seconds")]
-    ratio = [x["wall_seconds"] / x["cpu_seconds"] for x in rows]
-    assert "load 7-13 (about 5 other jobs on 2 cores" in (RESULTS / "law_cost.md").read_text()
-    cone = (RESULTS / "law_cost_stabilized_cone30_3k.md").read_text()
-    assert "load average 5.64 at the start, 5.30 at the end" in cone
+    """docs/flow.md, "Cost of each law": the law_cost record's commit, date, conditions (clean
+    clone, warm kernels, load) and its wall/CPU spread, as the record holds them."""
+    rec = _load("law_cost.json")
+    cond = rec["conditions"]
+    assert cond.startswith(f"clean clone of {rec['provenance']['commit'][:7]}") and "warm numba cache" in cond
+    assert "NUMBA_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1" in cond and "nice -n 5" in cond
+    assert rec["arguments"]["sizes"] == ["cone30=0.003", "wedge30=0.004,0.002"]
+    ratio = [x["wall_seconds"] / x["cpu_seconds"] for x in rec["summary"]]
     _assert_says(_flat(_doc("flow.md")), [
-        f"load 7–13 on the 2 cores, so wall times are {min(ratio):.0f}–{max(ratio):.0f} times the CPU times",
-        "(c21208f, warm kernels, load 5.3–5.6,",
-    ], "docs/flow.md", "law_cost.json, law_cost.md and law_cost_stabilized_cone30_3k.md do")
+        f"(`--sizes cone30=0.003 wedge30=0.004,0.002 --stabilization {rec['arguments']['stabilization']:g}`, "
+        f"`benchmarks/results/law_cost.*`, recorded at {rec['provenance']['commit'][:7]}, "
+        f"{rec['provenance']['date'][:10]}, a clean clone, 1 thread, `nice -n 5`, warm kernels, load "
+        f"{_law_cost_loads()['law_cost']}, wall times {min(ratio):.1f}–{max(ratio):.1f} times the CPU times)",
+    ], "docs/flow.md", "law_cost.json does")
 
 
 def test_test_run_paragraph_of_the_readme_is_the_ci_time_record():
@@ -2508,26 +2555,25 @@ def _git_message(commit):
                           check=True).stdout
 
 
-def test_stabilized_and_arclength_law_cost_conditions_are_the_records():
-    """docs/flow.md and README's law-cost row: law_cost_stabilized's load is what the commit that
-    recorded the file (40cfddd, whose file is the current one) says; law_cost_arclength's load was
-    not recorded; both records' wall/CPU spread at the digits shown."""
-    for name, commit in (("law_cost_stabilized.json", "40cfddd"), ("law_cost_arclength.json", "6681b64")):
-        assert _git_text(commit, name) == (RESULTS / name).read_text(), f"{name} is not the file of {commit}"
-    assert "1 thread, nice 5, load 7-13)" in _git_message("40cfddd")
-
-    def spread(name):
-        ratio = [x["wall_seconds"] / x["cpu_seconds"] for x in _load(name)["summary"] if x.get("cpu_seconds")]
-        return f"wall times {min(ratio):.1f}–{max(ratio):.1f} times the CPU times"
-
+def test_arclength_law_cost_conditions_are_the_record():
+    """docs/flow.md and README's law-cost row: law_cost_arclength's load was not recorded (the file
+    is the one 6681b64 committed); its wall/CPU spread at the digits shown. law_cost_stabilized.json
+    (4c0091c, before the arclength fallback) is marked superseded and quoted nowhere."""
+    assert _git_text("6681b64", "law_cost_arclength.json") == (RESULTS / "law_cost_arclength.json").read_text()
+    ratio = [x["wall_seconds"] / x["cpu_seconds"] for x in _load("law_cost_arclength.json")["summary"]]
     _assert_says(_flat(_doc("flow.md")), [
-        f"`nice -n 5`, load 7–13 as its commit 40cfddd notes, {spread('law_cost_stabilized.json')}, sizes in the order",
-        f"`nice -n 5`, load not recorded, {spread('law_cost_arclength.json')}) neither refined mesh reaches the law",
-    ], "docs/flow.md", "law_cost_stabilized.json, its commit 40cfddd and law_cost_arclength.json do")
-    row = _benchmark_rows()["python benchmarks/law_cost.py --sizes wedge30=0.004,0.002,0.0011 cone30=0.003,0.001"]
-    _assert_says(row, ["compiled dilatant blocks, path step control), load 7–13, `law_cost_stabilized.*`",
-                       "(26f5c74-dirty, 2026-12-17, load not recorded, `law_cost_arclength.*`)"],
-                 "README's law-cost row", "40cfddd's message and law_cost_arclength.json do")
+        f"`nice -n 5`, load not recorded, wall times {min(ratio):.1f}–{max(ratio):.1f} times the CPU times) neither "
+        f"refined mesh reaches the law",
+    ], "docs/flow.md", "law_cost_arclength.json does")
+    row = _benchmark_rows()["python benchmarks/law_cost.py --sizes cone30=0.003 wedge30=0.004,0.002 --stabilization 2.5"]
+    _assert_says(row, ["(`--sizes cone30=0.001 wedge30=0.0011 --laws local dilatant --stabilization 2.5`, 26f5c74-dirty, "
+                       "2026-12-17, load not recorded, `law_cost_arclength.*`)"],
+                 "README's law-cost row", "law_cost_arclength.json does")
+    assert _load("law_cost_arclength.json")["arguments"]["sizes"] == ["cone30=0.001", "wedge30=0.0011"]
+    prov = _load("law_cost_stabilized.json")["provenance"]
+    assert prov["status"] == "superseded" and prov["superseded_by"] == "law_cost.json"
+    for text in [_doc(n) for n in ("flow.md", "coupling.md", "fluidity.md")] + [(ROOT / "README.md").read_text()]:
+        assert "law_cost_stabilized" not in text
 
 
 def test_refined_cone_unknowns_of_docs_flow_are_the_mesh():
