@@ -287,16 +287,18 @@ def test_results_section_of_docs_coupling_is_the_record():
                   "iterations")
     _assert_says(flat, claims, "docs/coupling.md", "the records do")
 
-@pytest.mark.parametrize("name, C, k, passed", [("dem_beverloo_cone30", 0.63, 1.14, True),
-                                                ("dem_beverloo_flat_silo", 0.49, None, False)])
-def test_dem_beverloo_constants_quoted_in_the_readme(name, C, k, passed):
-    """README: "the 30° cone passes (C = 0.63, k = 1.14), the flat silo fails (C = 0.49, 15 % low)"."""
-    rec = _load(f"validation/{name}.json")
-    assert round(rec["measured"], 2) == C and rec["passed"] is passed
-    if k is not None:
-        assert round(rec["details"]["k"], 2) == k
-    else:
-        assert round(100 * (1 - rec["measured"] / rec["reference"])) == 15
+def test_dem_beverloo_constants_quoted_in_the_readme():
+    """README: "the 30° cone passes (C = 0.63, k = 1.14) and so does the flat silo (C = 0.57,
+    k = 1.76), both with six outlets over D/d = 5–10"."""
+    cone, silo = (_load(f"validation/{name}.json") for name in ("dem_beverloo_cone30", "dem_beverloo_flat_silo"))
+    for rec in (cone, silo):
+        assert rec["passed"] is True
+        outlets = [r["outlet"] for r in rec["details"]["runs"]]
+        assert len(outlets) == 6 and (round(outlets[0] / 0.004), round(outlets[-1] / 0.004)) == (5, 10)
+    _assert_says(_flat((ROOT / "README.md").read_text()), [
+        f"the 30° cone passes (C = {cone['measured']:.2f}, k = {cone['details']['k']:.2f}) and so does the flat silo "
+        f"(C = {silo['measured']:.2f}, k = {silo['details']['k']:.2f}), both with six outlets over D/d = 5–10"],
+        "README.md", "the two validation records do")
 
 
 def test_dem_column_and_liggghts_records_quoted_in_the_readme():
@@ -2720,22 +2722,69 @@ def _beverloo_row(run, d=0.004):
 
 
 def test_dem_beverloo_sections_of_docs_dem_are_the_validation_records():
-    """docs/dem.md's cone and flat-silo tables, headers and fits are the validation records."""
+    """docs/dem.md's cone and flat-silo tables, headers, fits, free exponents, bulk densities and
+    the comparison of the two are the validation records."""
     text = _doc("dem.md")
     flat = _flat(text)
     ends = {"dem_beverloo_cone30": ("**30° cone**", "**Flat-bottomed silo**"),
-            "dem_beverloo_flat_silo": ("**Flat-bottomed silo**", "The reduced twins")}
+            "dem_beverloo_flat_silo": ("**Flat-bottomed silo**", "**Why six outlets**")}
+    recs = {}
     for name, (start, end) in ends.items():
-        rec = _load(f"validation/{name}.json")
+        rec = recs[name] = _load(f"validation/{name}.json")
         rows = _beverloo_rows(text, start, end)
         runs = rec["details"]["runs"]
-        assert rows[:len(runs)] == [_beverloo_row(r) for r in runs]
+        assert rows == [_beverloo_row(r) for r in runs] and len(runs) == 6
         assert (f"(`{name}`, commit {rec['provenance']['commit'][:7]}, {rec['provenance']['date'][:10]}, "
                 f"{rec['wall_time_s']:.0f} s wall") in flat
         det = rec["details"]
-        assert (f"C = {rec['measured']:.3f} [{det['C_ci'][0]:.3f}, {det['C_ci'][1]:.3f}]" in flat
-                and f"k = {det['k']:.2f} [{det['k_ci'][0]:.2f}, {det['k_ci'][1]:.2f}]" in flat)
-        assert rec["passed"] is (name == "dem_beverloo_cone30")
+        side = "above" if rec["measured"] > rec["reference"] else "below"
+        _assert_says(flat, [
+            f"C = {rec['measured']:.3f} [{det['C_ci'][0]:.3f}, {det['C_ci'][1]:.3f}] "
+            f"({100 * rec['relative_error']:.1f} % {side} 0.58), k = {det['k']:.2f} [{det['k_ci'][0]:.2f}, "
+            f"{det['k_ci'][1]:.2f}] (meets [1, 2]), with the exponent free n = {det['free_exponent']:.2f} "
+            f"[{det['free_exponent_ci'][0]:.2f}, {det['free_exponent_ci'][1]:.2f}] (95 % intervals; "
+            f"ρ_b = {det['bulk_density']:.0f} kg/m³)"], "docs/dem.md", f"{name}.json does")
+        assert rec["passed"] is True and all(rec["conditions"].values())
+    cone, silo = recs["dem_beverloo_cone30"]["details"], recs["dem_beverloo_flat_silo"]["details"]
+    assert cone["C_ci"][0] < silo["C_ci"][1]  # "the same C within the intervals"
+    assert silo["k"] > cone["k"]
+    _assert_says(flat, [
+        f"({silo['runs'][0]['rate']:.3f} against {cone['runs'][0]['rate']:.3f} kg/s at D = 20 mm) with a larger k "
+        f"({silo['k']:.2f} against {cone['k']:.2f})"], "docs/dem.md", "the two records do")
+
+
+def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
+    """docs/dem.md "Why six outlets": benchmarks/results/flat_silo_design.json ran the validation's
+    own machinery and seeds with its design (its rates are the validation record's, bitwise), and
+    re-fitted its first four outlets and the four-outlet, 0.3 s record of c0d7553."""
+    flat = _flat(_doc("dem.md"))
+    r = _load("flat_silo_design.json")
+    val = _load("validation/dem_beverloo_flat_silo.json")
+    old = _git_record("9bdff62", "validation/dem_beverloo_flat_silo.json")  # the four-outlet, 0.3 s record
+    assert old["provenance"]["commit"].startswith("c0d7553") and len(old["details"]["runs"]) == 4
+    assert [x["rate"] for x in r["runs"]] == [x["rate"] for x in val["details"]["runs"]]
+    assert [x["halves"] for x in r["runs"]] == [x["halves"] for x in val["details"]["runs"]]
+    assert (r["design"]["transient_s"], r["design"]["window_s"]) == (0.15, 0.5)
+    assert not r["provenance"]["commit"].endswith("dirty")
+    f, four, v, t = r["fit"], r["fit_first_four_outlets"], r["validation_record_refit"], r["timing"]
+    assert abs(v["C"] - old["measured"]) < 1e-12 and v["commit"] == old["provenance"]["commit"]
+    assert abs(f["C"] - val["measured"]) < 1e-12
+
+    def ci(x):
+        return f"[{x[0]:.3f}, {x[1]:.3f}]"
+
+    half = lambda x: 0.5 * (x["C_ci"][1] - x["C_ci"][0])  # noqa: E731
+    _assert_says(flat, [
+        f"(`benchmarks/flat_silo_design.py`, commit {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, "
+        f"{t['wall_s']:.0f} s wall, {t['cpu_s']:.0f} s CPU, one thread, load average {t['load_before'][0]:.2f} before "
+        f"and {t['load_after'][0]:.2f} after",
+        f"give C = {four['C']:.3f} {ci(four['C_ci'])} (correlation of C and k {four['C_k_correlation']:.3f})",
+        f"(the record of {v['commit'][:7]}, re-fitted in the same file) C = {v['C']:.3f} {ci(v['C_ci'])}",
+        f"to better than ±{half(four):.2f}–{half(v):.2f}",
+        f"interval to ±{half(f):.2f} by the wider span of D",
+        f"(the six-outlet correlation is {f['C_k_correlation']:.3f})",
+    ], "docs/dem.md", "flat_silo_design.json does")
+    assert half(four) > 0.12 and half(v) > 0.12 > half(f)  # "too loose to test it at 12 %"
 
 
 def test_what_the_outlet_numbers_point_to_in_docs_coupling_is_the_record():
@@ -2796,59 +2845,6 @@ def test_what_the_outlet_numbers_point_to_in_docs_coupling_is_the_record():
             in cone12 and f"({w15['n_particles']} grains, 729 s CPU, 54 ms CPU per discharging step" in w20)
     # the D/d 12 cone's CPU per discharging step is in no record (b0a5ed0's message only: CHANGELOG.md)
     assert " ms CPU per" not in _flat(_doc("coupling.md")).replace("54 ms CPU per discharging step", "")
-
-
-def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
-    """docs/dem.md "Flat silo with the cone's design": the rates, fits, correlations, intervals,
-    verdict and timing of benchmarks/results/flat_silo_design.json, which ran the validation's
-    own machinery (its four-outlet re-fit is the validation record's C) on the validation's beds."""
-    text = _doc("dem.md")
-    flat = _flat(text)
-    r = _load("flat_silo_design.json")
-    val = _git_record("9bdff62", "validation/dem_beverloo_flat_silo.json")  # the four-outlet design's record
-    assert val["provenance"]["commit"].startswith("c0d7553") and len(val["details"]["runs"]) == 4
-    cone = _load("validation/dem_beverloo_cone30.json")
-    assert r["design"]["outlets"] == [x["outlet"] for x in cone["details"]["runs"]] and r["design"]["n_particles"] == 5000
-    assert (r["design"]["transient_s"], r["design"]["window_s"]) == (0.15, 0.5)
-    assert not r["provenance"]["commit"].endswith("dirty")
-    rows = _beverloo_rows(text, "**Flat silo with the cone's design**", "The reduced twins")
-    assert rows == [_beverloo_row(x) for x in r["runs"]]
-    f, four, v, m, t = (r["fit"], r["fit_first_four_outlets"], r["validation_record_refit"], r["measurement"],
-                        r["timing"])
-    assert abs(v["C"] - val["measured"]) < 1e-12 and v["commit"] == val["provenance"]["commit"]
-
-    def ci(x, fmt):
-        return f"[{x[0]:{fmt}}, {x[1]:{fmt}}]"
-
-    vruns = val["details"]["runs"]
-    same_beds = [(a["bulk_density"], a["bed_top"]) == (b["bulk_density"], b["bed_top"]) for a, b in zip(r["runs"], vruns)]
-    assert len(same_beds) == 4 and all(same_beds)
-    moved = [100 * (a["rate"] / b["rate"] - 1) for a, b in zip(r["runs"], vruns)]
-    half = lambda x: 0.5 * (x["C_ci"][1] - x["C_ci"][0])  # noqa: E731
-    free = r["free"]
-    claims = [
-        f"(`benchmarks/flat_silo_design.py`, commit {r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, "
-        f"{t['wall_s']:.0f} s wall, {t['cpu_s']:.0f} s CPU, one thread, load average {t['load_before'][0]:.2f} before "
-        f"and {t['load_after'][0]:.2f} after",
-        f"C = {f['C']:.3f} {ci(f['C_ci'], '.3f')} ({100 * m['relative_error']:.1f} % below 0.58), "
-        f"k = {f['k']:.2f} {ci(f['k_ci'], '.2f')}, with the exponent free n = {free['exponent']:.2f} "
-        f"{ci(free['exponent_ci'], '.2f')}; every condition holds, so by the validation's tolerance and conditions "
-        f"this design passes",
-        f"moves those four rates by {min(moved):.1f} … +{max(moved):.1f} %".replace("-", "−"),
-        f"C = {four['C']:.3f} {ci(four['C_ci'], '.3f')} (correlation {four['C_k_correlation']:.3f}, as in the "
-        f"validation's fit)",
-        f"narrow C's interval to ±{half(f):.2f} (from ±{half(four):.2f})",
-        f"the six-outlet correlation is {f['C_k_correlation']:.3f}",
-        f"do not determine C to better than ±{half(four):.2f}–{half(v):.2f}",
-        f"(the cone's, {cone['details']['k']:.2f}, in the lower)",
-    ]
-    _assert_says(flat, claims, "docs/dem.md", "flat_silo_design.json does")
-    assert m["passed"] is True and all(m["conditions"].values()) and m["relative_error"] < m["tolerance"]
-    assert f["C_ci"][0] < 0.58 < f["C_ci"][1] and 1.5 < f["k"] < 2.0
-    assert round(v["C_k_correlation"], 3) == round(four["C_k_correlation"], 3)
-    assert f"{v['C_k_correlation']:.2f}" == "0.99"  # the validation paragraph's "correlation in the fit is 0.99"
-    assert "correlation in the fit is 0.99" in flat
-    assert val["passed"] is False and "The validation takes this design since b63f3a0" in flat
 
 
 def test_dem_hopper_runs_of_the_outlet_study_in_docs_coupling_are_the_record():
