@@ -2746,11 +2746,25 @@ def test_dem_beverloo_sections_of_docs_dem_are_the_validation_records():
             f"ρ_b = {det['bulk_density']:.0f} kg/m³)"], "docs/dem.md", f"{name}.json does")
         assert rec["passed"] is True and all(rec["conditions"].values())
     cone, silo = recs["dem_beverloo_cone30"]["details"], recs["dem_beverloo_flat_silo"]["details"]
+    assert f"the cone fit's 95 % interval is ±{0.5 * (cone['C_ci'][1] - cone['C_ci'][0]):.3f})" in flat
     assert cone["C_ci"][0] < silo["C_ci"][1]  # "the same C within the intervals"
     assert silo["k"] > cone["k"]
     _assert_says(flat, [
         f"({silo['runs'][0]['rate']:.3f} against {cone['runs'][0]['rate']:.3f} kg/s at D = 20 mm) with a larger k "
         f"({silo['k']:.2f} against {cone['k']:.2f})"], "docs/dem.md", "the two records do")
+
+
+def test_reduced_twins_band_of_docs_dem_is_beverloos_law():
+    """docs/dem.md (and the reduced twins' reference text): the published ranges C 0.55-0.65, k 1-2
+    span -29 % ... +46 % about Beverloo's rate with C = 0.58, k = 1.5 at D/d = 6."""
+    from coupling_studies.beverloo import beverloo_rate
+
+    d = 0.004
+    centre = beverloo_rate(6 * d, 0.58, 1.5, d, 1.0)
+    low, high = beverloo_rate(6 * d, 0.55, 2.0, d, 1.0) / centre - 1, beverloo_rate(6 * d, 0.65, 1.0, d, 1.0) / centre - 1
+    band = f"span −{-100 * low:.0f} % … +{100 * high:.0f} % about it at D/d = 6"
+    assert band in _flat(_doc("dem.md"))
+    assert band.replace("−", "-").replace("…", "...") in _load("validation/dem_beverloo_flat_silo_reduced.json")["source"]
 
 
 def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
