@@ -10,17 +10,28 @@ No DEM run: the stored points of the three recorded default runs (A calibration.
 thread) are re-analysed by `coupling_studies.calibration.shape_reproducibility` under each analysis
 of `VARIANTS`, beside the recorded verdicts of the default analysis (calibration.json's
 ``reproducibility`` block, errors widened to the six realizations).
+
+When benchmarks/results/calibration_seeds56.json is present (D: the default protocol with seeds 5,
+6, 1 thread, run after the analyses and the rule were fixed and their verdicts on A, B, C seen),
+the record's "independent_test" holds every analysis, unchanged, on A, B, C and D: the checks that
+involve D (its two seeds; A, B, C against D), the summary over all four runs and their spread. A, B
+and C's own checks ("variants") do not include D.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = (("A", "calibration.json"), ("B", "calibration_threads2.json"), ("C", "calibration_seeds34.json"))
+#: the independent test run: the default protocol with seeds 5, 6 (1 thread), recorded after the
+#: analyses of `variants` and the rule were fixed and their verdicts on A, B, C seen; used to choose
+#: nothing. Evaluated (section "independent_test") when the file is present.
+TEST_RUN = ("D", "calibration_seeds56.json")
 
 
 def variants():
@@ -48,6 +59,55 @@ def variants():
 
 def _recorded_runs():
     return [(label, json.loads((RESULTS / f).read_text())) for label, f in RUNS]
+
+
+def _test_run():
+    """(label, calibration dict) of the independent test run, or None when it is not recorded."""
+    path = RESULTS / TEST_RUN[1]
+    return (TEST_RUN[0], json.loads(path.read_text())) if path.exists() else None
+
+
+def _involves(name: str, label: str) -> bool:
+    """Whether the check ``name`` ("mu_s: A vs D", "phi_max: D seed 5 vs seed 6") compares run ``label``."""
+    return label in re.split(r"[ ,()]+", name.split(": ", 1)[1])
+
+
+def _verdict(rows):
+    """`shape_reproducibility`'s summary verdict of ``rows``: None without a non-shared row, MET when every one is."""
+    rows = [c for c in rows if c["verdict"] != "shared"]
+    return None if not rows else ("MET" if all(c["verdict"] == "MET" for c in rows) else "MISSED")
+
+
+def independent_test(runs, test) -> dict:
+    """Each analysis of `variants` (unchanged, with the rule unchanged) on the recorded runs plus the
+    test run: the checks that involve the test run (its two seeds; every recorded run against it),
+    their summary, the summary of all four runs' checks, the realizations over the four runs, and
+    the test run's constants."""
+    from coupling_studies.calibration import shape_reproducibility
+
+    label, r = test
+    out = {"what": (f"run {label} (the default protocol, seeds {', '.join(map(str, r['options']['seeds']))}, "
+                    f"{r['options']['n_threads']} thread) recorded after the analyses and the rule were fixed and "
+                    "their verdicts on A, B, C seen: a test set that chose nothing; each analysis unchanged"),
+           "run": {"label": label, "file": TEST_RUN[1], "commit": r.get("commit"), "date": r.get("date"),
+                   "threads": r["options"]["n_threads"], "seeds": r["options"]["seeds"],
+                   "steady_points": r.get("steady_points"), "benchmark": r.get("benchmark")},
+           "variants": {}}
+    for key, name, shape, floor, scale, before in variants():
+        full = shape_reproducibility(runs + [test], shape, floor, scale)
+        checks = [c for c in full["checks"] if _involves(c["compared"], label)]
+        summary = {lv: {k: _verdict([c for c in checks if c["level"] == lv and c["compared"].startswith(k + ":")])
+                        for k in full["targets"]} for lv in ("seeds", "runs")}
+        summary["all"] = _verdict(checks)
+        spread = {}
+        for k in full["targets"]:
+            v = [x[k] for x in full["runs"]]
+            spread[k] = {"runs": [x["label"] for x in full["runs"]], "values": v, "errors": [x[k + "_err"] for x in full["runs"]],
+                         "range": max(v) - min(v), "mean": sum(v) / len(v)}
+        out["variants"][key] = {"label": name, "computed_before_verdicts": before, "checks": checks, "summary": summary,
+                                "summary_four_runs": full["summary"], "realizations": full["realizations"],
+                                "spread": spread, "run": next(x for x in full["runs"] if x["label"] == label)}
+    return out
 
 
 def _scatter_runs(tag):
@@ -120,6 +180,9 @@ def record(out_dir) -> dict:
             "phi_positive_chi2_reduced": new["analysis"]["phi_positive_chi2_reduced"],
             "nonlocal_A": {k: wide["nonlocal_A"].get(k) for k in ("A", "A_err")},
             "wall_friction": new["wall_friction"], "wall_friction_err": new["wall_friction_err"]}
+    test = _test_run()
+    if test is not None:
+        rec["independent_test"] = independent_test(runs, test)
     rec["scatter_study"] = {}
     for tag in ("L", "L2"):
         sr = _scatter_runs(tag)
@@ -225,6 +288,8 @@ def markdown(r: dict) -> str:
                                      f"{s['sd']:.{d}f} ({s['n']}) | {s['rms_stated_err']:.{d}f} | {s['ratio']:.2f}")
               + f" | {u['sd']:.{d}f} | {u['rms_stated_err']:.{d}f} |")
     w("")
+    if "independent_test" in r:
+        _markdown_test(r["independent_test"], w)
     w("## The default calibration (A) under the shared analyses")
     w("")
     w("Its errors as stated, and widened (w.) to the spread of the six realizations' per-seed levels as "
@@ -274,6 +339,75 @@ def markdown(r: dict) -> str:
                            if c["level"] == "runs" and c["verdict"] == "MISSED") or "none") + " |")
     w("")
     return "\n".join(L)
+
+
+def _markdown_test(t: dict, w) -> None:
+    """The section of the independent test run (``record``'s "independent_test")."""
+    run = t["run"]
+    lab = run["label"]
+    b = run.get("benchmark") or {}
+    w(f"## Independent test: run {lab} `{run['file']}` (seeds {', '.join(map(str, run['seeds']))}, {run['threads']} "
+      f"thread{'s' if run['threads'] > 1 else ''}, commit {run['commit'][:7]}, {run['date']})")
+    w("")
+    w(t["what"] + "." + (f" `{b['command']}`: {b['cpu_seconds']:.0f} s CPU, {b['wall_seconds']:.0f} s wall"
+                         if b else "") + (f"; {run['steady_points']['steady']} of {run['steady_points']['total']} "
+                                          "points steady." if run.get("steady_points") else "."))
+    w("")
+    w("| analysis | μ_s | μ_2 | I_0 | φ_max | a | φ_max (positive form) | I_φ | μ(I) χ²/dof | per seed μ_s | per seed φ_max |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|")
+    for key, v in t["variants"].items():
+        x = v["run"]
+        seeds = sorted(x["per_seed"], key=int)
+        w(f"| {key} | {x['mu_s']:.4f} ± {x['mu_s_err']:.4f} | {x['mu_2']:.3f} ± {x['mu_2_err']:.3g} | {x['I_0']:.3f} ± "
+          f"{x['I_0_err']:.3g} | {x['phi_max']:.4f} ± {x['phi_max_err']:.4f} | {x['phi_a']:.3f} | "
+          f"{x['phi_max_positive']:.4f} ± {x['phi_max_positive_err']:.4f} | {x['I_phi']:.3f} | {x['mu_chi2_reduced']:.2f} | "
+          + ", ".join(f"{s}: {x['per_seed'][s]['mu_s']:.4f} ± {x['per_seed'][s]['mu_s_err']:.4f}" for s in seeds) + " | "
+          + ", ".join(f"{s}: {x['per_seed'][s]['phi_max']:.4f} ± {x['per_seed'][s]['phi_max_err']:.4f}" for s in seeds)
+          + " |")
+    w("")
+    w(f"Checks that involve run {lab}, by the same rule. Each cell: difference (target; 2 one-sigma errors of the "
+      "difference) verdict.")
+    w("")
+    keys = list(t["variants"])
+    names = [c["compared"] for c in t["variants"]["current"]["checks"]]
+    by = {k: {c["compared"]: c for c in v["checks"]} for k, v in t["variants"].items()}
+    w("| check | " + " | ".join(keys) + " |")
+    w("|---|" + "---|" * len(keys))
+    for n in names:
+        cells = []
+        for k in keys:
+            c = by[k].get(n)
+            if c is None:
+                cells.append("—")
+            elif c["verdict"] == "shared":
+                cells.append("shared")
+            else:
+                d = 4 if n.split(":")[0] in ("mu_s", "phi_max") else 3
+                cells.append(f"{c['difference']:+.{d}f} ({c['target']:.{d}f}; {2 * c['combined_err']:.{d}f}) {c['verdict']}")
+        w(f"| {n} | " + " | ".join(cells) + " |")
+    w("")
+    w("| summary | " + " | ".join(keys) + " |")
+    w("|---|" + "---|" * len(keys))
+    for lv in ("seeds", "runs"):
+        w(f"| {lab}: {lv} | " + " | ".join(", ".join(f"{c} {v['summary'][lv][c]}" for c in v["summary"][lv]
+                                                  if v["summary"][lv][c] is not None) for v in t["variants"].values()) + " |")
+    w(f"| {lab}: all | " + " | ".join(v["summary"]["all"] for v in t["variants"].values()) + " |")
+    w("| all four runs' checks | " + " | ".join(v["summary_four_runs"]["all"] for v in t["variants"].values()) + " |")
+    w("")
+    w("The four runs' constants (" + ", ".join(next(iter(t["variants"].values()))["spread"]["mu_s"]["runs"])
+      + "): range (max − min; for μ_2, I_0 also relative to the mean), standard deviation of the run values, rms "
+        "stated run error.")
+    w("")
+    w("| analysis | constant | values | range | sd of the runs | rms run error |")
+    w("|---|---|---|---|---|---|")
+    for key, v in t["variants"].items():
+        for c, sp in v["spread"].items():
+            d = DIGITS.get(c, 3)
+            u = v["realizations"][c]["runs"]
+            rel = "" if c in ("mu_s", "phi_max") else f" ({100 * sp['range'] / sp['mean']:.0f} %)"
+            w(f"| {key} | {c} | " + ", ".join(f"{x:.{d}f}" for x in sp["values"]) + f" | {sp['range']:.{d}f}{rel} | "
+              f"{u['sd']:.{d + 1}f} | {u['rms_stated_err']:.{d + 1}f} |")
+    w("")
 
 
 def main(argv=None) -> int:

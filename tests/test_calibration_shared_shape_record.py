@@ -10,6 +10,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
+#: the fits are least-squares optimizations: on another machine or library build a recorded
+#: difference comes back within ~4e-7 of its combined error (measured 2026-12-18); the tables print
+#: 3-4 decimals and the verdicts compare with the full error, so this tolerance is far inside both
+FIT_TOL = 1e-5
 
 
 def _module():
@@ -43,7 +47,7 @@ def test_recorded_checks_are_what_the_analysis_gives_on_the_recorded_points():
         for g, w in zip(got["checks"], want["checks"]):
             assert g["verdict"] == w["verdict"], (key, g["compared"])
             if g["verdict"] != "shared":
-                assert g["difference"] == pytest.approx(w["difference"], rel=1e-7, abs=1e-10), (key, g["compared"])
+                assert g["difference"] == pytest.approx(w["difference"], rel=0, abs=FIT_TOL * w["combined_err"]), (key, g["compared"])
 
 
 def test_recorded_default_verdicts_are_those_of_calibration_json():
@@ -56,3 +60,36 @@ def test_recorded_default_verdicts_are_those_of_calibration_json():
         shared = [c for c in v["checks"] if c["verdict"] == "shared"]
         assert all(c["level"] == "seeds" and c["compared"].split(":")[0] not in v["per_seed_constants"] for c in shared)
         assert (len(shared) > 0) == (v["shape"] != "per_seed")
+
+
+def test_independent_test_run_is_what_the_analyses_give_on_the_four_runs():
+    """The record's "independent_test" (run D, seeds 5 and 6) is there exactly when
+    calibration_seeds56.json is, and its checks are what `shape_reproducibility` gives now on A, B,
+    C and D with each analysis unchanged: only checks that involve D, D's seeds compared by the
+    same rule, every recorded run against D."""
+    from coupling_studies.calibration import shape_reproducibility
+
+    mod, rec = _module(), _record()
+    test = mod._test_run()
+    assert ("independent_test" in rec) == (test is not None)
+    if test is None:
+        pytest.skip("no independent test run recorded")
+    t = rec["independent_test"]
+    label, D = test
+    assert t["run"]["commit"] == D["commit"] and t["run"]["seeds"] == D["options"]["seeds"]
+    assert not set(D["options"]["seeds"]) & {s for _, r in mod._recorded_runs() for s in r["options"]["seeds"]}
+    assert list(t["variants"]) == [k for k, *_ in mod.variants()]
+    for key, _, shape, floor, scale, _before in mod.variants():
+        want = t["variants"][key]
+        got = shape_reproducibility(mod._recorded_runs() + [test], shape, floor, scale)
+        mine = [c for c in got["checks"] if label in c["compared"].replace(",", " ").split()]
+        assert [c["compared"] for c in mine] == [c["compared"] for c in want["checks"]], key
+        assert {c["level"] for c in mine} == {"seeds", "runs"}
+        assert sum(c["level"] == "runs" for c in mine) == 3 * 4  # A, B, C vs D in four constants
+        for g, w in zip(mine, want["checks"]):
+            assert g["verdict"] == w["verdict"], (key, g["compared"])
+            if g["verdict"] != "shared":
+                assert g["difference"] == pytest.approx(w["difference"], rel=0, abs=FIT_TOL * w["combined_err"]), (key, g["compared"])
+        assert got["summary"]["all"] == want["summary_four_runs"]["all"], key
+        assert want["summary"]["all"] == ("MET" if all(c["verdict"] in ("MET", "shared") for c in mine) else "MISSED")
+        assert want["spread"]["mu_s"]["values"] == pytest.approx([x["mu_s"] for x in got["runs"]], rel=1e-6)
