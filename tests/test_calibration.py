@@ -323,7 +323,10 @@ def test_seed_spread_is_pooled_over_neighbouring_inertial_numbers():
 
 def test_reanalysis_with_the_recorded_error_model_reproduces_the_recorded_fits(monkeypatch):
     """`reanalyse` of the recorded calibration with the error model its ``analysis`` block names
-    gives back its recorded constants bitwise: the analysis is the run's."""
+    gives back its recorded constants: the analysis is the run's. The Φ(I) fits and μ_w come back
+    bitwise; the Jop fit of μ(I) is an iterative least-squares optimization whose last digits
+    depend on the CPU and the BLAS it runs on (measured 2026-12-18 on an AMD EPYC: within 2e-8 of
+    the recorded constants, bitwise on the machine that recorded them), so it is compared to 1e-6."""
     from coupling_studies import calibration as cal
 
     import json
@@ -337,7 +340,10 @@ def test_reanalysis_with_the_recorded_error_model_reproduces_the_recorded_fits(m
     for k in ("mu_s", "mu_s_err", "mu_2", "I_0", "phi_max", "phi_max_err", "phi_a", "I_phi", "wall_friction"):
         # the errors of the run's own analysis (*_run_err where --reproducibility widened them)
         recorded = rec.get(k[:-len("_err")] + "_run_err", rec[k]) if k.endswith("_err") else rec[k]
-        assert again[k] == recorded, k
+        if k in ("mu_s", "mu_s_err", "mu_2", "I_0"):
+            assert again[k] == pytest.approx(recorded, rel=1e-6), k
+        else:
+            assert again[k] == recorded, k
     assert "realization_errors" not in again and "mu_s_run_err" not in again
 
 

@@ -209,7 +209,7 @@ def test_frictional_spheres_match_gdr_midi():
 # (about 10 s of CPU a point). Measured at the commit that added them (1 thread, numba):
 #   P = 200 Pa, I = 0.05: μ 0.391 ± 0.016, μ_cg 0.420 ± 0.027, φ 0.5838 ± 0.0016, φ_cg 0.5945 ± 0.0034
 #   P = 800 Pa, I = 0.05: μ 0.421 ± 0.013, μ_cg 0.520 ± 0.026, φ 0.5938 ± 0.0008, φ_cg 0.5881 ± 0.0026
-#   friction 0.4, P = 250 Pa, I = 0.03: μ 0.370 ± 0.014 (steady)
+#   friction 0.4, P = 250 Pa, I = 0.03: μ 0.370 ± 0.014 (steady, seed 1)
 
 SMALL_CELL = dict(length_x=5.0, length_y=3.5, n_particles=200)
 
@@ -241,15 +241,21 @@ def test_one_sheared_point_coarse_graining_matches_the_cell_virial_reduced(small
 
 def test_frictional_spheres_match_gdr_midi_reduced():
     """Reduced twin of test_frictional_spheres_match_gdr_midi: one quasi-static point instead of
-    the fitted flow curve. Interparticle friction 0.4, κ ~ 1e4, I = 0.03: μ within 0.05 of the
-    published μ_s = 0.38 (GDR MiDi 2004; da Cruz et al. 2005); μ rises by only ~0.02 from μ_s
-    at I = 0.03 and the small cell's seed-to-seed scatter is ~0.02 (I = 0.1, seeds 1/2: 0.455 /
-    0.436), hence 0.05 (measured 0.370). φ in the dense range 0.57-0.61 (measured 0.585;
-    φ_max 0.58-0.61 published, minus a I ~ 0.01)."""
+    the fitted flow curve, over four packing seeds. Interparticle friction 0.4, κ ~ 1e4, I = 0.03:
+    the mean μ of the steady seeds within 0.05 of the published μ_s = 0.38 (GDR MiDi 2004; da
+    Cruz et al. 2005); μ rises by only ~0.02-0.03 from μ_s at I = 0.03, and one 200-grain point
+    scatters by ~0.03 between seeds (the mean of three or four by ~0.02), hence 0.05. At least
+    three of the four seeds steady: a single short realization is chaotic (its trajectory, and
+    so its steadiness, depends on the CPU's floating-point code: seed 1 was steady at μ 0.370 on
+    the machine that added the test and not steady after 1.35 strain, μ 0.320, on an AMD EPYC on
+    2026-12-18, where seeds 2-4 gave 0.396, 0.367, 0.435, steady). φ of every steady seed in the
+    dense range 0.57-0.61 (φ_max 0.58-0.61 published, minus a I ~ 0.01; measured 0.590-0.593)."""
     from dem.params import Material
 
     mat = Material(youngs_modulus=5e6, poisson_ratio=0.3, density=2500.0, restitution=0.5, friction=0.4)
-    pt = RheometerCell(ShearCell(material=mat, **SMALL_CELL), 250.0, FAST).measure(0.03)
-    assert pt.steady
-    assert pt.mu == pytest.approx(0.38, abs=0.05)
-    assert 0.57 <= pt.phi <= 0.61
+    pts = [RheometerCell(ShearCell(material=mat, seed=seed, **SMALL_CELL), 250.0, FAST).measure(0.03)
+           for seed in (1, 2, 3, 4)]
+    steady = [p for p in pts if p.steady]
+    assert len(steady) >= 3, [(p.mu, p.steady) for p in pts]
+    assert np.mean([p.mu for p in steady]) == pytest.approx(0.38, abs=0.05)
+    assert all(0.57 <= p.phi <= 0.61 for p in steady)
