@@ -122,8 +122,11 @@ def run(args: argparse.Namespace) -> int:
 
 def benchmark_block(res: dict, args: argparse.Namespace) -> dict:
     """The run's cost as recorded in benchmarks/results/calibration.json: command, CPU (this
-    process and its worker processes) and wall time, commit, date, load of the machine."""
+    process and its worker processes) and wall time, commit, date, load of the machine, and the
+    machine and library versions (`hopperfem.environment`: the DEM's realization depends on them)."""
     import os
+
+    from hopperfem.environment import environment
 
     t = res["timing"]
     cmd = "hopperfem calibrate" + (" --quick" if args.quick else "") + (
@@ -137,4 +140,4 @@ def benchmark_block(res: dict, args: argparse.Namespace) -> dict:
     return {"command": cmd, "cpu_seconds": round(t["cpu_seconds"], 2), "wall_seconds": round(t["wall_seconds"], 2),
             "threads": args.threads, "processes": args.processes, "stages": t["stages"],
             "commit": res.get("commit"), "date": res.get("date"), "load_average_at_end": load,
-            "cpus": os.cpu_count()}
+            "cpus": os.cpu_count(), "environment": environment()}
