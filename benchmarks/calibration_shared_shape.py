@@ -11,11 +11,11 @@ thread) are re-analysed by `coupling_studies.calibration.shape_reproducibility` 
 of `VARIANTS`, beside the recorded verdicts of the default analysis (calibration.json's
 ``reproducibility`` block, errors widened to the six realizations).
 
-When benchmarks/results/calibration_seeds56.json is present (D: the default protocol with seeds 5,
-6, 1 thread, run after the analyses and the rule were fixed and their verdicts on A, B, C seen),
-the record's "independent_test" holds every analysis, unchanged, on A, B, C and D: the checks that
-involve D (its two seeds; A, B, C against D), the summary over all four runs and their spread. A, B
-and C's own checks ("variants") do not include D.
+The test runs of `TEST_RUNS`, recorded after the analyses and the rule were fixed and their verdicts
+on A, B, C seen, are evaluated when their files are present: the record's "independent_tests"
+holds, per test run X, every analysis unchanged on A, B, C and X: the checks that involve X (its
+two seeds; A, B, C against X; a seed X shares with a run of another thread count), the summary
+over the four runs and their spread. A, B and C's own checks ("variants") include no test run.
 """
 
 from __future__ import annotations
@@ -28,10 +28,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = (("A", "calibration.json"), ("B", "calibration_threads2.json"), ("C", "calibration_seeds34.json"))
-#: the independent test run: the default protocol with seeds 5, 6 (1 thread), recorded after the
-#: analyses of `variants` and the rule were fixed and their verdicts on A, B, C seen; used to choose
-#: nothing. Evaluated (section "independent_test") when the file is present.
-TEST_RUN = ("D", "calibration_seeds56.json")
+#: the independent test runs, recorded after the analyses of `variants` and the rule were fixed and
+#: their verdicts on A, B, C seen; they chose nothing. (label, file, what it is). Each is evaluated
+#: (section "independent_tests") when its file is present.
+TEST_RUNS = (
+    ("D", "calibration_seeds56.json", "the default protocol with new seeds"),
+    ("E", "calibration_rerun_machine2.json",
+     "the default command (A's seeds and thread count) re-run on another machine and installation, where the DEM's "
+     "trajectories, and so its points, are another realization"),
+)
 
 
 def variants():
@@ -61,10 +66,10 @@ def _recorded_runs():
     return [(label, json.loads((RESULTS / f).read_text())) for label, f in RUNS]
 
 
-def _test_run():
-    """(label, calibration dict) of the independent test run, or None when it is not recorded."""
-    path = RESULTS / TEST_RUN[1]
-    return (TEST_RUN[0], json.loads(path.read_text())) if path.exists() else None
+def _test_runs():
+    """[(label, calibration dict, file, what)] of the recorded independent test runs."""
+    return [(label, json.loads((RESULTS / f).read_text()), f, what) for label, f, what in TEST_RUNS
+            if (RESULTS / f).exists()]
 
 
 def _involves(name: str, label: str) -> bool:
@@ -78,7 +83,7 @@ def _verdict(rows):
     return None if not rows else ("MET" if all(c["verdict"] == "MET" for c in rows) else "MISSED")
 
 
-def independent_test(runs, test) -> dict:
+def independent_test(runs, test, file: str, what: str) -> dict:
     """Each analysis of `variants` (unchanged, with the rule unchanged) on the recorded runs plus the
     test run: the checks that involve the test run (its two seeds; every recorded run against it),
     their summary, the summary of all four runs' checks, the realizations over the four runs, and
@@ -86,10 +91,10 @@ def independent_test(runs, test) -> dict:
     from coupling_studies.calibration import shape_reproducibility
 
     label, r = test
-    out = {"what": (f"run {label} (the default protocol, seeds {', '.join(map(str, r['options']['seeds']))}, "
+    out = {"what": (f"run {label} ({what}: seeds {', '.join(map(str, r['options']['seeds']))}, "
                     f"{r['options']['n_threads']} thread) recorded after the analyses and the rule were fixed and "
                     "their verdicts on A, B, C seen: a test set that chose nothing; each analysis unchanged"),
-           "run": {"label": label, "file": TEST_RUN[1], "commit": r.get("commit"), "date": r.get("date"),
+           "run": {"label": label, "file": file, "commit": r.get("commit"), "date": r.get("date"),
                    "threads": r["options"]["n_threads"], "seeds": r["options"]["seeds"],
                    "steady_points": r.get("steady_points"), "benchmark": r.get("benchmark")},
            "variants": {}}
@@ -97,7 +102,7 @@ def independent_test(runs, test) -> dict:
         full = shape_reproducibility(runs + [test], shape, floor, scale)
         checks = [c for c in full["checks"] if _involves(c["compared"], label)]
         summary = {lv: {k: _verdict([c for c in checks if c["level"] == lv and c["compared"].startswith(k + ":")])
-                        for k in full["targets"]} for lv in ("seeds", "runs")}
+                        for k in full["targets"]} for lv in ("seeds", "same seed", "runs")}
         summary["all"] = _verdict(checks)
         spread = {}
         for k in full["targets"]:
@@ -180,9 +185,9 @@ def record(out_dir) -> dict:
             "phi_positive_chi2_reduced": new["analysis"]["phi_positive_chi2_reduced"],
             "nonlocal_A": {k: wide["nonlocal_A"].get(k) for k in ("A", "A_err")},
             "wall_friction": new["wall_friction"], "wall_friction_err": new["wall_friction_err"]}
-    test = _test_run()
-    if test is not None:
-        rec["independent_test"] = independent_test(runs, test)
+    tests = _test_runs()
+    if tests:
+        rec["independent_tests"] = {label: independent_test(runs, (label, r), f, what) for label, r, f, what in tests}
     rec["scatter_study"] = {}
     for tag in ("L", "L2"):
         sr = _scatter_runs(tag)
@@ -288,8 +293,8 @@ def markdown(r: dict) -> str:
                                      f"{s['sd']:.{d}f} ({s['n']}) | {s['rms_stated_err']:.{d}f} | {s['ratio']:.2f}")
               + f" | {u['sd']:.{d}f} | {u['rms_stated_err']:.{d}f} |")
     w("")
-    if "independent_test" in r:
-        _markdown_test(r["independent_test"], w)
+    for t in r.get("independent_tests", {}).values():
+        _markdown_test(t, w)
     w("## The default calibration (A) under the shared analyses")
     w("")
     w("Its errors as stated, and widened (w.) to the spread of the six realizations' per-seed levels as "
@@ -342,15 +347,18 @@ def markdown(r: dict) -> str:
 
 
 def _markdown_test(t: dict, w) -> None:
-    """The section of the independent test run (``record``'s "independent_test")."""
+    """The section of one independent test run (``record``'s "independent_tests")."""
     run = t["run"]
     lab = run["label"]
     b = run.get("benchmark") or {}
     w(f"## Independent test: run {lab} `{run['file']}` (seeds {', '.join(map(str, run['seeds']))}, {run['threads']} "
       f"thread{'s' if run['threads'] > 1 else ''}, commit {run['commit'][:7]}, {run['date']})")
     w("")
+    env = b.get("environment")
     w(t["what"] + "." + (f" `{b['command']}`: {b['cpu_seconds']:.0f} s CPU, {b['wall_seconds']:.0f} s wall"
-                         if b else "") + (f"; {run['steady_points']['steady']} of {run['steady_points']['total']} "
+                         if b else "")
+      + (f" on {env['cpu']} ({env['cpus']} cores), Python {env['python']}, "
+         + ", ".join(f"{k} {v}" for k, v in env["packages"].items()) if env else "") + (f"; {run['steady_points']['steady']} of {run['steady_points']['total']} "
                                           "points steady." if run.get("steady_points") else "."))
     w("")
     w("| analysis | μ_s | μ_2 | I_0 | φ_max | a | φ_max (positive form) | I_φ | μ(I) χ²/dof | per seed μ_s | per seed φ_max |")
@@ -388,7 +396,9 @@ def _markdown_test(t: dict, w) -> None:
     w("")
     w("| summary | " + " | ".join(keys) + " |")
     w("|---|" + "---|" * len(keys))
-    for lv in ("seeds", "runs"):
+    for lv in ("seeds", "same seed", "runs"):
+        if all(v["summary"][lv][c] is None for v in t["variants"].values() for c in v["summary"][lv]):
+            continue
         w(f"| {lab}: {lv} | " + " | ".join(", ".join(f"{c} {v['summary'][lv][c]}" for c in v["summary"][lv]
                                                   if v["summary"][lv][c] is not None) for v in t["variants"].values()) + " |")
     w(f"| {lab}: all | " + " | ".join(v["summary"]["all"] for v in t["variants"].values()) + " |")

@@ -62,34 +62,38 @@ def test_recorded_default_verdicts_are_those_of_calibration_json():
         assert (len(shared) > 0) == (v["shape"] != "per_seed")
 
 
-def test_independent_test_run_is_what_the_analyses_give_on_the_four_runs():
-    """The record's "independent_test" (run D, seeds 5 and 6) is there exactly when
-    calibration_seeds56.json is, and its checks are what `shape_reproducibility` gives now on A, B,
-    C and D with each analysis unchanged: only checks that involve D, D's seeds compared by the
-    same rule, every recorded run against D."""
+def test_independent_test_runs_are_what_the_analyses_give_on_the_four_runs():
+    """The record's "independent_tests" hold exactly the recorded test runs of TEST_RUNS (D: seeds
+    5 and 6; E: A's command re-run on another machine), and each one's checks are what
+    `shape_reproducibility` gives now on A, B, C and that run with each analysis unchanged: only
+    checks that involve it, its seeds compared by the same rule, every recorded run against it, and
+    a seed it shares with a run of another thread count at the "same seed" level."""
     from coupling_studies.calibration import shape_reproducibility
 
     mod, rec = _module(), _record()
-    test = mod._test_run()
-    assert ("independent_test" in rec) == (test is not None)
-    if test is None:
+    tests = mod._test_runs()
+    assert sorted(rec.get("independent_tests", {})) == sorted(label for label, *_ in tests)
+    if not tests:
         pytest.skip("no independent test run recorded")
-    t = rec["independent_test"]
-    label, D = test
-    assert t["run"]["commit"] == D["commit"] and t["run"]["seeds"] == D["options"]["seeds"]
-    assert not set(D["options"]["seeds"]) & {s for _, r in mod._recorded_runs() for s in r["options"]["seeds"]}
-    assert list(t["variants"]) == [k for k, *_ in mod.variants()]
-    for key, _, shape, floor, scale, _before in mod.variants():
-        want = t["variants"][key]
-        got = shape_reproducibility(mod._recorded_runs() + [test], shape, floor, scale)
-        mine = [c for c in got["checks"] if label in c["compared"].replace(",", " ").split()]
-        assert [c["compared"] for c in mine] == [c["compared"] for c in want["checks"]], key
-        assert {c["level"] for c in mine} == {"seeds", "runs"}
-        assert sum(c["level"] == "runs" for c in mine) == 3 * 4  # A, B, C vs D in four constants
-        for g, w in zip(mine, want["checks"]):
-            assert g["verdict"] == w["verdict"], (key, g["compared"])
-            if g["verdict"] != "shared":
-                assert g["difference"] == pytest.approx(w["difference"], rel=0, abs=FIT_TOL * w["combined_err"]), (key, g["compared"])
-        assert got["summary"]["all"] == want["summary_four_runs"]["all"], key
-        assert want["summary"]["all"] == ("MET" if all(c["verdict"] in ("MET", "shared") for c in mine) else "MISSED")
-        assert want["spread"]["mu_s"]["values"] == pytest.approx([x["mu_s"] for x in got["runs"]], rel=1e-6)
+    recorded = mod._recorded_runs()
+    for label, X, _file, _what in tests:
+        t = rec["independent_tests"][label]
+        assert t["run"]["commit"] == X["commit"] and t["run"]["seeds"] == X["options"]["seeds"]
+        shared_seeds = {s for _, r in recorded if r["options"]["n_threads"] != X["options"]["n_threads"]
+                        for s in r["options"]["seeds"]} & set(X["options"]["seeds"])
+        assert list(t["variants"]) == [k for k, *_ in mod.variants()]
+        for key, _, shape, floor, scale, _before in mod.variants():
+            want = t["variants"][key]
+            got = shape_reproducibility(recorded + [(label, X)], shape, floor, scale)
+            mine = [c for c in got["checks"] if label in c["compared"].replace(",", " ").split()]
+            assert [c["compared"] for c in mine] == [c["compared"] for c in want["checks"]], key
+            assert {c["level"] for c in mine} == {"seeds", "runs"} | ({"same seed"} if shared_seeds else set())
+            assert sum(c["level"] == "runs" for c in mine) == 3 * 4  # A, B, C vs X in four constants
+            for g, w in zip(mine, want["checks"]):
+                assert g["verdict"] == w["verdict"], (key, g["compared"])
+                if g["verdict"] != "shared":
+                    assert g["difference"] == pytest.approx(w["difference"], rel=0, abs=FIT_TOL * w["combined_err"]), \
+                        (key, g["compared"])
+            assert got["summary"]["all"] == want["summary_four_runs"]["all"], key
+            assert want["summary"]["all"] == ("MET" if all(c["verdict"] in ("MET", "shared") for c in mine) else "MISSED")
+            assert want["spread"]["mu_s"]["values"] == pytest.approx([x["mu_s"] for x in got["runs"]], rel=1e-6)

@@ -985,6 +985,84 @@ def test_shared_shape_section_of_docs_calibration_is_the_record():
     _assert_says(_flat(_doc("calibration.md")), claims, "docs/calibration.md", "calibration_shared_shape.json does")
 
 
+def test_independent_tests_section_of_docs_calibration_is_the_record():
+    """docs/calibration.md, "Independent tests": the runs D and E (their commands, environment,
+    costs, steady points) and every check, verdict and constant it quotes are those of
+    calibration_seeds56.json, calibration_rerun_machine2.json and calibration_shared_shape.json's
+    "independent_tests", at the digits shown; E's points all differ from A's."""
+    r = _load("calibration_shared_shape.json")
+    T = r["independent_tests"]
+    D, E = _load("calibration_seeds56.json"), _load("calibration_rerun_machine2.json")
+    A = _load("calibration.json")
+    flat = _flat(_doc("calibration.md"))
+
+    def chk(run, key, name):
+        return next(c for c in T[run]["variants"][key]["checks"] if c["compared"] == name)
+
+    def sd(run, key, name, fmt=".4f"):
+        return f"{chk(run, key, name)['difference']:+{fmt}}".replace("-", "−")
+
+    def const(run, key, k):
+        return T[run]["variants"][key]["run"][k]
+
+    def missed(run, key):
+        return [c["compared"] for c in T[run]["variants"][key]["checks"] if c["verdict"] == "MISSED"]
+
+    for X, f in ((D, "calibration_seeds56.json"), (E, "calibration_rerun_machine2.json")):
+        env = X["benchmark"]["environment"]
+        assert X["commit"].startswith("e04e4a7") and X["date"].startswith("2026-12-18") and X["options"]["n_threads"] == 1
+        assert env["cpu"] == "AMD EPYC" and env["cpus"] == 2
+        assert env["packages"]["numpy"] == "2.4.6" and env["packages"]["numba"] == "0.68.1"
+    assert D["options"]["seeds"] == [5, 6] and D["benchmark"]["command"] == "hopperfem calibrate --case seeds56.toml"
+    assert E["options"]["seeds"] == A["options"]["seeds"] and E["benchmark"]["command"] == "hopperfem calibrate"
+    key = lambda p: (p["seed"], p["target_I"])  # noqa: E731
+    a = {key(p): p["mu"] for p in A["points"]}
+    assert all(a[key(p)] != p["mu"] for p in E["points"]) and len(E["points"]) == len(A["points"])
+    assert E["wall_friction"] == A["wall_friction"]
+    cur, sh = "current", "shared"
+    assert missed("D", cur) == ["mu_s: D seed 5 vs seed 6"] and missed("D", sh) == []
+    assert len(missed("E", cur)) == 12 and missed("E", sh) == ["mu_s: seed 2, B (threads 2) vs E (threads 1)"]
+    floor_mu = ("floored", "shared_no_scale", "shared", "dense_slope", "shared_phi_flat")
+    no_floor = ("current", "shared_unfloored", "shared_phi_floor")
+    assert set(floor_mu) | set(no_floor) == set(T["E"]["variants"])
+    for k in floor_mu:
+        assert T["E"]["variants"][k]["summary"]["runs"] == dict.fromkeys(("mu_s", "mu_2", "I_0", "phi_max"), "MET"), k
+    for k in no_floor:
+        assert {"I_0: A vs E", "I_0: B vs E", "I_0: C vs E", "mu_2: C vs E"} <= set(missed("E", k)), k
+    for k, v in T["D"]["variants"].items():
+        assert (missed("D", k) == []) == (k not in ("current", "shared_phi_flat")), k
+    assert missed("D", "shared_phi_flat") == ["phi_max: B vs D"]
+    for run in ("D", "E"):
+        assert all(v["summary_four_runs"]["all"] == "MISSED" for v in T[run]["variants"].values())
+    ce, cd = T["E"]["variants"][cur]["run"], T["D"]["variants"][cur]["run"]
+    mu_runs = lambda k: [x for x in T["D"]["variants"][k]["spread"]["mu_s"]["values"]] + [const("E", k, "mu_s")]  # noqa: E731
+    assert T["E"]["variants"][sh]["spread"]["mu_s"]["runs"] == ["A", "B", "C", "E"]
+    I0_cur = T["D"]["variants"][cur]["spread"]["I_0"]["values"] + [ce["I_0"]]
+    claims = [
+        f"(2 cores; numpy {D['benchmark']['environment']['packages']['numpy']}, numba "
+        f"{D['benchmark']['environment']['packages']['numba']}, the record's `benchmark.environment`)",
+        f"{D['benchmark']['cpu_seconds']:.0f} s CPU, {D['benchmark']['wall_seconds']:.0f} s wall with the kernels' compilation), "
+        f"{D['steady_points']['steady']} of {D['steady_points']['total']} points steady",
+        f"{E['steady_points']['steady']} of {E['steady_points']['total']} steady, {E['benchmark']['cpu_seconds']:.0f} s CPU, "
+        f"{E['benchmark']['wall_seconds']:.0f} s wall",
+        f"(μ_s {cd['mu_s']:.4f}, A v D {sd('D', cur, 'mu_s: A vs D')}) and misses D's seeds 5 v 6 in μ_s "
+        f"({sd('D', cur, 'mu_s: D seed 5 vs seed 6')})",
+        f"On E it misses 12 checks: its Jop fit gives μ_s {ce['mu_s']:.4f} (A v E {sd('E', cur, 'mu_s: A vs E')}, within ±0.01) "
+        f"but μ_2 = {_pm(ce['mu_2'], ce['mu_2_err'], '.3f')} and I_0 = {_pm(ce['I_0'], ce['I_0_err'], '.3f')}, "
+        f"{100 * (ce['I_0'] / A['I_0'] - 1):.0f} % above A's {A['I_0']:.3f} (A v E {sd('E', cur, 'I_0: A vs E', '.3f')} "
+        f"against a target of {chk('E', cur, 'I_0: A vs E')['target']:.3f})",
+        f"(seeds 5 v 6 {sd('D', sh, 'mu_s: D seed 5 vs seed 6')} in μ_s; μ_s A, B, C v D "
+        + ", ".join(sd("D", sh, f"mu_s: {x} vs D") for x in "ABC") + ")",
+        f"(μ_s {const('E', sh, 'mu_s'):.4f}, A v E {sd('E', sh, 'mu_s: A vs E')}; I_0 {const('E', sh, 'I_0'):.3f}, "
+        f"A v E {sd('E', sh, 'I_0: A vs E', '.3f')})",
+        f"2 of B (2 threads) against E's seed 2 in μ_s ({sd('E', sh, 'mu_s: seed 2, B (threads 2) vs E (threads 1)')})",
+        ", ".join(f"{x:.4f}" for x in mu_runs(sh)) + f" (A–E) under the candidate, range {max(mu_runs(sh)) - min(mu_runs(sh)):.4f}",
+        ", ".join(f"{x:.4f}" for x in mu_runs(cur)) + f" under the default, range {max(mu_runs(cur)) - min(mu_runs(cur)):.4f}, "
+        "with I_0 " + ", ".join(f"{x:.3f}" for x in I0_cur),
+    ]
+    _assert_says(flat, claims, "docs/calibration.md", "the independent test records do")
+
+
 # --- README.md, "Benchmarks": each row quotes the records it names at the digits shown, with the
 # commit and the date they carry.
 
