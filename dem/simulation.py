@@ -45,7 +45,9 @@ from dem.walls import MESH, WallArrays, min_clearance
 log = logging.getLogger(__name__)
 
 # recycling: random drop spots tried per height, and how many times the height is raised by one
-# diameter before giving up (so a drop centre lies within [drop_z, drop_z + 2 _DROP_LIFTS r])
+# diameter among the grains near the drop height (a drop centre within [drop_z, drop_z + 2
+# _DROP_LIFTS r]); past that (a fast discharge whose dropped grains fill the band) the height keeps
+# rising by one diameter, each spot checked against every grain, up to the top of the box
 _DROP_TRIES = 40
 _DROP_LIFTS = 9
 
@@ -561,7 +563,7 @@ class Simulation:
                 if attempt % _DROP_TRIES == _DROP_TRIES - 1:
                     z += 2 * r
             else:
-                raise RuntimeError(f"recycling: no free spot found for particle id {s.ids[i]} at z = {self._drop_z:g} m")
+                cand, z = self._drop_above_band(i, z, stay, idx, lo, hi, centre)
             if z + r > self._box_lo[2] + self._box_len[2]:
                 raise RuntimeError(f"recycling: drop height {z:g} m leaves the box (raise box_hi z)")
             s.x[i] = cand
@@ -576,6 +578,44 @@ class Simulation:
         self.f[idx] = s.mass[idx, None] * self._gravity
         self.t[idx] = 0.0
         self._rebuild(reset=reset)
+
+    def _drop_above_band(self, i, z, stay, idx, lo, hi, centre):
+        """A free drop spot for particle ``i`` from height ``z`` up, past the band `_recycle`
+        searched (its grains all near the drop height): ``_DROP_TRIES`` random spots a height,
+        each checked against every particle that stays and every one already dropped (walls as in
+        `_recycle`), the height raised by one diameter until the top of the box. Returns
+        (spot, height); raises RuntimeError when no height below the box top has a free spot."""
+        d, s = self.discharge, self.state
+        r = s.radius[i]
+        placed = np.zeros(s.n_particles, bool)
+        placed[idx[:int(np.nonzero(idx == i)[0][0])]] = True  # the particles of idx dropped before i
+        mask = stay | placed
+        px, pr = s.x[mask], s.radius[mask]
+        wa = self.wall_arrays
+        clear = np.empty(1)
+        top = self._box_lo[2] + self._box_len[2]
+        while z + r <= top:
+            for _ in range(_DROP_TRIES):
+                if d.recycle_radius is not None:
+                    ang, rr = self._rng.uniform(0, 2 * np.pi), d.recycle_radius * math.sqrt(self._rng.uniform())
+                    xy = centre + rr * np.array([math.cos(ang), math.sin(ang)])
+                else:
+                    xy = self._rng.uniform(lo, hi)
+                cand = np.array([xy[0], xy[1], z])
+                dd = px - cand
+                for k in range(3):
+                    if self._periodic[k]:
+                        dd[:, k] -= self._box_len[k] * np.floor(dd[:, k] / self._box_len[k] + 0.5)
+                ok = bool(np.all(np.sum(dd**2, axis=1) >= (pr + r) ** 2))
+                if ok and len(wa.kind):
+                    min_clearance(wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items,
+                                  cand[None, :], np.array([r]), clear)
+                    ok = clear[0] >= 0.0
+                if ok:
+                    return cand, z
+            z += 2 * r
+        raise RuntimeError(f"recycling: no free spot found for particle id {s.ids[i]} from z = {self._drop_z:g} m "
+                           f"to the top of the box ({top:g} m): raise box_hi z or slow the discharge")
 
     # ------------------------------------------------------------------ Lees–Edwards and the box
     @property

@@ -188,17 +188,18 @@ def test_restart_continues_the_identical_trajectory(tmp_path):
     assert np.array_equal(again.nlist.hist[: again.nlist.n_pairs], ref.nlist.hist[: ref.nlist.n_pairs])
 
 
-def _hopper_box(mode):
-    """Particles in a box whose floor is a plug over a hole: open the plug and discharge."""
+def _hopper_box(mode, top=0.06):
+    """Particles in a box whose floor is a plug over a hole: open the plug and discharge
+    (``top``: the height of the walls and the domain)."""
     rng = np.random.default_rng(4)
     r, L = 0.002, 0.012
     g = np.stack(np.meshgrid(np.arange(5), np.arange(5), np.arange(5), indexing="ij"), -1).reshape(-1, 3)
     x = (g - np.array([2, 2, 0])) * 0.0043 + np.array([0, 0, 0.0025]) + rng.uniform(-2e-4, 2e-4, g.shape)
     st = ParticleState.monodisperse(x, r, 2500)
     mat = Material(**SOFT, restitution=0.5, friction=0.3)
-    walls = WallSet.box((-L, -L, 0.0), (L, L, 0.06), open_faces=("z+", "z-"))
+    walls = WallSet.box((-L, -L, 0.0), (L, L, top), open_faces=("z+", "z-"))
     walls.add(Plane((0, 0, 0), (0, 0, 1)), name="plug")
-    lo, hi = (-L, -L, -0.03), (L, L, 0.06)
+    lo, hi = (-L, -L, -0.03), (L, L, top)
     d = Discharge(mode=mode, outlet_z=-0.01, recycle_lo=(-0.008, -0.008), recycle_hi=(0.008, 0.008),
                   recycle_z=0.035)
     p = SimulationParams(dt=1e-5, box_lo=lo, box_hi=hi)
@@ -286,6 +287,55 @@ def test_recycled_grains_are_dropped_where_they_overlap_no_other_grain(monkeypat
     monkeypatch.setattr(Simulation, "_recycle", recycle_and_check)
     sim.run(6000)
     assert len(checked) > 20 and min(checked) >= 0.0
+
+
+def test_recycling_past_a_full_drop_band_lifts_the_spot_and_overlaps_nothing(monkeypatch):
+    """A fast discharge fills the drop band (the spots near the drop height) with dropped grains;
+    recycling then raises the drop height by one diameter at a time, each spot checked against
+    every grain. Made to happen here with a band of 4 spots at one height (no lift): every recycled
+    grain is dropped where it overlaps no other (brute force), the count is conserved, and drops
+    above the band happened."""
+    import dem.simulation as simulation
+
+    monkeypatch.setattr(simulation, "_DROP_TRIES", 4)
+    monkeypatch.setattr(simulation, "_DROP_LIFTS", 0)
+    sim = _hopper_box("recycle", top=0.12)
+    n0 = sim.state.n_particles
+    sim.run(1000)
+    sim.open_plug("plug")
+    lifted, checked = [], []
+    above, recycle = Simulation._drop_above_band, Simulation._recycle
+
+    def above_and_note(self, i, z, *a):
+        cand, z2 = above(self, i, z, *a)
+        lifted.append(z2 - self._drop_z)
+        return cand, z2
+
+    def recycle_and_check(self, idx):
+        ids = self.state.ids[idx].copy()
+        recycle(self, idx)
+        x, r = self.state.x, self.state.radius
+        for i in np.nonzero(np.isin(self.state.ids, ids))[0]:
+            gap = np.linalg.norm(x - x[i], axis=1) - (r + r[i])
+            gap[i] = np.inf
+            checked.append(gap.min())
+
+    monkeypatch.setattr(Simulation, "_drop_above_band", above_and_note)
+    monkeypatch.setattr(Simulation, "_recycle", recycle_and_check)
+    sim.run(6000)
+    assert sim.n_discharged > 20 and sim.state.n_particles == n0
+    assert len(checked) == sim.n_discharged and min(checked) >= 0.0
+    assert len(lifted) > 5 and max(lifted) >= 2 * 0.002 - 1e-12  # at least one diameter above the band
+
+
+def test_recycling_without_room_up_to_the_box_top_names_the_box():
+    sim = _hopper_box("recycle")
+    sim._drop_z = 0.035
+    stay = np.ones(sim.state.n_particles, bool)
+    stay[0] = False
+    with pytest.raises(RuntimeError, match=r"no free spot .* to the top of the box \(0.06 m\): raise box_hi z"):
+        sim._drop_above_band(0, 0.0595, stay, np.array([0]), np.array([-0.008, -0.008]), np.array([0.008, 0.008]),
+                             np.zeros(2))
 
 
 def test_running_leaves_the_callers_position_and_velocity_arrays_untouched():
