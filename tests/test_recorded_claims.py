@@ -1593,8 +1593,10 @@ def test_liggghts_crosscheck_of_docs_liggghts_is_the_records():
             f"({100 * v['relative_error']:.1f} %, {vd['rate_difference']['in_sigmas']:.1f} combined σ), ρ_b "
             f"{vp['bulk_density']:.0f} ± {vp['bulk_density_error']:.0f} against {vl['bulk_density']:.0f} ± "
             f"{vl['bulk_density_error']:.0f} kg/m³ ({vd['bulk_density_difference']['in_sigmas']:.1f} σ)") in flat
-    assert (vl["rate"], vl["bulk_density"]) == (lg["rate"], lg["bulk_density"])  # "identical in all three"
-    assert (vp["rate"], vp["bulk_density"]) == (p["rate"], p["bulk_density"])  # "the same values as this record"
+    # "the same values as this record, to the last bit or within 1 ulp" (the records of two machines: the engines'
+    # trajectories are the same, the rate's numpy post-processing can differ in the last bit)
+    assert (vl["rate"], vl["bulk_density"]) == pytest.approx((lg["rate"], lg["bulk_density"]), rel=1e-15, abs=0)
+    assert (vp["rate"], vp["bulk_density"]) == pytest.approx((p["rate"], p["bulk_density"]), rel=1e-15, abs=0)
     first = _git_record("d5937c7", "liggghts_crosscheck.json")
     assert (first["liggghts"]["rate"], first["liggghts"]["bulk_density"]) == (lg["rate"], lg["bulk_density"])
     assert f"had the project at {first['project']['rate']:.4f} ± {first['project']['rate_error']:.4f} kg/s" in flat
@@ -2854,13 +2856,16 @@ def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
     val = _load("validation/dem_beverloo_flat_silo.json")
     old = _git_record("9bdff62", "validation/dem_beverloo_flat_silo.json")  # the four-outlet, 0.3 s record
     assert old["provenance"]["commit"].startswith("c0d7553") and len(old["details"]["runs"]) == 4
-    assert [x["rate"] for x in r["runs"]] == [x["rate"] for x in val["details"]["runs"]]
-    assert [x["halves"] for x in r["runs"]] == [x["halves"] for x in val["details"]["runs"]]
+    # "to the last bit or within 1 ulp": the validation record is of another machine, whose numpy post-processing
+    # of the same trajectories can differ in the last bit
+    assert [x["rate"] for x in r["runs"]] == pytest.approx([x["rate"] for x in val["details"]["runs"]], rel=1e-15, abs=0)
+    for a, b in zip(r["runs"], val["details"]["runs"]):
+        assert a["halves"] == pytest.approx(b["halves"], rel=1e-15, abs=0)
     assert (r["design"]["transient_s"], r["design"]["window_s"]) == (0.15, 0.5)
     assert not r["provenance"]["commit"].endswith("dirty")
     f, four, v, t = r["fit"], r["fit_first_four_outlets"], r["validation_record_refit"], r["timing"]
     assert abs(v["C"] - old["measured"]) < 1e-12 and v["commit"] == old["provenance"]["commit"]
-    assert abs(f["C"] - val["measured"]) < 1e-12
+    assert abs(f["C"] - val["measured"]) < 1e-8  # the fit (BLAS) of two machines
 
     def ci(x):
         return f"[{x[0]:.3f}, {x[1]:.3f}]"
