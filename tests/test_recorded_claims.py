@@ -1238,7 +1238,18 @@ def _flow_scaling():
     def row(x, k):
         return (f"{x['n_unknowns'] / 1e3:{k}}k {x['solve_cpu_time']:.1f} s CPU ({x['solve_wall_time']:.0f} s wall)")
 
-    return ["flow_scaling.json", "flow_ladder.json"], [
+    m2 = _load("flow_scaling_machine2.json")
+    b2 = {x["size"]: x for x in m2["rows"]}[0.001]
+    e2 = m2["time_exponent_vs_unknowns"]["current: wedge30 pardiso"]["solve_total_time"]
+    assert b2["solve_wall_time"] == sorted(b2["repeat_wall_times"])[1] and m2["compared_tree"] is None
+    assert b2["discharge_rate"] == pytest.approx(big["discharge_rate"], rel=1e-12) and b2["linear_solves"] == big["linear_solves"]
+    verdict = ("< 30 s MISSED" if b2["solve_wall_time"] >= 30 else "< 30 s MET") + (
+        ", assembly ≤ 25 % and the exponent MET" if b2["assembly_time"] <= 0.25 * b2["solve_wall_time"] and e2 <= 1.1 else "")
+    return ["flow_scaling.json", "flow_ladder.json", "flow_scaling_machine2.json"], [
+        f"{b2['n_unknowns'] / 1e3:.0f}k unknowns **{b2['solve_wall_time']:.1f} s wall** (repeats "
+        + ", ".join(f"{x:.1f}" for x in b2["repeat_wall_times"]) + f"), assembly {b2['assembly_time']:.1f} s "
+        f"({100 * b2['assembly_time'] / b2['solve_wall_time']:.0f} %), linear solve {b2['linear_solve_time']:.1f} s; "
+        f"wall ∝ unknowns^{e2:.2f}: {verdict}",
         f"load {load}, 1 thread, one process per solve): {big['n_unknowns'] / 1e3:.0f}k unknowns "
         f"**{big['solve_cpu_time']:.1f} s CPU** ({big['solve_wall_time']:.0f} s wall), {row(by[0.002], '.0f')}, "
         f"{row(by[0.004], '.1f')}; {' / '.join(str(x['linear_solves']) for x in cur)} linear solves",
