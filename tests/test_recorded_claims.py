@@ -1103,7 +1103,17 @@ def _dem_bed():
     def listed(xs):
         return ", ".join(f"{x:.2f}" for x in xs)
 
-    return ["dem_bed.json", "dem_bed_busy.json"], [
+    m2 = _load("dem_bed_machine2.json")
+    R2 = m2["results"]
+    assert all(R2[n]["liggghts_credited"] == "liggghts_serial_skin0.25d" for n in ("5000", "20000"))
+    assert m2["params"]["steps"] == 2000 and m2["machine"]["busy_processes"] == 0
+    assert all(R2[n]["ratios"]["ours_1_over_liggghts_cpu"] < 2.0 for n in ("5000", "20000"))  # "MISSED"
+    return ["dem_bed.json", "dem_bed_busy.json", "dem_bed_machine2.json"], [
+        f"1 thread **{R2['5000']['ratios']['ours_1_over_liggghts_cpu']:.2f}×** LIGGGHTS at N = 5,000 (per repeat "
+        f"{listed(R2['5000']['ratios_per_repeat']['ours_1_over_liggghts_cpu'])}), "
+        f"**{R2['20000']['ratios']['ours_1_over_liggghts_cpu']:.2f}×** at N = 20,000 "
+        f"({listed(R2['20000']['ratios_per_repeat']['ours_1_over_liggghts_cpu'])}), LIGGGHTS credited with its faster skin "
+        "(0.25 d at both): MISSED",
         f"nothing else running (load {min(loads):.2f}–{max(loads):.2f})",
         f"N = 5,000: 1 thread **{ratio['5000']['ours_1_over_liggghts_cpu']:.2f}×** LIGGGHTS in CPU time (per repeat "
         f"{listed(per['5000']['ours_1_over_liggghts_cpu'])}; LIGGGHTS faster at 0.25 d), 2 threads with the measured "
