@@ -254,21 +254,7 @@ def markdown(r: dict) -> str:
     keys = list(r["variants"])
     w("Each cell: difference (target; 2 one-sigma errors of the difference) verdict.")
     w("")
-    w("| check | " + " | ".join(keys) + " |")
-    w("|---|" + "---|" * len(keys))
-    by = {k: {c["compared"]: c for c in v["checks"]} for k, v in r["variants"].items()}
-    for n in names:
-        cells = []
-        for k in keys:
-            c = by[k].get(n)
-            if c is None:
-                cells.append("—")
-            elif c["verdict"] == "shared":
-                cells.append("shared")
-            else:
-                d = 4 if n.split(":")[0] in ("mu_s", "phi_max") else 3
-                cells.append(f"{c['difference']:+.{d}f} ({c['target']:.{d}f}; {2 * c['combined_err']:.{d}f}) {c['verdict']}")
-        w(f"| {n} | " + " | ".join(cells) + " |")
+    _checks_table(r["variants"], names, w)
     w("")
     w("| summary | " + " | ".join(keys) + " |")
     w("|---|" + "---|" * len(keys))
@@ -346,6 +332,27 @@ def markdown(r: dict) -> str:
     return "\n".join(L)
 
 
+def _checks_table(variants: dict, names, w) -> None:
+    """The table of checks ``names`` (rows) under each analysis of ``variants`` (columns); a cell:
+    difference (target; 2 one-sigma errors of the difference) verdict."""
+    keys = list(variants)
+    w("| check | " + " | ".join(keys) + " |")
+    w("|---|" + "---|" * len(keys))
+    by = {k: {c["compared"]: c for c in v["checks"]} for k, v in variants.items()}
+    for n in names:
+        cells = []
+        for k in keys:
+            c = by[k].get(n)
+            if c is None:
+                cells.append("—")
+            elif c["verdict"] == "shared":
+                cells.append("shared")
+            else:
+                d = 4 if n.split(":")[0] in ("mu_s", "phi_max") else 3
+                cells.append(f"{c['difference']:+.{d}f} ({c['target']:.{d}f}; {2 * c['combined_err']:.{d}f}) {c['verdict']}")
+        w(f"| {n} | " + " | ".join(cells) + " |")
+
+
 def _markdown_test(t: dict, w) -> None:
     """The section of one independent test run (``record``'s "independent_tests")."""
     run = t["run"]
@@ -377,22 +384,7 @@ def _markdown_test(t: dict, w) -> None:
       "difference) verdict.")
     w("")
     keys = list(t["variants"])
-    names = [c["compared"] for c in t["variants"]["current"]["checks"]]
-    by = {k: {c["compared"]: c for c in v["checks"]} for k, v in t["variants"].items()}
-    w("| check | " + " | ".join(keys) + " |")
-    w("|---|" + "---|" * len(keys))
-    for n in names:
-        cells = []
-        for k in keys:
-            c = by[k].get(n)
-            if c is None:
-                cells.append("—")
-            elif c["verdict"] == "shared":
-                cells.append("shared")
-            else:
-                d = 4 if n.split(":")[0] in ("mu_s", "phi_max") else 3
-                cells.append(f"{c['difference']:+.{d}f} ({c['target']:.{d}f}; {2 * c['combined_err']:.{d}f}) {c['verdict']}")
-        w(f"| {n} | " + " | ".join(cells) + " |")
+    _checks_table(t["variants"], [c["compared"] for c in t["variants"]["current"]["checks"]], w)
     w("")
     w("| summary | " + " | ".join(keys) + " |")
     w("|---|" + "---|" * len(keys))

@@ -529,36 +529,19 @@ class Simulation:
             in_col = np.all((others_x[:, :2] >= lo) & (others_x[:, :2] <= hi), axis=1)
             top = float((others_x[in_col, 2] + others_r[in_col]).max()) if in_col.any() else float(self._outlet_z)
             self._drop_z = d.recycle_z if d.recycle_z is not None else top + 1.05 * r_max
-        wa = self.wall_arrays
         if self._periodic[2]:
             px, pr = others_x.copy(), others_r.copy()
         else:  # only grains that reach the heights a drop candidate can take can overlap it
             z_lo, z_hi = self._drop_z - r_max, self._drop_z + (2 * _DROP_LIFTS + 1) * r_max
             near = (others_x[:, 2] + others_r > z_lo) & (others_x[:, 2] - others_r < z_hi)
             px, pr = others_x[near], others_r[near]
-        clear = np.empty(1)
         for i in idx:
             r = s.radius[i]
             z = self._drop_z
             for attempt in range((_DROP_LIFTS + 1) * _DROP_TRIES):
-                if d.recycle_radius is not None:
-                    ang, rr = self._rng.uniform(0, 2 * np.pi), d.recycle_radius * math.sqrt(self._rng.uniform())
-                    xy = centre + rr * np.array([math.cos(ang), math.sin(ang)])
-                else:
-                    xy = self._rng.uniform(lo, hi)
+                xy = self._drop_xy(lo, hi, centre)
                 cand = np.array([xy[0], xy[1], z])
-                ok = True
-                if len(px):
-                    dd = px - cand
-                    for k in range(3):
-                        if self._periodic[k]:
-                            dd[:, k] -= self._box_len[k] * np.floor(dd[:, k] / self._box_len[k] + 0.5)
-                    ok = bool(np.all(np.sum(dd**2, axis=1) >= (pr + r) ** 2))
-                if ok and len(wa.kind):
-                    min_clearance(wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items,
-                                  cand[None, :], np.array([r]), clear)
-                    ok = clear[0] >= 0.0
-                if ok:
+                if self._drop_spot_is_free(cand, r, px, pr):
                     break
                 if attempt % _DROP_TRIES == _DROP_TRIES - 1:
                     z += 2 * r
@@ -579,39 +562,51 @@ class Simulation:
         self.t[idx] = 0.0
         self._rebuild(reset=reset)
 
+    def _drop_xy(self, lo, hi, centre):
+        """A random horizontal drop position: uniform over the recycling disc (``recycle_radius``)
+        or rectangle [lo, hi]."""
+        d = self.discharge
+        if d.recycle_radius is not None:
+            ang, rr = self._rng.uniform(0, 2 * np.pi), d.recycle_radius * math.sqrt(self._rng.uniform())
+            return centre + rr * np.array([math.cos(ang), math.sin(ang)])
+        return self._rng.uniform(lo, hi)
+
+    def _drop_spot_is_free(self, cand, r, px, pr) -> bool:
+        """Whether a sphere of radius ``r`` at ``cand`` overlaps none of the spheres (px, pr)
+        (minimum image on the periodic axes) and no wall."""
+        if len(px):
+            dd = px - cand
+            for k in range(3):
+                if self._periodic[k]:
+                    dd[:, k] -= self._box_len[k] * np.floor(dd[:, k] / self._box_len[k] + 0.5)
+            if not bool(np.all(np.sum(dd**2, axis=1) >= (pr + r) ** 2)):
+                return False
+        wa = self.wall_arrays
+        if len(wa.kind):
+            clear = np.empty(1)
+            min_clearance(wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items,
+                          cand[None, :], np.array([r]), clear)
+            return bool(clear[0] >= 0.0)
+        return True
+
     def _drop_above_band(self, i, z, stay, idx, lo, hi, centre):
         """A free drop spot for particle ``i`` from height ``z`` up, past the band `_recycle`
         searched (its grains all near the drop height): ``_DROP_TRIES`` random spots a height,
         each checked against every particle that stays and every one already dropped (walls as in
         `_recycle`), the height raised by one diameter until the top of the box. Returns
         (spot, height); raises RuntimeError when no height below the box top has a free spot."""
-        d, s = self.discharge, self.state
+        s = self.state
         r = s.radius[i]
         placed = np.zeros(s.n_particles, bool)
         placed[idx[:int(np.nonzero(idx == i)[0][0])]] = True  # the particles of idx dropped before i
         mask = stay | placed
         px, pr = s.x[mask], s.radius[mask]
-        wa = self.wall_arrays
-        clear = np.empty(1)
         top = self._box_lo[2] + self._box_len[2]
         while z + r <= top:
             for _ in range(_DROP_TRIES):
-                if d.recycle_radius is not None:
-                    ang, rr = self._rng.uniform(0, 2 * np.pi), d.recycle_radius * math.sqrt(self._rng.uniform())
-                    xy = centre + rr * np.array([math.cos(ang), math.sin(ang)])
-                else:
-                    xy = self._rng.uniform(lo, hi)
+                xy = self._drop_xy(lo, hi, centre)
                 cand = np.array([xy[0], xy[1], z])
-                dd = px - cand
-                for k in range(3):
-                    if self._periodic[k]:
-                        dd[:, k] -= self._box_len[k] * np.floor(dd[:, k] / self._box_len[k] + 0.5)
-                ok = bool(np.all(np.sum(dd**2, axis=1) >= (pr + r) ** 2))
-                if ok and len(wa.kind):
-                    min_clearance(wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items,
-                                  cand[None, :], np.array([r]), clear)
-                    ok = clear[0] >= 0.0
-                if ok:
+                if self._drop_spot_is_free(cand, r, px, pr):
                     return cand, z
             z += 2 * r
         raise RuntimeError(f"recycling: no free spot found for particle id {s.ids[i]} from z = {self._drop_z:g} m "

@@ -266,13 +266,9 @@ def test_callbacks_and_callers_never_see_a_grain_below_the_outlet(mode):
     assert sim.state.x[:, 2].min() >= sim.discharge.outlet_z
 
 
-def test_recycled_grains_are_dropped_where_they_overlap_no_other_grain(monkeypatch):
-    """Every drop spot is checked against all grains that could reach it (the check only looks at
-    grains near the drop height): brute force over all pairs right after each recycling."""
-    sim = _hopper_box("recycle")
-    sim.run(1000)
-    sim.open_plug("plug")
-    checked = []
+def _recycle_noting_gaps(gaps):
+    """Simulation._recycle that appends, after each recycling, every dropped grain's smallest gap
+    to any other grain (brute force over all of them) to ``gaps``."""
     recycle = Simulation._recycle
 
     def recycle_and_check(self, idx):
@@ -282,9 +278,19 @@ def test_recycled_grains_are_dropped_where_they_overlap_no_other_grain(monkeypat
         for i in np.nonzero(np.isin(self.state.ids, ids))[0]:
             gap = np.linalg.norm(x - x[i], axis=1) - (r + r[i])
             gap[i] = np.inf
-            checked.append(gap.min())
+            gaps.append(gap.min())
 
-    monkeypatch.setattr(Simulation, "_recycle", recycle_and_check)
+    return recycle_and_check
+
+
+def test_recycled_grains_are_dropped_where_they_overlap_no_other_grain(monkeypatch):
+    """Every drop spot is checked against all grains that could reach it (the check only looks at
+    grains near the drop height): brute force over all pairs right after each recycling."""
+    sim = _hopper_box("recycle")
+    sim.run(1000)
+    sim.open_plug("plug")
+    checked = []
+    monkeypatch.setattr(Simulation, "_recycle", _recycle_noting_gaps(checked))
     sim.run(6000)
     assert len(checked) > 20 and min(checked) >= 0.0
 
@@ -304,24 +310,15 @@ def test_recycling_past_a_full_drop_band_lifts_the_spot_and_overlaps_nothing(mon
     sim.run(1000)
     sim.open_plug("plug")
     lifted, checked = [], []
-    above, recycle = Simulation._drop_above_band, Simulation._recycle
+    above = Simulation._drop_above_band
 
     def above_and_note(self, i, z, *a):
         cand, z2 = above(self, i, z, *a)
         lifted.append(z2 - self._drop_z)
         return cand, z2
 
-    def recycle_and_check(self, idx):
-        ids = self.state.ids[idx].copy()
-        recycle(self, idx)
-        x, r = self.state.x, self.state.radius
-        for i in np.nonzero(np.isin(self.state.ids, ids))[0]:
-            gap = np.linalg.norm(x - x[i], axis=1) - (r + r[i])
-            gap[i] = np.inf
-            checked.append(gap.min())
-
     monkeypatch.setattr(Simulation, "_drop_above_band", above_and_note)
-    monkeypatch.setattr(Simulation, "_recycle", recycle_and_check)
+    monkeypatch.setattr(Simulation, "_recycle", _recycle_noting_gaps(checked))
     sim.run(6000)
     assert sim.n_discharged > 20 and sim.state.n_particles == n0
     assert len(checked) == sim.n_discharged and min(checked) >= 0.0
