@@ -24,52 +24,47 @@ def _load(name):
     return json.loads((RESULTS / name).read_text())
 
 
-def test_outlet_study_numbers_quoted_in_the_readme():
-    """README's outlet-study bullet: the hoppers and models recorded (26f5c74: local and dilatant at
-    wedge D/d 6.7, 10, 15 and cone D/d 6, 8, 10), the dilatant rows' discharge errors and its one
-    failure, the local law's range and trend, which rows meet the velocity and wall targets, and
-    the three-point Beverloo fits with their verdicts."""
-    rec = _load("outlet_study.json")
-    assert rec["commit"].startswith("26f5c74")
+def _outlet_readme_bullet(rec):
+    """README's outlet-study bullet as the record gives it."""
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rec["rows"]}
-    assert sorted(by) == sorted((g, D, m) for g, Ds in (("wedge", (6.7, 10.0, 15.0)), ("cone", (6.0, 8.0, 10.0)))
-                                for D in Ds for m in ("local", "dilatant"))
-    failed = [k for k, r in by.items() if r["error"] is not None]
-    assert failed == [("wedge", 15.0, "dilatant")]
-    ok = [r for k, r in by.items() if k not in failed]
-    assert all(r["discharge_met"] for r in ok if r["model"] == "dilatant")
-    assert not any(r["discharge_met"] for r in ok if r["model"] == "local")
-    for g in ("wedge", "cone"):  # "falling with D/d"
-        local = [r["ratio"] for r in sorted(ok, key=lambda r: r["D_over_d"]) if r["geometry"] == g and r["model"] == "local"]
-        assert len(local) == 3 and local == sorted(local, reverse=True)
-    met = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if r["velocity_met"])
-    assert met == [("cone", 8.0, "dilatant"), ("cone", 10.0, "dilatant"), ("wedge", 6.7, "dilatant")]
-    missed = sorted((r["geometry"], round(r["D_over_d"], 1), r["model"]) for r in ok if not r["wall_normal_met"])
-    assert missed == [("cone", 6.0, "dilatant"), ("cone", 6.0, "local"), ("cone", 8.0, "dilatant"),
-                      ("cone", 10.0, "dilatant")]
-    local = [r["ratio"] for r in ok if r["model"] == "local"]
     fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
+    ok = [r for r in rec["rows"] if r["error"] is None]
 
-    def pct(g, D):
-        return f"{100 * (by[g, D, 'dilatant']['ratio'] - 1):+.1f} %".replace("-", "−")
+    def pct(g, D, m="dilatant"):
+        return _minus(f"{100 * (by[g, D, m]['ratio'] - 1):+.1f} %")
 
-    def ci(e, name):
-        return f"{e[name]:.2f} [{e[name + '_ci'][0]:.2f}, {e[name + '_ci'][1]:.2f}]"
+    def stop(g, D):
+        return float(by[g, D, "dilatant"]["error"].split("stopped at ")[1].split(" ")[0])
 
-    stop = by["wedge", 15.0, "dilatant"]["error"].split("stopped at ")[1].split(" ")[0]
-    wl, cl = fits["wedge", "FEM local"], fits["cone", "FEM local"]
-    assert (wl["C_in_dem_interval"], wl["k_in_dem_interval"], cl["C_in_dem_interval"], cl["k_in_dem_interval"]) == \
-        (False, False, True, True)
-    _assert_says(_flat((ROOT / "README.md").read_text()), [
-        f"wedge {pct('wedge', 6.7)} (D/d 6.7), {pct('wedge', 10.0)} (D/d 10), cone {pct('cone', 6.0)} (D/d 6), "
-        f"{pct('cone', 8.0)} (D/d 8), {pct('cone', 10.0)} (D/d 10)",
-        f"no solution at wedge D/d 15 (its path stops at {float(stop):.3f} of the law)",
-        f"the local law {100 * (min(local) - 1):+.0f}–{100 * (max(local) - 1):.0f} %, falling with D/d",
-        f"DEM wedge C = {ci(fits['wedge', 'DEM'], 'C')}, k = {ci(fits['wedge', 'DEM'], 'k')}, the local law's "
-        f"C = {wl['C']:.2f}, k = {wl['k']:.2f} both outside (MISSED); DEM cone C = {ci(fits['cone', 'DEM'], 'C')}, "
-        f"k = {ci(fits['cone', 'DEM'], 'k')}, the local law's {cl['C']:.2f}, {cl['k']:.2f} inside (MET, a wide interval)",
-        f"the dilatant law's {fits['cone', 'FEM dilatant']['C']:.2f}, {fits['cone', 'FEM dilatant']['k']:.2f} inside (MET)",
-    ], "README.md", "outlet_study.json does")
+    def ci(e, k):
+        return f"{e[k]:.2f} [{e[k + '_ci'][0]:.2f}, {e[k + '_ci'][1]:.2f}]"
+
+    dil = [r for r in ok if r["model"] == "dilatant"]
+    local = [r for r in ok if r["model"] == "local"]
+    dw, dc, dilw = fits["wedge", "DEM"], fits["cone", "DEM"], fits["wedge", "FEM dilatant"]
+    vel = sorted((r["geometry"], r["D_over_d"]) for r in ok if r["velocity_met"])
+    assert vel == [("cone", 8.0), ("cone", 10.0), ("wedge", 6.666666666666667)]
+    n_wall = sum(not r["wall_normal_met"] for r in ok)
+    return ("- outlet-size study (`hopperfem sweep coupling_studies/studies/configs/outlet_study.toml`, issue 17): "
+            f"recorded on {rec['date'][:10]} for the 30° wedge at D/d 6.7, 10, 15, 20 and the 30° cone at D/d 6, 8, 10, "
+            "12, local, dilatant and nonlocal laws (`benchmarks/results/outlet_study.md`; not in it: the wedge at D/d 30, "
+            f"whose DEM hopper did not finish): the dilatant law meets the discharge targets in its {len(dil)} solved "
+            f"rows: wedge {pct('wedge', 6.7)} (D/d 6.7), {pct('wedge', 10.0)} (D/d 10), {pct('wedge', 20.0)} (D/d 20), "
+            f"cone {pct('cone', 6.0)} (D/d 6), {pct('cone', 8.0)} (D/d 8), {pct('cone', 10.0)} (D/d 10), and has no "
+            f"solution at wedge D/d 15 and cone D/d 12 (its path stops at {stop('wedge', 15.0):.3f} and "
+            f"{stop('cone', 12.0):.3f} of the law); the local law "
+            f"+{_range_of([100 * (r['ratio'] - 1) for r in local], '.0f')} %, falling with D/d, the nonlocal law (A = "
+            "0.5, not calibrated) close to it; velocity met only by the dilatant law at wedge D/d 6.7 and cone D/d 8 "
+            f"and 10; wall normal stress missed in {n_wall} of {len(ok)} solved rows. Beverloo fits (95 %): DEM wedge "
+            f"C = {ci(dw, 'C')}, k = {ci(dw, 'k')} (four outlets), the dilatant law's C = {dilw['C']:.2f} inside, "
+            f"k = {dilw['k']:.2f} just below (MISSED); DEM cone C = {ci(dc, 'C')}, k = {ci(dc, 'k')}, every model's C "
+            "and k outside (MISSED) (cost per case and what the numbers say: "
+            "[docs/coupling.md](docs/coupling.md#outlet-size-study)).")
+
+
+def test_outlet_study_numbers_quoted_in_the_readme():
+    rec = _load("outlet_study.json")
+    assert _flat(_outlet_readme_bullet(rec)) in _flat((ROOT / "README.md").read_text())
 
 
 # --- docs/coupling.md, "Outlet-size study": its tables regenerated from outlet_study.json at the
@@ -135,50 +130,200 @@ def test_outlet_study_tables_of_docs_coupling_are_the_record():
     assert _table(text, "| geometry | D/d | grains | DEM bed surface [mm] |") == _outlet_bed_rows(rec)
     assert _table(text, "| geometry | source | points (D/d) |") == _outlet_fit_rows(rec)
     nr = {(q["geometry"], q["outlet_size"], q["model"]) for q in rec["not_run"]}
-    assert nr == {(g, D, m) for g, D in (("wedge", 0.06), ("wedge", 0.09), ("cone", 0.036))
-                  for m in ("local", "dilatant", "nonlocal")} | {(g, D, "nonlocal") for g, D in (
-                      ("wedge", 0.02), ("wedge", 0.03), ("wedge", 0.045), ("cone", 0.018), ("cone", 0.024), ("cone", 0.03))}
+    assert nr == {("wedge", 0.09, m) for m in ("local", "dilatant", "nonlocal")} and not rec["failed_cases"]
 
 
-def test_outlet_study_prose_of_docs_coupling_is_the_record():
-    """docs/coupling.md's recorded outlet study: the run, the DEM cone D/d 12 numbers (the record's
-    not_run entry), the targets and what the numbers point to, at the digits shown."""
-    rec = _load("outlet_study.json")
-    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rec["rows"]}
+def _outlet_study_section(rec):
+    """docs/coupling.md's "Recorded study" section as the record gives it: its lines (tables and
+    paragraphs; the run's own facts, commits and times that are in no field of the record, are
+    checked against git and the record by test_outlet_study_section_of_docs_coupling_is_the_record)."""
+    rows = rec["rows"]
+    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
     fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
+    ok = [r for r in rows if r["error"] is None]
+    order = ("local", "dilatant", "nonlocal")
 
-    def pct(g, D, m="dilatant"):
-        return f"{100 * (by[g, D, m]['ratio'] - 1):+.1f} %".replace("-", "−")
+    def pct(g, D, m):
+        return _minus(f"{100 * (by[g, D, m]['ratio'] - 1):+.1f} %")
 
-    def v(g, D, key, m="dilatant"):
+    def v(g, D, m, key):
         return f"{by[g, D, m][key]:.3f}"
 
-    cone12 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.036)
-    for token in ("26006 grains", "574 s CPU / 1356 s wall", "W_DEM = 0.6122 +- 0.0023 kg/s",
-                  "126.8 mm against the FEM fill of 118.8 mm, +2.7 d"):
-        assert token in cone12, token
-    assert rec["commit"].startswith("26f5c74") and rec["code_fingerprint"] == "f5d6040192179be2"
-    dem, loc, dil = fits["wedge", "DEM"], fits["wedge", "FEM local"], fits["cone", "FEM dilatant"]
-    phi = ", ".join(f"{by[g, D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for g, D in
-                    (("wedge", 6.7), ("wedge", 10.0), ("wedge", 15.0)))
-    _assert_says(_flat(_doc("coupling.md")), [
-        "with the code of 26f5c74 in a clean clone (case-cache fingerprint f5d6040192179be2",
-        "**574 s CPU, 1356 s wall**", "W_DEM = 0.6122 ± 0.0023 kg/s", "126.8 mm against the FEM fill of 118.8 mm (+2.7 d)",
-        f"wedge D/d 10 ({pct('wedge', 10.0)}) and cone D/d 10 ({pct('cone', 10.0)})",
-        f"wedge D/d 6.7 {pct('wedge', 6.7)}, cone D/d 6 {pct('cone', 6.0)}, cone D/d 8 {pct('cone', 8.0)}",
-        f"wedge D/d 6.7 ({v('wedge', 6.7, 'velocity_l2')}), cone D/d 8 ({v('cone', 8.0, 'velocity_l2')}) and cone D/d 10 "
-        f"({v('cone', 10.0, 'velocity_l2')})",
-        f"all three dilatant cone rows ({v('cone', 6.0, 'wall_normal_l2')}, {v('cone', 8.0, 'wall_normal_l2')}, "
-        f"{v('cone', 10.0, 'wall_normal_l2')})",
-        f"0.{round(100 * (loc['C'] - dem['C_ci'][1])):02d} above its upper end",
-        f"0.{round(100 * (dem['k_ci'][0] - loc['k'])):02d} below its lower end",
-        f"(C {dil['C']:.2f} in [0.47, 0.97], k {dil['k']:.2f} in [0.23, 2.38])",
-        f"k = {dil['k']:.2f} [{dil['k_ci'][0]:.2f}, {dil['k_ci'][1]:.2f}] and C = {dil['C']:.2f}",
-        f"to φ {phi} (wedge D/d 6.7, 10, 15)",
-        f"({v('wedge', 15.0, 'velocity_l2', 'local')}, scaled {v('wedge', 15.0, 'velocity_l2_scaled', 'local')}) and its "
-        f"φ misfit is {v('wedge', 15.0, 'phi_l2', 'local')} ({v('wedge', 10.0, 'phi_l2', 'local')} at D/d 10)",
-        f"({v('wedge', 10.0, 'velocity_l2')}) does not fall when scaled ({v('wedge', 10.0, 'velocity_l2_scaled')})",
-    ], "docs/coupling.md", "outlet_study.json does")
+    def ci(e, k, f):
+        return f"{e[k]:{f}} [{e[k + '_ci'][0]:{f}}, {e[k + '_ci'][1]:{f}}]"
+
+    hop, seen = [], set()
+    for r in rows:
+        k = (r["geometry"], round(r["D_over_d"], 1))
+        if "n_particles" in r and k not in seen:
+            seen.add(k)
+            hop.append((k, r["n_particles"], r["dem_seconds"]))
+
+    def hl(g):
+        return ", ".join(f"D/d {_dd(k[1])} {n} grains {s:.0f} s" for k, n, s in hop if k[0] == g)
+
+    local, dil, nl = ([r for r in ok if r["model"] == m] for m in order)
+    err = {k: r["error"] for k, r in by.items() if r["error"] is not None}
+
+    def stop(k):
+        return float(err[k].split("stopped at ")[1].split(" ")[0])
+
+    def tangent(k):
+        return err[k].split("the tangent's ds/dsigma ")[1].split(")")[0].split(",")[0].replace("->", "→")
+
+    assert "corrector failed down to the smallest step" in err["wedge", 15.0, "dilatant"]
+    assert "corrector failed down to the smallest step" in err["cone", 12.0, "dilatant"]
+    assert "outer iteration 1 failed" in err["wedge", 20.0, "nonlocal"]
+    dw, dc = fits["wedge", "DEM"], fits["cone", "DEM"]
+    dilw, dilc = fits["wedge", "FEM dilatant"], fits["cone", "FEM dilatant"]
+    locw, locc = fits["wedge", "FEM local"], fits["cone", "FEM local"]
+
+    def nl_gaps(g):
+        return [100 * (by[g, round(r["D_over_d"], 1), "local"]["ratio"] - r["ratio"]) for r in nl if r["geometry"] == g]
+
+    offs = {(r["geometry"], round(r["D_over_d"], 1)): (r["dem_bed_height"] - r["fem_fill_height"])
+            / (r["outlet_size"] / r["D_over_d"]) for r in local}
+    cone_off = [x for (g, _), x in offs.items() if g == "cone"]
+    wedge_off = [offs[k] for k in sorted(k for k in offs if k[0] == "wedge")]
+    dil_large = [r for r in dil if r["D_over_d"] >= 9.99]
+    vel_met = [r for r in ok if r["velocity_met"]]
+    wn_miss = [(r["geometry"], _dd(r["D_over_d"]), r["model"]) for r in
+               sorted(ok, key=lambda q: (q["geometry"], q["D_over_d"], order.index(q["model"]))) if not r["wall_normal_met"]]
+    w20 = by["wedge", 20.0, "local"]
+    out = [
+        "### Recorded study (`benchmarks/results/outlet_study.json`, `.md`, figures in `outlet_study/figures/`)", "",
+        "Run on 2026-12-18 in a clean clone on the 2026-12-18 machine (AMD EPYC, 2 cores), `nice -n 5`, one numba "
+        f"thread a worker, case-cache fingerprint {rec['code_fingerprint']} for every case; the calibration.json of "
+        "c709228 (μs = 0.388, μ2 = 0.986, I0 = 0.838, φ_max = 0.5895, μ_w = 0.278). The config's cases ran in "
+        "`hopperfem sweep` calls on configs that keep its parameters and list a subset of its outlets and models (the "
+        "same case keys): the wedge at D/d 6.7–15 and the cone at D/d 6–12, all three models, with the code of baeafea "
+        "(two workers, 00:05–00:32 UTC); then the wedge at D/d 20 and 30 with the code of b649145 (one worker), whose "
+        "recycling search past a full drop band those hoppers need (it changed dem/ only, outside the fingerprint; the "
+        "hoppers of the first call never reach that search). Every DEM hopper was run here (the machine's RunCache was "
+        "empty); the six hoppers of the previous record (26f5c74, another machine) give the same rates within 2 ulp "
+        "and the same bed heights, and its FEM rows come back within 1e-13. DEM hoppers (grains, the record's DEM wall "
+        f"time): wedge {hl('wedge')}; cone {hl('cone')}.", "",
+        "**Not recorded**: the wedge at D/d 30 (19691 grains): its DEM hopper was stopped unfinished after 47 minutes "
+        "at one core, in the recycling's search past the full drop band (py-spy), which checks each spot against every "
+        "grain; its first attempt, before b649145, had stopped after 111 s with \"recycling: no free spot found\". "
+        "The record lists its three cases as not run.", "",
+        "| wedge D/d (bin) | model | W_DEM ± err [kg/(s m)] | W_FEM | ratio ± DEM error | velocity L2 (scaled to W_DEM) "
+        "| wall normal L2 | wall shear L2 | φ L2 |", "|---|---|---|---|---|---|---|---|---|",
+        *[_outlet_row(r, rows) for r in rows if r["geometry"] == "wedge"], "",
+        "| cone D/d (bin) | model | W_DEM ± err [kg/s] | W_FEM | ratio ± DEM error | velocity L2 (scaled to W_DEM) "
+        "| wall normal L2 | wall shear L2 | φ L2 |", "|---|---|---|---|---|---|---|---|---|",
+        *[_outlet_row(r, rows) for r in rows if r["geometry"] == "cone"], "",
+        f"No solution: the dilatant law at wedge D/d 15 (its path stops at {stop(('wedge', 15.0, 'dilatant')):.3f} of the "
+        f"law, the pseudo-arclength corrector failing down to the smallest step, the tangent's ds/dσ "
+        f"{tangent(('wedge', 15.0, 'dilatant'))}: a fold close ahead) and at cone D/d 12 (at "
+        f"{stop(('cone', 12.0, 'dilatant')):.3f}, the same failure, ds/dσ {tangent(('cone', 12.0, 'dilatant'))}; "
+        "docs/flow.md), and the nonlocal law at wedge D/d 20 (the momentum solve of its first outer iteration does not "
+        "converge). The nonlocal law runs with A = 0.5, not calibrated (docs/fluidity.md).", "",
+        "**Bed height.** The FEM's fill is the top of the bin (the geometry); the DEM's recycled bed surface, measured "
+        "in every hopper:", "",
+        "| geometry | D/d | grains | DEM bed surface [mm] | FEM fill [mm] | DEM − FEM [d] |", "|---|---|---|---|---|---|",
+        *_outlet_bed_rows(rec), "",
+        f"The DEM bed is above the FEM fill in every hopper, by {_range_of(cone_off, '.1f')} d in the cone and by "
+        + ", ".join(f"{x:.1f}" for x in wedge_off) + " d in the wedge (D/d 6.7, 10, 15, 20), growing with the wedge's "
+        "rate: the recycled grains pile onto the bed faster than its surface sinks.", "",
+        "**Beverloo fits** (n fixed: 3/2 plane, 5/2 circular; the same ρ_b = ρ_s φ_max = 1474 kg/m³ for all; 95 % "
+        "intervals from the fit's residuals, Student's t with points − 2 degrees of freedom; the DEM rates' own errors "
+        "do not enter):", "",
+        "| geometry | source | points (D/d) | C [95 %] | k [95 %] | C in DEM's | k in DEM's |", "|---|---|---|---|---|---|---|",
+        *_outlet_fit_rows(rec), "",
+        "**Targets** (issue 17, never adjusted), with the best model, the dilatant law: discharge within 10 % at D/d ≥ "
+        f"10 — **MET in its {len(dil_large)} solved rows**, wedge D/d 10 ({pct('wedge', 10.0, 'dilatant')}) and 20 "
+        f"({pct('wedge', 20.0, 'dilatant')}), cone D/d 10 ({pct('cone', 10.0, 'dilatant')}); **no solution at wedge D/d "
+        "15 and cone D/d 12**, so not met there. Within 15 % at the smallest outlets — **MET**: wedge D/d 6.7 "
+        f"{pct('wedge', 6.7, 'dilatant')}, cone D/d 6 {pct('cone', 6.0, 'dilatant')}, D/d 8 {pct('cone', 8.0, 'dilatant')}. "
+        "The local law misses every discharge target, by "
+        + ", ".join(pct("wedge", D, "local") for D in (6.7, 10.0, 15.0, 20.0)) + " (wedge D/d 6.7–20) and "
+        + ", ".join(pct("cone", D, "local") for D in (6.0, 8.0, 10.0, 12.0)) + " (cone D/d 6–12); the nonlocal law "
+        f"(A = 0.5) is within {max(abs(x) for x in nl_gaps('wedge')):.1f} points of the local law's ratio on the wedge and "
+        f"{_range_of(nl_gaps('cone'), '.1f')} points below it on the cone ("
+        + ", ".join(pct(g, D, "nonlocal") for g, Ds in (("wedge", (6.7, 10.0, 15.0)), ("cone", (6.0, 8.0, 10.0, 12.0)))
+                    for D in Ds) + "). Velocity relative L2 ≤ 15 % — "
+        f"**MET in {len(vel_met)} rows**, all dilatant: wedge D/d 6.7 ({v('wedge', 6.7, 'dilatant', 'velocity_l2')}), cone "
+        f"D/d 8 ({v('cone', 8.0, 'dilatant', 'velocity_l2')}) and 10 ({v('cone', 10.0, 'dilatant', 'velocity_l2')}); missed "
+        f"by every other row (the dilatant wedge D/d 20: {v('wedge', 20.0, 'dilatant', 'velocity_l2')}). Wall normal stress "
+        f"≤ 20 % — missed by the {len([x for x in wn_miss if x[0] == 'cone'])} cone rows "
+        + ", ".join(f"D/d {D} {m}" for g, D, m in wn_miss if g == "cone") + " and the wedge D/d 20 "
+        + " and ".join(m for g, D, m in wn_miss if g == "wedge") + " rows ("
+        + ", ".join(v("wedge", 20.0, m, "wall_normal_l2") for g, D, m in wn_miss if g == "wedge") + "), met by every "
+        "other. Beverloo C and k inside the DEM's 95 % intervals — **MISSED** by every model on both geometries but the "
+        f"dilatant wedge's C ({dilw['C']:.3f} in [{dw['C_ci'][0]:.3f}, {dw['C_ci'][1]:.3f}]; its k {dilw['k']:.3f} just "
+        f"below the DEM's lower end {dw['k_ci'][0]:.3f}). With four cone outlets the DEM's cone interval is narrow (C "
+        f"{ci(dc, 'C', '.3f')}, k {ci(dc, 'k', '.2f')}): the dilatant law's cone k = {dilc['k']:.2f} and C = "
+        f"{dilc['C']:.3f} (three points) are both above it, the local law's k = {locc['k']:.2f} below and C = "
+        f"{locc['C']:.3f} above.", "",
+        "**Where the continuum holds, and what the numbers point to.** (1) The dilatant law, from the calibration cells "
+        f"alone, predicts the rate within {100 * max(abs(r['ratio'] - 1) for r in dil):.1f} % in every row it solves — "
+        "D/d 6–20 (wedge " + ", ".join(pct("wedge", D, "dilatant") for D in (6.7, 10.0, 20.0)) + "; cone "
+        + ", ".join(pct("cone", D, "dilatant") for D in (6.0, 8.0, 10.0)) + "); it has no solution at wedge D/d 15 and "
+        "cone D/d 12 (folds of the path from the constant-density start). The local law, incompressible at the bulk "
+        f"φ_max = 0.59, over-predicts by {_range_of([100 * (r['ratio'] - 1) for r in local], '.0f')} %, the excess falling "
+        "with D/d: the DEM has dilated just above the outlet to φ "
+        + ", ".join(f"{by['wedge', D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for D in (6.7, 10.0, 15.0, 20.0))
+        + " (wedge D/d 6.7–20) and "
+        + ", ".join(f"{by['cone', D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for D in (6.0, 8.0, 10.0, 12.0))
+        + " (cone D/d 6–12), and the rate follows that dilation. (2) The nonlocal law (A = 0.5, not calibrated) keeps "
+        "the local law's constant density, and its rates stay close to the local law's (above): what the local law "
+        "misses at these outlets is the dilation, which the nonlocal fluidity does not supply. (3) The grain-scale "
+        f"offset k: the local law's k is {locw['k']:.2f} on the wedge and {locc['k']:.2f} on the cone against the DEM's "
+        f"{dw['k']:.2f} and {dc['k']:.2f} — the continuum without dilation has almost no outlet-edge loss, and its C "
+        f"({locw['C']:.2f}; {locc['C']:.2f}) is above the DEM's ({dw['C']:.2f}; {dc['C']:.2f}). The dilatant law's k "
+        f"({dilw['k']:.2f} wedge, {dilc['k']:.2f} cone) is of the DEM's size: the dilation supplies the edge loss. (4) "
+        f"The bed height: the DEM's recycled bed stands above the FEM fill by up to {max(wedge_off):.1f} d (wedge D/d 20). "
+        "A Beverloo rate does not depend on the head above the hopper, and the dilatant law's rate at wedge D/d 20 is "
+        f"within {100 * abs(by['wedge', 20.0, 'dilatant']['ratio'] - 1):.1f} %, but the fields are not: there its velocity "
+        f"misfit is {v('wedge', 20.0, 'dilatant', 'velocity_l2')} (scaled {v('wedge', 20.0, 'dilatant', 'velocity_l2_scaled')}) "
+        f"and its φ misfit {v('wedge', 20.0, 'dilatant', 'phi_l2')}, against {v('wedge', 10.0, 'dilatant', 'velocity_l2')} "
+        f"and {v('wedge', 10.0, 'dilatant', 'phi_l2')} at D/d 10, with "
+        f"{1e3 * (w20['dem_bed_height'] - w20['fem_fill_height']):.0f} mm of DEM bed above the FEM domain: how much of "
+        "that misfit the deeper bed explains has not been separated. (5) The φ fields differ by "
+        f"{_range_of([r['phi_l2'] for r in ok], '.2f')} for every model: the DEM's φ is lower along the walls and near "
+        "the free surface (`fields_cone.png`), which neither law produces. (6) The dilatant law's cone wall normal "
+        f"stress misfit ({_range_of([r['wall_normal_l2'] for r in dil if r['geometry'] == 'cone'], '.2f')}) is larger "
+        f"than the local law's ({_range_of([r['wall_normal_l2'] for r in local if r['geometry'] == 'cone'], '.2f')}). (7) "
+        "Cost: a case's cost is mostly the DEM hopper and the coarse-graining of its snapshots onto the FEM vertices; "
+        f"the recycling's step cost grows with the rate (wedge D/d 20: {w20['dem_seconds']:.0f} s of DEM for "
+        f"{w20['n_particles']} grains, D/d 15 {by['wedge', 15.0, 'local']['dem_seconds']:.0f} s for "
+        f"{by['wedge', 15.0, 'local']['n_particles']}).", ""]
+    return out
+
+
+def test_outlet_study_section_of_docs_coupling_is_the_record():
+    """docs/coupling.md, "Recorded study": every table and paragraph is what the record gives
+    (`_outlet_study_section`), and the facts the prose states beyond the record's fields hold: the
+    previous record's (26f5c74) DEM rates within 2 ulp and bed heights equal, its FEM rows within
+    1e-13; the trends it names ("falling with D/d", "growing with the wedge's rate")."""
+    import numpy as np
+
+    rec = _load("outlet_study.json")
+    flat = _flat(_doc("coupling.md"))
+    blocks = [b for b in "\n".join(_outlet_study_section(rec)).split("\n\n") if b.strip()]
+    missing = [b[:100] for b in blocks if _flat(b) not in flat]
+    assert not missing, missing
+    assert rec["code_fingerprint"] == "b066b38c7e663aeb" and rec["date"].startswith("2026-12-18")
+    old = _git_record("dbd8449", "outlet_study.json")  # the record of 26f5c74, before this one
+    assert old["commit"].startswith("26f5c74")
+    new = {(r["geometry"], r["outlet_size"], r["model"]): r for r in rec["rows"]}
+    for r in old["rows"]:
+        n = new[r["geometry"], r["outlet_size"], r["model"]]
+        if r["W_dem"] is not None:
+            assert abs(n["W_dem"] - r["W_dem"]) <= 2 * np.spacing(r["W_dem"]) and n["dem_bed_height"] == r["dem_bed_height"]
+        if r["W_fem"] is not None:
+            assert n["W_fem"] == pytest.approx(r["W_fem"], rel=1e-13, abs=0)
+    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rec["rows"]}
+    for g, Ds in (("wedge", (6.7, 10.0, 15.0, 20.0)), ("cone", (6.0, 8.0, 10.0, 12.0))):
+        local = [by[g, D, "local"]["ratio"] for D in Ds]
+        assert local == sorted(local, reverse=True), g  # "the excess falling with D/d"
+    bed = [by["wedge", D, "local"]["dem_bed_height"] - by["wedge", D, "local"]["fem_fill_height"] for D in (6.7, 10.0, 15.0, 20.0)]
+    assert bed == sorted(bed)  # "growing with the wedge's rate"
+    assert all(r["model"] == "dilatant" for r in rec["rows"] if r["velocity_met"])  # "all dilatant"
+    assert sorted(k for k, r in by.items() if r["error"]) == [("cone", 12.0, "dilatant"), ("wedge", 15.0, "dilatant"),
+                                                             ("wedge", 20.0, "nonlocal")]
+    assert all(e["source"] == "DEM" or not (e.get("C_in_dem_interval") and e.get("k_in_dem_interval")) for e in rec["beverloo"])
 
 
 def test_main_comparison_numbers_quoted_in_the_docs():
@@ -2903,88 +3048,6 @@ def test_flat_silo_design_paragraph_of_docs_dem_is_the_record():
         f"(the six-outlet correlation is {f['C_k_correlation']:.3f})",
     ], "docs/dem.md", "flat_silo_design.json does")
     assert half(four) > 0.12 and half(v) > 0.12 > half(f)  # "too loose to test it at 12 %"
-
-
-def test_what_the_outlet_numbers_point_to_in_docs_coupling_is_the_record():
-    """docs/coupling.md, "Where the continuum holds, and what the numbers point to": each model's
-    rate errors, the DEM's φ above the outlet in the cone, the local fits' k and C against the
-    DEM's, the bed offsets, the scaled local velocity misfits, the φ and wall-stress misfit ranges
-    are outlet_study.json's at the digits shown."""
-    rec = _load("outlet_study.json")
-    ok = [r for r in rec["rows"] if r["error"] is None]
-    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in ok}
-    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
-    hoppers = {"wedge": (6.7, 10.0, 15.0), "cone": (6.0, 8.0, 10.0)}
-
-    def pcts(g, m, fmt):
-        return ", ".join(_minus(f"{100 * (by[g, D, m]['ratio'] - 1):{fmt}}") for D in hoppers[g] if (g, D, m) in by)
-
-    def rng(rows, key):
-        return _range_of([r[key] for r in rows], ".2f")
-
-    dil = [r for r in ok if r["model"] == "dilatant"]
-    local = [r for r in ok if r["model"] == "local"]
-    offset = {(r["geometry"], round(r["D_over_d"], 1)): (r["dem_bed_height"] - r["fem_fill_height"])
-              / (r["outlet_size"] / r["D_over_d"]) for r in local}
-    cone12 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.036 and q["model"] == "local")
-    assert "+2.7 d" in cone12
-    cone_bed = [v for (g, _), v in offset.items() if g == "cone"] + [2.7]
-    w15 = by["wedge", 15.0, "local"]
-    phi_gap = max(abs(r["phi_l2"] - by[r["geometry"], round(r["D_over_d"], 1), "local"]["phi_l2"]) for r in dil)
-    assert phi_gap < 0.01
-    loc = {g: fits[g, "FEM local"] for g in hoppers}
-    dem = {g: fits[g, "DEM"] for g in hoppers}
-    _assert_says(_flat(_doc("coupling.md")), [
-        f"predicts the rate within {100 * max(abs(r['ratio'] - 1) for r in dil):.1f} % in every row it solves",
-        f"(wedge {pcts('wedge', 'dilatant', '+.1f')} %; cone {pcts('cone', 'dilatant', '+.1f')} %)",
-        f"over-predicts by {_range_of([100 * (r['ratio'] - 1) for r in local], '.0f')} %, the excess falling with D/d "
-        f"(wedge {pcts('wedge', 'local', '+.0f')} %; cone {pcts('cone', 'local', '+.0f')} %)",
-        "and " + ", ".join(f"{by['cone', D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for D in hoppers["cone"])
-        + " (cone D/d 6, 8, 10)",
-        f"the local law's k is {loc['wedge']['k']:.2f} on the wedge and {loc['cone']['k']:.2f} on the cone against the "
-        f"DEM's {dem['wedge']['k']:.2f} and {dem['cone']['k']:.2f}",
-        f"its C ({loc['wedge']['C']:.2f}; {loc['cone']['C']:.2f}) is at or above the DEM's ({dem['wedge']['C']:.2f}; "
-        f"{dem['cone']['C']:.2f})",
-        f"stands {_range_of(cone_bed, '.1f')} d above the FEM fill in the cone and "
-        + ", ".join(f"{offset['wedge', D]:.1f}" for D in hoppers["wedge"]) + " d in the wedge",
-        f"the scaled local velocity fields are within "
-        f"{rng([r for r in local if r['D_over_d'] <= 10.01], 'velocity_l2_scaled')}",
-        f"the {1e3 * (w15['dem_bed_height'] - w15['fem_fill_height']):.0f} mm of bed above the FEM domain",
-        f"The φ fields differ by {rng(ok, 'phi_l2')} for every model, the dilatant φ L2 within 0.01 of the local law's",
-        f"cone wall normal stress misfit ({rng([r for r in dil if r['geometry'] == 'cone'], 'wall_normal_l2')}) is larger "
-        f"than the local law's ({rng([r for r in local if r['geometry'] == 'cone'], 'wall_normal_l2')}); the wedge rows "
-        f"are not affected ({rng([r for r in dil if r['geometry'] == 'wedge'], 'wall_normal_l2')})",
-        f"(the D/d 10 local case {cone12.split('(the D/d 10 local case: ')[1].split(')')[0]})",
-        f"(D/d 15: 54 ms CPU per discharging step, 729 s CPU for {w15['n_particles']} grains, against the D/d 12 "
-        f"cone's 574 s CPU, about 90 s of it compilation, for {26006 / w15['n_particles']:.1f} times the grains)",
-    ], "docs/coupling.md", "outlet_study.json does")
-    w20 = next(q["reason"] for q in rec["not_run"] if q["outlet_size"] == 0.06 and q["model"] == "local")
-    assert ("26006 grains, code of 1d22341, 574 s CPU / 1356 s wall at load 5-6 with about 90 s of numba compilation"
-            in cone12 and f"({w15['n_particles']} grains, 729 s CPU, 54 ms CPU per discharging step" in w20)
-    # the D/d 12 cone's CPU per discharging step is in no record (b0a5ed0's message only: CHANGELOG.md)
-    assert " ms CPU per" not in _flat(_doc("coupling.md")).replace("54 ms CPU per discharging step", "")
-
-
-def test_dem_hopper_runs_of_the_outlet_study_in_docs_coupling_are_the_record():
-    """docs/coupling.md, "Recorded": the DEM hoppers' grains and wall times are outlet_study.json's
-    (``n_particles``, ``dem_seconds``); the two 07e0332 runs' CPU times (and their wall times with
-    the compilation) are those of the message of 9c0f77f, which ran them."""
-    rec = _load("outlet_study.json")
-    dem = {}
-    for r in rec["rows"]:
-        if "n_particles" in r:  # a row without a solution carries no DEM fields
-            dem.setdefault((r["geometry"], round(r["D_over_d"], 1)), (r["n_particles"], r["dem_seconds"]))
-    first = [dem[k] for k in (("wedge", 6.7), ("wedge", 10.0), ("cone", 6.0), ("cone", 8.0))]
-    later = [dem[k] for k in (("wedge", 15.0), ("cone", 10.0))]
-    message = _flat(_git_message("9c0f77f"))
-    assert "wedge D/d 15 7285 grains 729 s CPU / 1825 s wall" in message
-    assert "cone D/d 10 15050 grains 414 s CPU / 836 s wall" in message
-    _assert_says(_flat(_doc("coupling.md")), [
-        "were run with the code of 7785328 (" + ", ".join(str(n) for n, _ in first) + " grains; "
-        + ", ".join(f"{s:.0f}" for _, s in first) + " s wall)",
-        f"with 07e0332 ({later[0][0]} and {later[1][0]} grains; {later[0][1]:.0f} and {later[1][1]:.0f} s wall, the "
-        "record's DEM times as for the others; 729 and 414 s CPU, 1825 and 836 s wall in 9c0f77f's message)",
-    ], "docs/coupling.md", "outlet_study.json and 9c0f77f's message do")
 
 
 def test_bin_width_paragraph_of_docs_dem_is_the_record():
