@@ -1249,16 +1249,24 @@ def _dem_bed():
         return ", ".join(f"{x:.2f}" for x in xs)
 
     m2 = _load("dem_bed_machine2.json")
-    R2 = m2["results"]
+    R2, mm2 = m2["results"], m2["machine"]
     assert all(R2[n]["liggghts_credited"] == "liggghts_serial_skin0.25d" for n in ("5000", "20000"))
-    assert m2["params"]["steps"] == 2000 and m2["machine"]["busy_processes"] == 0
+    assert m2["params"]["steps"] == 2000 and mm2["busy_processes"] == 0 and m2["params"]["threads"] == [1, 2]
+    assert mm2["threading_layer"] == "omp" and mm2["fixed_threads_also"]
     assert all(R2[n]["ratios"]["ours_1_over_liggghts_cpu"] < 2.0 for n in ("5000", "20000"))  # "MISSED"
+    assert all(R2[n]["ratios"]["speedup_2_threads_wall"] >= 1.8 for n in ("5000", "20000"))  # "MET"
+    loads2 = [mm2["load_before"][0]] + [x[0] for x in mm2["load_after_each_size"]]
     return ["dem_bed.json", "dem_bed_busy.json", "dem_bed_machine2.json"], [
+        f"nothing else running, load {min(loads2):.2f}–{max(loads2):.2f}, `benchmarks/results/dem_bed_machine2.*`",
         f"1 thread **{R2['5000']['ratios']['ours_1_over_liggghts_cpu']:.2f}×** LIGGGHTS at N = 5,000 (per repeat "
         f"{listed(R2['5000']['ratios_per_repeat']['ours_1_over_liggghts_cpu'])}), "
         f"**{R2['20000']['ratios']['ours_1_over_liggghts_cpu']:.2f}×** at N = 20,000 "
         f"({listed(R2['20000']['ratios_per_repeat']['ours_1_over_liggghts_cpu'])}), LIGGGHTS credited with its faster skin "
         "(0.25 d at both): MISSED",
+        f"2 threads with the measured thread choice **{R2['5000']['ratios']['speedup_2_threads_wall']:.2f}×** our 1 thread "
+        f"at N = 5,000 ({listed(R2['5000']['ratios_per_repeat']['speedup_2_threads_wall'])}) and "
+        f"**{R2['20000']['ratios']['speedup_2_threads_wall']:.2f}×** at N = 20,000 "
+        f"({listed(R2['20000']['ratios_per_repeat']['speedup_2_threads_wall'])}): ≥ 1.8 idle MET",
         f"nothing else running (load {min(loads):.2f}–{max(loads):.2f})",
         f"N = 5,000: 1 thread **{ratio['5000']['ours_1_over_liggghts_cpu']:.2f}×** LIGGGHTS in CPU time (per repeat "
         f"{listed(per['5000']['ours_1_over_liggghts_cpu'])}; LIGGGHTS faster at 0.25 d), 2 threads with the measured "
