@@ -1288,7 +1288,12 @@ def _dem_walls():
     assert (new["n_particles"], new["params"]["n_around"], new["params"]["threads"]) == (15000, 48, 1)
     assert not new["provenance"]["commit"].endswith("dirty")
     listed = lambda xs: ", ".join(f"{x:.2f}" for x in xs)  # noqa: E731
-    return ["dem_walls.json"], [
+    m2 = _load("dem_walls_machine2.json")
+    assert (m2["n_particles"], m2["params"]["n_around"], m2["params"]["threads"]) == (15000, 48, 1)
+    assert m2["ratio_mesh_to_analytic_cpu"] > 1.3  # "MISSED"
+    return ["dem_walls.json", "dem_walls_machine2.json"], [
+        f"`benchmarks/results/dem_walls_machine2.*`): **{m2['ratio_mesh_to_analytic_cpu']:.2f}** in CPU time (per repeat "
+        f"{listed(m2['ratio_per_repeat_cpu'])}): MISSED",
         f"**{new['ratio_mesh_to_analytic_cpu']:.2f}** in CPU time (per repeat {listed(new['ratio_per_repeat_cpu'])}), "
         f"wall-clock {new['ratio_mesh_to_analytic']:.2f} (per repeat {listed(new['ratio_per_repeat'])}), the two "
         f"measured side by side in one run",
@@ -1317,6 +1322,9 @@ def _compile_time():
 
 def _dem_discharge():
     new, mid, old = _load("dem_discharge.json"), _load("dem_discharge_682e71c.json"), _load("dem_discharge_4c18362.json")
+    m2 = _load("dem_discharge_machine2.json")
+    r2 = {1e3 * x["outlet_m"]: x["ratio_discharge_to_rest"] for x in m2["results"]}
+    assert (m2["meta"]["grains"], m2["meta"]["threads"]) == (5000, 1) and r2[20] <= 1.2 < r2[40]  # "D = 40 mm MISSED"
     r = {1e3 * x["outlet_m"]: x["ratio_discharge_to_rest"] for x in new["results"]}
     m = [x["ratio_discharge_to_rest"] for x in mid["results"]]
     o = [x["ratio_discharge_to_rest"] for x in old["results"]]
@@ -1326,7 +1334,9 @@ def _dem_discharge():
     rest_mid = [x["median"]["rest"]["ms_per_step"] for x in mid["results"]]
     lig_now = _load("dem_bed.json")["results"]["5000"]["runs"]["liggghts_serial_skin0.25d"]["psps_cpu"]
     lig_then = _load("dem_bed_run7_1916.json")["results"]["5000"]["runs"]["liggghts_serial"]["psps_cpu"]
-    return ["dem_discharge.json", "dem_discharge_682e71c.json", "dem_discharge_4c18362.json"], [
+    return ["dem_discharge.json", "dem_discharge_682e71c.json", "dem_discharge_4c18362.json", "dem_discharge_machine2.json"], [
+        f"`benchmarks/results/dem_discharge_machine2.*`): **{r2[20]:.2f} (D = 20 mm), {r2[40]:.2f} (D = 40 mm)**: D = 40 mm "
+        "MISSED",
         f"**{r[20]:.2f} (D = 20 mm), {r[40]:.2f} (D = 40 mm)**",
         f"{m[0]:.2f} / {m[1]:.2f} at {mid['provenance']['code_commit']} and {o[0]:.2f} / {o[1]:.2f} with a list rebuild "
         f"per outlet crossing at {old['provenance']['code_commit']}",
