@@ -77,18 +77,12 @@ def _involves(name: str, label: str) -> bool:
     return label in re.split(r"[ ,()]+", name.split(": ", 1)[1])
 
 
-def _verdict(rows):
-    """`shape_reproducibility`'s summary verdict of ``rows``: None without a non-shared row, MET when every one is."""
-    rows = [c for c in rows if c["verdict"] != "shared"]
-    return None if not rows else ("MET" if all(c["verdict"] == "MET" for c in rows) else "MISSED")
-
-
 def independent_test(runs, test, file: str, what: str) -> dict:
     """Each analysis of `variants` (unchanged, with the rule unchanged) on the recorded runs plus the
     test run: the checks that involve the test run (its two seeds; every recorded run against it),
     their summary, the summary of all four runs' checks, the realizations over the four runs, and
     the test run's constants."""
-    from coupling_studies.calibration import shape_reproducibility
+    from coupling_studies.calibration import shape_check_summary, shape_reproducibility
 
     label, r = test
     out = {"what": (f"run {label} ({what}: seeds {', '.join(map(str, r['options']['seeds']))}, "
@@ -101,9 +95,7 @@ def independent_test(runs, test, file: str, what: str) -> dict:
     for key, name, shape, floor, scale, before in variants():
         full = shape_reproducibility(runs + [test], shape, floor, scale)
         checks = [c for c in full["checks"] if _involves(c["compared"], label)]
-        summary = {lv: {k: _verdict([c for c in checks if c["level"] == lv and c["compared"].startswith(k + ":")])
-                        for k in full["targets"]} for lv in ("seeds", "same seed", "runs")}
-        summary["all"] = _verdict(checks)
+        summary = shape_check_summary(checks)
         spread = {}
         for k in full["targets"]:
             v = [x[k] for x in full["runs"]]

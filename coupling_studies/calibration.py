@@ -1485,6 +1485,20 @@ def analyse_points_shape(points: list, dense_I_max: float = 0.3, shape: str = "s
     return out
 
 
+def shape_check_summary(checks: list) -> dict:
+    """The summary of `shape_reproducibility`'s ``checks``: per level ("seeds", "same seed",
+    "runs") and constant, and "all": None without a row that is not "shared", MET when every such
+    row is MET, else MISSED."""
+    def verdict(rows):
+        rows = [c for c in rows if c["verdict"] != "shared"]
+        return None if not rows else ("MET" if all(c["verdict"] == "MET" for c in rows) else "MISSED")
+
+    summary = {lv: {k: verdict([c for c in checks if c["level"] == lv and c["compared"].startswith(k + ":")])
+                    for k in REPRODUCIBILITY_TARGETS} for lv in ("seeds", "same seed", "runs")}
+    summary["all"] = verdict(checks)
+    return summary
+
+
 def shape_reproducibility(runs: list, shape: str = "shared", error_floor: dict | None = STRAIN_NOISE_FLOOR,
                           scale: bool = True) -> dict:
     """The issue's reproducibility check under an analysis option, by a rule that a shared shape
@@ -1540,13 +1554,7 @@ def shape_reproducibility(runs: list, shape: str = "shared", error_floor: dict |
                 checks.append(dict(_compare(f"{k}: {la} vs {lb}", a[k], a[k + "_err"], b[k], b[k + "_err"], kind, tol),
                                    level="runs"))
 
-    def verdict(rows):
-        rows = [c for c in rows if c["verdict"] != "shared"]
-        return None if not rows else ("MET" if all(c["verdict"] == "MET" for c in rows) else "MISSED")
-
-    summary = {lv: {k: verdict([c for c in checks if c["level"] == lv and c["compared"].startswith(k + ":")])
-                    for k in REPRODUCIBILITY_TARGETS} for lv in ("seeds", "same seed", "runs")}
-    summary["all"] = verdict(checks)
+    summary = shape_check_summary(checks)
     real = {}
     for k in sorted(set(compared) | set(REPRODUCIBILITY_TARGETS)):
         row = {}

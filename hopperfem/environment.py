@@ -1,9 +1,10 @@
 """The machine and library versions a run used, recorded beside its results.
 
-DEM trajectories are chaotic: the same code, seeds and thread count give bitwise the same run on
-one machine and installation, and a different realization (same statistics) where the CPU or the
-compiled kernels' floating-point code differ (numba/LLVM versions, instruction sets). A record that
-says where it ran lets a reader tell "another realization" from "another result".
+The same code, seeds and thread count give bitwise the same DEM run on one machine and
+installation. On another, a chaotic run can become another realization of the same statistics
+(the rheometer cells did between the machines of 2026-12-17 and 2026-12-18, the hopper runs did
+not; docs/calibration.md). A record that says where it ran lets a reader tell "another
+realization" from "another result".
 """
 
 from __future__ import annotations
