@@ -32,8 +32,9 @@ POUR_FRACTION = 0.28
 #: work-around; 2: `dem.hopper`'s analytic walls and the DEM's own recycling; 3: grains below the
 #: outlet taken out at the next list rebuild, logged at their crossing time; 4: `dem.hopper`'s one
 #: discharge protocol (outlet at -2 d instead of -3 d, settled below 0.01 m/s instead of 0.02 m/s,
-#: snapshots spread from the window start, the batch-means rate of `dem.hopper.discharge_rate`).
-DEM_SETUP_VERSION = 4
+#: snapshots spread from the window start, the batch-means rate of `dem.hopper.discharge_rate`);
+#: 5: the recycling holds the bed surface at the fill height (`dem.params.Discharge.recycle_hold`).
+DEM_SETUP_VERSION = 5
 
 #: DEM threads of a comparison unless asked otherwise: fixed, so that the same command gives the
 #: same numbers on an idle and on a busy machine (the partition of the force sums follows
@@ -142,20 +143,33 @@ def run_dem_hopper(geometry, o: DemHopperOptions, progress: bool = False):
     dt = 0.999 * o.rayleigh_fraction * materials[0].rayleigh_time(r)
     n_threads = dem_threads(o.n_threads)
     sim = pour_column(hop, materials, dt, np.full(n, r), z_pour, seed=o.seed, discharge="recycle",
-                      wall_clearance=d, pairs=pairs, rayleigh_fraction=o.rayleigh_fraction, n_threads=n_threads)
+                      wall_clearance=d, hold_height=geometry.top_height, pairs=pairs,
+                      rayleigh_fraction=o.rayleigh_fraction, n_threads=n_threads)
     protocol = DischargeProtocol(settle_time=o.settle_time, max_settle_time=o.max_extra_settle_time,
                                  transient=o.transient_time, window=o.window_time, n_snapshots=o.n_snapshots)
     run = run_discharge(sim, protocol, progress=progress)
     info = {"n_particles": n, "dt": dt, "z_pour": z_pour, "pour_fraction": POUR_FRACTION, "n_threads": n_threads,
             "outlet_z": hop.outlet_z, "settled_rms_speed": run.settled_rms_speed, "t_open": run.t_open,
             "protocol": protocol.to_dict(), "n_escaped": int(sim.n_escaped),
-            "n_discharged": int(sim.n_discharged), "series_columns": list(SERIES_COLUMNS)}
+            "n_discharged": int(sim.n_discharged), "series_columns": list(SERIES_COLUMNS),
+            "hold_height": geometry.top_height, "waiting_window": waiting_in_window(run, n)}
     arrays = {"discharge_record": np.asarray(run.record, float), "series": run.series_table(),
               **snapshot_arrays(run.snapshots)}
     meta = {"n_particles": int(run.snapshots[0].n_particles), "n_snapshots": len(run.snapshots),
             "window": [float(run.window[0]), float(run.window[1])], "dt": float(dt),
             "seconds": time.perf_counter() - t0, "info": info}
     return arrays, meta
+
+
+def waiting_in_window(run, n_total: int) -> dict:
+    """Grains waiting outside the domain for a free drop spot at the fill height (the recycling's
+    hold, `dem.params.Discharge.recycle_hold`) over the measurement window of ``run``: min, mean
+    and max of ``n_total`` minus the grains in the domain, from the light series. A minimum of 0
+    means the bed was below the fill height at times (the hold cannot add grains)."""
+    t, n_in = np.asarray(run.series["time"], float), np.asarray(run.series["n_particles"], float)
+    sel = (t >= run.window[0]) & (t <= run.window[1])
+    w = n_total - (n_in[sel] if sel.any() else n_in[-1:])
+    return {"min": int(w.min()), "mean": float(w.mean()), "max": int(w.max())}
 
 
 def snapshot_arrays(snapshots) -> dict:
@@ -188,24 +202,54 @@ def dem_discharge_rate(record: np.ndarray, window, per_depth: float | None):
     return rate * scale, err * scale
 
 
-def free_surface_height(snapshots, geometry, diameter: float) -> float:
-    """Mean height [m] of the bed surface in the central half of the bin: per column of width 2d
-    the highest particle centre, averaged over columns and snapshots."""
-    half = 0.25 * geometry.bin_size
-    tops = []
+def _slab_volume(zc, r, z1, z2):
+    """Volume of spheres (centres at heights zc, radii r) between the heights z1 < z2."""
+    def below(h):  # volume of the part of each sphere below height h
+        u = np.clip(h - zc, -r, r)
+        return np.pi * (2.0 * r**3 / 3.0 + r * r * u - u**3 / 3.0)
+    return below(z2) - below(z1)
+
+
+def solid_fraction_profile(snapshots, geometry, diameter: float):
+    """(heights, solid fraction) of the central half of the bin (|x| or r <= bin/4) in slices
+    one grain diameter thick from the outlet plane to above the highest grain, averaged over
+    the snapshots: each sphere counted with its exact volume in each slice, by its centre's
+    horizontal position."""
+    quarter = 0.25 * geometry.bin_size
+    area = np.pi * quarter**2 if geometry.axisymmetric else 2 * quarter * float(geometry.depth)
+    z_max = max(float(s.x[:, 2].max()) for s in snapshots if s.n_particles) + diameter
+    edges = np.arange(0.0, z_max + diameter, diameter)
+    phi = np.zeros(len(edges) - 1)
     for s in snapshots:
-        x = s.x
-        h = np.hypot(x[:, 0], x[:, 1]) if geometry.axisymmetric else x[:, 0]
-        sel = np.abs(h) <= half
-        if not sel.any():
-            continue
-        cols = np.floor((h[sel] + half) / (2 * diameter)).astype(int)
-        z = x[sel, 2]
-        for c in np.unique(cols):
-            tops.append(z[cols == c].max())
-    if not tops:
-        raise ValueError("free_surface_height: no particles in the central part of the bin")
-    return float(np.mean(tops))
+        h = np.hypot(s.x[:, 0], s.x[:, 1]) if geometry.axisymmetric else s.x[:, 0]
+        sel = np.abs(h) <= quarter
+        zc, r = s.x[sel, 2], s.radius[sel]
+        for k in range(len(phi)):
+            near = np.abs(zc - 0.5 * (edges[k] + edges[k + 1])) < r + 0.5 * diameter
+            phi[k] += _slab_volume(zc[near], r[near], edges[k], edges[k + 1]).sum()
+    return 0.5 * (edges[1:] + edges[:-1]), phi / (len(snapshots) * area * diameter)
+
+
+def free_surface_height(snapshots, geometry, diameter: float) -> float:
+    """Height [m] of the bed surface over the central half of the bin: where its solid fraction
+    (`solid_fraction_profile`) falls below half the bed's, linearly interpolated between the
+    slices. The bed's solid fraction is the median over the slices of the bin section below
+    the highest slice holding at least 0.3 (rain of recycled grains above the surface, dilute,
+    does not count)."""
+    if not any(s.n_particles for s in snapshots):
+        raise ValueError("free_surface_height: no particles in the snapshots")
+    z, phi = solid_fraction_profile(snapshots, geometry, diameter)
+    dense = np.nonzero(phi >= 0.3)[0]
+    if not len(dense):
+        raise ValueError("free_surface_height: no slice of the central bin reaches solid fraction 0.3")
+    zt = float(geometry.transition_height)
+    section = (z >= zt) & (z <= z[dense[-1]] - 2 * diameter)
+    ref = float(np.median(phi[section])) if section.sum() >= 2 else float(phi[dense].max())
+    half = 0.5 * ref
+    k = int(np.nonzero(phi >= half)[0][-1])
+    if k + 1 >= len(phi):
+        return float(z[k])
+    return float(z[k] + (z[k + 1] - z[k]) * (phi[k] - half) / (phi[k] - phi[k + 1]))
 
 
 def wall_stations(geometry, spacing: float):

@@ -415,9 +415,13 @@ def prepare(case, options: "ComparisonOptions", stages=None) -> Prepared:
                  f"t = {window[0]:.3f}..{window[1]:.3f} s" + (" (reused from the cache)" if hit else "")
                  + (f" (LIGGGHTS run read from {options.dem_from})" if options.dem_from else ""))
     top = geometry.top_height
+    wait = dem_meta.get("info", {}).get("waiting_window")
+    held = ("" if wait is None else
+            f"; the recycling drops grains at the fill height and holds the surface there ({wait['min']}-{wait['max']} "
+            f"grains waiting over the window" + (", at times none: the bed fell below it)" if wait["min"] == 0 else ")"))
     notes.append(f"fill height: the FEM domain's top is the top of the bin, z = {top * 1e3:.1f} mm (the geometry); "
                  f"the DEM's recycled bed surface is at z = {z_surface * 1e3:.1f} mm "
-                 f"({(z_surface - top) / do.diameter:+.1f} d)")
+                 f"({(z_surface - top) / do.diameter:+.1f} d){held}")
     mesh_opts, mesh = _fem_mesh(c, geometry, options)
     points, triangles = mesh.p.T.copy(), mesh.t.T.copy()
     weights = compare.nodal_weights(points, triangles, axisymmetric=not plane)
@@ -522,7 +526,8 @@ def model_results(pre: Prepared, model: str, local: FemSolution | None = None, s
         z_fill=pre.geometry.top_height, model=model)
     results["metrics"]["wall"]["dem_hopper_wall_friction"] = pre.mu_w_hopper
     results["metrics"]["bed"] = {"dem_surface_height": pre.z_surface, "fem_fill_height": pre.geometry.top_height,
-                                 "difference_over_d": (pre.z_surface - pre.geometry.top_height) / pre.cp.grain_diameter}
+                                 "difference_over_d": (pre.z_surface - pre.geometry.top_height) / pre.cp.grain_diameter,
+                                 "dem_waiting": pre.dem_meta.get("info", {}).get("waiting_window")}
     c = pre.case
     results["parameters"].update({
         "case": c.parameters(), "dem_run": pre.dem_meta, "dem_cache_hit": pre.dem_hit, "averaging": pre.averaging,

@@ -154,24 +154,37 @@ class DemHopper:
     def interior(self, z_top: float | None = None):
         return hopper_interior(self.geometry, z_top)
 
-    def discharge(self, mode: str = "remove", seed: int = 12345, wall_clearance: float | None = None):
+    def discharge(self, mode: str = "remove", seed: int = 12345, wall_clearance: float | None = None,
+                  hold_height: float | None = None):
         """`dem.params.Discharge` for this hopper: removal below outlet_z, or recycling onto the
         bed inside the bin, ``wall_clearance`` [m] clear of the bin wall (default 1.5 d; in
-        [0.5 d, bin half-width))."""
+        [0.5 d, bin half-width)). ``hold_height`` [m]: recycling drops grains in a layer just
+        above this height and holds the bed surface below it (``Discharge.recycle_hold``; in
+        (0, box top - 2.5 d]); None = the drop height follows the bed (the grain count is
+        constant)."""
         from dem.params import Discharge
 
         if mode == "remove":
+            if hold_height is not None:
+                raise ValueError(f"hold_height = {hold_height!r} m needs mode = 'recycle' (mode = 'remove')")
             return Discharge(mode="remove", outlet_z=self.outlet_z, seed=seed)
         b, d = 0.5 * self.geometry.bin_size, self.particle_diameter
         gap = 1.5 * d if wall_clearance is None else float(wall_clearance)
         if not (math.isfinite(gap) and 0.5 * d <= gap < b):
             raise ValueError(f"wall_clearance = {wall_clearance!r} m is outside [d/2, bin half-width) = "
                              f"[{0.5 * d:g}, {b:g}) m")
+        hold = {}
+        if hold_height is not None:
+            z = float(hold_height)
+            top = self.box_hi[2] - 2.5 * d
+            if not (math.isfinite(z) and 0 < z <= top):
+                raise ValueError(f"hold_height = {hold_height!r} m is outside (0, box top - 2.5 d] = (0, {top:g}] m")
+            hold = {"recycle_z": z, "recycle_hold": True}
         if _is_conical(self.geometry):
             return Discharge(mode="recycle", outlet_z=self.outlet_z, recycle_lo=(-b, -b), recycle_hi=(b, b),
-                             recycle_radius=b - gap, seed=seed)
+                             recycle_radius=b - gap, seed=seed, **hold)
         return Discharge(mode="recycle", outlet_z=self.outlet_z, recycle_lo=(-b + gap, 0.0),
-                         recycle_hi=(b - gap, self.geometry.depth), seed=seed)
+                         recycle_hi=(b - gap, self.geometry.depth), seed=seed, **hold)
 
     def simulation_params(self, dt: float | None = None, **kw):
         """`dem.params.SimulationParams` with this hopper's box and periodicity (dt [s]; None = the
@@ -312,11 +325,12 @@ def pour_in_layers(hopper: DemHopper, materials, dt: float, radii, *, seed: int 
 
 def pour_column(hopper: DemHopper, materials, dt: float, radii, z_top: float, *, seed: int = 0,
                 discharge: str = "recycle", wall_clearance: float | None = None, pairs=(),
-                velocity=(0.0, 0.0, 0.0), **sim_kw):
+                velocity=(0.0, 0.0, 0.0), hold_height: float | None = None, **sim_kw):
     """Place all particles at once, at random and overlap-free, in the hopper interior continued
     up to ``z_top`` [m] (a loose column; `column_height` gives the height for a solid fraction),
     with the initial ``velocity`` [m/s]. Returns the `dem.simulation.Simulation`, unsettled,
-    plug closed (`run_discharge` settles and opens it). Particles are of material 0."""
+    plug closed (`run_discharge` settles and opens it). Particles are of material 0.
+    ``discharge``, ``wall_clearance``, ``hold_height``: as `DemHopper.discharge`."""
     from dem.simulation import Simulation
     from dem.state import ParticleState
 
@@ -328,7 +342,8 @@ def pour_column(hopper: DemHopper, materials, dt: float, radii, z_top: float, *,
     state = ParticleState.polydisperse(x, radii, materials[0].particle_density, v=v)
     params = hopper.simulation_params(dt, **sim_kw)
     return Simulation(state, materials, params, walls=hopper.walls,
-                      discharge=hopper.discharge(discharge, seed=seed, wall_clearance=wall_clearance),
+                      discharge=hopper.discharge(discharge, seed=seed, wall_clearance=wall_clearance,
+                                                 hold_height=hold_height),
                       pairs=pairs)
 
 

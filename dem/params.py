@@ -469,6 +469,14 @@ class Discharge:
         the rectangle centre instead (conical hoppers).
     recycle_z (float | None) - [m] drop height of recycled particle centres. None = fixed at
         the first recycling event to the top of the bed in the drop region then (+ 1.05 R).
+    recycle_hold (bool) - hold the bed surface at the drop height: a recycled particle is dropped
+        in a layer two diameters thick just above the drop height, moving down at twice the
+        speed of the bed top below it, and nowhere else; when none of the random spots tried
+        there is free (the bed reaches the layer), it waits outside the domain and is dropped at
+        a later list rebuild, first in, first out (`Simulation.n_waiting`). The number of grains
+        in the domain then follows the packing of the flowing bed, and its surface stays at the
+        drop height. False = the drop height rises past a full band instead (the count is
+        constant).
     seed (int) - random seed of the drop positions.
     """
 
@@ -478,6 +486,7 @@ class Discharge:
     recycle_hi: tuple | None = None
     recycle_radius: float | None = None
     recycle_z: float | None = None
+    recycle_hold: bool = False
     seed: int = 12345
 
     def __post_init__(self):
@@ -485,6 +494,9 @@ class Discharge:
         check_number("Discharge", self, ("seed",), integer=True)
         if self.mode not in ("remove", "recycle"):
             raise ValueError(f"Discharge.mode = {self.mode!r} is unknown; choose 'remove' or 'recycle'")
+        if not isinstance(self.recycle_hold, (bool, np.bool_)):
+            raise ValueError(f"Discharge.recycle_hold = {self.recycle_hold!r} must be True or False")
+        object.__setattr__(self, "recycle_hold", bool(self.recycle_hold))
         if not math.isfinite(self.outlet_z):
             raise ValueError(f"Discharge.outlet_z = {self.outlet_z!r} must be finite")
         if self.mode == "recycle":

@@ -47,9 +47,18 @@ log = logging.getLogger(__name__)
 # recycling: random drop spots tried per height, and how many times the height is raised by one
 # diameter among the grains near the drop height (a drop centre within [drop_z, drop_z + 2
 # _DROP_LIFTS r]); past that (a fast discharge whose dropped grains fill the band) the height keeps
-# rising by one diameter, each spot checked against every grain, up to the top of the box
+# rising by one diameter, each spot checked against every grain, up to the top of the box.
 _DROP_TRIES = 40
 _DROP_LIFTS = 9
+#: held recycling (Discharge.recycle_hold): the drop layer's thickness [largest diameters] above
+#: the drop height; _DROP_TRIES random spots in it, then the grain waits
+_HOLD_LAYER = 2.0
+#: held recycling (`Simulation._hold_drop_velocity`): a dropped grain's downward speed over the
+#: bed's, the bed taken at solid fraction _HOLD_BED_FRACTION, its flux the discharge over the
+#: last _HOLD_RATE_WINDOW seconds
+_HOLD_SPEEDUP = 4.0
+_HOLD_BED_FRACTION = 0.6
+_HOLD_RATE_WINDOW = 0.05
 
 
 class SimulationDiverged(RuntimeError):
@@ -170,6 +179,7 @@ class Simulation:
         self._active_seen = self.wall_arrays.active.copy()
         self._outlet_z = discharge.outlet_z if discharge is not None else -math.inf
         self._drop_z = None
+        self._waiting = None  # recycled particles waiting for a free drop spot (recycle_hold)
         self._leave_checked = 0.0  # time of the last look for particles below the outlet
         self._last_sort = None
         self._f_buf = None
@@ -467,11 +477,14 @@ class Simulation:
         if below.any():
             self._log_discharge(np.nonzero(below)[0], t_now, half_kicked)
         self._leave_checked = t_now
-        if self.discharge is not None and self.discharge.mode == "recycle" and below.any():
+        if self.discharge is not None and self.discharge.mode == "recycle" and (below.any() or self.n_waiting):
             if esc.any():
                 self._remove(esc)  # keeps the order of the survivors
                 below = self.state.x[:, 2] < self._outlet_z
-            self._recycle(np.nonzero(below)[0])
+            if self.discharge.recycle_hold:
+                self._recycle_hold(np.nonzero(below)[0])
+            else:
+                self._recycle(np.nonzero(below)[0])
             return True
         gone = esc | below
         if gone.any():
@@ -525,10 +538,7 @@ class Simulation:
         others_x = s.x[stay]
         others_r = s.radius[stay]
         r_max = float(s.radius.max())
-        if self._drop_z is None:
-            in_col = np.all((others_x[:, :2] >= lo) & (others_x[:, :2] <= hi), axis=1)
-            top = float((others_x[in_col, 2] + others_r[in_col]).max()) if in_col.any() else float(self._outlet_z)
-            self._drop_z = d.recycle_z if d.recycle_z is not None else top + 1.05 * r_max
+        self._set_drop_z(others_x, others_r, lo, hi, r_max)
         if self._periodic[2]:
             px, pr = others_x.copy(), others_r.copy()
         else:  # only grains that reach the heights a drop candidate can take can overlap it
@@ -561,6 +571,133 @@ class Simulation:
         self.f[idx] = s.mass[idx, None] * self._gravity
         self.t[idx] = 0.0
         self._rebuild(reset=reset)
+
+    def _set_drop_z(self, others_x, others_r, lo, hi, r_max):
+        """Fix the drop height at the first recycling: ``recycle_z``, else the top of the grains
+        (others_x, others_r) over the drop region + 1.05 r_max."""
+        if self._drop_z is not None:
+            return
+        d = self.discharge
+        if d.recycle_z is not None:
+            self._drop_z = float(d.recycle_z)
+            return
+        in_col = np.all((others_x[:, :2] >= lo) & (others_x[:, :2] <= hi), axis=1)
+        top = float((others_x[in_col, 2] + others_r[in_col]).max()) if in_col.any() else float(self._outlet_z)
+        self._drop_z = top + 1.05 * r_max
+
+    @property
+    def n_waiting(self) -> int:
+        """Recycled particles waiting outside the domain for a free drop spot (``recycle_hold``)."""
+        return 0 if self._waiting is None else self._waiting.n_particles
+
+    def _recycle_hold(self, idx):
+        """`_recycle` with ``Discharge.recycle_hold``: the waiting particles first (oldest first),
+        then ``idx`` (just below the outlet), each tried at ``_DROP_TRIES`` random spots in the
+        drop layer, centres in [drop_z, drop_z + 2 _HOLD_LAYER r_max], and nowhere else. The
+        first one that finds no free spot and every one after it wait, the particles of ``idx``
+        among them taken out of the domain: the order of arrival is kept, and a bed that fills
+        the layer costs one failed search per list rebuild. Dropped particles move along gravity
+        (`_hold_drop_velocity`) without spin, with their weight as force and no contact
+        history; the list is rebuilt."""
+        d, s = self.discharge, self.state
+        lo, hi = np.asarray(d.recycle_lo), np.asarray(d.recycle_hi)
+        centre = 0.5 * (lo + hi)
+        stay = np.ones(s.n_particles, bool)
+        stay[idx] = False
+        wait = self._waiting
+        r_all = np.concatenate([s.radius, wait.radius]) if wait is not None else s.radius
+        r_max = float(r_all.max()) if len(r_all) else 0.0
+        self._set_drop_z(s.x[stay], s.radius[stay], lo, hi, r_max)
+        z = self._drop_z
+        if z + (2 * _HOLD_LAYER + 1) * r_max > self._box_lo[2] + self._box_len[2]:
+            raise RuntimeError(f"recycling: drop height {z:g} m leaves the box (raise box_hi z)")
+        others_x, others_r = s.x[stay], s.radius[stay]
+        if self._periodic[2]:
+            px, pr = others_x.copy(), others_r.copy()
+        else:  # only grains that reach the drop layer can overlap a spot there
+            near = ((others_x[:, 2] + others_r > z - r_max)
+                    & (others_x[:, 2] - others_r < z + 2 * _HOLD_LAYER * r_max + r_max))
+            px, pr = others_x[near], others_r[near]
+        n_wait = self.n_waiting
+        queue = [wait.radius[k] for k in range(n_wait)] + [s.radius[i] for i in idx]
+        spots = []  # free spots of the queue's head, in queue order
+        layer = 2 * _HOLD_LAYER * r_max
+        for r in queue:
+            for _ in range(_DROP_TRIES):
+                xy = self._drop_xy(lo, hi, centre)
+                cand = np.array([xy[0], xy[1], z + layer * self._rng.uniform()])
+                if self._drop_spot_is_free(cand, r, px, pr):
+                    break
+            else:
+                break
+            spots.append(cand)
+            px = np.vstack([px, cand])
+            pr = np.append(pr, r)
+        n_in_wait = min(len(spots), n_wait)  # waiting particles that are dropped now
+        idx_placed, idx_left = idx[:len(spots) - n_in_wait], idx[len(spots) - n_in_wait:]
+        v_drop = self._hold_drop_velocity(lo, hi, r_max)
+        for i, cand in zip(idx_placed, spots[n_in_wait:]):
+            s.x[i] = cand
+            s.v[i] = v_drop
+            s.omega[i] = 0.0
+        self.wkey[idx_placed] = -1
+        self.whist[idx_placed] = 0.0
+        self.f[idx_placed] = s.mass[idx_placed, None] * self._gravity
+        self.t[idx_placed] = 0.0
+        keep = np.ones(s.n_particles, bool)
+        keep[idx_left] = False
+        moved = np.zeros(s.n_particles, bool)
+        moved[idx_placed] = True
+        fields = ParticleState.__dataclass_fields__
+        dropped = wait.subset(np.arange(n_in_wait)) if n_in_wait else None
+        if dropped is not None:
+            dropped.x[:] = np.array(spots[:n_in_wait])
+            dropped.v[:] = v_drop
+            dropped.omega[:] = 0.0
+        parts = [wait.subset(np.arange(n_in_wait, n_wait))] if wait is not None else []
+        parts.append(s.subset(idx_left))
+        self._waiting = ParticleState(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in fields})
+        old_to_new = np.full(s.n_particles, -1, np.int64)
+        old_to_new[keep] = np.arange(int(keep.sum()))
+        n_add = 0 if dropped is None else dropped.n_particles
+        new = s.subset(keep) if dropped is None else ParticleState(
+            **{k: np.concatenate([getattr(s, k)[keep], getattr(dropped, k)]) for k in fields})
+        self.state = new
+        self.f = np.concatenate([self.f[keep], (dropped.mass[:, None] * self._gravity) if n_add else np.zeros((0, 3))])
+        self.t = np.concatenate([self.t[keep], np.zeros((n_add, 3))])
+        self.wkey = np.concatenate([self.wkey[keep], np.full((n_add, self.wcap), -1, np.int64)])
+        self.whist = np.concatenate([self.whist[keep], np.zeros((n_add,) + self.whist.shape[1:])])
+        self._wcand = np.concatenate([self._wcand[keep], np.full((n_add, self.ccap), -1, np.int64)])
+        self.escaped_flag = np.zeros(new.n_particles, np.bool_)
+        self._f_buf = None
+        self._rebuild(old_to_new=old_to_new, reset=np.concatenate([moved[keep], np.ones(n_add, np.bool_)]))
+
+    def _hold_drop_velocity(self, lo, hi, r_max):
+        """(3,) initial velocity [m/s] of a grain dropped by the held recycling: along gravity at
+        `_HOLD_SPEEDUP` times the speed at which a bed of solid fraction `_HOLD_BED_FRACTION`
+        over the drop region carries the recent discharge (the discharged mass over the last
+        `_HOLD_RATE_WINDOW` s, or since the first grain left if that is shorter; at rest before
+        one did). Random spots fill the layer to well below the bed's solid fraction, so to feed
+        the bed's flux the dropped grains must move faster than the bed: dropped at rest into a
+        fast discharge they crowd the layer, wait, and the bed sinks below the drop height."""
+        log = self.discharge_log
+        g = float(np.linalg.norm(self._gravity))
+        down = self._gravity / g if g > 0 else np.array([0.0, 0.0, -1.0])
+        if len(log) < 2:
+            return 0.0 * down
+        t_now, m_now = log[-1][0], log[-1][1]
+        k = len(log) - 1
+        while k > 0 and log[k - 1][0] >= t_now - _HOLD_RATE_WINDOW:
+            k -= 1
+        t0, m0 = log[k - 1][:2] if k > 0 else log[0][:2]
+        if not t_now > t0:
+            return 0.0 * down
+        s = self.state
+        density = float(np.mean(s.mass / (4.0 / 3.0 * np.pi * s.radius**3))) if s.n_particles else 1.0
+        d = self.discharge
+        area = math.pi * d.recycle_radius**2 if d.recycle_radius is not None else float(np.prod(hi - lo))
+        u_bed = (m_now - m0) / (t_now - t0) / (density * _HOLD_BED_FRACTION * area)
+        return down * _HOLD_SPEEDUP * u_bed
 
     def _drop_xy(self, lo, hi, centre):
         """A random horizontal drop position: uniform over the recycling disc (``recycle_radius``)
@@ -706,6 +843,8 @@ class Simulation:
             wall_kind=wa.kind, wall_params=wa.params, wall_tri=wa.tri, wall_active=wa.active,
             wall_grid_start=wa.grid_start, wall_grid_items=wa.grid_items, wall_material=wa.material,
             discharge_log=self.discharge_record())
+        if self._waiting is not None:
+            arrays.update({f"wait_{k}": getattr(self._waiting, k) for k in ParticleState.__dataclass_fields__})
         if hasattr(nl, "box"):  # the kernels' box array (periodic lengths and the Lees–Edwards shift)
             arrays["nl_box"] = nl.box
         meta = dict(
@@ -780,6 +919,8 @@ class Simulation:
         sim.discharge_log = [tuple(r) for r in np.asarray(d["discharge_log"]).tolist()]
         sim._rng.bit_generator.state = meta["rng"]
         sim._drop_z = meta["drop_z"]
+        if "wait_ids" in d:
+            sim._waiting = ParticleState(**{k: d[f"wait_{k}"] for k in ParticleState.__dataclass_fields__})
         sim._last_sort = meta["last_sort"]
         sim._active_seen = sim.wall_arrays.active.copy()
         return sim

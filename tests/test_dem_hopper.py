@@ -189,6 +189,9 @@ def test_discharge_rate_recovers_a_known_slope():
     (lambda: dem_hopper(CONE, 0.004, outlet_z=float("nan")), "outlet_z"),
     (lambda: dem_hopper(CONE, 0.004).discharge("recycle", wall_clearance=0.001), "wall_clearance"),
     (lambda: dem_hopper(WEDGE, 0.004).discharge("recycle", wall_clearance=0.03), "wall_clearance"),
+    (lambda: dem_hopper(CONE, 0.004).discharge("recycle", hold_height=-0.01), "hold_height"),
+    (lambda: dem_hopper(CONE, 0.004).discharge("recycle", hold_height=1.0), "hold_height"),
+    (lambda: dem_hopper(CONE, 0.004).discharge("remove", hold_height=0.03), "hold_height"),
 ])
 def test_bad_hopper_input_raises_naming_the_field(make, field):
     with pytest.raises(ValueError, match=field):
@@ -260,3 +263,30 @@ def test_discharge_rate_error_is_the_batch_means_error():
              for a in (0.0, 0.25, 0.5, 0.75)]
     assert rate == pytest.approx(np.polyfit(t, m, 1)[0], rel=1e-10)
     assert se == pytest.approx(np.std(parts, ddof=1) / 2.0, rel=1e-8)
+
+
+def test_recycling_with_a_hold_height_holds_the_bed_surface_there():
+    """A bed poured above the hold height and discharged with recycling: the grains that find no
+    free spot in the drop layer above the hold height wait outside the domain, the poured bed
+    comes down and its surface (half its solid fraction) stays within the layer's thickness (two
+    diameters) of the hold height over the window, no grain above the layer, and every grain is
+    in the domain or waiting."""
+    from coupling_studies.dem_side import free_surface_height
+    from dem.hopper import DischargeProtocol, column_height, pour_column, run_discharge
+
+    hop = dem_hopper(CONE, 0.004, headroom=0.08)
+    n, r = 700, 0.002
+    z_hold = CONE.top_height - 0.016
+    sim = pour_column(hop, GLASS, 4e-5, np.full(n, r), column_height(CONE, n, 0.004, 0.25), seed=4,
+                      discharge="recycle", hold_height=z_hold)
+    assert sim.discharge.recycle_hold and sim.discharge.recycle_z == z_hold
+    run = run_discharge(sim, DischargeProtocol(settle_time=0.2, max_settle_time=0.5, transient=0.15, window=0.2,
+                                               n_snapshots=4))
+    assert sim.n_waiting > 0 and sim.state.n_particles + sim.n_waiting == n and sim.n_escaped == 0
+    assert run.series["n_particles"][-1] < n
+    ids = np.concatenate([sim.state.ids, sim._waiting.ids])
+    assert np.array_equal(np.sort(ids), np.arange(n))
+    for snap in run.snapshots:
+        assert snap.x[:, 2].max() <= z_hold + 4 * r + 1e-12
+    surface = free_surface_height(run.snapshots, CONE, 2 * r)
+    assert abs(surface - z_hold) < 4 * r, (surface, z_hold)

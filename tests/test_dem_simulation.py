@@ -1,6 +1,7 @@
 """Whole-simulation properties: Newton's third law, free fall, energy conservation, rolling
 friction, restart, recycling / discharge bookkeeping, divergence and escape reporting."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -323,6 +324,64 @@ def test_recycling_past_a_full_drop_band_lifts_the_spot_and_overlaps_nothing(mon
     assert sim.n_discharged > 20 and sim.state.n_particles == n0
     assert len(checked) == sim.n_discharged and min(checked) >= 0.0
     assert len(lifted) > 5 and max(lifted) >= 2 * 0.002 - 1e-12  # at least one diameter above the band
+
+
+def _held_box(z_hold=0.012):
+    """`_hopper_box` recycling with recycle_hold at ``z_hold`` [m], inside the poured bed."""
+    sim = _hopper_box("recycle")
+    sim.discharge = dataclasses.replace(sim.discharge, recycle_z=z_hold, recycle_hold=True)
+    return sim
+
+
+def test_held_recycling_drops_only_in_the_drop_layer_overlapping_nothing_and_keeps_every_grain(monkeypatch):
+    """recycle_hold: a grain is dropped in the drop layer or waits; brute force over all pairs
+    after each recycling finds no overlap of a dropped grain; grains waiting + in the domain are
+    always all of them (ids included), and once the poured bed above the drop layer has drained
+    no grain rises above the layer (two diameters)."""
+    sim = _held_box()
+    n0 = sim.state.n_particles
+    sim.run(1000)
+    sim.open_plug("plug")
+    gaps, waiting, tops = [], [], []
+    held = Simulation._recycle_hold
+
+    def held_and_check(self, idx):
+        before, leaving = set(self.state.ids.tolist()), self.state.ids[idx].copy()
+        held(self, idx)
+        x, r = self.state.x, self.state.radius
+        dropped = np.isin(self.state.ids, leaving) | ~np.isin(self.state.ids, list(before))
+        assert np.all(x[dropped, 2] >= self._drop_z) and np.all(x[dropped, 2] <= self._drop_z + 4 * r.max())
+        for i in np.nonzero(dropped)[0]:
+            gap = np.linalg.norm(x - x[i], axis=1) - (r + r[i])
+            gap[i] = np.inf
+            gaps.append(gap.min())
+        waiting.append(self.n_waiting)
+        ids = np.concatenate([self.state.ids, self._waiting.ids])
+        assert np.array_equal(np.sort(ids), np.arange(n0))
+
+    monkeypatch.setattr(Simulation, "_recycle_hold", held_and_check)
+    sim.run(12000, callback=lambda s: tops.append(s.state.x[:, 2].max()), every=50)
+    assert sim.n_discharged > 100 and len(gaps) > 50 and min(gaps) >= 0.0
+    assert max(waiting) > 20 and sim.state.n_particles + sim.n_waiting == n0
+    assert tops[0] > 0.019 and max(tops[-60:]) <= 0.012 + 4 * 0.002 + 1e-12  # the poured bed above has drained
+
+
+def test_state_dict_copy_continues_a_held_recycling_with_its_waiting_grains():
+    sim = _held_box()
+    sim.open_plug("plug")
+    sim.run(9000)
+    assert sim.n_waiting > 0
+    again = Simulation.from_state_dict(sim.state_dict())
+    assert again.n_waiting == sim.n_waiting
+    sim.run(2000)
+    again.run(2000)
+    assert np.array_equal(again.state.ids, sim.state.ids) and np.array_equal(again.state.x, sim.state.x)
+    assert np.array_equal(again._waiting.ids, sim._waiting.ids)
+
+
+def test_discharge_refuses_a_recycle_hold_that_is_not_a_flag():
+    with pytest.raises(ValueError, match="recycle_hold"):
+        Discharge(mode="recycle", recycle_lo=(0, 0), recycle_hi=(1, 1), recycle_hold="yes")
 
 
 def test_recycling_without_room_up_to_the_box_top_names_the_box():

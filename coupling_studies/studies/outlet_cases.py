@@ -118,6 +118,7 @@ def outlet_case(geometry: str, outlet_size: float, model: str, bin_ratio: float,
         W_dem, W_err = first["discharge"]["dem"], first["discharge"]["dem_error"]
         b = first["metrics"]["bed"]
         extra.update(dem_bed_height=b["dem_surface_height"], fem_fill_height=b["fem_fill_height"],
+                     dem_waiting=b.get("dem_waiting"),
                      n_particles=first["parameters"]["dem_run"]["n_particles"],
                      bulk_density=first["parameters"]["continuum"]["bulk_density"],
                      dem_seconds=first["parameters"]["dem_run"].get("seconds"))
