@@ -328,21 +328,19 @@ def test_outlet_study_section_of_docs_coupling_is_the_record():
 
 def test_main_comparison_numbers_quoted_in_the_docs():
     """README: on the default wedge (the dilatant law) the discharge target is met (13.34 against
-    12.61 ± 0.08 kg/(s m), +6 %), the wall normal stress target met (0.175), the velocity target
-    missed (0.177); docs/coupling.md's table: the same, velocity 0.179 scaled to the DEM rate,
-    solid fraction above the outlet 0.469 / 0.531."""
+    12.52 ± 0.13 kg/(s m), +7 %), the velocity target met (0.122), the wall normal stress target
+    missed (0.260); the DEM bed at the fill height (+0.4 d)."""
     rec = _load("compare_wedge30.json")
     assert rec["model"] == "dilatant" and "fallback" not in rec
-    d = rec["discharge"]
-    assert (round(d["dem"], 2), round(d["dem_error"], 2), round(d["fem"], 2)) == (12.61, 0.08, 13.34)
-    assert round(100 * d["fem_vs_dem"]) == 6
+    d, b = rec["discharge"], rec["metrics"]["bed"]
     targets = {t["name"].split()[0]: t for t in rec["targets"]}
-    assert targets["discharge"]["met"] and not targets["velocity"]["met"] and targets["wall"]["met"]
-    assert round(targets["velocity"]["value"], 3) == 0.177 and round(targets["wall"]["value"], 3) == 0.175
-    m = rec["metrics"]
-    assert round(m["velocity"]["velocity_relative_l2_flowing_fem_scaled_to_dem_rate"], 3) == 0.179
-    assert (round(m["outlet"]["dem_solid_fraction_above_outlet"], 3),
-            round(m["outlet"]["fem_solid_fraction_above_outlet"], 3)) == (0.469, 0.531)
+    verdict = {k: "met" if t["met"] else "missed" for k, t in targets.items()}
+    _assert_says(_flat((ROOT / "README.md").read_text()), [
+        f"discharge-rate target is {verdict['discharge']} ({d['fem']:.2f} against the DEM's {d['dem']:.2f} ± "
+        f"{d['dem_error']:.2f} kg/(s m), {100 * d['fem_vs_dem']:+.0f} %), the velocity target is {verdict['velocity']} "
+        f"({targets['velocity']['value']:.3f}) and the wall normal stress target is {verdict['wall']} "
+        f"({targets['wall']['value']:.3f}), the DEM bed {b['difference_over_d']:+.1f} d from the fill height"],
+        "README.md", "compare_wedge30.json does")
 
 
 
@@ -354,16 +352,17 @@ def test_results_section_of_docs_coupling_is_the_record():
     m, p, t = rec["metrics"], rec["parameters"], rec["timings"]
     d, w, o, b = m["discharge"], m["wall"], m["outlet"], m["bed"]
     targets = {x["name"].split()[0]: x for x in rec["targets"]}
+    v = {k: "MET" if t["met"] else "MISSED" for k, t in targets.items()}
     text = _doc("coupling.md")
     rows = _table(text, "| quantity | value | target |")
     assert rows == [
         f"| discharge DEM / FEM [kg/(s m)] | {d['dem']:.2f} ± {d['dem_error']:.2f} / {d['fem']:.2f} | |",
         f"| \\|W_FEM − W_DEM\\| / W_DEM | {abs(d['fem_vs_dem']):.3f} {'MET' if targets['discharge']['met'] else 'MISSED'} "
         f"| ≤ {targets['discharge']['limit']:.2f} (D/d = 6.7 < 10) |",
-        f"| velocity relative L2, flowing region | {m['velocity']['velocity_relative_l2_flowing']:.3f} MISSED "
+        f"| velocity relative L2, flowing region | {m['velocity']['velocity_relative_l2_flowing']:.3f} {v['velocity']} "
         f"({m['velocity']['velocity_relative_l2_flowing_fem_scaled_to_dem_rate']:.3f} with the FEM field scaled to the "
         f"DEM rate) | ≤ {targets['velocity']['limit']:.2f} |",
-        f"| wall normal stress relative L2, hopper section | {w['normal_relative_l2_hopper']:.3f} MET (FEM mean "
+        f"| wall normal stress relative L2, hopper section | {w['normal_relative_l2_hopper']:.3f} {v['wall']} (FEM mean "
         f"{-100 * w['normal_mean_difference_hopper']:.0f} % below the DEM's) | ≤ {targets['wall']['limit']:.2f} |",
         f"| wall shear / pressure relative L2 | {w['shear_relative_l2_hopper']:.2f} / "
         f"{m['pressure_relative_l2_interior']:.2f} | |",
@@ -373,10 +372,11 @@ def test_results_section_of_docs_coupling_is_the_record():
         f"| mean u_z just above the outlet, DEM / FEM [m/s] | {o['dem_mean_u_z_above_outlet']:.3f} / "
         f"{o['fem_mean_u_z_above_outlet']:.3f} | |".replace("-", "−"),
         f"| DEM bed surface / FEM fill height [mm] | {1e3 * b['dem_surface_height']:.1f} / {1e3 * b['fem_fill_height']:.1f} "
-        f"(+{b['difference_over_d']:.1f} d) | |",
+        f"({b['difference_over_d']:+.1f} d) | |",
         f"| τ_w/σ_n at the DEM hopper wall (diagnostic, not an input) | {w['dem_hopper_wall_friction']:.3f} (wall cell: "
         f"{w['fem_wall_friction']:.3f}) | |"]
-    assert targets["discharge"]["met"] and not targets["velocity"]["met"] and targets["wall"]["met"]
+    assert targets["discharge"]["met"] and targets["velocity"]["met"] and not targets["wall"]["met"]
+    assert b["dem_waiting"]["max"] == 0
     flat = _flat(text)
     dem, info, c = p["dem_run"], p["dem_run"]["info"], p["continuum"]
     geo, diam = p["case"]["geometry"], p["options"]["dem"]["diameter"]
@@ -397,22 +397,29 @@ def test_results_section_of_docs_coupling_is_the_record():
         f"{o['dem_solid_fraction_above_outlet']:.3f}",
         f"its outlet velocity matches the DEM's to "
         f"{100 * (o['fem_mean_u_z_above_outlet'] / o['dem_mean_u_z_above_outlet'] - 1):.1f} %",
-        f"scaled to the DEM rate it is still {m['velocity']['velocity_relative_l2_flowing_fem_scaled_to_dem_rate']:.3f}",
-        f"is {w['normal_relative_l2_hopper']:.3f} with the dilatant law, the FEM wall pressure "
-        f"{-100 * w['normal_mean_difference_hopper']:.0f} % below the DEM's",
+        f"(scaled to the DEM rate the difference is "
+        f"{m['velocity']['velocity_relative_l2_flowing_fem_scaled_to_dem_rate']:.3f})",
+        f"the FEM wall pressure is {-100 * w['normal_mean_difference_hopper']:.0f} % below the DEM's on average",
         f"at the wall cell's μ_w = {w['fem_wall_friction']:.3f} where the DEM hopper wall mobilises "
         f"{w['dem_hopper_wall_friction']:.3f}",
         f"The solid fraction differs by {m['solid_fraction_relative_l2_flowing']:.2f} over the flowing region",
-        f"The DEM side is bit-identical to the previous records' ({d['dem']:.2f} ± {d['dem_error']:.2f})",
+        f"The DEM bed now stands at the FEM's fill height ({b['difference_over_d']:+.1f} d; no grain waited",
         f"The record (`benchmarks/results/compare_wedge30.json`, {rec['provenance']['commit'][:7]}): W_FEM = "
         f"{d['fem']:.2f} against the DEM's {d['dem']:.2f} ± {d['dem_error']:.2f} kg/(s m) (+{100 * d['fem_vs_dem']:.1f} %, "
-        f"MET), velocity relative L2 {m['velocity']['velocity_relative_l2_flowing']:.3f} (MISSED), wall normal "
-        f"{w['normal_relative_l2_hopper']:.3f} (MET)",
+        f"{v['discharge']}), velocity relative L2 {m['velocity']['velocity_relative_l2_flowing']:.3f} ({v['velocity']}), "
+        f"wall normal {w['normal_relative_l2_hopper']:.3f} ({v['wall']})",
     ]
+    before = _git_record("998f60b", "compare_wedge30.json")  # the DEM set-up before the held recycling
+    bd, bm = before["metrics"]["discharge"], before["metrics"]
+    assert before["provenance"]["commit"].startswith("bc141dd")
+    claims.append(f"The previous record (bc141dd, the DEM set-up before the held recycling) had {bd['dem']:.2f} ± "
+                  f"{bd['dem_error']:.2f} kg/(s m) from the DEM, velocity {bm['velocity']['velocity_relative_l2_flowing']:.3f} "
+                  f"(MISSED) and wall normal {bm['wall']['normal_relative_l2_hopper']:.3f} (MET), with the same FEM rate")
+    assert round(bd["fem"], 2) == round(d["fem"], 2)
+    assert f"stood {bm['bed']['difference_over_d']:.1f} d above it by the highest-centre measure" in _flat(text)
     local = _git_record("5f0f14c", "compare_wedge30.json")
     lm = local["metrics"]
     assert local["provenance"]["commit"].startswith("410c6ec") and local["model"] == "local"
-    assert local["metrics"]["discharge"]["dem"] == d["dem"]  # the same DEM run
     claims += [
         f"(the record of 410c6ec, `git show 5f0f14c:benchmarks/results/compare_wedge30.json`, calibration of 0bd79d0): "
         f"+{100 * lm['discharge']['fem_vs_dem']:.0f} %, velocity {lm['velocity']['velocity_relative_l2_flowing']:.3f}, "
