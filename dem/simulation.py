@@ -34,13 +34,13 @@ from dem.forces import N_WALL_HIST, candidates_chunk, pair_forces, wall_candidat
 from dem.integrate import (drift_chunk, drift_chunk_le, finish_chunk, finish_chunks, parallel_advance,
                            serial_advance)
 from dem.jit_cache import announce_compilation
-from dem.insertion import check_initial_overlap
+from dem.insertion import check_initial_overlap, first_free_spot
 from dem.neighbors import NeighborList, min_image
 from dem.params import Discharge, Material, PairProperties, SimulationParams, pair_table
 from dem.snapshot import Snapshot
 from dem.space import BOX_SHEAR_VELOCITY, BOX_SHIFT, BOX_STRAIN_SINCE_BUILD, advance_shift
 from dem.state import ParticleState
-from dem.walls import MESH, WallArrays, min_clearance
+from dem.walls import MESH, WallArrays
 
 log = logging.getLogger(__name__)
 
@@ -547,16 +547,17 @@ class Simulation:
             px, pr = others_x[near], others_r[near]
         for i in idx:
             r = s.radius[i]
-            z = self._drop_z
-            for attempt in range((_DROP_LIFTS + 1) * _DROP_TRIES):
-                xy = self._drop_xy(lo, hi, centre)
-                cand = np.array([xy[0], xy[1], z])
-                if self._drop_spot_is_free(cand, r, px, pr):
-                    break
-                if attempt % _DROP_TRIES == _DROP_TRIES - 1:
-                    z += 2 * r
+            heights = [self._drop_z]  # raised by one diameter after each _DROP_TRIES failed spots
+            for _ in range(_DROP_LIFTS + 1):
+                heights.append(heights[-1] + 2 * r)
+            n = (_DROP_LIFTS + 1) * _DROP_TRIES
+            spots, _ = self._drop_spots(n, lo, hi, centre)
+            cands = np.column_stack([spots, np.repeat(heights[:-1], _DROP_TRIES)])
+            k = self._first_free(cands, r, px, pr)
+            if k >= 0:
+                cand, z = cands[k], heights[k // _DROP_TRIES]
             else:
-                cand, z = self._drop_above_band(i, z, stay, idx, lo, hi, centre)
+                cand, z = self._drop_above_band(i, heights[-1], stay, idx, lo, hi, centre)
             if z + r > self._box_lo[2] + self._box_len[2]:
                 raise RuntimeError(f"recycling: drop height {z:g} m leaves the box (raise box_hi z)")
             s.x[i] = cand
@@ -623,13 +624,12 @@ class Simulation:
         spots = []  # free spots of the queue's head, in queue order
         layer = 2 * _HOLD_LAYER * r_max
         for r in queue:
-            for _ in range(_DROP_TRIES):
-                xy = self._drop_xy(lo, hi, centre)
-                cand = np.array([xy[0], xy[1], z + layer * self._rng.uniform()])
-                if self._drop_spot_is_free(cand, r, px, pr):
-                    break
-            else:
+            xy, u = self._drop_spots(_DROP_TRIES, lo, hi, centre, extra=1)
+            cands = np.column_stack([xy, z + layer * u[:, 0]])
+            k = self._first_free(cands, r, px, pr)
+            if k < 0:
                 break
+            cand = cands[k]
             spots.append(cand)
             px = np.vstack([px, cand])
             pr = np.append(pr, r)
@@ -699,32 +699,37 @@ class Simulation:
         u_bed = (m_now - m0) / (t_now - t0) / (density * _HOLD_BED_FRACTION * area)
         return down * _HOLD_SPEEDUP * u_bed
 
-    def _drop_xy(self, lo, hi, centre):
-        """A random horizontal drop position: uniform over the recycling disc (``recycle_radius``)
-        or rectangle [lo, hi]."""
+    def _drop_spots(self, n, lo, hi, centre, extra=0):
+        """n random horizontal drop positions (n, 2), uniform over the recycling disc
+        (``recycle_radius``) or rectangle [lo, hi], each followed by ``extra`` uniform numbers in
+        [0, 1) (returned as (n, extra)). The generator is left as if only the positions
+        `_first_free` used were drawn (`_consume`), so a search draws the same numbers however
+        it is batched."""
+        self._rng_before = self._rng.bit_generator.state
+        self._rng_per_spot = 2 + extra
+        u = self._rng.random((n, 2 + extra))
         d = self.discharge
         if d.recycle_radius is not None:
-            ang, rr = self._rng.uniform(0, 2 * np.pi), d.recycle_radius * math.sqrt(self._rng.uniform())
-            return centre + rr * np.array([math.cos(ang), math.sin(ang)])
-        return self._rng.uniform(lo, hi)
+            xy = np.empty((n, 2))
+            for k in range(n):
+                ang, rr = 2 * np.pi * u[k, 0], d.recycle_radius * math.sqrt(u[k, 1])
+                xy[k] = centre + rr * np.array([math.cos(ang), math.sin(ang)])
+        else:
+            xy = lo + (hi - lo) * u[:, :2]
+        return xy, u[:, 2:]
 
-    def _drop_spot_is_free(self, cand, r, px, pr) -> bool:
-        """Whether a sphere of radius ``r`` at ``cand`` overlaps none of the spheres (px, pr)
-        (minimum image on the periodic axes) and no wall."""
-        if len(px):
-            dd = px - cand
-            for k in range(3):
-                if self._periodic[k]:
-                    dd[:, k] -= self._box_len[k] * np.floor(dd[:, k] / self._box_len[k] + 0.5)
-            if not bool(np.all(np.sum(dd**2, axis=1) >= (pr + r) ** 2)):
-                return False
+    def _first_free(self, cands, r, px, pr) -> int:
+        """Index of the first of the candidate centres (k, 3) free of the spheres (px, pr) and of
+        the walls (`dem.insertion.first_free_spot`), -1 if none; the random numbers of the
+        candidates after it are given back to the generator."""
         wa = self.wall_arrays
-        if len(wa.kind):
-            clear = np.empty(1)
-            min_clearance(wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items,
-                          cand[None, :], np.array([r]), clear)
-            return bool(clear[0] >= 0.0)
-        return True
+        k = int(first_free_spot(np.ascontiguousarray(cands), float(r), np.ascontiguousarray(px),
+                                np.ascontiguousarray(pr, dtype=np.float64), self._periodic, self._box_len,
+                                wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items))
+        used = len(cands) if k < 0 else k + 1
+        self._rng.bit_generator.state = self._rng_before
+        self._rng.random((used, self._rng_per_spot))
+        return k
 
     def _drop_above_band(self, i, z, stay, idx, lo, hi, centre):
         """A free drop spot for particle ``i`` from height ``z`` up, past the band `_recycle`
@@ -740,11 +745,11 @@ class Simulation:
         px, pr = s.x[mask], s.radius[mask]
         top = self._box_lo[2] + self._box_len[2]
         while z + r <= top:
-            for _ in range(_DROP_TRIES):
-                xy = self._drop_xy(lo, hi, centre)
-                cand = np.array([xy[0], xy[1], z])
-                if self._drop_spot_is_free(cand, r, px, pr):
-                    return cand, z
+            xy, _ = self._drop_spots(_DROP_TRIES, lo, hi, centre)
+            cands = np.column_stack([xy, np.full(_DROP_TRIES, z)])
+            k = self._first_free(cands, r, px, pr)
+            if k >= 0:
+                return cands[k], z
             z += 2 * r
         raise RuntimeError(f"recycling: no free spot found for particle id {s.ids[i]} from z = {self._drop_z:g} m "
                            f"to the top of the box ({top:g} m): raise box_hi z or slow the discharge")

@@ -157,3 +157,28 @@ def test_layer_batches_cover_every_particle_within_the_batch_fraction():
 def test_bad_insertion_input_raises_naming_the_field(make, field):
     with pytest.raises(ValueError, match=field):
         make()
+
+
+def test_first_free_spot_is_the_first_candidate_a_kd_tree_finds_clear():
+    """The recycling's compiled drop-spot search against scipy's periodic kd-tree: the first
+    candidate with no sphere centre within r + r_j (minimum image along the periodic x axis)."""
+    from scipy.spatial import cKDTree
+
+    from dem.insertion import first_free_spot
+
+    rng = np.random.default_rng(3)
+    L = np.array([0.05, 0.05, 0.05])
+    px = rng.uniform(0, 1, (900, 3)) * L
+    r, pr = 0.002, np.full(900, 0.002)
+    cands = rng.uniform(0, 1, (400, 3)) * L
+    periodic = np.array([True, False, False])
+    no_walls = WallSet().arrays()
+    got = first_free_spot(cands, r, px, pr, periodic, L, no_walls.kind, no_walls.params, no_walls.tri,
+                          no_walls.active, no_walls.grid_start, no_walls.grid_items)
+    # the kd-tree wants every axis periodic: pad the open axes with a box twice as long
+    box = np.where(periodic, L, 4 * L)
+    tree = cKDTree(px + np.where(periodic, 0, L), boxsize=box)
+    clear = [not tree.query_ball_point(c + np.where(periodic, 0, L), r + 0.002 - 1e-15) for c in cands]
+    assert got == clear.index(True) and got > 0  # the first few are taken
+    assert first_free_spot(cands[:got], r, px, pr, periodic, L, no_walls.kind, no_walls.params, no_walls.tri,
+                           no_walls.active, no_walls.grid_start, no_walls.grid_items) == -1
