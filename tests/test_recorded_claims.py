@@ -26,39 +26,39 @@ def _load(name):
 
 def _outlet_readme_bullet(rec):
     """README's outlet-study bullet as the record gives it."""
-    by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rec["rows"]}
-    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
     ok = [r for r in rec["rows"] if r["error"] is None]
+    fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
 
-    def pct(g, D, m="dilatant"):
-        return _minus(f"{100 * (by[g, D, m]['ratio'] - 1):+.1f} %")
+    def pct(r):
+        return _minus(f"{100 * (r['ratio'] - 1):+.1f} %")
 
-    def stop(g, D):
-        return float(by[g, D, "dilatant"]["error"].split("stopped at ")[1].split(" ")[0])
+    def where(rs):
+        return ", ".join(f"{r['geometry']} D/d {_dd(r['D_over_d'])}" for r in rs) or "none"
 
     def ci(e, k):
         return f"{e[k]:.2f} [{e[k + '_ci'][0]:.2f}, {e[k + '_ci'][1]:.2f}]"
 
     dil = [r for r in ok if r["model"] == "dilatant"]
     local = [r for r in ok if r["model"] == "local"]
-    dw, dc, dilw = fits["wedge", "DEM"], fits["cone", "DEM"], fits["wedge", "FEM dilatant"]
-    vel = sorted((r["geometry"], r["D_over_d"]) for r in ok if r["velocity_met"])
-    assert vel == [("cone", 8.0), ("cone", 10.0), ("wedge", 6.666666666666667)]
+    unsolved = [r for r in rec["rows"] if r["error"] is not None]
+    vel = [r for r in ok if r["velocity_met"]]
     n_wall = sum(not r["wall_normal_met"] for r in ok)
+    dw, dc = fits["wedge", "DEM"], fits["cone", "DEM"]
+    inside = [f"{e['source'].replace('FEM ', '')} {e['geometry']} " + " and ".join(
+        k for k in ("C", "k") if e.get(f"{k}_in_dem_interval")) for e in rec["beverloo"]
+        if e["source"] != "DEM" and (e.get("C_in_dem_interval") or e.get("k_in_dem_interval"))]
+    bed = [(r["dem_bed_height"] - r["fem_fill_height"]) / (r["outlet_size"] / r["D_over_d"]) for r in local]
     return ("- outlet-size study (`hopperfem sweep coupling_studies/studies/configs/outlet_study.toml`, issue 17): "
-            f"recorded on {rec['date'][:10]} for the 30° wedge at D/d 6.7, 10, 15, 20 and the 30° cone at D/d 6, 8, 10, "
-            "12, local, dilatant and nonlocal laws (`benchmarks/results/outlet_study.md`; not in it: the wedge at D/d 30, "
-            f"whose DEM hopper did not finish): the dilatant law meets the discharge targets in its {len(dil)} solved "
-            f"rows: wedge {pct('wedge', 6.7)} (D/d 6.7), {pct('wedge', 10.0)} (D/d 10), {pct('wedge', 20.0)} (D/d 20), "
-            f"cone {pct('cone', 6.0)} (D/d 6), {pct('cone', 8.0)} (D/d 8), {pct('cone', 10.0)} (D/d 10), and has no "
-            f"solution at wedge D/d 15 and cone D/d 12 (its path stops at {stop('wedge', 15.0):.3f} and "
-            f"{stop('cone', 12.0):.3f} of the law); the local law "
-            f"+{_range_of([100 * (r['ratio'] - 1) for r in local], '.0f')} %, falling with D/d, the nonlocal law (A = "
-            "0.5, not calibrated) close to it; velocity met only by the dilatant law at wedge D/d 6.7 and cone D/d 8 "
-            f"and 10; wall normal stress missed in {n_wall} of {len(ok)} solved rows. Beverloo fits (95 %): DEM wedge "
-            f"C = {ci(dw, 'C')}, k = {ci(dw, 'k')} (four outlets), the dilatant law's C = {dilw['C']:.2f} inside, "
-            f"k = {dilw['k']:.2f} just below (MISSED); DEM cone C = {ci(dc, 'C')}, k = {ci(dc, 'k')}, every model's C "
-            "and k outside (MISSED) (cost per case and what the numbers say: "
+            f"recorded on {rec['date'][:10]} for the 30° wedge at D/d 6.7, 10, 15, 20, 30 and the 30° cone at D/d 6, "
+            "8, 10, 12, local, dilatant and nonlocal laws (`benchmarks/results/outlet_study.md`), the DEM beds held at "
+            f"the FEM fill height ({_range_of(bed, '+.1f')} d): the dilatant law's discharge in its {len(dil)} solved "
+            "rows " + ", ".join(f"{pct(r)} ({r['geometry']} D/d {_dd(r['D_over_d'])})" for r in dil)
+            + f"; no solution: {', '.join(r['model'] + ' ' + r['geometry'] + ' D/d ' + _dd(r['D_over_d']) for r in unsolved)}; "
+            f"the local law {_range_of([100 * (r['ratio'] - 1) for r in local], '+.0f')} %, the nonlocal law (A = 0.5, "
+            f"not calibrated) close to it; velocity met in {len(vel)} rows ({where(vel)}); wall normal stress missed in "
+            f"{n_wall} of {len(ok)} solved rows. Beverloo fits (95 %): DEM wedge C = {ci(dw, 'C')}, k = {ci(dw, 'k')}, "
+            f"DEM cone C = {ci(dc, 'C')}, k = {ci(dc, 'k')}; inside the DEM's intervals: "
+            f"{'; '.join(inside) if inside else 'no model'} (cost per case and what the numbers say: "
             "[docs/coupling.md](docs/coupling.md#outlet-size-study)).")
 
 
@@ -129,28 +129,50 @@ def test_outlet_study_tables_of_docs_coupling_are_the_record():
                                                               if r["geometry"] == g]
     assert _table(text, "| geometry | D/d | grains | DEM bed surface [mm] |") == _outlet_bed_rows(rec)
     assert _table(text, "| geometry | source | points (D/d) |") == _outlet_fit_rows(rec)
-    nr = {(q["geometry"], q["outlet_size"], q["model"]) for q in rec["not_run"]}
-    assert nr == {("wedge", 0.09, m) for m in ("local", "dilatant", "nonlocal")} and not rec["failed_cases"]
+    assert not rec["not_run"] and not rec["failed_cases"]
 
 
-def _outlet_study_section(rec):
-    """docs/coupling.md's "Recorded study" section as the record gives it: its lines (tables and
-    paragraphs; the run's own facts, commits and times that are in no field of the record, are
-    checked against git and the record by test_outlet_study_section_of_docs_coupling_is_the_record)."""
+def _outlet_study_section(rec, before):
+    """docs/coupling.md's "Recorded study" section as the record ``rec`` gives it, beside the
+    record it replaced (``before``, from git): its lines (tables and paragraphs; the run's own
+    facts that are in no field of the record are checked by
+    test_outlet_study_section_of_docs_coupling_is_the_record)."""
+    import numpy as np
+
+    from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
+
     rows = rec["rows"]
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
+    old = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in before["rows"]}
     fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
     ok = [r for r in rows if r["error"] is None]
     order = ("local", "dilatant", "nonlocal")
 
-    def pct(g, D, m):
-        return _minus(f"{100 * (by[g, D, m]['ratio'] - 1):+.1f} %")
+    def key(r):
+        return r["geometry"], round(r["D_over_d"], 1), r["model"]
 
-    def v(g, D, m, key):
-        return f"{by[g, D, m][key]:.3f}"
+    def pct(r):
+        return _minus(f"{100 * (r['ratio'] - 1):+.1f} %")
+
+    def name(r, model=True):
+        return f"{r['geometry']} D/d {_dd(r['D_over_d'])}" + (f" {r['model']}" if model else "")
 
     def ci(e, k, f):
         return f"{e[k]:{f}} [{e[k + '_ci'][0]:{f}}, {e[k + '_ci'][1]:{f}}]"
+
+    def side(e, dem):
+        lo, hi = dem["k_ci"]
+        return "inside" if lo <= e["k"] <= hi else ("above" if e["k"] > hi else "below")
+
+    rho_b = _HOLD_BED_FRACTION * 2500.0  # the held recycling's bed density (particle density 2500 kg/m^3)
+
+    def surcharge(r):  # (speed-up - 1) rho_b u_b^2, u_b the bed speed that carries the DEM rate
+        area = r["bin_size"] if r["geometry"] == "wedge" else np.pi * r["bin_size"] ** 2 / 4
+        u_b = r["W_dem"] / (rho_b * area)
+        return (_HOLD_SPEEDUP - 1) * rho_b * u_b**2
+
+    def weight(r):
+        return rho_b * 9.81 * r["bin_height"]
 
     hop, seen = [], set()
     for r in rows:
@@ -160,170 +182,131 @@ def _outlet_study_section(rec):
             hop.append((k, r["n_particles"], r["dem_seconds"]))
 
     def hl(g):
-        return ", ".join(f"D/d {_dd(k[1])} {n} grains {s:.0f} s" for k, n, s in hop if k[0] == g)
+        return ", ".join(f"D/d {_dd(k[1])} {n} grains {t:.0f} s" for k, n, t in hop if k[0] == g)
 
     local, dil, nl = ([r for r in ok if r["model"] == m] for m in order)
-    err = {k: r["error"] for k, r in by.items() if r["error"] is not None}
-
-    def stop(k):
-        return float(err[k].split("stopped at ")[1].split(" ")[0])
-
-    def tangent(k):
-        return err[k].split("the tangent's ds/dsigma ")[1].split(")")[0].split(",")[0].replace("->", "→")
-
-    assert "corrector failed down to the smallest step" in err["wedge", 15.0, "dilatant"]
-    assert "corrector failed down to the smallest step" in err["cone", 12.0, "dilatant"]
-    assert "outer iteration 1 failed" in err["wedge", 20.0, "nonlocal"]
+    unsolved = sorted((r for r in rows if r["error"] is not None), key=key)
+    small = {("wedge", 6.7), ("cone", 6.0), ("cone", 8.0)}  # the smallest outlets (within 15 %)
+    dil_small = [r for r in dil if (r["geometry"], round(r["D_over_d"], 1)) in small]
+    dil_large = [r for r in dil if (r["geometry"], round(r["D_over_d"], 1)) not in small]
+    vel_met = sorted((r for r in ok if r["velocity_met"]), key=key)
+    wn_miss = sorted((r for r in ok if not r["wall_normal_met"]), key=key)
+    offs = [(r["dem_bed_height"] - r["fem_fill_height"]) / (r["outlet_size"] / r["D_over_d"]) for r in local]
+    waited = [r for r in local if r.get("dem_waiting") and r["dem_waiting"]["max"] > 0]
     dw, dc = fits["wedge", "DEM"], fits["cone", "DEM"]
     dilw, dilc = fits["wedge", "FEM dilatant"], fits["cone", "FEM dilatant"]
     locw, locc = fits["wedge", "FEM local"], fits["cone", "FEM local"]
-
-    def nl_gaps(g):
-        return [100 * (by[g, round(r["D_over_d"], 1), "local"]["ratio"] - r["ratio"]) for r in nl if r["geometry"] == g]
-
-    offs = {(r["geometry"], round(r["D_over_d"], 1)): (r["dem_bed_height"] - r["fem_fill_height"])
-            / (r["outlet_size"] / r["D_over_d"]) for r in local}
-    cone_off = [x for (g, _), x in offs.items() if g == "cone"]
-    wedge_off = [offs[k] for k in sorted(k for k in offs if k[0] == "wedge")]
-    dil_large = [r for r in dil if r["D_over_d"] >= 9.99]
-    vel_met = [r for r in ok if r["velocity_met"]]
-    wn_miss = [(r["geometry"], _dd(r["D_over_d"]), r["model"]) for r in
-               sorted(ok, key=lambda q: (q["geometry"], q["D_over_d"], order.index(q["model"]))) if not r["wall_normal_met"]]
-    w20 = by["wedge", 20.0, "local"]
+    wedge_big = max((r for r in local if r["geometry"] == "wedge"), key=lambda r: r["D_over_d"])
+    gaps = [100 * (by[key(r)[:2] + ("local",)]["ratio"] - r["ratio"]) for r in nl]
+    same = [k for k in old if k in by and old[k]["W_dem"] is not None and by[k]["W_dem"] is not None and k[2] == "local"]
+    moved = [100 * (by[k]["W_dem"] / old[k]["W_dem"] - 1) for k in same]
+    both = [k for k in same if by[k[:2] + ("dilatant",)]["error"] is None and old[k[:2] + ("dilatant",)]["error"] is None]
     out = [
         "### Recorded study (`benchmarks/results/outlet_study.json`, `.md`, figures in `outlet_study/figures/`)", "",
-        "Run on 2026-12-18 in a clean clone on the 2026-12-18 machine (AMD EPYC, 2 cores), `nice -n 5`, one numba "
-        f"thread a worker, case-cache fingerprint {rec['code_fingerprint']} for every case; the calibration.json of "
-        "c709228 (μs = 0.388, μ2 = 0.986, I0 = 0.838, φ_max = 0.5895, μ_w = 0.278). The config's cases ran in "
-        "`hopperfem sweep` calls on configs that keep its parameters and list a subset of its outlets and models (the "
-        "same case keys): the wedge at D/d 6.7–15 and the cone at D/d 6–12, all three models, with the code of baeafea "
-        "(two workers, 00:05–00:32 UTC); then the wedge at D/d 20 and 30 with the code of b649145 (one worker), whose "
-        "recycling search past a full drop band those hoppers need (it changed dem/ only, outside the fingerprint; the "
-        "hoppers of the first call never reach that search). Every DEM hopper was run here (the machine's RunCache was "
-        "empty); the six hoppers of the previous record (26f5c74, another machine) give the same rates within 2 ulp "
-        "and the same bed heights, and its FEM rows come back within 1e-13. DEM hoppers (grains, the record's DEM wall "
+        f"Run on {rec['date'][:10]} in a clean clone of {rec['commit'][:7]} on the 2026-12-18 machine (AMD EPYC, 2 "
+        "cores), `hopperfem sweep` of the config with two workers, `nice -n 5`, one numba thread a worker, case-cache "
+        f"fingerprint {rec['code_fingerprint']} for every case; the calibration.json of c709228 (μs = 0.388, μ2 = "
+        "0.986, I0 = 0.838, φ_max = 0.5895, μ_w = 0.278). Every DEM hopper ran with the held recycling (its bed held "
+        "at the FEM fill height, DEM set-up version 5). DEM hoppers (grains in the domain, the record's DEM wall "
         f"time): wedge {hl('wedge')}; cone {hl('cone')}.", "",
-        "**Not recorded**: the wedge at D/d 30 (19691 grains): its DEM hopper was stopped unfinished after 47 minutes "
-        "at one core, in the recycling's search past the full drop band (py-spy), which checks each spot against every "
-        "grain; its first attempt, before b649145, had stopped after 111 s with \"recycling: no free spot found\". "
-        "The record lists its three cases as not run.", "",
         "| wedge D/d (bin) | model | W_DEM ± err [kg/(s m)] | W_FEM | ratio ± DEM error | velocity L2 (scaled to W_DEM) "
         "| wall normal L2 | wall shear L2 | φ L2 |", "|---|---|---|---|---|---|---|---|---|",
         *[_outlet_row(r, rows) for r in rows if r["geometry"] == "wedge"], "",
         "| cone D/d (bin) | model | W_DEM ± err [kg/s] | W_FEM | ratio ± DEM error | velocity L2 (scaled to W_DEM) "
         "| wall normal L2 | wall shear L2 | φ L2 |", "|---|---|---|---|---|---|---|---|---|",
         *[_outlet_row(r, rows) for r in rows if r["geometry"] == "cone"], "",
-        f"No solution: the dilatant law at wedge D/d 15 (its path stops at {stop(('wedge', 15.0, 'dilatant')):.3f} of the "
-        f"law, the pseudo-arclength corrector failing down to the smallest step, the tangent's ds/dσ "
-        f"{tangent(('wedge', 15.0, 'dilatant'))}: a fold close ahead) and at cone D/d 12 (at "
-        f"{stop(('cone', 12.0, 'dilatant')):.3f}, the same failure, ds/dσ {tangent(('cone', 12.0, 'dilatant'))}; "
-        "docs/flow.md), and the nonlocal law at wedge D/d 20 (the momentum solve of its first outer iteration does not "
-        "converge). The nonlocal law runs with A = 0.5, not calibrated (docs/fluidity.md).", "",
-        "**Bed height.** The FEM's fill is the top of the bin (the geometry); the DEM's recycled bed surface, measured "
-        "in every hopper:", "",
+        "No solution: " + "; ".join(f"{name(r)} ({r['error'].splitlines()[0].split(': ', 1)[-1].split(' (')[0]})"
+                                    for r in unsolved)
+        + ". The nonlocal law runs with A = 0.5, not calibrated (docs/fluidity.md).", "",
+        "**Bed height.** The FEM's fill is the top of the bin (the geometry); the DEM's bed surface (where the central "
+        "bin's solid fraction falls to half the bed's), measured in every hopper:", "",
         "| geometry | D/d | grains | DEM bed surface [mm] | FEM fill [mm] | DEM − FEM [d] |", "|---|---|---|---|---|---|",
         *_outlet_bed_rows(rec), "",
-        f"The DEM bed is above the FEM fill in every hopper, by {_range_of(cone_off, '.1f')} d in the cone and by "
-        + ", ".join(f"{x:.1f}" for x in wedge_off) + " d in the wedge (D/d 6.7, 10, 15, 20), growing with the wedge's "
-        "rate: the recycled grains pile onto the bed faster than its surface sinks.", "",
+        f"The DEM bed is within {_range_of(offs, '+.1f')} d of the FEM fill in every hopper; grains waited at the fill "
+        "height in " + (", ".join(f"{name(r, False)} (at most {r['dem_waiting']['max']})" for r in waited) or "none")
+        + ", the other hoppers' poured count being what their flowing bed holds up to the fill. The previous record "
+        f"({before['commit'][:7]}, the recycling that raised its drop height past a full band) had its beds "
+        + _range_of([(r["dem_bed_height"] - r["fem_fill_height"]) / (r["outlet_size"] / r["D_over_d"])
+                     for r in before["rows"] if r["model"] == "local" and r.get("dem_bed_height")], "+.1f")
+        + " d from the fill by the highest-centre measure; its DEM rates and these differ by "
+        f"{_range_of(moved, '+.1f')} % on the same hoppers.", "",
         "**Beverloo fits** (n fixed: 3/2 plane, 5/2 circular; the same ρ_b = ρ_s φ_max = 1474 kg/m³ for all; 95 % "
         "intervals from the fit's residuals, Student's t with points − 2 degrees of freedom; the DEM rates' own errors "
         "do not enter):", "",
         "| geometry | source | points (D/d) | C [95 %] | k [95 %] | C in DEM's | k in DEM's |", "|---|---|---|---|---|---|---|",
         *_outlet_fit_rows(rec), "",
         "**Targets** (issue 17, never adjusted), with the best model, the dilatant law: discharge within 10 % at D/d ≥ "
-        f"10 — **MET in its {len(dil_large)} solved rows**, wedge D/d 10 ({pct('wedge', 10.0, 'dilatant')}) and 20 "
-        f"({pct('wedge', 20.0, 'dilatant')}), cone D/d 10 ({pct('cone', 10.0, 'dilatant')}); **no solution at wedge D/d "
-        "15 and cone D/d 12**, so not met there. Within 15 % at the smallest outlets — **MET**: wedge D/d 6.7 "
-        f"{pct('wedge', 6.7, 'dilatant')}, cone D/d 6 {pct('cone', 6.0, 'dilatant')}, D/d 8 {pct('cone', 8.0, 'dilatant')}. "
-        "The local law misses every discharge target, by "
-        + ", ".join(pct("wedge", D, "local") for D in (6.7, 10.0, 15.0, 20.0)) + " (wedge D/d 6.7–20) and "
-        + ", ".join(pct("cone", D, "local") for D in (6.0, 8.0, 10.0, 12.0)) + " (cone D/d 6–12); the nonlocal law "
-        f"(A = 0.5) is within {max(abs(x) for x in nl_gaps('wedge')):.1f} points of the local law's ratio on the wedge and "
-        f"{_range_of(nl_gaps('cone'), '.1f')} points below it on the cone ("
-        + ", ".join(pct(g, D, "nonlocal") for g, Ds in (("wedge", (6.7, 10.0, 15.0)), ("cone", (6.0, 8.0, 10.0, 12.0)))
-                    for D in Ds) + "). Velocity relative L2 ≤ 15 % — "
-        f"**MET in {len(vel_met)} rows**, all dilatant: wedge D/d 6.7 ({v('wedge', 6.7, 'dilatant', 'velocity_l2')}), cone "
-        f"D/d 8 ({v('cone', 8.0, 'dilatant', 'velocity_l2')}) and 10 ({v('cone', 10.0, 'dilatant', 'velocity_l2')}); missed "
-        f"by every other row (the dilatant wedge D/d 20: {v('wedge', 20.0, 'dilatant', 'velocity_l2')}). Wall normal stress "
-        f"≤ 20 % — missed by the {len([x for x in wn_miss if x[0] == 'cone'])} cone rows "
-        + ", ".join(f"D/d {D} {m}" for g, D, m in wn_miss if g == "cone") + " and the wedge D/d 20 "
-        + " and ".join(m for g, D, m in wn_miss if g == "wedge") + " rows ("
-        + ", ".join(v("wedge", 20.0, m, "wall_normal_l2") for g, D, m in wn_miss if g == "wedge") + "), met by every "
-        "other. Beverloo C and k inside the DEM's 95 % intervals — **MISSED** by every model on both geometries but the "
-        f"dilatant wedge's C ({dilw['C']:.3f} in [{dw['C_ci'][0]:.3f}, {dw['C_ci'][1]:.3f}]; its k {dilw['k']:.3f} just "
-        f"below the DEM's lower end {dw['k_ci'][0]:.3f}). With four cone outlets the DEM's cone interval is narrow (C "
-        f"{ci(dc, 'C', '.3f')}, k {ci(dc, 'k', '.2f')}): the dilatant law's cone k = {dilc['k']:.2f} and C = "
-        f"{dilc['C']:.3f} (three points) are both above it, the local law's k = {locc['k']:.2f} below and C = "
-        f"{locc['C']:.3f} above.", "",
+        "10 — " + ", ".join(f"{name(r, False)} {pct(r)} {_mm(r['discharge_met'])}" for r in sorted(dil_large, key=key))
+        + "; within 15 % at the smallest outlets — "
+        + ", ".join(f"{name(r, False)} {pct(r)} {_mm(r['discharge_met'])}" for r in sorted(dil_small, key=key))
+        + "; not met where it has no solution (" + ", ".join(name(r, False) for r in unsolved if r["model"] == "dilatant")
+        + "). The local law: " + ", ".join(f"{name(r, False)} {pct(r)}" for r in sorted(local, key=key))
+        + f"; the nonlocal law (A = 0.5) within {_range_of(gaps, '.1f')} points below the local law's ratio. Velocity "
+        f"relative L2 ≤ 15 % — MET in {len(vel_met)} rows (" + (", ".join(name(r) for r in vel_met) or "none")
+        + f"). Wall normal stress ≤ 20 % — missed in {len(wn_miss)} of {len(ok)} solved rows ("
+        + ", ".join(f"{name(r)} {r['wall_normal_l2']:.3f}" for r in wn_miss) + "). Beverloo C and k inside the "
+        f"DEM's 95 % intervals — wedge: dilatant C {_mm(dilw['C_in_dem_interval'])}, k {_mm(dilw['k_in_dem_interval'])}, "
+        f"local C {_mm(locw['C_in_dem_interval'])}, k {_mm(locw['k_in_dem_interval'])}; cone: dilatant C "
+        f"{_mm(dilc['C_in_dem_interval'])}, k {_mm(dilc['k_in_dem_interval'])}, local C {_mm(locc['C_in_dem_interval'])}, "
+        f"k {_mm(locc['k_in_dem_interval'])} (DEM wedge C {ci(dw, 'C', '.3f')}, k {ci(dw, 'k', '.2f')}; DEM cone C "
+        f"{ci(dc, 'C', '.3f')}, k {ci(dc, 'k', '.2f')}).", "",
         "**Where the continuum holds, and what the numbers point to.** (1) The dilatant law, from the calibration cells "
-        f"alone, predicts the rate within {100 * max(abs(r['ratio'] - 1) for r in dil):.1f} % in every row it solves — "
-        "D/d 6–20 (wedge " + ", ".join(pct("wedge", D, "dilatant") for D in (6.7, 10.0, 20.0)) + "; cone "
-        + ", ".join(pct("cone", D, "dilatant") for D in (6.0, 8.0, 10.0)) + "); it has no solution at wedge D/d 15 and "
-        "cone D/d 12 (folds of the path from the constant-density start). The local law, incompressible at the bulk "
-        f"φ_max = 0.59, over-predicts by {_range_of([100 * (r['ratio'] - 1) for r in local], '.0f')} %, the excess falling "
-        "with D/d: the DEM has dilated just above the outlet to φ "
-        + ", ".join(f"{by['wedge', D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for D in (6.7, 10.0, 15.0, 20.0))
-        + " (wedge D/d 6.7–20) and "
-        + ", ".join(f"{by['cone', D, 'local']['dem_solid_fraction_above_outlet']:.2f}" for D in (6.0, 8.0, 10.0, 12.0))
-        + " (cone D/d 6–12), and the rate follows that dilation. (2) The nonlocal law (A = 0.5, not calibrated) keeps "
-        "the local law's constant density, and its rates stay close to the local law's (above): what the local law "
-        "misses at these outlets is the dilation, which the nonlocal fluidity does not supply. (3) The grain-scale "
-        f"offset k: the local law's k is {locw['k']:.2f} on the wedge and {locc['k']:.2f} on the cone against the DEM's "
-        f"{dw['k']:.2f} and {dc['k']:.2f} — the continuum without dilation has almost no outlet-edge loss, and its C "
-        f"({locw['C']:.2f}; {locc['C']:.2f}) is above the DEM's ({dw['C']:.2f}; {dc['C']:.2f}). The dilatant law's k "
-        f"({dilw['k']:.2f} wedge, {dilc['k']:.2f} cone) is of the DEM's size: the dilation supplies the edge loss. (4) "
-        f"The bed height: the DEM's recycled bed stands above the FEM fill by up to {max(wedge_off):.1f} d (wedge D/d 20). "
-        "A Beverloo rate does not depend on the head above the hopper, and the dilatant law's rate at wedge D/d 20 is "
-        f"within {100 * abs(by['wedge', 20.0, 'dilatant']['ratio'] - 1):.1f} %, but the fields are not: there its velocity "
-        f"misfit is {v('wedge', 20.0, 'dilatant', 'velocity_l2')} (scaled {v('wedge', 20.0, 'dilatant', 'velocity_l2_scaled')}) "
-        f"and its φ misfit {v('wedge', 20.0, 'dilatant', 'phi_l2')}, against {v('wedge', 10.0, 'dilatant', 'velocity_l2')} "
-        f"and {v('wedge', 10.0, 'dilatant', 'phi_l2')} at D/d 10, with "
-        f"{1e3 * (w20['dem_bed_height'] - w20['fem_fill_height']):.0f} mm of DEM bed above the FEM domain: how much of "
-        "that misfit the deeper bed explains has not been separated. (5) The φ fields differ by "
-        f"{_range_of([r['phi_l2'] for r in ok], '.2f')} for every model: the DEM's φ is lower along the walls and near "
-        "the free surface (`fields_cone.png`), which neither law produces. (6) The dilatant law's cone wall normal "
-        f"stress misfit ({_range_of([r['wall_normal_l2'] for r in dil if r['geometry'] == 'cone'], '.2f')}) is larger "
-        f"than the local law's ({_range_of([r['wall_normal_l2'] for r in local if r['geometry'] == 'cone'], '.2f')}). (7) "
-        "Cost: a case's cost is mostly the DEM hopper and the coarse-graining of its snapshots onto the FEM vertices; "
-        f"the recycling's step cost grows with the rate (wedge D/d 20: {w20['dem_seconds']:.0f} s of DEM for "
-        f"{w20['n_particles']} grains, D/d 15 {by['wedge', 15.0, 'local']['dem_seconds']:.0f} s for "
-        f"{by['wedge', 15.0, 'local']['n_particles']}).", ""]
+        f"alone, predicts the rate within {100 * max(abs(r['ratio'] - 1) for r in dil):.1f} % in every row it solves. The "
+        f"local law, incompressible at the bulk φ_max = 0.59, over-predicts by "
+        f"{_range_of([100 * (r['ratio'] - 1) for r in local], '.0f')} %, the excess falling with D/d in each geometry; "
+        "the DEM has dilated just above the outlet to φ "
+        + ", ".join(f"{r['dem_solid_fraction_above_outlet']:.2f}" for r in sorted(local, key=key)) + " ("
+        + ", ".join(name(r, False) for r in sorted(local, key=key)) + "). (2) The nonlocal law keeps the local law's "
+        "constant density and its rates stay close to the local law's: what the local law misses at these outlets is "
+        f"the dilation. (3) The grain-scale offset k: the local law's k is {locw['k']:.2f} on the wedge and "
+        f"{locc['k']:.2f} on the cone against the DEM's {dw['k']:.2f} and {dc['k']:.2f}: the continuum without "
+        f"dilation has almost no outlet-edge loss; the dilatant law's k is {dilw['k']:.2f} on the wedge ({side(dilw, dw)} "
+        f"the DEM's interval) and {dilc['k']:.2f} on the cone ({side(dilc, dc)} it): the dilation supplies an edge loss "
+        "of the DEM's size. (4) The bed "
+        "height, held now: on the hoppers both records solve with the dilatant law, its velocity misfit went from "
+        + ", ".join(f"{old[k[:2] + ('dilatant',)]['velocity_l2']:.3f} to {by[k[:2] + ('dilatant',)]['velocity_l2']:.3f}"
+                    f" ({k[0]} D/d {_dd(k[1])})" for k in sorted(both))
+        + " and its wall normal misfit from "
+        + ", ".join(f"{old[k[:2] + ('dilatant',)]['wall_normal_l2']:.3f} to {by[k[:2] + ('dilatant',)]['wall_normal_l2']:.3f}"
+                    for k in sorted(both))
+        + ". The local law's wall normal misfit grows with the wedge's rate: the held recycling drops its grains "
+        f"at {_HOLD_SPEEDUP:g} times the speed u_b at which a bed of φ {_HOLD_BED_FRACTION:g} carries the rate, and "
+        f"stopping them on the bed top loads it by about ({_HOLD_SPEEDUP:g} − 1) ρ_b u_b², which the traction-free FEM "
+        "top does not have: "
+        + ", ".join(f"{surcharge(r):.0f} Pa at wedge D/d {_dd(r['D_over_d'])} (local law's wall normal misfit "
+                    f"{r['wall_normal_l2']:.3f})" for r in sorted(local, key=key) if r["geometry"] == "wedge")
+        + f", against the bin section's weight ρ_b g H_bin of {weight(wedge_big):.0f} Pa at D/d "
+        f"{_dd(wedge_big['D_over_d'])}. A feed that enters at the bed's own density and speed would not load it"
+        f". (5) The φ fields differ by {_range_of([r['phi_l2'] for r in ok], '.2f')} for every model: the DEM's φ is "
+        "lower along the walls and near the free surface (`fields_cone.png`), which neither law produces. (6) Cost: a "
+        "case's cost is mostly the DEM hopper and the coarse-graining of its snapshots onto the FEM vertices.", ""]
     return out
 
 
 def test_outlet_study_section_of_docs_coupling_is_the_record():
     """docs/coupling.md, "Recorded study": every table and paragraph is what the record gives
-    (`_outlet_study_section`), and the facts the prose states beyond the record's fields hold: the
-    previous record's (26f5c74) DEM rates within 2 ulp and bed heights equal, its FEM rows within
-    1e-13; the trends it names ("falling with D/d", "growing with the wedge's rate")."""
-    import numpy as np
-
+    beside the record it replaced (`_outlet_study_section`), and the facts the prose states beyond
+    the record's fields hold: the trends it names ("falling with D/d"), the DEM set-up, every case
+    run."""
     rec = _load("outlet_study.json")
+    before = _git_record("386fd85", "outlet_study.json")
+    assert before["commit"].startswith("b649145")
     flat = _flat(_doc("coupling.md"))
-    blocks = [b for b in "\n".join(_outlet_study_section(rec)).split("\n\n") if b.strip()]
+    blocks = [b for b in "\n".join(_outlet_study_section(rec, before)).split("\n\n") if b.strip()]
     missing = [b[:100] for b in blocks if _flat(b) not in flat]
     assert not missing, missing
-    assert rec["code_fingerprint"] == "b066b38c7e663aeb" and rec["date"].startswith("2026-12-18")
-    old = _git_record("dbd8449", "outlet_study.json")  # the record of 26f5c74, before this one
-    assert old["commit"].startswith("26f5c74")
-    new = {(r["geometry"], r["outlet_size"], r["model"]): r for r in rec["rows"]}
-    for r in old["rows"]:
-        n = new[r["geometry"], r["outlet_size"], r["model"]]
-        if r["W_dem"] is not None:
-            assert abs(n["W_dem"] - r["W_dem"]) <= 2 * np.spacing(r["W_dem"]) and n["dem_bed_height"] == r["dem_bed_height"]
-        if r["W_fem"] is not None:
-            assert n["W_fem"] == pytest.approx(r["W_fem"], rel=1e-13, abs=0)
+    assert rec["date"].startswith("2026-12-18") and not rec["not_run"] and not rec["failed_cases"]
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rec["rows"]}
-    for g, Ds in (("wedge", (6.7, 10.0, 15.0, 20.0)), ("cone", (6.0, 8.0, 10.0, 12.0))):
+    for g, Ds in (("wedge", (6.7, 10.0, 15.0, 20.0, 30.0)), ("cone", (6.0, 8.0, 10.0, 12.0))):
         local = [by[g, D, "local"]["ratio"] for D in Ds]
         assert local == sorted(local, reverse=True), g  # "the excess falling with D/d"
-    bed = [by["wedge", D, "local"]["dem_bed_height"] - by["wedge", D, "local"]["fem_fill_height"] for D in (6.7, 10.0, 15.0, 20.0)]
-    assert bed == sorted(bed)  # "growing with the wedge's rate"
-    assert all(r["model"] == "dilatant" for r in rec["rows"] if r["velocity_met"])  # "all dilatant"
-    assert sorted(k for k, r in by.items() if r["error"]) == [("cone", 12.0, "dilatant"), ("wedge", 15.0, "dilatant"),
-                                                             ("wedge", 20.0, "nonlocal")]
-    assert all(e["source"] == "DEM" or not (e.get("C_in_dem_interval") and e.get("k_in_dem_interval")) for e in rec["beverloo"])
+    assert all(r.get("dem_waiting") is not None for r in rec["rows"] if r["W_dem"] is not None)  # the held recycling
+    wall = [by["wedge", D, "local"]["wall_normal_l2"] for D in (6.7, 10.0, 15.0, 20.0, 30.0)]
+    assert wall == sorted(wall)  # "the local law's wall normal misfit grows with the wedge's rate"
+    old = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in before["rows"]}
+    both = [k for k, r in by.items() if k[2] == "dilatant" and r["error"] is None and k in old and old[k]["error"] is None]
+    assert len(both) == 6 and all(by[k]["velocity_l2"] < old[k]["velocity_l2"] for k in both)
+    assert all(e["source"] == "DEM" or "C_in_dem_interval" in e for e in rec["beverloo"] if "C" in e)
 
 
 def test_main_comparison_numbers_quoted_in_the_docs():
