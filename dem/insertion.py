@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from dem.neighbors import stencil_cell, min_image
-from dem.walls import WallSet, mesh_contacts, min_clearance, wall_contact, MESH
+from dem.walls import WallSet, mesh_contacts, wall_contact, MESH
 
 RSA_MAX_FRACTION = 0.33  # refused above this (RSA jams at ~0.38; slow well before)
 
@@ -562,16 +562,13 @@ def check_initial_overlap(x, radii, allow_overlap: float = 0.5, *, periodic=None
 
 
 @njit(cache=True)
-def first_free_spot(cands, r, px, pr, periodic, box_len, kind, params, tri, active, grid_start, grid_items):
-    """Index of the first candidate centre of ``cands`` (k, 3) where a sphere of radius ``r``
-    overlaps none of the spheres (px, pr) (minimum image along the periodic axes, box lengths
-    ``box_len``) and no active wall (`min_clearance` >= 0); -1 when none is free. The drop-spot
-    search of recycling: the same arithmetic, in the same order, as the numpy form
-    ``sum((px - cand)**2, axis=1) >= (pr + r)**2``."""
-    one_x = np.empty((1, 3))
-    one_r = np.full(1, r)
-    clear = np.empty(1)
-    for c in range(cands.shape[0]):
+def first_free_spot(cands, r, px, pr, periodic, box_len, start):
+    """Index of the first candidate centre of ``cands`` (k, 3) from ``start`` on where a sphere of
+    radius ``r`` overlaps none of the spheres (px, pr) (minimum image along the periodic axes, box
+    lengths ``box_len``); -1 when none is free. The drop-spot search of recycling (which checks
+    the walls of the spot found with `min_clearance`): the same arithmetic, in the same order, as
+    the numpy form ``sum((px - cand)**2, axis=1) >= (pr + r)**2``."""
+    for c in range(start, cands.shape[0]):
         free = True
         for j in range(px.shape[0]):
             s = 0.0
@@ -584,13 +581,6 @@ def first_free_spot(cands, r, px, pr, periodic, box_len, kind, params, tri, acti
             if s < reach * reach:
                 free = False
                 break
-        if not free:
-            continue
-        if kind.shape[0]:
-            one_x[0, :] = cands[c]
-            min_clearance(kind, params, tri, active, grid_start, grid_items, one_x, one_r, clear)
-            if not clear[0] >= 0.0:
-                continue
-        return c
+        if free:
+            return c
     return -1
-

@@ -40,7 +40,7 @@ from dem.params import Discharge, Material, PairProperties, SimulationParams, pa
 from dem.snapshot import Snapshot
 from dem.space import BOX_SHEAR_VELOCITY, BOX_SHIFT, BOX_STRAIN_SINCE_BUILD, advance_shift
 from dem.state import ParticleState
-from dem.walls import MESH, WallArrays
+from dem.walls import MESH, WallArrays, min_clearance
 
 log = logging.getLogger(__name__)
 
@@ -719,13 +719,23 @@ class Simulation:
         return xy, u[:, 2:]
 
     def _first_free(self, cands, r, px, pr) -> int:
-        """Index of the first of the candidate centres (k, 3) free of the spheres (px, pr) and of
-        the walls (`dem.insertion.first_free_spot`), -1 if none; the random numbers of the
-        candidates after it are given back to the generator."""
+        """Index of the first of the candidate centres (k, 3) free of the spheres (px, pr)
+        (`dem.insertion.first_free_spot`) and of the walls (`min_clearance` >= 0, checked for the
+        spots free of spheres only), -1 if none; the random numbers of the candidates after it are
+        given back to the generator."""
         wa = self.wall_arrays
-        k = int(first_free_spot(np.ascontiguousarray(cands), float(r), np.ascontiguousarray(px),
-                                np.ascontiguousarray(pr, dtype=np.float64), self._periodic, self._box_len,
-                                wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items))
+        cands, px = np.ascontiguousarray(cands), np.ascontiguousarray(px)
+        pr = np.ascontiguousarray(pr, dtype=np.float64)
+        clear = np.empty(1)
+        k = -1
+        while True:
+            k = int(first_free_spot(cands, float(r), px, pr, self._periodic, self._box_len, k + 1))
+            if k < 0 or not len(wa.kind):
+                break
+            min_clearance(wa.kind, wa.params, wa.tri, wa.active, wa.grid_start, wa.grid_items,
+                          cands[k:k + 1], np.array([r]), clear)
+            if clear[0] >= 0.0:
+                break
         used = len(cands) if k < 0 else k + 1
         self._rng.bit_generator.state = self._rng_before
         self._rng.random((used, self._rng_per_spot))

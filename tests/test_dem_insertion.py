@@ -172,13 +172,11 @@ def test_first_free_spot_is_the_first_candidate_a_kd_tree_finds_clear():
     r, pr = 0.002, np.full(900, 0.002)
     cands = rng.uniform(0, 1, (400, 3)) * L
     periodic = np.array([True, False, False])
-    no_walls = WallSet().arrays()
-    got = first_free_spot(cands, r, px, pr, periodic, L, no_walls.kind, no_walls.params, no_walls.tri,
-                          no_walls.active, no_walls.grid_start, no_walls.grid_items)
+    got = first_free_spot(cands, r, px, pr, periodic, L, 0)
     # the kd-tree wants every axis periodic: pad the open axes with a box twice as long
     box = np.where(periodic, L, 4 * L)
     tree = cKDTree(px + np.where(periodic, 0, L), boxsize=box)
     clear = [not tree.query_ball_point(c + np.where(periodic, 0, L), r + 0.002 - 1e-15) for c in cands]
     assert got == clear.index(True) and got > 0  # the first few are taken
-    assert first_free_spot(cands[:got], r, px, pr, periodic, L, no_walls.kind, no_walls.params, no_walls.tri,
-                           no_walls.active, no_walls.grid_start, no_walls.grid_items) == -1
+    assert first_free_spot(cands[:got], r, px, pr, periodic, L, 0) == -1
+    assert first_free_spot(cands, r, px, pr, periodic, L, got + 1) == clear.index(True, got + 1)
