@@ -1300,13 +1300,18 @@ def _compile_workloads():
 
 def _compile_time():
     sim, cq = _compile_workloads()
+    rerun = _load("compile_time_4499e29_rerun.json")
+    assert rerun["provenance"]["commit"].startswith("4499e29")
+    rs, rq = ({x["workload"]: x for x in rerun["results"]}[k] for k in ("simulation", "compare_quick"))
     old = _flat((RESULTS / "compile_time_73bae7a.md").read_text())
     for token in ("| 213 | 94–100 |", "**all 289: 309 s user CPU**"):
         assert token in old, token
     return ["compile_time.json"], [
         f"one 1-thread Simulation **{sim['compile_cpu_s']:.1f} s** of compilation ({sim['cold']['cpu_s']:.1f} s cold "
         f"against {sim['warm']['cpu_s']:.1f} s warm)",
-        f"on a tiny case, **{cq['compile_cpu_s']:.1f} s** ({cq['cold']['cpu_s']:.1f} against {cq['warm']['cpu_s']:.1f})",
+        f"on a tiny case, **{cq['compile_cpu_s']:.1f} s** ({cq['cold']['cpu_s']:.1f} against {cq['warm']['cpu_s']:.1f}): "
+        f"**{'MET' if cq['compile_cpu_s'] <= 60 else 'MISSED'}**",
+        f"4499e29 measured the same way just before it: {rs['compile_cpu_s']:.1f} s and {rq['compile_cpu_s']:.1f} s",
         "load 4.7–6.1", "from 213 s to 94–100 s and the DEM-heavy test set cold to 309 s user CPU"]
 
 
@@ -1314,7 +1319,8 @@ def _dem_discharge():
     new, mid, old = _load("dem_discharge.json"), _load("dem_discharge_682e71c.json"), _load("dem_discharge_4c18362.json")
     m2 = _load("dem_discharge_machine2.json")
     r2 = {1e3 * x["outlet_m"]: x["ratio_discharge_to_rest"] for x in m2["results"]}
-    assert (m2["meta"]["grains"], m2["meta"]["threads"]) == (5000, 1) and r2[20] <= 1.2 < r2[40]  # "D = 40 mm MISSED"
+    assert (m2["meta"]["grains"], m2["meta"]["threads"]) == (5000, 1)
+    verdict = " and ".join(f"D = {D} mm {'MET' if r2[D] <= 1.2 else 'MISSED'}" for D in (20, 40))
     r = {1e3 * x["outlet_m"]: x["ratio_discharge_to_rest"] for x in new["results"]}
     m = [x["ratio_discharge_to_rest"] for x in mid["results"]]
     o = [x["ratio_discharge_to_rest"] for x in old["results"]]
@@ -1325,8 +1331,8 @@ def _dem_discharge():
     lig_now = _load("dem_bed.json")["results"]["5000"]["runs"]["liggghts_serial_skin0.25d"]["psps_cpu"]
     lig_then = _load("dem_bed_run7_1916.json")["results"]["5000"]["runs"]["liggghts_serial"]["psps_cpu"]
     return ["dem_discharge.json", "dem_discharge_682e71c.json", "dem_discharge_4c18362.json", "dem_discharge_machine2.json"], [
-        f"`benchmarks/results/dem_discharge_machine2.*`): **{r2[20]:.2f} (D = 20 mm), {r2[40]:.2f} (D = 40 mm)**: D = 40 mm "
-        "MISSED",
+        f"{m2['provenance']['commit'][:7]}, {m2['provenance']['date'][:10]}, nothing else running, "
+        f"`benchmarks/results/dem_discharge_machine2.*`): **{r2[20]:.2f} (D = 20 mm), {r2[40]:.2f} (D = 40 mm)**: {verdict}",
         f"**{r[20]:.2f} (D = 20 mm), {r[40]:.2f} (D = 40 mm)**",
         f"{m[0]:.2f} / {m[1]:.2f} at {mid['provenance']['code_commit']} and {o[0]:.2f} / {o[1]:.2f} with a list rebuild "
         f"per outlet crossing at {old['provenance']['code_commit']}",
