@@ -6,9 +6,10 @@ the discharge; stopping them loads the top by about (speed-up - 1) rho_b u_b^2, 
 traction-free top does not have. This script measures that load in the recorded study's DEM runs
 (read from the comparison's RunCache, nothing is run): the coarse-grained vertical stress sigma_zz
 (`dem.averaging.coarse_grain`, plane coordinates, Gaussian kernel of one diameter, contact and
-kinetic parts) on the bin's centre line at the bed surface (`coupling_studies.dem_side.
-free_surface_height`) and the weight of the grains above that point (the coarse-grained density
-integrated up to the fill height), beside the estimate.
+kinetic parts) on the bin's centre line two diameters below the bed surface
+(`coupling_studies.dem_side.free_surface_height`), inside the dense bed, and the weight of the
+grains above that point (the coarse-grained density integrated up to the fill height): their
+difference is the load on the bed top, beside the estimate.
 
 Usage::
 
@@ -60,13 +61,13 @@ def bed_top_stress(study: dict, cache_root: str) -> list[dict]:
                           fields=["stress", "density"], outside="nan")
         szz = cg.fields["stress"][:, -1, -1]
         rho = np.nan_to_num(cg.fields["density"])
-        k = int(np.argmin(np.abs(zs - surface)))
+        k = int(np.argmin(np.abs(zs - (surface - 2 * d))))
         weight = float(np.trapezoid(rho[k:], zs[k:]) * 9.81)
         rho_b = _HOLD_BED_FRACTION * opts.dem.particle_density
         u_b = r["W_dem"] / (rho_b * geom.bin_size)
         rows.append({"D_over_d": r["D_over_d"], "outlet_size": r["outlet_size"], "bed_surface": surface,
-                     "fill_height": geom.top_height, "sigma_zz_at_surface": float(szz[k]),
-                     "weight_above_surface": weight, "bed_speed": u_b,
+                     "fill_height": geom.top_height, "height": float(zs[k]), "sigma_zz": float(szz[k]),
+                     "weight_above": weight, "top_load": float(szz[k]) - weight, "bed_speed": u_b,
                      "estimate": (_HOLD_SPEEDUP - 1) * rho_b * u_b**2,
                      "wall_normal_l2_local": r["wall_normal_l2"]})
     return rows
@@ -86,12 +87,13 @@ def main(argv=None) -> int:
     out = {"provenance": prov, "study_commit": study["commit"], "rows": rows}
     Path(a.record + ".json").write_text(json.dumps(out, indent=1))
     lines = ["# Load on the bed top of the outlet study's DEM wedges", "", markdown_line(prov), "",
-             f"Study record of {study['commit'][:7]}; sigma_zz on the bin's centre line at the bed surface "
-             "(half the bed's solid fraction), Gaussian kernel of one diameter.", "",
-             "| D/d | u_b [m/s] | sigma_zz at the surface [Pa] | weight above it [Pa] | (speed-up - 1) rho_b u_b^2 [Pa] "
-             "| local law's wall normal L2 |", "|---|---|---|---|---|---|"]
-    lines += [f"| {r['D_over_d']:.1f} | {r['bed_speed']:.3f} | {r['sigma_zz_at_surface']:.0f} | "
-              f"{r['weight_above_surface']:.0f} | {r['estimate']:.0f} | {r['wall_normal_l2_local']:.3f} |" for r in rows]
+             f"Study record of {study['commit'][:7]}; sigma_zz on the bin's centre line two diameters below the bed "
+             "surface (half the bed's solid fraction), Gaussian kernel of one diameter; top load = sigma_zz - weight "
+             "above.", "",
+             "| D/d | u_b [m/s] | sigma_zz [Pa] | weight above [Pa] | top load [Pa] | (speed-up - 1) rho_b u_b^2 [Pa] "
+             "| local law's wall normal L2 |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['D_over_d']:.1f} | {r['bed_speed']:.3f} | {r['sigma_zz']:.0f} | {r['weight_above']:.0f} | "
+              f"{r['top_load']:.0f} | {r['estimate']:.0f} | {r['wall_normal_l2_local']:.3f} |" for r in rows]
     Path(a.record + ".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
