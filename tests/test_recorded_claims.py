@@ -132,13 +132,12 @@ def test_outlet_study_tables_of_docs_coupling_are_the_record():
     assert not rec["not_run"] and not rec["failed_cases"]
 
 
-def _outlet_study_section(rec, before):
+def _outlet_study_section(rec, before, top):
     """docs/coupling.md's "Recorded study" section as the record ``rec`` gives it, beside the
-    record it replaced (``before``, from git): its lines (tables and paragraphs; the run's own
+    record it replaced (``before``, from git) and the load on its wedges' bed tops (``top``,
+    outlet_bed_stress.json): its lines (tables and paragraphs; the run's own
     facts that are in no field of the record are checked by
     test_outlet_study_section_of_docs_coupling_is_the_record)."""
-    import numpy as np
-
     from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
 
     rows = rec["rows"]
@@ -165,11 +164,6 @@ def _outlet_study_section(rec, before):
         return "inside" if lo <= e["k"] <= hi else ("above" if e["k"] > hi else "below")
 
     rho_b = _HOLD_BED_FRACTION * 2500.0  # the held recycling's bed density (particle density 2500 kg/m^3)
-
-    def surcharge(r):  # (speed-up - 1) rho_b u_b^2, u_b the bed speed that carries the DEM rate
-        area = r["bin_size"] if r["geometry"] == "wedge" else np.pi * r["bin_size"] ** 2 / 4
-        u_b = r["W_dem"] / (rho_b * area)
-        return (_HOLD_SPEEDUP - 1) * rho_b * u_b**2
 
     def weight(r):
         return rho_b * 9.81 * r["bin_height"]
@@ -269,13 +263,15 @@ def _outlet_study_section(rec, before):
         + " and its wall normal misfit from "
         + ", ".join(f"{old[k[:2] + ('dilatant',)]['wall_normal_l2']:.3f} to {by[k[:2] + ('dilatant',)]['wall_normal_l2']:.3f}"
                     for k in sorted(both))
-        + ". The local law's wall normal misfit grows with the wedge's rate: the held recycling drops its grains "
-        f"at {_HOLD_SPEEDUP:g} times the speed u_b at which a bed of φ {_HOLD_BED_FRACTION:g} carries the rate, and "
-        f"stopping them on the bed top loads it by about ({_HOLD_SPEEDUP:g} − 1) ρ_b u_b², which the traction-free FEM "
-        "top does not have: "
-        + ", ".join(f"{surcharge(r):.0f} Pa at wedge D/d {_dd(r['D_over_d'])} (local law's wall normal misfit "
-                    f"{r['wall_normal_l2']:.3f})" for r in sorted(local, key=key) if r["geometry"] == "wedge")
-        + f", against the bin section's weight ρ_b g H_bin of {weight(wedge_big):.0f} Pa at D/d "
+        + ". The local law's wall normal misfit grows with the wedge's rate, and so does a load on the DEM bed's top "
+        f"that the traction-free FEM top does not have: the held recycling drops its grains at {_HOLD_SPEEDUP:g} times "
+        f"the speed u_b at which a bed of φ {_HOLD_BED_FRACTION:g} carries the rate, and stopping them loads the top by "
+        f"about ({_HOLD_SPEEDUP:g} − 1) ρ_b u_b². Measured (`benchmarks/results/outlet_bed_stress.md`, "
+        "`benchmarks/bed_top_stress.py`: the coarse-grained σ_zz two diameters below the bed surface on the centre "
+        "line, minus the weight above it), against that estimate and the local law's wall normal misfit: "
+        + ", ".join(f"D/d {_dd(t['D_over_d'])} {t['top_load']:.0f} Pa ({t['estimate']:.0f}; {t['wall_normal_l2_local']:.3f})"
+                    for t in top["rows"])
+        + f", where the bin section weighs ρ_b g H_bin = {weight(wedge_big):.0f} Pa at D/d "
         f"{_dd(wedge_big['D_over_d'])}. A feed that enters at the bed's own density and speed would not load it"
         f". (5) The φ fields differ by {_range_of([r['phi_l2'] for r in ok], '.2f')} for every model: the DEM's φ is "
         "lower along the walls and near the free surface (`fields_cone.png`), which neither law produces. (6) Cost: a "
@@ -292,7 +288,18 @@ def test_outlet_study_section_of_docs_coupling_is_the_record():
     before = _git_record("386fd85", "outlet_study.json")
     assert before["commit"].startswith("b649145")
     flat = _flat(_doc("coupling.md"))
-    blocks = [b for b in "\n".join(_outlet_study_section(rec, before)).split("\n\n") if b.strip()]
+    top = _load("outlet_bed_stress.json")
+    assert top["study_commit"] == rec["commit"]
+    wedges = sorted(r["D_over_d"] for r in rec["rows"] if r["geometry"] == "wedge" and r["model"] == "local")
+    assert [t["D_over_d"] for t in top["rows"]] == wedges
+    loads = [t["top_load"] for t in top["rows"]]
+    assert loads == sorted(loads)  # "grows with the wedge's rate, and so does a load on the DEM bed's top"
+    from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
+    for t, r in zip(top["rows"], sorted((r for r in rec["rows"] if r["geometry"] == "wedge" and r["model"] == "local"),
+                                        key=lambda q: q["D_over_d"])):  # the estimate, from the record's rate
+        u_b = r["W_dem"] / (_HOLD_BED_FRACTION * 2500.0 * r["bin_size"])
+        assert t["estimate"] == pytest.approx((_HOLD_SPEEDUP - 1) * _HOLD_BED_FRACTION * 2500.0 * u_b**2, rel=1e-12)
+    blocks = [b for b in "\n".join(_outlet_study_section(rec, before, top)).split("\n\n") if b.strip()]
     missing = [b[:100] for b in blocks if _flat(b) not in flat]
     assert not missing, missing
     assert rec["date"].startswith("2026-12-18") and not rec["not_run"] and not rec["failed_cases"]
