@@ -635,7 +635,7 @@ class Simulation:
             pr = np.append(pr, r)
         n_in_wait = min(len(spots), n_wait)  # waiting particles that are dropped now
         idx_placed, idx_left = idx[:len(spots) - n_in_wait], idx[len(spots) - n_in_wait:]
-        v_drop = self._hold_drop_velocity(lo, hi, r_max)
+        v_drop = self._hold_drop_velocity(lo, hi)
         for i, cand in zip(idx_placed, spots[n_in_wait:]):
             s.x[i] = cand
             s.v[i] = v_drop
@@ -672,7 +672,7 @@ class Simulation:
         self._f_buf = None
         self._rebuild(old_to_new=old_to_new, reset=np.concatenate([moved[keep], np.ones(n_add, np.bool_)]))
 
-    def _hold_drop_velocity(self, lo, hi, r_max):
+    def _hold_drop_velocity(self, lo, hi):
         """(3,) initial velocity [m/s] of a grain dropped by the held recycling: along gravity at
         `_HOLD_SPEEDUP` times the speed at which a bed of solid fraction `_HOLD_BED_FRACTION`
         over the drop region carries the recent discharge (the discharged mass over the last
@@ -680,16 +680,16 @@ class Simulation:
         one did). Random spots fill the layer to well below the bed's solid fraction, so to feed
         the bed's flux the dropped grains must move faster than the bed: dropped at rest into a
         fast discharge they crowd the layer, wait, and the bed sinks below the drop height."""
-        log = self.discharge_log
+        events = self.discharge_log
         g = float(np.linalg.norm(self._gravity))
         down = self._gravity / g if g > 0 else np.array([0.0, 0.0, -1.0])
-        if len(log) < 2:
+        if len(events) < 2:
             return 0.0 * down
-        t_now, m_now = log[-1][0], log[-1][1]
-        k = len(log) - 1
-        while k > 0 and log[k - 1][0] >= t_now - _HOLD_RATE_WINDOW:
+        t_now, m_now = events[-1][0], events[-1][1]
+        k = len(events) - 1
+        while k > 0 and events[k - 1][0] >= t_now - _HOLD_RATE_WINDOW:
             k -= 1
-        t0, m0 = log[k - 1][:2] if k > 0 else log[0][:2]
+        t0, m0 = events[k - 1][:2] if k > 0 else events[0][:2]
         if not t_now > t0:
             return 0.0 * down
         s = self.state
@@ -702,9 +702,9 @@ class Simulation:
     def _drop_spots(self, n, lo, hi, centre, extra=0):
         """n random horizontal drop positions (n, 2), uniform over the recycling disc
         (``recycle_radius``) or rectangle [lo, hi], each followed by ``extra`` uniform numbers in
-        [0, 1) (returned as (n, extra)). The generator is left as if only the positions
-        `_first_free` used were drawn (`_consume`), so a search draws the same numbers however
-        it is batched."""
+        [0, 1) (returned as (n, extra)). `_first_free` then gives the numbers of the positions it
+        did not need back to the generator, so a search draws the same numbers however it is
+        batched."""
         self._rng_before = self._rng.bit_generator.state
         self._rng_per_spot = 2 + extra
         u = self._rng.random((n, 2 + extra))
