@@ -132,17 +132,15 @@ def test_outlet_study_tables_of_docs_coupling_are_the_record():
     assert not rec["not_run"] and not rec["failed_cases"]
 
 
-def _outlet_study_section(rec, before, top):
-    """docs/coupling.md's "Recorded study" section as the record ``rec`` gives it, beside the
-    record it replaced (``before``, from git) and the load on its wedges' bed tops (``top``,
-    outlet_bed_stress.json): its lines (tables and paragraphs; the run's own
+def _outlet_study_section(rec, top):
+    """docs/coupling.md's "Recorded study" section as the record ``rec`` gives it, with the load
+    on its wedges' bed tops (``top``, outlet_bed_stress.json): its lines (tables and paragraphs; the run's own
     facts that are in no field of the record are checked by
     test_outlet_study_section_of_docs_coupling_is_the_record)."""
     from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
 
     rows = rec["rows"]
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
-    old = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in before["rows"]}
     fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
     ok = [r for r in rows if r["error"] is None]
     order = ("local", "dilatant", "nonlocal")
@@ -192,9 +190,6 @@ def _outlet_study_section(rec, before, top):
     locw, locc = fits["wedge", "FEM local"], fits["cone", "FEM local"]
     wedge_big = max((r for r in local if r["geometry"] == "wedge"), key=lambda r: r["D_over_d"])
     gaps = [100 * (by[key(r)[:2] + ("local",)]["ratio"] - r["ratio"]) for r in nl]
-    same = [k for k in old if k in by and old[k]["W_dem"] is not None and by[k]["W_dem"] is not None and k[2] == "local"]
-    moved = [100 * (by[k]["W_dem"] / old[k]["W_dem"] - 1) for k in same]
-    both = [k for k in same if by[k[:2] + ("dilatant",)]["error"] is None and old[k[:2] + ("dilatant",)]["error"] is None]
     out = [
         "### Recorded study (`benchmarks/results/outlet_study.json`, `.md`, figures in `outlet_study/figures/`)", "",
         f"Run on {rec['date'][:10]} in a clean clone of {rec['commit'][:7]} on the 2026-12-18 machine (AMD EPYC, 2 "
@@ -218,12 +213,7 @@ def _outlet_study_section(rec, before, top):
         *_outlet_bed_rows(rec), "",
         f"The DEM bed is within {_range_of(offs, '+.1f')} d of the FEM fill in every hopper; grains waited at the fill "
         "height in " + (", ".join(f"{name(r, False)} (at most {r['dem_waiting']['max']})" for r in waited) or "none")
-        + ", the other hoppers' poured count being what their flowing bed holds up to the fill. The previous record "
-        f"({before['commit'][:7]}, the recycling that raised its drop height past a full band) had its beds "
-        + _range_of([(r["dem_bed_height"] - r["fem_fill_height"]) / (r["outlet_size"] / r["D_over_d"])
-                     for r in before["rows"] if r["model"] == "local" and r.get("dem_bed_height")], "+.1f")
-        + " d from the fill by the highest-centre measure; its DEM rates and these differ by "
-        f"{_range_of(moved, '+.1f')} % on the same hoppers.", "",
+        + ", the other hoppers' poured count being what their flowing bed holds up to the fill.", "",
         "**Beverloo fits** (n fixed: 3/2 plane, 5/2 circular; the same ρ_b = ρ_s φ_max = 1474 kg/m³ for all; 95 % "
         "intervals from the fit's residuals, Student's t with points − 2 degrees of freedom; the DEM rates' own errors "
         "do not enter):", "",
@@ -256,13 +246,9 @@ def _outlet_study_section(rec, before, top):
         f"{locc['k']:.2f} on the cone against the DEM's {dw['k']:.2f} and {dc['k']:.2f}: the continuum without "
         f"dilation has almost no outlet-edge loss; the dilatant law's k is {dilw['k']:.2f} on the wedge ({side(dilw, dw)} "
         f"the DEM's interval) and {dilc['k']:.2f} on the cone ({side(dilc, dc)} it): the dilation supplies an edge loss "
-        "of the DEM's size. (4) The bed "
-        "height, held now: on the hoppers both records solve with the dilatant law, its velocity misfit went from "
-        + ", ".join(f"{old[k[:2] + ('dilatant',)]['velocity_l2']:.3f} to {by[k[:2] + ('dilatant',)]['velocity_l2']:.3f}"
-                    f" ({k[0]} D/d {_dd(k[1])})" for k in sorted(both))
-        + " and its wall normal misfit from "
-        + ", ".join(f"{old[k[:2] + ('dilatant',)]['wall_normal_l2']:.3f} to {by[k[:2] + ('dilatant',)]['wall_normal_l2']:.3f}"
-                    for k in sorted(both))
+        "of the DEM's size. (4) The bed top: with the bed held at the fill height the dilatant law's velocity misfit is "
+        f"{_range_of([r['velocity_l2'] for r in dil], '.3f')} over its solved rows, its wall normal misfit "
+        f"{_range_of([r['wall_normal_l2'] for r in dil], '.3f')}"
         + ". The local law's wall normal misfit grows with the wedge's rate, and so does a load on the DEM bed's top "
         f"that the traction-free FEM top does not have: the held recycling drops its grains at {_HOLD_SPEEDUP:g} times "
         f"the speed u_b at which a bed of φ {_HOLD_BED_FRACTION:g} carries the rate, and stopping them loads the top by "
@@ -281,12 +267,10 @@ def _outlet_study_section(rec, before, top):
 
 def test_outlet_study_section_of_docs_coupling_is_the_record():
     """docs/coupling.md, "Recorded study": every table and paragraph is what the record gives
-    beside the record it replaced (`_outlet_study_section`), and the facts the prose states beyond
+    (`_outlet_study_section`), and the facts the prose states beyond
     the record's fields hold: the trends it names ("falling with D/d"), the DEM set-up, every case
     run."""
     rec = _load("outlet_study.json")
-    before = _git_record("386fd85", "outlet_study.json")
-    assert before["commit"].startswith("b649145")
     flat = _flat(_doc("coupling.md"))
     top = _load("outlet_bed_stress.json")
     assert top["study_commit"] == rec["commit"]
@@ -299,7 +283,7 @@ def test_outlet_study_section_of_docs_coupling_is_the_record():
                                         key=lambda q: q["D_over_d"])):  # the estimate, from the record's rate
         u_b = r["W_dem"] / (_HOLD_BED_FRACTION * 2500.0 * r["bin_size"])
         assert t["estimate"] == pytest.approx((_HOLD_SPEEDUP - 1) * _HOLD_BED_FRACTION * 2500.0 * u_b**2, rel=1e-12)
-    blocks = [b for b in "\n".join(_outlet_study_section(rec, before, top)).split("\n\n") if b.strip()]
+    blocks = [b for b in "\n".join(_outlet_study_section(rec, top)).split("\n\n") if b.strip()]
     missing = [b[:100] for b in blocks if _flat(b) not in flat]
     assert not missing, missing
     assert rec["date"].startswith("2026-12-18") and not rec["not_run"] and not rec["failed_cases"]
@@ -310,9 +294,6 @@ def test_outlet_study_section_of_docs_coupling_is_the_record():
     assert all(r.get("dem_waiting") is not None for r in rec["rows"] if r["W_dem"] is not None)  # the held recycling
     wall = [by["wedge", D, "local"]["wall_normal_l2"] for D in (6.7, 10.0, 15.0, 20.0, 30.0)]
     assert wall == sorted(wall)  # "the local law's wall normal misfit grows with the wedge's rate"
-    old = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in before["rows"]}
-    both = [k for k, r in by.items() if k[2] == "dilatant" and r["error"] is None and k in old and old[k]["error"] is None]
-    assert len(both) == 6 and all(by[k]["velocity_l2"] < old[k]["velocity_l2"] for k in both)
     assert all(e["source"] == "DEM" or "C_in_dem_interval" in e for e in rec["beverloo"] if "C" in e)
 
 
@@ -393,20 +374,12 @@ def test_results_section_of_docs_coupling_is_the_record():
         f"at the wall cell's μ_w = {w['fem_wall_friction']:.3f} where the DEM hopper wall mobilises "
         f"{w['dem_hopper_wall_friction']:.3f}",
         f"The solid fraction differs by {m['solid_fraction_relative_l2_flowing']:.2f} over the flowing region",
-        f"The DEM bed now stands at the FEM's fill height ({b['difference_over_d']:+.1f} d; no grain waited",
+        f"The DEM bed stands at the FEM's fill height ({b['difference_over_d']:+.1f} d; no grain waited",
         f"The record (`benchmarks/results/compare_wedge30.json`, {rec['provenance']['commit'][:7]}): W_FEM = "
         f"{d['fem']:.2f} against the DEM's {d['dem']:.2f} ± {d['dem_error']:.2f} kg/(s m) (+{100 * d['fem_vs_dem']:.1f} %, "
         f"{v['discharge']}), velocity relative L2 {m['velocity']['velocity_relative_l2_flowing']:.3f} ({v['velocity']}), "
         f"wall normal {w['normal_relative_l2_hopper']:.3f} ({v['wall']})",
     ]
-    before = _git_record("998f60b", "compare_wedge30.json")  # the DEM set-up before the held recycling
-    bd, bm = before["metrics"]["discharge"], before["metrics"]
-    assert before["provenance"]["commit"].startswith("bc141dd")
-    claims.append(f"The previous record (bc141dd, the DEM set-up before the held recycling) had {bd['dem']:.2f} ± "
-                  f"{bd['dem_error']:.2f} kg/(s m) from the DEM, velocity {bm['velocity']['velocity_relative_l2_flowing']:.3f} "
-                  f"(MISSED) and wall normal {bm['wall']['normal_relative_l2_hopper']:.3f} (MET), with the same FEM rate")
-    assert round(bd["fem"], 2) == round(d["fem"], 2)
-    assert f"stood {bm['bed']['difference_over_d']:.1f} d above it by the highest-centre measure" in _flat(text)
     local = _git_record("5f0f14c", "compare_wedge30.json")
     lm = local["metrics"]
     assert local["provenance"]["commit"].startswith("410c6ec") and local["model"] == "local"
@@ -414,7 +387,7 @@ def test_results_section_of_docs_coupling_is_the_record():
         f"(the record of 410c6ec, `git show 5f0f14c:benchmarks/results/compare_wedge30.json`, calibration of 0bd79d0): "
         f"+{100 * lm['discharge']['fem_vs_dem']:.0f} %, velocity {lm['velocity']['velocity_relative_l2_flowing']:.3f}, "
         f"wall normal {lm['wall']['normal_relative_l2_hopper']:.3f}",
-        f"(record at 410c6ec, calibration of 0bd79d0) gave {lm['discharge']['fem']:.2f} "
+        f"(record at 410c6ec, another DEM set-up, calibration of 0bd79d0) gave {lm['discharge']['fem']:.2f} "
         f"(+{100 * lm['discharge']['fem_vs_dem']:.0f} %), velocity {lm['velocity']['velocity_relative_l2_flowing']:.3f}, "
         f"wall normal {lm['wall']['normal_relative_l2_hopper']:.3f}",
     ]
