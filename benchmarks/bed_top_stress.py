@@ -41,6 +41,9 @@ def bed_top_stress(study: dict, cache_root: str) -> list[dict]:
     from dem.averaging.coarse_grain import coarse_grain
     from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
 
+    import tomllib
+
+    par = tomllib.loads((ROOT / study["config"]).read_text())["parameters"]  # the study's bins
     opts = ComparisonOptions.for_mode(quick=False, calibration="rheometer", seed=1, progress=False)
     d = opts.dem.diameter
     cache = RunCache(cache_root)
@@ -48,7 +51,8 @@ def bed_top_stress(study: dict, cache_root: str) -> list[dict]:
     for r in study["rows"]:
         if r["geometry"] != "wedge" or r["model"] != "local" or r["W_dem"] is None:
             continue
-        geom = study_geometry("wedge", r["outlet_size"], 2.5, 30.0, 0.4, d)
+        geom = study_geometry("wedge", r["outlet_size"], par["bin_ratio"], par["wedge_bin_clearance"],
+                              par["wedge_bin_height_factor"], d)
         assert abs(geom.bin_size - r["bin_size"]) < 1e-12
         hit = cache.load("dem_hopper", dem_hopper_parameters(geom, opts.dem))
         if hit is None:
