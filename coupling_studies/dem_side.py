@@ -33,8 +33,9 @@ POUR_FRACTION = 0.28
 #: outlet taken out at the next list rebuild, logged at their crossing time; 4: `dem.hopper`'s one
 #: discharge protocol (outlet at -2 d instead of -3 d, settled below 0.01 m/s instead of 0.02 m/s,
 #: snapshots spread from the window start, the batch-means rate of `dem.hopper.discharge_rate`);
-#: 5: the recycling holds the bed surface at the fill height (`dem.params.Discharge.recycle_hold`).
-DEM_SETUP_VERSION = 5
+#: 5: the recycling holds the bed surface at the fill height (`dem.params.Discharge.recycle_hold`);
+#: 6: the held recycling's grains dropped at 2.5 times the bed's speed instead of four times.
+DEM_SETUP_VERSION = 6
 
 #: DEM threads of a comparison unless asked otherwise: fixed, so that the same command gives the
 #: same numbers on an idle and on a busy machine (the partition of the force sums follows

@@ -470,7 +470,7 @@ class Discharge:
     recycle_z (float | None) - [m] drop height of recycled particle centres. None = fixed at
         the first recycling event to the top of the bed in the drop region then (+ 1.05 R).
     recycle_hold (bool) - hold the bed surface at the drop height: a recycled particle is dropped
-        in a layer two diameters thick just above the drop height, moving down at twice the
+        in a layer two diameters thick just above the drop height, moving down at 2.5 times the
         speed of the bed top below it, and nowhere else; when none of the random spots tried
         there is free (the bed reaches the layer), it waits outside the domain and is dropped at
         a later list rebuild, first in, first out (`Simulation.n_waiting`). The number of grains

@@ -55,8 +55,9 @@ _DROP_LIFTS = 9
 _HOLD_LAYER = 2.0
 #: held recycling (`Simulation._hold_drop_velocity`): a dropped grain's downward speed over the
 #: bed's, the bed taken at solid fraction _HOLD_BED_FRACTION, its flux the discharge over the
-#: last _HOLD_RATE_WINDOW seconds
-_HOLD_SPEEDUP = 4.0
+#: last _HOLD_RATE_WINDOW seconds; the smallest measured speed-up that holds every hopper of the
+#: outlet study (docs/dem.md, held recycling)
+_HOLD_SPEEDUP = 2.5
 _HOLD_BED_FRACTION = 0.6
 _HOLD_RATE_WINDOW = 0.05
 
