@@ -137,6 +137,7 @@ def _outlet_study_section(rec, top):
     on its wedges' bed tops (``top``, outlet_bed_stress.json): its lines (tables and paragraphs; the run's own
     facts that are in no field of the record are checked by
     test_outlet_study_section_of_docs_coupling_is_the_record)."""
+    from coupling_studies.dem_side import DEM_SETUP_VERSION
     from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
 
     rows = rec["rows"]
@@ -196,7 +197,7 @@ def _outlet_study_section(rec, top):
         "cores), `hopperfem sweep` of the config with two workers, `nice -n 5`, one numba thread a worker, case-cache "
         f"fingerprint {rec['code_fingerprint']} for every case; the calibration.json of c709228 (μs = 0.388, μ2 = "
         "0.986, I0 = 0.838, φ_max = 0.5895, μ_w = 0.278). Every DEM hopper ran with the held recycling (its bed held "
-        "at the FEM fill height, DEM set-up version 5). DEM hoppers (grains in the domain, the record's DEM wall "
+        f"at the FEM fill height, DEM set-up version {DEM_SETUP_VERSION}). DEM hoppers (grains in the domain, the record's DEM wall "
         f"time): wedge {hl('wedge')}; cone {hl('cone')}.", "",
         "| wedge D/d (bin) | model | W_DEM ± err [kg/(s m)] | W_FEM | ratio ± DEM error | velocity L2 (scaled to W_DEM) "
         "| wall normal L2 | wall shear L2 | φ L2 |", "|---|---|---|---|---|---|---|---|---|",
