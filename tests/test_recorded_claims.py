@@ -132,9 +132,43 @@ def test_outlet_study_tables_of_docs_coupling_are_the_record():
     assert not rec["not_run"] and not rec["failed_cases"]
 
 
-def _outlet_study_section(rec, top):
+def _wall_friction_sentence(wall, rec):
+    """The study section's account of the wall friction its DEM hoppers mobilise, from
+    wall_friction_diagnostic.json (``wall``) and the study record ``rec`` it was made on."""
+    assert wall["study_commit"] == rec["commit"] and wall["model"] == "dilatant"
+    rows = [r for r in wall["rows"] if r["hopper"].startswith("study ")]
+    by = {(r["geometry"], round(r["D_over_d"], 1)): r for r in rec["rows"] if r["model"] == "dilatant"}
+    for r in rows:  # the prediction's solve is the record's row
+        g, D = r["hopper"].split()[1], round(r["D_over_d"], 1)
+        if "cell" in r:
+            assert r["cell"]["W_fem"] == pytest.approx(by[g, D]["W_fem"], rel=1e-9)
+            assert r["cell"]["wall_normal_l2"] == pytest.approx(by[g, D]["wall_normal_l2"], rel=1e-9)
+    both = [r for r in rows if "cell" in r and "hopper_mobilised" in r]
+    stopped = [r for r in rows if "cell" in r and "hopper_mobilised" not in r]
+    assert all(r["hopper_mobilised"]["wall_normal_l2"] < r["cell"]["wall_normal_l2"] for r in both)  # "falls"
+    assert all(r["hopper_mobilised"]["wall_shear_l2"] > r["cell"]["wall_shear_l2"] for r in both)  # "rises"
+
+    def nm(r):
+        return f"{r['hopper'].split()[1]} D/d {_dd(r['D_over_d'])}"
+
+    mus = [r["mu_w_hopper"] for r in rows]
+    return (f". The wall friction: the DEM hopper walls mobilise τ_w/σ_n = {_range_of(mus, '.3f')} where the FEM's "
+            f"wall slides at the wall cell's μ_w = {rows[0]['mu_w_cell']:.3f}. Solved again with the mobilised value as "
+            "μ_w (`benchmarks/results/wall_friction_diagnostic.md`, `benchmarks/wall_friction_diagnostic.py`; a "
+            "diagnostic: the number comes from the hopper itself), the dilatant law's wall normal misfit falls in every "
+            "hopper where both solves reach the law ("
+            + ", ".join(f"{nm(r)} {r['cell']['wall_normal_l2']:.3f} → {r['hopper_mobilised']['wall_normal_l2']:.3f}"
+                        for r in both)
+            + ") and its wall shear misfit rises ("
+            + ", ".join(f"{r['cell']['wall_shear_l2']:.3f} → {r['hopper_mobilised']['wall_shear_l2']:.3f}" for r in both)
+            + "); with the lower μ_w the dilatancy path stops short of the law in "
+            + ", ".join(nm(r) for r in stopped) + ".")
+
+
+def _outlet_study_section(rec, top, wall):
     """docs/coupling.md's "Recorded study" section as the record ``rec`` gives it, with the load
-    on its wedges' bed tops (``top``, outlet_bed_stress.json): its lines (tables and paragraphs; the run's own
+    on its wedges' bed tops (``top``, outlet_bed_stress.json) and the wall friction its DEM
+    hoppers mobilise (``wall``, wall_friction_diagnostic.json): its lines (tables and paragraphs; the run's own
     facts that are in no field of the record are checked by
     test_outlet_study_section_of_docs_coupling_is_the_record)."""
     from coupling_studies.dem_side import DEM_SETUP_VERSION
@@ -260,7 +294,7 @@ def _outlet_study_section(rec, top):
                     for t in top["rows"])
         + f", where the bin section weighs ρ_b g H_bin = {weight(wedge_big):.0f} Pa at D/d "
         f"{_dd(wedge_big['D_over_d'])}. A feed that enters at the bed's own density and speed would not load it"
-        f". (5) The φ fields differ by {_range_of([r['phi_l2'] for r in ok], '.2f')} for every model: the DEM's φ is "
+        + _wall_friction_sentence(wall, rec) + f" (5) The φ fields differ by {_range_of([r['phi_l2'] for r in ok], '.2f')} for every model: the DEM's φ is "
         "lower along the walls and near the free surface (`fields_cone.png`), which neither law produces. (6) Cost: a "
         "case's cost is mostly the DEM hopper and the coarse-graining of its snapshots onto the FEM vertices.", ""]
     return out
@@ -284,7 +318,8 @@ def test_outlet_study_section_of_docs_coupling_is_the_record():
                                         key=lambda q: q["D_over_d"])):  # the estimate, from the record's rate
         u_b = r["W_dem"] / (_HOLD_BED_FRACTION * 2500.0 * r["bin_size"])
         assert t["estimate"] == pytest.approx((_HOLD_SPEEDUP - 1) * _HOLD_BED_FRACTION * 2500.0 * u_b**2, rel=1e-12)
-    blocks = [b for b in "\n".join(_outlet_study_section(rec, top)).split("\n\n") if b.strip()]
+    blocks = [b for b in "\n".join(_outlet_study_section(rec, top, _load("wall_friction_diagnostic.json"))).split("\n\n")
+              if b.strip()]
     missing = [b[:100] for b in blocks if _flat(b) not in flat]
     assert not missing, missing
     assert rec["date"].startswith("2026-12-18") and not rec["not_run"] and not rec["failed_cases"]
@@ -381,6 +416,25 @@ def test_results_section_of_docs_coupling_is_the_record():
         f"{v['discharge']}), velocity relative L2 {m['velocity']['velocity_relative_l2_flowing']:.3f} ({v['velocity']}), "
         f"wall normal {w['normal_relative_l2_hopper']:.3f} ({v['wall']})",
     ]
+    wall = _load("wall_friction_diagnostic.json")
+    main = wall["rows"][0]
+    assert main["hopper"] == "main job wedge30" and wall["main_job_commit"] == rec["provenance"]["commit"]
+    assert main["cell"]["W_fem"] == d["fem"] and main["cell"]["wall_normal_l2"] == w["normal_relative_l2_hopper"]
+    assert main["mu_w_hopper"] == w["dem_hopper_wall_friction"] and main["mu_w_cell"] == w["fem_wall_friction"]
+    h = main["hopper_mobilised"]
+    pct = _minus(f"{100 * (h['ratio'] - 1):+.1f}")
+    from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
+    rho_b = _HOLD_BED_FRACTION * opt["particle_density"]
+    u_b = d["dem"] / (rho_b * geo["bin_width"])
+    claims.append(f"The held recycling's load on this bed top, about ({_HOLD_SPEEDUP:g} − 1) ρ_b u_b² ≈ "
+                  f"{(_HOLD_SPEEDUP - 1) * rho_b * u_b**2:.0f} Pa, is "
+                  f"{100 * (_HOLD_SPEEDUP - 1) * u_b**2 / (9.81 * geo['bin_height']):.0f} % of the bin section's weight")
+    claims.append(
+        f"Solved again with the mobilised {main['mu_w_hopper']:.3f} as μ_w (`benchmarks/results/wall_friction_diagnostic.md`; "
+        f"a diagnostic, not a prediction: the number comes from the DEM hopper itself), the wall normal misfit is "
+        f"{h['wall_normal_l2']:.3f} (the FEM mean {-100 * h['wall_normal_mean_difference']:.0f} % below the DEM's), the "
+        f"wall shear misfit {h['wall_shear_l2']:.3f} (from {main['cell']['wall_shear_l2']:.3f}) and the rate "
+        f"{pct} %")
     local = _git_record("5f0f14c", "compare_wedge30.json")
     lm = local["metrics"]
     assert local["provenance"]["commit"].startswith("410c6ec") and local["model"] == "local"
