@@ -1,0 +1,129 @@
+"""How the DEM hopper walls mobilise their friction: the wall contacts, one by one.
+
+The comparison's FEM wall slides with Coulomb friction at the wall cell's mu_w (a layer sliding
+as a plug down a tilted flat wall: every wall contact slides, along the slide). Its DEM hoppers'
+walls mobilise less (`metrics.wall.dem_hopper_wall_friction`, the mean tau_w / sigma_n along the
+wall's upward tangent). This script reads the recorded DEM hopper runs from a RunCache (nothing is
+run) and splits that ratio over the wall contacts of the hopper section (contacts within one
+diameter of the wall profile, as `coupling_studies.dem_side.dem_wall_stress` takes them):
+
+* ``upward``: sum F_t,up / sum F_n, the friction along the upward tangent (the mobilised ratio);
+* ``magnitude``: sum |F_t| / sum F_n, the whole tangential force (also sideways: the slab's depth
+  direction in a wedge, the azimuth in a cone);
+* ``sliding_load``: the share of sum F_n carried by contacts at the Coulomb limit
+  (|F_t| >= 0.95 mu_pw F_n, mu_pw the particle-wall friction), and ``sliding_count`` their share
+  of the contacts.
+
+Usage::
+
+    PYTHONPATH=. python benchmarks/wall_contacts.py --cache results/cache --study-cache results/cache
+
+Writes ``benchmarks/results/wall_contacts.json`` and ``.md`` (``--record STEM``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "benchmarks" / "results"
+SLIDING = 0.95  # |F_t| >= SLIDING mu_pw F_n counts as sliding
+
+
+def contact_split(snapshots, geometry, diameter: float, mu_pw: float) -> dict:
+    """The wall contacts of the hopper section over ``snapshots``: the sums above."""
+    fn_all, ftu_all, fta_all = [], [], []
+    for s in snapshots:
+        if not s.has_wall_contacts or len(s.wall_i) == 0:
+            continue
+        c, f = s.wall_point, s.wall_force
+        if geometry.axisymmetric:
+            r = np.hypot(c[:, 0], c[:, 1])
+            er = np.column_stack([c[:, 0], c[:, 1]]) / np.maximum(r, 1e-300)[:, None]
+            sw, n_out, t_up, dist = geometry.wall_frames(np.column_stack([r, c[:, 2]]))
+            n3 = np.column_stack([n_out[:, :1] * er, n_out[:, 1]])
+            t3 = np.column_stack([t_up[:, :1] * er, t_up[:, 1]])
+        else:
+            sw, n_out, t_up, dist = geometry.wall_frames(c[:, [0, 2]])
+            zero = np.zeros((len(c), 1))
+            n3 = np.column_stack([n_out[:, :1], zero, n_out[:, 1]])
+            t3 = np.column_stack([t_up[:, :1], zero, t_up[:, 1]])
+        fn = -np.sum(f * n3, axis=1)  # compressive > 0
+        keep = (dist < diameter) & (c[:, 2] > 1e-9) & geometry.in_hopper(sw) & (fn > 0)
+        tangential = f + fn[:, None] * n3
+        fn_all.append(fn[keep])
+        ftu_all.append(np.sum(f * t3, axis=1)[keep])
+        fta_all.append(np.linalg.norm(tangential, axis=1)[keep])
+    fn, ftu, fta = (np.concatenate(a) for a in (fn_all, ftu_all, fta_all))
+    sliding = fta >= SLIDING * mu_pw * fn
+    return {"contacts": int(len(fn)), "upward": float(ftu.sum() / fn.sum()), "magnitude": float(fta.sum() / fn.sum()),
+            "sliding_load": float(fn[sliding].sum() / fn.sum()), "sliding_count": float(sliding.mean()),
+            "downward_share": float(-ftu[ftu < 0].sum() / np.abs(ftu).sum())}
+
+
+def _row(name, geometry, opts, cache, extra):
+    from coupling_studies.dem_side import dem_hopper_parameters, snapshots_from_arrays
+
+    hit = cache.load("dem_hopper", dem_hopper_parameters(geometry, opts.dem))
+    if hit is None:
+        return None
+    split = contact_split(snapshots_from_arrays(hit[0]), geometry, opts.dem.diameter, opts.dem.wall_friction)
+    return {"hopper": name, "particle_wall_friction": opts.dem.wall_friction, **extra, **split}
+
+
+def main(argv=None) -> int:
+    import tomllib
+
+    from coupling_studies.cache import RunCache
+    from coupling_studies.hopper_comparison import ComparisonOptions, _comparison_geometry
+    from coupling_studies.studies.outlet_cases import study_geometry
+    from hopperfem.provenance import markdown_line, provenance
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cache", default="results/cache", help="RunCache with the main job's DEM run")
+    ap.add_argument("--study-cache", default=None, help="RunCache with the outlet study's DEM runs")
+    ap.add_argument("--study", default=str(RESULTS / "outlet_study.json"))
+    ap.add_argument("--record", default=str(RESULTS / "wall_contacts"))
+    a = ap.parse_args(argv)
+    prov = provenance()
+    opts = ComparisonOptions.for_mode(quick=False, progress=False)
+    main_rec = json.loads((RESULTS / "compare_wedge30.json").read_text())
+    rows = [_row("main job wedge30", _comparison_geometry(main_rec["case"], opts)[1], opts, RunCache(a.cache),
+                 {"mobilised_recorded": main_rec["metrics"]["wall"]["dem_hopper_wall_friction"]})]
+    study = json.loads(Path(a.study).read_text())
+    if a.study_cache:
+        par = tomllib.loads((ROOT / study["config"]).read_text())["parameters"]
+        cache = RunCache(a.study_cache)
+        for r in study["rows"]:
+            if r["model"] != "local":
+                continue
+            g = r["geometry"]
+            geom = study_geometry(g, r["outlet_size"], par["bin_ratio"], par[f"{g}_bin_clearance"],
+                                  par[f"{g}_bin_height_factor"], opts.dem.diameter)
+            rows.append(_row(f"study {g} D/d {r['D_over_d']:.1f}", geom, opts, cache, {"D_over_d": r["D_over_d"]}))
+    missing = [i for i, r in enumerate(rows) if r is None]
+    if missing:
+        raise SystemExit(f"DEM runs not in the cache for rows {missing}")
+    out = {"provenance": prov, "sliding_threshold": SLIDING, "main_job_commit": main_rec["provenance"]["commit"],
+           "study_commit": study["commit"] if a.study_cache else None, "rows": rows}
+    Path(a.record + ".json").write_text(json.dumps(out, indent=1))
+    lines = ["# How the DEM hopper walls mobilise their friction", "", markdown_line(prov), "",
+             f"Wall contacts of the hopper section over the recorded snapshots; particle-wall friction mu_pw; sliding: "
+             f"|F_t| >= {SLIDING} mu_pw F_n.", "",
+             "| hopper | contacts | sum F_t,up / sum F_n | sum abs(F_t) / sum F_n | load on sliding contacts | sliding "
+             "contacts | downward friction share |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['hopper']} | {r['contacts']} | {r['upward']:.3f} | {r['magnitude']:.3f} | {r['sliding_load']:.3f} | "
+              f"{r['sliding_count']:.3f} | {r['downward_share']:.3f} |" for r in rows]
+    Path(a.record + ".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
