@@ -162,7 +162,23 @@ def _wall_friction_sentence(wall, rec):
             + ") and its wall shear misfit rises ("
             + ", ".join(f"{r['cell']['wall_shear_l2']:.3f} → {r['hopper_mobilised']['wall_shear_l2']:.3f}" for r in both)
             + "); with the lower μ_w the dilatancy path stops short of the law in "
-            + ", ".join(nm(r) for r in stopped) + ".")
+            + ", ".join(nm(r) for r in stopped) + ". " + _wall_contacts_sentence(_load("wall_contacts.json"), rec))
+
+
+def _wall_contacts_sentence(contacts, rec):
+    """The study section's account of the DEM hoppers' wall contacts (wall_contacts.json)."""
+    assert contacts["study_commit"] == rec["commit"]
+    rows = [r for r in contacts["rows"] if r["hopper"].startswith("study ")]
+    for g in ("wedge", "cone"):  # "rising with the rate": with D/d in each geometry
+        mine = sorted((r for r in rows if r["hopper"].split()[1] == g), key=lambda r: r["D_over_d"])
+        assert [r["sliding_load"] for r in mine] == sorted(r["sliding_load"] for r in mine), g
+        assert [r["upward"] for r in mine] == sorted(r["upward"] for r in mine), g
+    return (f"Split over the DEM's wall contacts (`benchmarks/results/wall_contacts.md`, "
+            f"`benchmarks/wall_contacts.py`): {_range_of([100 * r['sliding_load'] for r in rows], '.0f')} % of the wall "
+            "load sits on contacts at the Coulomb limit, rising with D/d in each geometry as the mobilised ratio does, "
+            f"and the whole tangential force is Σ|F_t|/ΣF_n = {_range_of([r['magnitude'] for r in rows], '.3f')}, part of "
+            "it sideways, where the wall cell's layer slides as a plug down its tilted wall (docs/calibration.md), its "
+            f"μ_w close to the particle–wall friction {rows[0]['particle_wall_friction']:g}.")
 
 
 def _outlet_study_section(rec, top, wall):
@@ -429,6 +445,16 @@ def test_results_section_of_docs_coupling_is_the_record():
     claims.append(f"The held recycling's load on this bed top, about ({_HOLD_SPEEDUP:g} − 1) ρ_b u_b² ≈ "
                   f"{(_HOLD_SPEEDUP - 1) * rho_b * u_b**2:.0f} Pa, is "
                   f"{100 * (_HOLD_SPEEDUP - 1) * u_b**2 / (9.81 * geo['bin_height']):.0f} % of the bin section's weight")
+    cont = _load("wall_contacts.json")["rows"][0]
+    assert cont["hopper"] == "main job wedge30"
+    levels = [lv["mu_w"] for lv in _load("calibration.json")["wall_cell"]["levels"]]
+    claims.append(f"plug, its μ_w ({min(levels):.3f}–{max(levels):.3f}) close to the particle–wall friction "
+                  f"{cont['particle_wall_friction']:g}")
+    claims.append(
+        f"Its wall contacts (`benchmarks/results/wall_contacts.md`): {100 * cont['sliding_load']:.0f} % of the hopper "
+        f"wall's normal load sits on contacts at the Coulomb limit ({100 * cont['sliding_count']:.0f} % of the "
+        f"contacts), and the friction is not all up the wall: Σ|F_t|/ΣF_n = {cont['magnitude']:.3f} against "
+        f"{cont['upward']:.3f} upward")
     claims.append(
         f"Solved again with the mobilised {main['mu_w_hopper']:.3f} as μ_w (`benchmarks/results/wall_friction_diagnostic.md`; "
         f"a diagnostic, not a prediction: the number comes from the DEM hopper itself), the wall normal misfit is "
