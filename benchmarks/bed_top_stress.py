@@ -34,26 +34,20 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 def bed_top_stress(study: dict, cache_root: str) -> list[dict]:
     """One row per wedge hopper of the study record ``study`` whose DEM run is in the cache."""
+    from benchmarks.study_hoppers import study_hopper, study_parameters
     from coupling_studies.cache import RunCache
     from coupling_studies.dem_side import dem_hopper_parameters, free_surface_height, snapshots_from_arrays
-    from coupling_studies.hopper_comparison import ComparisonOptions
-    from coupling_studies.studies.outlet_cases import study_geometry
     from dem.averaging.coarse_grain import coarse_grain
     from dem.simulation import _HOLD_BED_FRACTION, _HOLD_SPEEDUP
 
-    import tomllib
-
-    par = tomllib.loads((ROOT / study["config"]).read_text())["parameters"]  # the study's bins
-    opts = ComparisonOptions.for_mode(quick=False, calibration="rheometer", seed=1, progress=False)
-    d = opts.dem.diameter
+    par = study_parameters(study)  # the study's bins
     cache = RunCache(cache_root)
     rows = []
     for r in study["rows"]:
         if r["geometry"] != "wedge" or r["model"] != "local" or r["W_dem"] is None:
             continue
-        geom = study_geometry("wedge", r["outlet_size"], par["bin_ratio"], par["wedge_bin_clearance"],
-                              par["wedge_bin_height_factor"], d)
-        assert abs(geom.bin_size - r["bin_size"]) < 1e-12
+        geom, opts = study_hopper(r, par)
+        d = opts.dem.diameter
         hit = cache.load("dem_hopper", dem_hopper_parameters(geom, opts.dem))
         if hit is None:
             continue
@@ -78,6 +72,7 @@ def bed_top_stress(study: dict, cache_root: str) -> list[dict]:
 
 
 def main(argv=None) -> int:
+    from benchmarks.study_hoppers import write_record
     from hopperfem.provenance import markdown_line, provenance
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -89,7 +84,6 @@ def main(argv=None) -> int:
     study = json.loads(Path(a.study).read_text())
     rows = bed_top_stress(study, a.cache)
     out = {"provenance": prov, "study_commit": study["commit"], "rows": rows}
-    Path(a.record + ".json").write_text(json.dumps(out, indent=1))
     lines = ["# Load on the bed top of the outlet study's DEM wedges", "", markdown_line(prov), "",
              f"Study record of {study['commit'][:7]}; sigma_zz on the bin's centre line two diameters below the bed "
              "surface (half the bed's solid fraction), Gaussian kernel of one diameter; top load = sigma_zz - weight "
@@ -98,8 +92,7 @@ def main(argv=None) -> int:
              "| local law's wall normal L2 |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {r['D_over_d']:.1f} | {r['bed_speed']:.3f} | {r['sigma_zz']:.0f} | {r['weight_above']:.0f} | "
               f"{r['top_load']:.0f} | {r['estimate']:.0f} | {r['wall_normal_l2_local']:.3f} |" for r in rows]
-    Path(a.record + ".md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_record(a.record, out, lines)
     return 0
 
 

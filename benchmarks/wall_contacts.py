@@ -23,7 +23,6 @@ Writes ``benchmarks/results/wall_contacts.json`` and ``.md`` (``--record STEM``)
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -78,18 +77,12 @@ def _row(name, geometry, opts, cache, extra):
 
 
 def main(argv=None) -> int:
-    import tomllib
-
+    from benchmarks.study_hoppers import record_parser, study_hopper, study_parameters, write_record
     from coupling_studies.cache import RunCache
     from coupling_studies.hopper_comparison import ComparisonOptions, _comparison_geometry
-    from coupling_studies.studies.outlet_cases import study_geometry
     from hopperfem.provenance import markdown_line, provenance
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cache", default="results/cache", help="RunCache with the main job's DEM run")
-    ap.add_argument("--study-cache", default=None, help="RunCache with the outlet study's DEM runs")
-    ap.add_argument("--study", default=str(RESULTS / "outlet_study.json"))
-    ap.add_argument("--record", default=str(RESULTS / "wall_contacts"))
+    ap = record_parser(__doc__, "wall_contacts")
     a = ap.parse_args(argv)
     prov = provenance()
     opts = ComparisonOptions.for_mode(quick=False, progress=False)
@@ -98,21 +91,19 @@ def main(argv=None) -> int:
                  {"mobilised_recorded": main_rec["metrics"]["wall"]["dem_hopper_wall_friction"]})]
     study = json.loads(Path(a.study).read_text())
     if a.study_cache:
-        par = tomllib.loads((ROOT / study["config"]).read_text())["parameters"]
+        par = study_parameters(study)
         cache = RunCache(a.study_cache)
         for r in study["rows"]:
             if r["model"] != "local":
                 continue
-            g = r["geometry"]
-            geom = study_geometry(g, r["outlet_size"], par["bin_ratio"], par[f"{g}_bin_clearance"],
-                                  par[f"{g}_bin_height_factor"], opts.dem.diameter)
-            rows.append(_row(f"study {g} D/d {r['D_over_d']:.1f}", geom, opts, cache, {"D_over_d": r["D_over_d"]}))
+            geom, study_opts = study_hopper(r, par)
+            rows.append(_row(f"study {r['geometry']} D/d {r['D_over_d']:.1f}", geom, study_opts, cache,
+                             {"D_over_d": r["D_over_d"]}))
     missing = [i for i, r in enumerate(rows) if r is None]
     if missing:
         raise SystemExit(f"DEM runs not in the cache for rows {missing}")
     out = {"provenance": prov, "sliding_threshold": SLIDING, "main_job_commit": main_rec["provenance"]["commit"],
            "study_commit": study["commit"] if a.study_cache else None, "rows": rows}
-    Path(a.record + ".json").write_text(json.dumps(out, indent=1))
     lines = ["# How the DEM hopper walls mobilise their friction", "", markdown_line(prov), "",
              f"Wall contacts of the hopper section over the recorded snapshots; particle-wall friction mu_pw; sliding: "
              f"|F_t| >= {SLIDING} mu_pw F_n.", "",
@@ -120,8 +111,7 @@ def main(argv=None) -> int:
              "contacts | downward friction share |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {r['hopper']} | {r['contacts']} | {r['upward']:.3f} | {r['magnitude']:.3f} | {r['sliding_load']:.3f} | "
               f"{r['sliding_count']:.3f} | {r['downward_share']:.3f} |" for r in rows]
-    Path(a.record + ".md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_record(a.record, out, lines)
     return 0
 
 

@@ -23,7 +23,6 @@ Writes ``benchmarks/results/wall_friction_diagnostic.json`` and ``.md`` (``--rec
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -86,26 +85,17 @@ def main_job_row(cache: str) -> dict:
 
 
 def study_rows(study: dict, cache: str, progress=print) -> list[dict]:
-    import tomllib
+    from benchmarks.study_hoppers import study_hopper, study_parameters
+    from coupling_studies.hopper_comparison import prepare
+    from coupling_studies.studies.outlet_cases import BASE_CASES
 
-    from coupling_studies.hopper_comparison import ComparisonOptions, prepare
-    from coupling_studies.studies.outlet_cases import BASE_CASES, study_geometry
-
-    par = tomllib.loads((ROOT / study["config"]).read_text())["parameters"]
+    par = study_parameters(study)
     rows = []
     for r in study["rows"]:
         if r["model"] != MODEL:
             continue
         g = r["geometry"]
-        clearance = par["wedge_bin_clearance"] if g == "wedge" else par["cone_bin_clearance"]
-        height = par["wedge_bin_height_factor"] if g == "wedge" else par["cone_bin_height_factor"]
-        opts = ComparisonOptions.for_mode(quick=False, calibration="rheometer", seed=1, progress=False,
-                                          cache_dir=cache, calibration_file=par["calibration_file"])
-        geom = study_geometry(g, r["outlet_size"], par["bin_ratio"], clearance, height, opts.dem.diameter)
-        kind = "wedge" if g == "wedge" else "conical"
-        fields = {"outlet_width" if g == "wedge" else "outlet_diameter": geom.outlet_size,
-                  "bin_width" if g == "wedge" else "bin_diameter": geom.bin_size, "bin_height": geom.bin_height}
-        opts = dataclasses.replace(opts, geometry_overrides={kind: fields})
+        _, opts = study_hopper(r, par, cache)
         pre = prepare(BASE_CASES[g], opts)
         name = f"study {g} D/d {r['D_over_d']:.1f}"
         expected = None if r["error"] else {"W_fem": r["W_fem"], "wall_normal_l2": r["wall_normal_l2"]}
@@ -129,13 +119,10 @@ def _md_row(r) -> str:
 
 
 def main(argv=None) -> int:
+    from benchmarks.study_hoppers import record_parser, write_record
     from hopperfem.provenance import markdown_line, provenance
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cache", default="results/cache", help="RunCache with the main job's DEM run")
-    ap.add_argument("--study-cache", default=None, help="RunCache with the outlet study's DEM runs (none: no study rows)")
-    ap.add_argument("--study", default=str(RESULTS / "outlet_study.json"))
-    ap.add_argument("--record", default=str(RESULTS / "wall_friction_diagnostic"))
+    ap = record_parser(__doc__, "wall_friction_diagnostic")
     a = ap.parse_args(argv)
     prov = provenance()
     t0 = time.perf_counter()
@@ -147,7 +134,6 @@ def main(argv=None) -> int:
     out = {"provenance": prov, "model": MODEL, "study_commit": study["commit"] if a.study_cache else None,
            "main_job_commit": json.loads((RESULTS / "compare_wedge30.json").read_text())["provenance"]["commit"],
            "wall_time_s": time.perf_counter() - t0, "rows": rows}
-    Path(a.record + ".json").write_text(json.dumps(out, indent=1))
     lines = ["# The dilatant law with the wall friction the DEM hopper mobilises", "", markdown_line(prov), "",
              "Each hopper solved twice: with the wall cell's mu_w (the prediction, as recorded) and with the DEM "
              "hopper wall's mean tau_w/sigma_n (a diagnostic: a number from the hopper itself). Pairs are "
@@ -155,8 +141,7 @@ def main(argv=None) -> int:
              "| hopper | mu_w cell | mu_w mobilised | W_FEM/W_DEM | wall normal L2 | wall normal mean (FEM-DEM)/DEM "
              "| wall shear L2 | velocity L2 |", "|---|---|---|---|---|---|---|---|"]
     lines += [_md_row(r) for r in rows]
-    Path(a.record + ".md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_record(a.record, out, lines)
     return 0
 
 
