@@ -73,7 +73,7 @@ def bed_top_stress(study: dict, cache_root: str) -> list[dict]:
 
 def main(argv=None) -> int:
     from benchmarks.study_hoppers import write_record
-    from hopperfem.provenance import markdown_line, provenance
+    from hopperfem.provenance import provenance
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cache", default="results/cache", help="the comparison's RunCache with the study's DEM runs")
@@ -84,15 +84,14 @@ def main(argv=None) -> int:
     study = json.loads(Path(a.study).read_text())
     rows = bed_top_stress(study, a.cache)
     out = {"provenance": prov, "study_commit": study["commit"], "rows": rows}
-    lines = ["# Load on the bed top of the outlet study's DEM wedges", "", markdown_line(prov), "",
-             f"Study record of {study['commit'][:7]}; sigma_zz on the bin's centre line two diameters below the bed "
-             "surface (half the bed's solid fraction), Gaussian kernel of one diameter; top load = sigma_zz - weight "
-             "above.", "",
-             "| D/d | u_b [m/s] | sigma_zz [Pa] | weight above [Pa] | top load [Pa] | (speed-up - 1) rho_b u_b^2 [Pa] "
-             "| local law's wall normal L2 |", "|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['D_over_d']:.1f} | {r['bed_speed']:.3f} | {r['sigma_zz']:.0f} | {r['weight_above']:.0f} | "
-              f"{r['top_load']:.0f} | {r['estimate']:.0f} | {r['wall_normal_l2_local']:.3f} |" for r in rows]
-    write_record(a.record, out, lines)
+    write_record(a.record, out, "Load on the bed top of the outlet study's DEM wedges",
+                 f"Study record of {study['commit'][:7]}; sigma_zz on the bin's centre line two diameters below the "
+                 "bed surface (half the bed's solid fraction), Gaussian kernel of one diameter; top load = sigma_zz - "
+                 "weight above.",
+                 ["D/d", "u_b [m/s]", "sigma_zz [Pa]", "weight above [Pa]", "top load [Pa]",
+                  "(speed-up - 1) rho_b u_b^2 [Pa]", "local law's wall normal L2"],
+                 [f"| {r['D_over_d']:.1f} | {r['bed_speed']:.3f} | {r['sigma_zz']:.0f} | {r['weight_above']:.0f} | "
+                  f"{r['top_load']:.0f} | {r['estimate']:.0f} | {r['wall_normal_l2_local']:.3f} |" for r in rows])
     return 0
 
 

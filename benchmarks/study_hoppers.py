@@ -57,8 +57,15 @@ def record_parser(doc: str, record: str):
     return ap
 
 
-def write_record(stem: str, record: dict, lines: list[str]) -> None:
-    """``stem.json`` (the record) and ``stem.md`` (its lines), and the lines on stdout."""
+def write_record(stem: str, record: dict, title: str, description: str, header: list[str],
+                 rows: list[str]) -> None:
+    """``stem.json`` (``record``, with its ``provenance``) and ``stem.md``: the title, the
+    provenance line, the description and the table (``header`` names, ``rows`` its markdown
+    lines); the markdown also on stdout."""
+    from hopperfem.provenance import markdown_line
+
+    lines = [f"# {title}", "", markdown_line(record["provenance"]), "", description, "",
+             "| " + " | ".join(header) + " |", "|" + "---|" * len(header), *rows]
     Path(stem + ".json").write_text(json.dumps(record, indent=1))
     Path(stem + ".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -37,28 +37,19 @@ SLIDING = 0.95  # |F_t| >= SLIDING mu_pw F_n counts as sliding
 
 def contact_split(snapshots, geometry, diameter: float, mu_pw: float) -> dict:
     """The wall contacts of the hopper section over ``snapshots``: the sums above."""
+    from coupling_studies.dem_side import wall_contact_components
+
     fn_all, ftu_all, fta_all = [], [], []
     for s in snapshots:
-        if not s.has_wall_contacts or len(s.wall_i) == 0:
+        contacts = wall_contact_components(s, geometry)
+        if contacts is None:
             continue
-        c, f = s.wall_point, s.wall_force
-        if geometry.axisymmetric:
-            r = np.hypot(c[:, 0], c[:, 1])
-            er = np.column_stack([c[:, 0], c[:, 1]]) / np.maximum(r, 1e-300)[:, None]
-            sw, n_out, t_up, dist = geometry.wall_frames(np.column_stack([r, c[:, 2]]))
-            n3 = np.column_stack([n_out[:, :1] * er, n_out[:, 1]])
-            t3 = np.column_stack([t_up[:, :1] * er, t_up[:, 1]])
-        else:
-            sw, n_out, t_up, dist = geometry.wall_frames(c[:, [0, 2]])
-            zero = np.zeros((len(c), 1))
-            n3 = np.column_stack([n_out[:, :1], zero, n_out[:, 1]])
-            t3 = np.column_stack([t_up[:, :1], zero, t_up[:, 1]])
-        fn = -np.sum(f * n3, axis=1)  # compressive > 0
-        keep = (dist < diameter) & (c[:, 2] > 1e-9) & geometry.in_hopper(sw) & (fn > 0)
-        tangential = f + fn[:, None] * n3
+        sw, dist, z, fn, ft = contacts
+        keep = (dist < diameter) & (z > 1e-9) & geometry.in_hopper(sw) & (fn > 0)
+        whole = np.sqrt(np.maximum(np.sum(s.wall_force**2, axis=1) - fn**2, 0.0))  # |F_t|, sideways too
         fn_all.append(fn[keep])
-        ftu_all.append(np.sum(f * t3, axis=1)[keep])
-        fta_all.append(np.linalg.norm(tangential, axis=1)[keep])
+        ftu_all.append(ft[keep])
+        fta_all.append(whole[keep])
     fn, ftu, fta = (np.concatenate(a) for a in (fn_all, ftu_all, fta_all))
     sliding = fta >= SLIDING * mu_pw * fn
     return {"contacts": int(len(fn)), "upward": float(ftu.sum() / fn.sum()), "magnitude": float(fta.sum() / fn.sum()),
@@ -80,7 +71,7 @@ def main(argv=None) -> int:
     from benchmarks.study_hoppers import record_parser, study_hopper, study_parameters, write_record
     from coupling_studies.cache import RunCache
     from coupling_studies.hopper_comparison import ComparisonOptions, _comparison_geometry
-    from hopperfem.provenance import markdown_line, provenance
+    from hopperfem.provenance import provenance
 
     ap = record_parser(__doc__, "wall_contacts")
     a = ap.parse_args(argv)
@@ -104,14 +95,13 @@ def main(argv=None) -> int:
         raise SystemExit(f"DEM runs not in the cache for rows {missing}")
     out = {"provenance": prov, "sliding_threshold": SLIDING, "main_job_commit": main_rec["provenance"]["commit"],
            "study_commit": study["commit"] if a.study_cache else None, "rows": rows}
-    lines = ["# How the DEM hopper walls mobilise their friction", "", markdown_line(prov), "",
-             f"Wall contacts of the hopper section over the recorded snapshots; particle-wall friction mu_pw; sliding: "
-             f"|F_t| >= {SLIDING} mu_pw F_n.", "",
-             "| hopper | contacts | sum F_t,up / sum F_n | sum abs(F_t) / sum F_n | load on sliding contacts | sliding "
-             "contacts | downward friction share |", "|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['hopper']} | {r['contacts']} | {r['upward']:.3f} | {r['magnitude']:.3f} | {r['sliding_load']:.3f} | "
-              f"{r['sliding_count']:.3f} | {r['downward_share']:.3f} |" for r in rows]
-    write_record(a.record, out, lines)
+    write_record(a.record, out, "How the DEM hopper walls mobilise their friction",
+                 f"Wall contacts of the hopper section over the recorded snapshots; particle-wall friction mu_pw; "
+                 f"sliding: |F_t| >= {SLIDING} mu_pw F_n.",
+                 ["hopper", "contacts", "sum F_t,up / sum F_n", "sum abs(F_t) / sum F_n", "load on sliding contacts",
+                  "sliding contacts", "downward friction share"],
+                 [f"| {r['hopper']} | {r['contacts']} | {r['upward']:.3f} | {r['magnitude']:.3f} | "
+                  f"{r['sliding_load']:.3f} | {r['sliding_count']:.3f} | {r['downward_share']:.3f} |" for r in rows])
     return 0
 
 

@@ -120,7 +120,7 @@ def _md_row(r) -> str:
 
 def main(argv=None) -> int:
     from benchmarks.study_hoppers import record_parser, write_record
-    from hopperfem.provenance import markdown_line, provenance
+    from hopperfem.provenance import provenance
 
     ap = record_parser(__doc__, "wall_friction_diagnostic")
     a = ap.parse_args(argv)
@@ -134,14 +134,13 @@ def main(argv=None) -> int:
     out = {"provenance": prov, "model": MODEL, "study_commit": study["commit"] if a.study_cache else None,
            "main_job_commit": json.loads((RESULTS / "compare_wedge30.json").read_text())["provenance"]["commit"],
            "wall_time_s": time.perf_counter() - t0, "rows": rows}
-    lines = ["# The dilatant law with the wall friction the DEM hopper mobilises", "", markdown_line(prov), "",
-             "Each hopper solved twice: with the wall cell's mu_w (the prediction, as recorded) and with the DEM "
-             "hopper wall's mean tau_w/sigma_n (a diagnostic: a number from the hopper itself). Pairs are "
-             "cell / mobilised.", "",
-             "| hopper | mu_w cell | mu_w mobilised | W_FEM/W_DEM | wall normal L2 | wall normal mean (FEM-DEM)/DEM "
-             "| wall shear L2 | velocity L2 |", "|---|---|---|---|---|---|---|---|"]
-    lines += [_md_row(r) for r in rows]
-    write_record(a.record, out, lines)
+    write_record(a.record, out, "The dilatant law with the wall friction the DEM hopper mobilises",
+                 "Each hopper solved twice: with the wall cell's mu_w (the prediction, as recorded) and with the DEM "
+                 "hopper wall's mean tau_w/sigma_n (a diagnostic: a number from the hopper itself). Pairs are "
+                 "cell / mobilised.",
+                 ["hopper", "mu_w cell", "mu_w mobilised", "W_FEM/W_DEM", "wall normal L2",
+                  "wall normal mean (FEM-DEM)/DEM", "wall shear L2", "velocity L2"],
+                 [_md_row(r) for r in rows])
     return 0
 
 

@@ -34,7 +34,7 @@ POUR_FRACTION = 0.28
 #: discharge protocol (outlet at -2 d instead of -3 d, settled below 0.01 m/s instead of 0.02 m/s,
 #: snapshots spread from the window start, the batch-means rate of `dem.hopper.discharge_rate`);
 #: 5: the recycling holds the bed surface at the fill height (`dem.params.Discharge.recycle_hold`);
-#: 6: the held recycling's grains dropped at 2.5 times the bed's speed instead of four times.
+#: 6: the held recycling's grains dropped at 2.5 times the bed's speed (`dem.simulation._HOLD_SPEEDUP`).
 DEM_SETUP_VERSION = 6
 
 #: DEM threads of a comparison unless asked otherwise: fixed, so that the same command gives the
@@ -262,14 +262,38 @@ def wall_stations(geometry, spacing: float):
     return edges, centres, geometry.wall_point(centres)
 
 
+def wall_contact_components(snapshot, geometry):
+    """The wall contacts of one snapshot in the frames of the nearest wall piece
+    (``geometry.wall_frames``, in the (x|r, z) plane): ``(s, distance, z, normal, tangential)``,
+    the arc length [m], the distance to the wall profile [m], the contact height [m], the force on
+    the grain by the wall along the inward normal (compressive > 0) and along the upward tangent
+    [N]; None when the snapshot has no wall contacts."""
+    s = snapshot
+    if not s.has_wall_contacts or len(s.wall_i) == 0:
+        return None
+    c, f = s.wall_point, s.wall_force
+    if geometry.axisymmetric:
+        r = np.hypot(c[:, 0], c[:, 1])
+        er = np.column_stack([c[:, 0], c[:, 1]]) / np.maximum(r, 1e-300)[:, None]
+        f2 = np.column_stack([f[:, 0] * er[:, 0] + f[:, 1] * er[:, 1], f[:, 2]])
+        p2 = np.column_stack([r, c[:, 2]])
+    else:
+        f2 = f[:, [0, 2]]
+        p2 = c[:, [0, 2]]
+    sw, n_out, t_up, dist = geometry.wall_frames(p2)
+    fn = -np.sum(f2 * n_out, axis=1)  # wall pushes grains inward: compressive normal stress > 0
+    ft = np.sum(f2 * t_up, axis=1)
+    return sw, dist, p2[:, 1], fn, ft
+
+
 def dem_wall_stress(snapshots, geometry, edges, diameter: float, depth: float | None):
     """Wall normal (compressive) and shear (upward on the grains) stress [Pa] per arc-length bin.
 
-    From the wall contacts: force on the grain by the wall, projected on the inward normal and the
-    upward tangent of the nearest wall piece (``geometry.wall_frames``), summed per bin and divided
-    by the bin's wall area (both plane walls × slab depth × ds, or 2 pi r ds). Contacts farther
-    than d from the wall profile (the plug, other walls) are left out. Returns mean and standard
-    error over snapshots.
+    From the wall contacts (`wall_contact_components`): force on the grain by the wall, projected
+    on the inward normal and the upward tangent of the nearest wall piece, summed per bin and
+    divided by the bin's wall area (both plane walls × slab depth × ds, or 2 pi r ds). Contacts
+    farther than d from the wall profile (the plug, other walls) are left out. Returns mean and
+    standard error over snapshots.
     """
     nb = len(edges) - 1
     per_snap_n, per_snap_t = [], []
@@ -278,23 +302,13 @@ def dem_wall_stress(snapshots, geometry, edges, diameter: float, depth: float | 
     ds = np.diff(edges)
     area = 2 * math.pi * pts_mid[:, 0] * ds if geometry.axisymmetric else 2.0 * depth * ds
     for s in snapshots:
-        if not s.has_wall_contacts or len(s.wall_i) == 0:
+        contacts = wall_contact_components(s, geometry)
+        if contacts is None:
             per_snap_n.append(np.zeros(nb))
             per_snap_t.append(np.zeros(nb))
             continue
-        c, f = s.wall_point, s.wall_force
-        if geometry.axisymmetric:
-            r = np.hypot(c[:, 0], c[:, 1])
-            er = np.column_stack([c[:, 0], c[:, 1]]) / np.maximum(r, 1e-300)[:, None]
-            f2 = np.column_stack([f[:, 0] * er[:, 0] + f[:, 1] * er[:, 1], f[:, 2]])
-            p2 = np.column_stack([r, c[:, 2]])
-        else:
-            f2 = f[:, [0, 2]]
-            p2 = c[:, [0, 2]]
-        sw, n_out, t_up, dist = geometry.wall_frames(p2)
-        keep = (dist < diameter) & (p2[:, 1] > 1e-9) & (p2[:, 1] <= geometry.top_height)
-        fn = -np.sum(f2 * n_out, axis=1)  # wall pushes grains inward: compressive normal stress > 0
-        ft = np.sum(f2 * t_up, axis=1)
+        sw, dist, z, fn, ft = contacts
+        keep = (dist < diameter) & (z > 1e-9) & (z <= geometry.top_height)
         b = np.clip(np.searchsorted(edges, sw, side="right") - 1, 0, nb - 1)
         per_snap_n.append(np.bincount(b[keep], weights=fn[keep], minlength=nb) / area)
         per_snap_t.append(np.bincount(b[keep], weights=ft[keep], minlength=nb) / area)
