@@ -1,18 +1,20 @@
 """Cost of each continuum law against the local one, side by side in one run.
 
 Laws: the local ``MuI`` (``solve_steady``), the dilatant ``MuPhiI`` (``solve_steady`` along its
-dilatancy path) and the nonlocal fluidity ``solve_nonlocal`` (``Nonlocal(A)`` on the local law),
+dilatancy path), the nonlocal fluidity ``solve_nonlocal`` (``Nonlocal(A)`` on the local law) and
+the same on the dilatant law (``nonlocal_dilatant``, with the dilatant law's stabilization),
 with the DEM rheometer calibration (benchmarks/results/calibration.json: mu_s 0.398, mu_2 2.778,
 I_0 6.153, phi_max 0.597, I_phi 2.92; d 3 mm, rho_s 2500) and the Coulomb wall mu_w = 0.288, on
 the standard wedge30 and cone30 at the element sizes given (outlet refinement ratio of the case
 kept). Each solve runs in a fresh subprocess (wall and CPU time, peak memory, unknowns,
-iterations, discharge, or the error, and a profile: linear solves and their CPU time, assembly
+iterations, discharge, or the error, the nonlocal solves' outer iterations and step halvings,
+and a profile: linear solves and their CPU time, assembly
 and linear-solve time, iterations by stage, failed line searches, the dilatancy path's
 attempts); ``--repeats`` runs each several times and the tables give medians. Writes
 benchmarks/results/law_cost.json and .md (``--out``) with the commit and date.
 
     python benchmarks/law_cost.py [--sizes wedge30=0.002,0.0011 cone30=0.001,0.00055]
-        [--laws local dilatant nonlocal] [--repeats 1] [--timeout 1800] [--A 0.5] [--stabilization 0]
+        [--laws local dilatant nonlocal nonlocal_dilatant] [--repeats 1] [--timeout 1800] [--A 0.5] [--stabilization 0]
 """
 
 from __future__ import annotations
@@ -69,9 +71,19 @@ def _measure(case_name, size, law, A, stabilization=0.0):
             options = dataclasses.replace(options, pressure_jump_stabilization=stabilization)
             result = solve_steady(mesh, MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI), bcs, options, solver)
         else:
-            result = solve_nonlocal(mesh, MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION),
-                                    Nonlocal(A=A), bcs, options, linear_solver=solver)
-            result = getattr(result, "flow", result)
+            if law == "nonlocal_dilatant":
+                options = dataclasses.replace(options, pressure_jump_stabilization=stabilization)
+                local = MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI)
+            else:
+                local = MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION)
+            try:
+                nonlocal_result = solve_nonlocal(mesh, local, Nonlocal(A=A), bcs, options, linear_solver=solver)
+            except Exception as exc:
+                row["outer_iterations"] = len(getattr(exc, "history", []))
+                raise
+            row.update(outer_iterations=len(nonlocal_result.history),
+                       step_halvings=len(nonlocal_result.step_halvings))
+            result = nonlocal_result.flow
         row.update(converged=True, discharge_rate=float(result.discharge_rate),
                    n_unknowns=int(result.n_unknowns), iterations=len(result.history))
         history, path, timings = result.history, getattr(result, "dilatancy_path", []), result.timings
@@ -156,7 +168,7 @@ def run(case_name, size, law, A, timeout, stabilization=0.0):
         row = {"converged": False, "error": f"timeout after {timeout} s"}
     proc.join(10)
     return {"case": case_name, "size": size, "law": law,
-            "stabilization": stabilization if law == "dilatant" else None, **row}
+            "stabilization": stabilization if law in ("dilatant", "nonlocal_dilatant") else None, **row}
 
 
 def _median(rows, key):
@@ -181,6 +193,7 @@ def summarize(rows):
             "cost_vs_local": wall / local_wall if wall and local_wall else None,
             "cpu_vs_local": cpu / local_cpu if cpu and local_cpu else None,
             "discharge_rate": _median(rs, "discharge_rate"),
+            "outer_iterations": _median(rs, "outer_iterations"), "step_halvings": _median(rs, "step_halvings"),
             "error": next((r["error"] for r in rs if r.get("error")), None),
         })
     return lines
@@ -195,8 +208,8 @@ def markdown(summary, record, args, rows=None):
            f"{args.stabilization}; Coulomb wall mu_w = {WALL_FRICTION}; "
            "calibrated constants (module docstring).", "",
            "| case | element size [m] | unknowns | law | converged | wall [s] | CPU [s] | x local (wall) "
-           "| x local (CPU) | W |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+           "| x local (CPU) | W | outer iterations (step halvings) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
         def f(v, fmt):
             return "—" if v is None else format(v, fmt)
@@ -204,7 +217,9 @@ def markdown(summary, record, args, rows=None):
                    f"{'yes' if s['converged'] else 'no: ' + (s['error'] or '')[:90]} | "
                    f"{f(s['wall_seconds'], '.1f')} | {f(s['cpu_seconds'], '.1f')} | "
                    f"{f(s['cost_vs_local'], '.2f')} | {f(s.get('cpu_vs_local'), '.2f')} | "
-                   f"{f(s['discharge_rate'], '.4g')} |")
+                   f"{f(s['discharge_rate'], '.4g')} | "
+                   + ("—" if s.get("outer_iterations") is None else
+                      f"{s['outer_iterations']:.0f} ({f(s.get('step_halvings'), '.0f')})") + " |")
     profiled = [r for r in rows if r.get("profile")] if rows else []
     if profiled:
         out += ["", "Profile (one row per solve): linear solves (= numerical factorizations), assembly and "
@@ -237,8 +252,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", nargs="+", default=None,
                         help="case=size,size,... [m] (default wedge30=0.002,0.0011 cone30=0.001,0.00055)")
-    parser.add_argument("--laws", nargs="+", default=["local", "dilatant", "nonlocal"],
-                        choices=["local", "dilatant", "nonlocal"])
+    parser.add_argument("--laws", nargs="+", default=["local", "dilatant", "nonlocal", "nonlocal_dilatant"],
+                        choices=["local", "dilatant", "nonlocal", "nonlocal_dilatant"])
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=1800.0, help="[s] per solve")
     parser.add_argument("--A", type=float, default=0.5, help="nonlocal amplitude")

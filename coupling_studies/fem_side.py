@@ -11,7 +11,9 @@ Models (``FemOptions.model``, :data:`MODELS`):
 * ``"nonlocal"``: the nonlocal granular fluidity of `hopperfem.fluidity` on the local law, with
   amplitude ``FemOptions.nonlocal_A`` (None: the comparison takes A from the calibration's h_stop
   fit, `coupling_studies.hopper_comparison.nonlocal_amplitude`), started from the local solution
-  when one is given.
+  when one is given;
+* ``"nonlocal_dilatant"``: the same fluidity on the dilatant law (``"dilatant"``'s Φ(I) and
+  stabilization), started from the dilatant solution when one is given.
 
 A model whose solve fails raises (the caller records the error); nothing falls back to another
 model.
@@ -26,7 +28,20 @@ import numpy as np
 
 
 #: The continuum models of the comparison.
-MODELS = ("local", "dilatant", "nonlocal")
+MODELS = ("local", "dilatant", "nonlocal", "nonlocal_dilatant")
+
+#: The local law each nonlocal model adds the fluidity to.
+NONLOCAL_BASE = {"nonlocal": "local", "nonlocal_dilatant": "dilatant"}
+
+
+def is_nonlocal(model: str) -> bool:
+    """Whether ``model`` solves the nonlocal fluidity (:data:`NONLOCAL_BASE`)."""
+    return model in NONLOCAL_BASE
+
+
+def has_dilatancy(model: str) -> bool:
+    """Whether ``model``'s density is the Φ(I) of the dilatant law."""
+    return model in ("dilatant", "nonlocal_dilatant")
 
 #: Nonlocal amplitude A when none is given and the calibration has no h_stop fit: the middle of
 #: the range DESIGN.md §7 quotes for glass beads (0.4–1, Kamrin & Henann 2015).
@@ -107,8 +122,8 @@ def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: 
               nonlocal_A_source: str | None = None):
     """Steady flow of the model ``o.model`` with the mapped continuum parameters ``cp``
     (`coupling_studies.mapping.ContinuumParameters`); Coulomb wall friction μ_w, traction-free
-    outlet and top. ``local``: a finished local solve on the same mesh (the nonlocal model
-    starts from it). The nonlocal model needs ``o.nonlocal_A`` (None here means
+    outlet and top. ``local``: a finished solve on the same mesh (a nonlocal model starts from
+    it when it is the model's base law, :data:`NONLOCAL_BASE`). The nonlocal model needs ``o.nonlocal_A`` (None here means
     :data:`DEFAULT_NONLOCAL_A`); ``nonlocal_A_source`` says where it came from. Returns a
     :class:`FemSolution`; a failed solve raises."""
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
@@ -119,14 +134,15 @@ def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: 
     if o.model == "local":
         law = local_law(cp)
         return FemSolution(solve_steady(mesh, law, bcs, options, geometry=geometry), "local", law.parameters())
+    if has_dilatancy(o.model):
+        options = dataclasses.replace(options, pressure_jump_stabilization=o.pressure_jump_stabilization)
     if o.model == "dilatant":
         law = dilatant_law(cp)
-        options = dataclasses.replace(options, pressure_jump_stabilization=o.pressure_jump_stabilization)
         flow = solve_steady(mesh, law, bcs, options, geometry=geometry)
         return FemSolution(flow, "dilatant", law.parameters(), info={"phi_floor": law.phi_floor})
     from hopperfem.fluidity import FluidityOptions, Nonlocal, solve_nonlocal
 
-    law = local_law(cp)
+    law = dilatant_law(cp) if has_dilatancy(o.model) else local_law(cp)
     if o.nonlocal_A is None:
         A, nonlocal_A_source = DEFAULT_NONLOCAL_A, f"the documented default {DEFAULT_NONLOCAL_A:g} (not calibrated)"
     else:
@@ -134,12 +150,15 @@ def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: 
     model = Nonlocal(A=A)
     fo = FluidityOptions(rtol=o.nonlocal_rtol, change_rtol=o.nonlocal_rtol, max_iterations=o.nonlocal_max_iterations,
                          progress=progress)
-    start = local.flow if local is not None and local.model == "local" else None
+    start = local.flow if local is not None and local.model == NONLOCAL_BASE[o.model] else None
     res = solve_nonlocal(mesh, law, model, bcs, options, fo, geometry=geometry, local_result=start)
     info = {"A": model.A, "xi_max": model.length_cap(cp.grain_diameter), "outer_iterations": len(res.history),
             "fluidity_changes_last": float(res.fluidity_changes[-1]) if res.fluidity_changes else None,
+            "step_halvings": len(res.step_halvings),
             "A_source": nonlocal_A_source or "FemOptions.nonlocal_A (given)"}
-    return FemSolution(res.flow, "nonlocal", dict(law.parameters(), nonlocal_A=model.A), nonlocal_result=res,
+    if has_dilatancy(o.model):
+        info["phi_floor"] = law.phi_floor
+    return FemSolution(res.flow, o.model, dict(law.parameters(), nonlocal_A=model.A), nonlocal_result=res,
                        info=info)
 
 
@@ -195,7 +214,7 @@ def fem_wall_stress(result, geometry, s_stations):
     with the outward normal of the nearest wall piece."""
     from hopperfem import post
 
-    if isinstance(result, FemSolution) and result.model == "nonlocal":
+    if isinstance(result, FemSolution) and is_nonlocal(result.model):
         x, z, normal, shear = _vertex_wall_stress(result.flow, geometry)
         shear = np.where(x < 0, -1.0, 1.0) * shear
     else:

@@ -46,7 +46,8 @@ from coupling_studies.dem_side import (  # noqa: F401  (public names of the comp
     dem_hopper_parameters, dem_threads, dem_wall_stress, free_surface_height,
     liggghts_dem_side, run_dem_hopper, snapshots_from_arrays, wall_stations)
 from coupling_studies.fem_side import (  # noqa: F401
-    MODELS, FemOptions, FemSolution, fem_discharge_rate, fem_vertex_fields, fem_wall_stress, solve_fem)
+    MODELS, NONLOCAL_BASE, FemOptions, FemSolution, fem_discharge_rate, fem_vertex_fields, fem_wall_stress,
+    has_dilatancy, is_nonlocal, solve_fem)
 from coupling_studies.mapping import GLASS_BEADS, DemMaterial, continuum_parameters
 from dem.params import check_range
 from hopperfem.provenance import provenance as run_provenance
@@ -486,10 +487,10 @@ def provenance(pre: Prepared, model: str, fem_solution=None) -> dict:
                             f"surface measured at {pre.z_surface:.4f} m"}
     table["geometry"] = {"value": dataclasses.asdict(g), "source": f"case {pre.case.name} (with the study's overrides)"}
     table["model"] = {"value": model, "source": "FemOptions.model"}
-    if model == "nonlocal":
+    if is_nonlocal(model):
         A, source = nonlocal_amplitude(pre.options.fem, pre.calibration)
         table["nonlocal_A"] = {"value": A, "source": source}
-    if model != "dilatant":
+    if not has_dilatancy(model):
         table.pop("phi_max")
         table.pop("I_phi")
     else:
@@ -512,9 +513,10 @@ def model_results(pre: Prepared, model: str, local: FemSolution | None = None, s
     fem_fields = fem_vertex_fields(sol)
     W_fem = fem_discharge_rate(sol)
     sn_fem, st_fem = fem_wall_stress(sol, pre.geometry, pre.s_mid)
-    if model == "nonlocal":
-        notes.append(f"nonlocal fluidity: A = {sol.info['A']:.3g} ({sol.info['A_source']}), "
-                     f"{sol.info['outer_iterations']} outer iterations; wall stresses from the projected vertex stress")
+    if is_nonlocal(model):
+        notes.append(f"nonlocal fluidity on the {NONLOCAL_BASE[model]} law: A = {sol.info['A']:.3g} "
+                     f"({sol.info['A_source']}), {sol.info['outer_iterations']} outer iterations, "
+                     f"{sol.info['step_halvings']} step halvings; wall stresses from the projected vertex stress")
 
     stage("metrics")
     results = metrics_and_results(
@@ -598,24 +600,24 @@ def _model_results_or_local(pre: Prepared, model: str, stages) -> dict:
 def compare_models(case, options: ComparisonOptions, models=MODELS, out_dir=None) -> dict:
     """Every model of ``models`` on one prepared comparison (one DEM run, one averaging): ``{model:
     results dict}``, or ``{model: {"error": "Type: message"}}`` for a model whose solve failed (no
-    fallback to another model). The nonlocal model starts from the local solution when that ran.
+    fallback to another model). A nonlocal model starts from the solution of its base law
+    (`NONLOCAL_BASE`) when that ran.
     With ``out_dir``, each model's report folder is written to ``out_dir/<model>``."""
     from coupling_studies.report import write_report
     from hopperfem.nonlinear import SolveDivergedError
 
     pre = prepare(case, options)
-    out, local = {}, None
+    out, solutions = {}, {}
     for model in models:
         if model not in MODELS:
             raise ValueError(f"model = {model!r} is not one of {MODELS}")
         try:
-            results, sol = model_results(pre, model, local=local)
+            results, sol = model_results(pre, model, local=solutions.get(NONLOCAL_BASE.get(model)))
         except Exception as exc:  # noqa: BLE001 - one model's failure is its row, the other models go on
             kind = "did not converge" if isinstance(exc, SolveDivergedError) else "failed"
             out[model] = {"error": f"{type(exc).__name__}: {exc}", "model": model, "status": kind}
             continue
-        if model == "local":
-            local = sol
+        solutions[model] = sol
         if out_dir is not None:
             write_report(results, Path(out_dir) / model)
         out[model] = results

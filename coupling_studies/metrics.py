@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from coupling_studies import compare
+from coupling_studies.fem_side import has_dilatancy
 
 #: Targets of issue 17 (relative, never adjusted): discharge rate within 10 % for outlets of
 #: D/d >= 10 and within 15 % below (``discharge_small``), velocity over the flowing region within
@@ -199,7 +200,7 @@ def explain_targets(targets, metrics, options, notes, model="local"):
             f"discharge: FEM/DEM = {1 + d['fem_vs_dem']:.2f}. Just above the outlet (z = D/4) the DEM solid "
             f"fraction is {o['dem_solid_fraction_above_outlet']:.3f} against {metrics['solid_fraction_flowing']:.3f} "
             f"in the bulk, and the {model} FEM's is {o['fem_solid_fraction_above_outlet']:.3f}"
-            + (" (Φ(I) of the dilatant law)" if model == "dilatant" else " (incompressible: the bulk density)")
+            + (" (Φ(I) of the dilatant law)" if has_dilatancy(model) else " (incompressible: the bulk density)")
             + "; the mean u_z "
             f"there is {o['fem_mean_u_z_above_outlet']:.3f} m/s (FEM) vs {o['dem_mean_u_z_above_outlet']:.3f} m/s "
             "(DEM). The continuum's traction-free outlet (no free-fall arch) is the other likely contributor; the "

@@ -37,16 +37,22 @@ the law :class:`NonlocalMuI` then gives, at each point, the friction ``mu`` solv
 (``gamma_r = sqrt(|gamma_dot|^2 + epsilon^2)``), in closed form (a quadratic), and
 ``eta = mu p / gamma_r``. With ``delta = 0`` this is exactly the local :class:`MuI` law, so the
 momentum solve keeps the local law's rate dependence (and its Newton Jacobian) and only the
-nonlocal part is lagged. One outer iteration:
+nonlocal part is lagged. On the dilatant :class:`hopperfem.material.MuPhiI`,
+:class:`NonlocalMuPhiI` takes the same friction at the law's confinement ``p_eff`` and keeps the
+law's density, bulk viscosity and yield stress; ``p`` below is then ``p_eff`` and ``gamma_dot``
+the deviatoric rate. One outer iteration:
 
 1. momentum with ``delta`` frozen (:func:`hopperfem.flow.solve_steady`, Newton from the previous
-   state; the first iteration is the local mu(I) solve with its continuation);
+   state, at most ``momentum_ptc_iterations`` pseudo-time steps after a failed Newton; the first
+   iteration is the local law's solve with its continuation);
 2. ``mu = tau_bar / p`` and ``p`` at the quadrature points, ``tau_bar = (eta - eta_min)
    |gamma_dot|`` the granular part of the stress (:func:`stress_ratio`); ``g_loc(mu, p)`` and
    ``xi(mu)``;
 3. the linear fluidity problem above for ``g``;
 4. ``delta <- delta + relaxation (g - P g_loc - delta)``, accelerated by Anderson mixing over the
-   last ``anderson_depth`` iterates (:class:`AndersonMixing`).
+   last ``anderson_depth`` iterates (:class:`AndersonMixing`); a momentum solve that fails with
+   this update is retried with the update halved (from the last accepted ``delta``, the mixing
+   history cleared), up to ``step_halvings`` times in one iteration.
 
 Stopping criterion: the coupled residual, the momentum residual (reduced to the free unknowns)
 of the current state ``(u, p)`` with the law of the unrelaxed new correction ``g - P g_loc``, is
@@ -306,6 +312,97 @@ class NonlocalMuI:
         return {**self.law.parameters(), "nonlocal_correction": "frozen fluidity correction field"}
 
 
+@dataclass(frozen=True, eq=False)
+class NonlocalMuPhiI:
+    """The dilatant mu(I)-Phi(I) law with a frozen nonlocal fluidity correction (a dilatant
+    :class:`Material`).
+
+    law : :class:`hopperfem.material.MuPhiI`   the local dilatant law
+    correction : (ne, nq) array | None [1/s]   ``delta`` at the cell quadrature points (None: 0)
+
+    The friction is that of :class:`NonlocalMuI` on the law's :attr:`~MuPhiI.mu_law` at the
+    law's confinement ``p_eff`` (:meth:`MuPhiI.confinement`), the pressure every part of
+    :class:`MuPhiI` sees; the density ``rho_s Phi(I)``, the bulk viscosity and the yield stress
+    are the law's own: ``I`` is the kinematic inertial number of the rate and ``p_eff``, so the
+    fluidity changes the density only through the flow it makes. With ``correction = None`` this
+    is :class:`MuPhiI` exactly.
+    """
+
+    law: "MuPhiI"
+    correction: np.ndarray | None = None
+
+    def __post_init__(self):
+        from hopperfem.material import MuPhiI
+
+        if not isinstance(self.law, MuPhiI):
+            raise ValueError(f"law = {self.law!r} must be a hopperfem.material.MuPhiI")
+        object.__setattr__(self, "_friction", NonlocalMuI(self.law.mu_law, self.correction))
+
+    @property
+    def bulk_density(self) -> float:
+        return self.law.bulk_density
+
+    @property
+    def grain_diameter(self) -> float:
+        return self.law.grain_diameter
+
+    @property
+    def particle_density(self) -> float:
+        return self.law.particle_density
+
+    @property
+    def I_0(self) -> float:
+        return self.law.I_0
+
+    @property
+    def phi_max(self) -> float:
+        return self.law.phi_max
+
+    @property
+    def phi_floor(self) -> float:
+        return self.law.phi_floor
+
+    def confinement(self, pressure):
+        return self.law.confinement(pressure)
+
+    def viscosity(self, gamma_sq, pressure, reg: Regularization) -> Viscosity:
+        p_eff, dp_eff = self.law.confinement(pressure)
+        visc = self._friction.viscosity(gamma_sq, p_eff, reg)
+        return Viscosity(visc.eta, visc.d_gamma_sq, visc.d_pressure * dp_eff)
+
+    def bulk_viscosity(self, gamma_sq, pressure, reg: Regularization) -> Viscosity:
+        return self.law.bulk_viscosity(gamma_sq, pressure, reg)
+
+    def density(self, gamma_sq, pressure, reg: Regularization):
+        return self.law.density(gamma_sq, pressure, reg)
+
+    def dilatancy_path(self, fraction: float) -> "NonlocalMuPhiI":
+        """The law's :meth:`MuPhiI.dilatancy_path` with the same correction."""
+        return NonlocalMuPhiI(self.law.dilatancy_path(fraction), self.correction)
+
+    def default_regularization(self, gravity=STANDARD_GRAVITY):
+        return self.law.default_regularization(gravity)
+
+    def yield_stress(self, pressure):
+        return self.law.yield_stress(pressure)
+
+    def parameters(self):
+        return {**self.law.parameters(), "nonlocal_correction": "frozen fluidity correction field"}
+
+
+def frozen_correction_law(law, correction=None):
+    """The law with a frozen fluidity correction: :class:`NonlocalMuI` for a :class:`MuI`,
+    :class:`NonlocalMuPhiI` for a :class:`hopperfem.material.MuPhiI`; ValueError otherwise."""
+    from hopperfem.material import MuPhiI
+
+    if isinstance(law, MuPhiI):
+        return NonlocalMuPhiI(law, correction)
+    if isinstance(law, MuI):
+        return NonlocalMuI(law, correction)
+    raise ValueError(f"law = {law!r} must be a hopperfem.material.MuI or MuPhiI (the nonlocal model "
+                     "inverts the mu(I) law)")
+
+
 # ---------------------------------------------------------------------- the fluidity problem
 
 
@@ -388,6 +485,14 @@ class FluidityOptions:
                                    (:func:`solve_nonlocal`) and
     change_rtol : float in (0, 1)  the relative change of ``g`` is ``<= change_rtol``
     max_iterations : int >= 1      outer iterations before :class:`SolveDivergedError`
+    step_halvings : int >= 0       step control: a momentum solve that fails is retried with the
+                                   correction update halved (from the last accepted correction,
+                                   the mixing history cleared), up to this many times in a row;
+                                   each accepted iteration doubles the step again, up to 1
+    momentum_ptc_iterations : int >= 0  pseudo-time steps a momentum solve of an outer iteration
+                                   may take (after its Newton from the previous state fails)
+                                   before it counts as failed (the first, local solve keeps the
+                                   solver options' own limit)
     order : 1 | 2                  polynomial order of the fluidity field
     progress : bool                one line per outer iteration
     """
@@ -397,6 +502,8 @@ class FluidityOptions:
     rtol: float = 1e-4
     change_rtol: float = 1e-4
     max_iterations: int = 100
+    step_halvings: int = 4
+    momentum_ptc_iterations: int = 30
     order: int = 2
     progress: bool = False
 
@@ -410,6 +517,10 @@ class FluidityOptions:
                  "anderson_depth", self.anderson_depth, "an integer >= 0")
         _require(isinstance(self.max_iterations, int) and self.max_iterations >= 1,
                  "max_iterations", self.max_iterations, "an integer >= 1")
+        _require(isinstance(self.step_halvings, int) and self.step_halvings >= 0,
+                 "step_halvings", self.step_halvings, "an integer >= 0")
+        _require(isinstance(self.momentum_ptc_iterations, int) and self.momentum_ptc_iterations >= 0,
+                 "momentum_ptc_iterations", self.momentum_ptc_iterations, "an integer >= 0")
         _require(self.order in (1, 2), "order", self.order, "1 or 2")
 
 
@@ -427,6 +538,10 @@ class AndersonMixing:
         self.depth, self.relaxation, self.weight = depth, relaxation, np.asarray(weight, dtype=float)
         self._y, self._f, self._norm = None, None, None
         self._dy, self._df = [], []
+
+    def restart(self) -> None:
+        """Forget the history: the next update is plain relaxation."""
+        self._dy, self._df, self._y, self._f, self._norm = [], [], None, None, None
 
     def update(self, y, f):
         y, f = np.asarray(y, dtype=float), np.asarray(f, dtype=float)
@@ -462,7 +577,8 @@ class NonlocalResult:
     history : outer iterations (:class:`IterationRecord`, stage ``"fluidity"``, ``residual`` the
         coupled residual, see :func:`solve_nonlocal`); flow_iterations : momentum iterations of
         each outer iteration; fluidity_changes : ``|g_k - g_{k-1}| / |g_k|`` (weighted L2) per
-        outer iteration (``inf`` for the first)
+        outer iteration (``inf`` for the first); step_halvings : the outer iteration of each
+        halving of the step control (:class:`FluidityOptions`)
     """
 
     flow: object
@@ -477,6 +593,7 @@ class NonlocalResult:
     flow_iterations: list = field(default_factory=list)
     converged: bool = True
     fluidity_changes: list = field(default_factory=list)
+    step_halvings: list = field(default_factory=list)
 
     @property
     def discharge_rate(self):
@@ -543,24 +660,29 @@ def stress_ratio(problem, material, x, reg) -> tuple[np.ndarray, np.ndarray]:
     part of the stress, without the Newtonian stress ``eta_min |gamma_dot|`` of the viscosity
     floor (``inf`` where ``p <= 0``). With the floor's stress, ``mu`` exceeds ``mu_2`` where
     ``p -> 0`` (6 % of the quadrature points of the local wedge30 solution) and ``g_loc`` of the
-    capped ratio is up to 25 times the fluidity ``|gamma_dot| / mu`` of the flow there."""
+    capped ratio is up to 25 times the fluidity ``|gamma_dot| / mu`` of the flow there.
+
+    ``|gamma_dot|`` is the rate the law sees (:meth:`FlowProblem.shear_rate_squared`: the
+    deviatoric rate for a dilatant law), ``p`` the law's confinement where it has one
+    (:meth:`hopperfem.material.MuPhiI.confinement`, ``p_eff > 0``), else the pressure."""
     f = problem.fields(x)
-    pressure = f[3]
-    gamma_sq = kinematics.shear_rate_squared(problem.assembler.strain_rate(f))
-    eta = material.viscosity(gamma_sq, pressure, reg).eta
+    gamma_sq = problem.shear_rate_squared(f)
+    eta = material.viscosity(gamma_sq, f[3], reg).eta
+    pressure = material.confinement(f[3])[0] if hasattr(material, "confinement") else f[3]
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = np.where(pressure > 0, np.maximum(eta - reg.eta_min, 0.0) * np.sqrt(gamma_sq) / pressure,
                       np.inf)
     return mu, pressure
 
 
-def solve_nonlocal(mesh, law: MuI, model: Nonlocal, boundary_conditions, options=None,
+def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None,
                    fluidity_options: FluidityOptions = FluidityOptions(), linear_solver=None,
                    *, geometry=None, local_result=None) -> NonlocalResult:
     """Steady flow with the nonlocal fluidity model (the staggered scheme of the module docstring).
 
     mesh, boundary_conditions, options (:class:`hopperfem.flow.SolverOptions`), linear_solver,
-    geometry : as :func:`hopperfem.flow.solve_steady`; law : the local :class:`MuI`;
+    geometry : as :func:`hopperfem.flow.solve_steady`; law : the local law, :class:`MuI` or the
+    dilatant :class:`hopperfem.material.MuPhiI` (:func:`frozen_correction_law`);
     model : :class:`Nonlocal`; fluidity_options : :class:`FluidityOptions`;
     local_result : optional :class:`hopperfem.flow.SteadyResult` of the local law on the same
     mesh, conditions and options (e.g. shared by a sweep over A): used as the first iterate
@@ -574,14 +696,12 @@ def solve_nonlocal(mesh, law: MuI, model: Nonlocal, boundary_conditions, options
     from hopperfem.nonlinear import regularization_of
 
     options = options if options is not None else SolverOptions()
-    if not isinstance(law, MuI):
-        raise ValueError(f"law = {law!r} must be a hopperfem.material.MuI")
     if not isinstance(model, Nonlocal):
         raise ValueError(f"model = {model!r} must be a hopperfem.fluidity.Nonlocal")
     if not isinstance(fluidity_options, FluidityOptions):
         raise ValueError(f"fluidity_options = {fluidity_options!r} must be a FluidityOptions")
     fo = fluidity_options
-    local = NonlocalMuI(law)
+    local = frozen_correction_law(law)
     if local_result is None:
         flow = solve_steady(mesh, local, boundary_conditions, options, linear_solver, geometry=geometry)
     else:
@@ -605,7 +725,9 @@ def solve_nonlocal(mesh, law: MuI, model: Nonlocal, boundary_conditions, options
     weight = np.sqrt(fluid.basis.dx * kinematics.weight(evaluation.x_quad, options.axisymmetric))
     mixer = AndersonMixing(fo.anderson_depth, fo.relaxation, weight)
     g_previous = None
-    changes = []
+    changes, halvings = [], []
+    inner = dataclasses.replace(options, max_ptc_iterations=min(options.max_ptc_iterations,
+                                                                fo.momentum_ptc_iterations))
     inertia = 1.0 if options.inertia else 0.0
     reduce = evaluation.constraints.transform.T.tocsr()
     evaluation.material = local
@@ -622,7 +744,7 @@ def solve_nonlocal(mesh, law: MuI, model: Nonlocal, boundary_conditions, options
         norm = fluid.norm(g) or 1.0
         change = math.inf if g_previous is None else fluid.norm(g - g_previous) / norm
         changes.append(change)
-        evaluation.material = NonlocalMuI(law, target)
+        evaluation.material = frozen_correction_law(law, target)
         residual = float(np.linalg.norm(reduce @ evaluation.residual(x, reg, inertia)))
         history.append(IterationRecord(iteration, reg.epsilon, inertia, "fluidity", iteration, residual,
                                        residual / r_ref, math.inf, fo.relaxation, 0.0, 0.0))
@@ -631,17 +753,33 @@ def solve_nonlocal(mesh, law: MuI, model: Nonlocal, boundary_conditions, options
                   f"flow iterations {flow_iterations[-1]}", flush=True)
         if residual <= fo.rtol * r_ref and change <= fo.change_rtol:
             return NonlocalResult(flow, model, fluid.basis, g, mu, pressure, g_loc, xi, history,
-                                  flow_iterations, True, changes)
+                                  flow_iterations, True, changes, halvings)
         g_previous = g
+        accepted = correction
         correction = mixer.update(correction, target - correction)
-        material = NonlocalMuI(law, correction)
-        try:
-            flow = solve_steady(mesh, material, boundary_conditions, options, linear_solver,
-                                initial=(flow.velocity, flow.pressure), geometry=geometry)
-        except SolveDivergedError as exc:
-            raise SolveDivergedError(f"nonlocal fluidity: the momentum solve of outer iteration "
-                                     f"{iteration} failed ({str(exc).splitlines()[0]})", history,
-                                     (iteration, reg.epsilon, 1.0), exc.state) from exc
+        step, failures = 1.0, 0  # the step control's fraction of the mixed update
+        while True:
+            material = frozen_correction_law(law, correction)
+            try:
+                flow = solve_steady(mesh, material, boundary_conditions, inner, linear_solver,
+                                    initial=(flow.velocity, flow.pressure), geometry=geometry)
+                break
+            except SolveDivergedError as exc:
+                failures += 1
+                if failures > fo.step_halvings:
+                    raise SolveDivergedError(
+                        f"nonlocal fluidity: the momentum solve of outer iteration {iteration} failed "
+                        f"at a step of {step:g} of the correction update ({str(exc).splitlines()[0]}); "
+                        "what to try: a smaller relaxation, anderson_depth = 0, a larger xi_max or "
+                        "a smaller A", history, (iteration, reg.epsilon, 1.0), exc.state) from exc
+                # step control: half the update, from the last accepted correction, no mixing
+                step *= 0.5
+                correction = accepted + 0.5 * (correction - accepted)
+                mixer.restart()
+                halvings.append(iteration)
+                if fo.progress:
+                    print(f"[fluidity] it {iteration:3d} momentum solve failed: the correction update "
+                          f"halved to a step of {step:g}", flush=True)
         flow_iterations.append(len(flow.history))
         x = np.concatenate([flow.velocity, flow.pressure])
         mu, pressure = stress_ratio(evaluation, material, x, reg)

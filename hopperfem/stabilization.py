@@ -64,9 +64,12 @@ def gradient_jump_matrix(mesh, axisymmetric: bool) -> sp.csr_matrix:
 
 
 def stabilization_coefficient(material, gamma: float, gravity: float) -> float:
-    """``c = gamma |Phi'(0)| / (phi_max sqrt(g d))`` [s/m] of a dilatant law (module docstring)."""
-    slope = abs(float(material._phi_slope(np.array(0.0))))
-    return gamma * slope / (material.phi_max * math.sqrt(gravity * material.grain_diameter))
+    """``c = gamma |Phi'(0)| / (phi_max sqrt(g d))`` [s/m] of a dilatant law (module docstring):
+    a :class:`hopperfem.material.MuPhiI`, or a law wrapping one as its ``law``
+    (:class:`hopperfem.fluidity.NonlocalMuPhiI`)."""
+    law = getattr(material, "law", material)
+    slope = abs(float(law._phi_slope(np.array(0.0))))
+    return gamma * slope / (law.phi_max * math.sqrt(gravity * law.grain_diameter))
 
 
 def offset_entries(matrix, offset: int) -> tuple[np.ndarray, np.ndarray]:

@@ -122,3 +122,32 @@ epsilon_steps = 2
     # the fluidity is largest where the grains flow fastest (the outlet), small in the bin corners
     assert np.argmax(g) in np.argsort(data["speed"])[-len(g) // 5:]
     assert (out / "figures" / "fluidity.png").stat().st_size > 1000
+
+
+def test_solve_command_with_nonlocal_fluidity_on_the_dilatant_law_exports_fluidity_and_density(tmp_path):
+    import meshio
+
+    from hopperfem.cli import main
+    case = tmp_path / "nonlocal_dilatant.toml"
+    law = ('law = "mu_phi_of_I"\nmu_s = 0.38\nmu_2 = 0.64\nI_0 = 0.279\ngrain_diameter = 0.003\n'
+           'particle_density = 2500.0\nphi_max = 0.6\nI_phi = 1.5\n')
+    case.write_text(SMALL_WEDGE.replace('law = "glass_beads"\n', law) + """nonlocal = {A = 0.2, rtol = 1e-2, order = 1}
+[boundary]
+wall = 0.25
+[solver]
+epsilon_steps = 2
+pressure_jump_stabilization = 2.5
+""")
+    out = tmp_path / "res"
+    assert main(["solve", str(case), "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["nonlocal"]["A"] == 0.2 and summary["nonlocal"]["outer_iterations"] >= 2
+    assert summary["parameters"]["material"]["law"] == "mu_phi_of_I"
+    data = meshio.read(out / "fields.vtu").point_data
+    assert np.all(np.isfinite(data["fluidity"])) and data["fluidity"].max() > 0
+    phi = data["solid_fraction"]
+    assert phi.max() <= 0.6 + 1e-9 and phi.min() < 0.59  # the flowing grains dilate
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SMALL_WEDGE.replace('law = "glass_beads"\n', 'law = "newtonian"\nviscosity = 1.0\n'
+                                       'bulk_density = 1500.0\n') + "nonlocal = {A = 0.2}\n")
+    assert main(["solve", str(bad), "--out", str(tmp_path / "bad"), "--quiet"]) == 2

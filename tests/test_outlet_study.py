@@ -15,7 +15,7 @@ from coupling_studies.studies import OutletStudy, run_study, study_from_dict
 from coupling_studies.studies.outlet_study import beverloo_fits, record, study_geometry, target_verdicts, targets
 from coupling_studies.sweep import ClusterOptions
 
-QUICK = dict(study="outlet_study", wedge_outlets=[0.02], cone_outlets=[], models=["local", "dilatant", "nonlocal"],
+QUICK = dict(study="outlet_study", wedge_outlets=[0.02], cone_outlets=[], models=["local", "dilatant", "nonlocal", "nonlocal_dilatant"],
              bin_ratio=2.5, wedge_bin_clearance=0.0, wedge_bin_height_factor=0.4, quick=True, nonlocal_rtol=1e-2)
 CONFIGS = Path(__file__).resolve().parents[1] / "coupling_studies" / "studies" / "configs"
 NUMBERS = ("W_dem", "W_dem_err", "W_fem", "ratio", "velocity_l2", "wall_normal_l2", "wall_shear_l2", "phi_l2",
@@ -80,7 +80,7 @@ def test_quick_study_end_to_end(quick_run):
     study, root, summary = quick_run
     out = root / "out"
     rows = json.loads((out / "outlet_study.json").read_text())
-    assert [r["model"] for r in rows] == ["local", "dilatant", "nonlocal"]
+    assert [r["model"] for r in rows] == ["local", "dilatant", "nonlocal", "nonlocal_dilatant"]
     for key in ("geometry", "D_over_d", "model", "W_dem", "W_dem_err", "W_fem", "ratio", "velocity_l2",
                 "wall_normal_l2", "wall_shear_l2", "phi_l2", "stagnant_iou"):
         assert all(key in r for r in rows), key
@@ -93,8 +93,9 @@ def test_quick_study_end_to_end(quick_run):
         assert 0 <= r["stagnant_iou"] <= 1
         assert r["wall_shear_l2"] < 0.9  # the nonlocal wall shear is not cancelled between the two walls
     # the dilatant law either solves or its row carries the error (never a silent fallback)
-    d = by["dilatant"]
-    assert (d["error"] is None and d["W_fem"] > 0) or (d["W_fem"] is None and d["error"])
+    for m in ("dilatant", "nonlocal_dilatant"):
+        d = by[m]
+        assert (d["error"] is None and d["W_fem"] > 0) or (d["W_fem"] is None and d["error"]), m
     assert by["local"]["W_dem"] == by["nonlocal"]["W_dem"]  # one DEM run for every model
     md = (out / "outlet_study.md").read_text()
     assert "| wedge | 5.7 |" in md and "Beverloo" in md and "MISSED" in md
@@ -109,7 +110,7 @@ def test_quick_study_rerun_from_the_cache_gives_the_same_numbers(quick_run):
     study, root, _ = quick_run
     again = run_study(study, root / "out2", cluster=ClusterOptions(serial=True), cache_dir=root / "cache",
                       progress=False)
-    assert again["n_cached"] == 3 and again["n_computed"] == 0
+    assert again["n_cached"] == 4 and again["n_computed"] == 0
     a = json.loads((root / "out" / "outlet_study.json").read_text())
     b = json.loads((root / "out2" / "outlet_study.json").read_text())
     assert [[r[k] for k in NUMBERS] for r in a] == [[r[k] for k in NUMBERS] for r in b]
@@ -134,19 +135,19 @@ def _config_study(name):
 
 def test_the_documented_configs_are_the_issues_study():
     """``hopperfem sweep .../outlet_study.toml`` (the issue's entry) is the wedge at D/d 6.7-30 and
-    the cone at D/d 6-12 (d = 3 mm of the full comparison), the three models, the recorded
-    calibration; the quick config is one tiny wedge with the three models."""
+    the cone at D/d 6-12 (d = 3 mm of the full comparison), the four models, the recorded
+    calibration; the quick config is one tiny wedge with the four models."""
     from coupling_studies.hopper_comparison import ComparisonOptions
 
     d = ComparisonOptions.for_mode().dem.diameter
     cfg, study = _config_study("outlet_study.toml")
     assert [round(D / d, 1) for D in study.wedge_outlets] == [6.7, 10.0, 15.0, 20.0, 30.0]
     assert [round(D / d, 1) for D in study.cone_outlets] == [6.0, 8.0, 10.0, 12.0]
-    assert study.models == ("local", "dilatant", "nonlocal") and not study.quick
+    assert study.models == ("local", "dilatant", "nonlocal", "nonlocal_dilatant") and not study.quick
     assert (CONFIGS.parents[2] / study.calibration_file).is_file()
-    assert len(study.cases()) == 27 and cfg["cluster"]["workers"] == 1
+    assert len(study.cases()) == 36 and cfg["cluster"]["workers"] == 1
     _, quick = _config_study("outlet_study_quick.toml")
-    assert quick.quick and quick.wedge_outlets == (0.02,) and not quick.cone_outlets and len(quick.cases()) == 3
+    assert quick.quick and quick.wedge_outlets == (0.02,) and not quick.cone_outlets and len(quick.cases()) == 4
 
 
 def test_target_verdicts_take_the_worst_row():
@@ -194,10 +195,10 @@ def test_cli_sweep_and_record_from_the_cache(quick_run, tmp_path):
     wider = _write_config(tmp_path / "wider.toml", dict(params, wedge_outlets=[0.02, 0.03]), tmp_path / "x",
                           root / "cache")
     d = record(str(wider), str(tmp_path / "report"), str(tmp_path / "rec" / "outlet_study"))
-    assert d["commit"] and d["date"] and d["code_fingerprint"] and len(d["case_seconds"]) == 3
+    assert d["commit"] and d["date"] and d["code_fingerprint"] and len(d["case_seconds"]) == 4
     assert [[r[k] for k in NUMBERS] for r in d["rows"]] == [[r[k] for k in NUMBERS] for r in a]
     assert sorted((q["outlet_size"], q["model"]) for q in d["not_run"]) == [
-        (0.03, "dilatant"), (0.03, "local"), (0.03, "nonlocal")]
+        (0.03, "dilatant"), (0.03, "local"), (0.03, "nonlocal"), (0.03, "nonlocal_dilatant")]
     assert all(q["reason"].startswith("DEM hopper not run") for q in d["not_run"])
     md = (tmp_path / "rec" / "outlet_study.md").read_text()
     assert "Not run: wedge D = 30 mm" in md and "../report/figures/ratio_vs_D.png" in md

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from coupling_studies.fem_side import MODELS
+
 HELP = "DEM vs continuum on one hopper (default wedge30): calibrate, solve, compare, write a report."
 
 
@@ -30,8 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calibration-file", default=None, metavar="FILE",
                         help="use this calibration.json (written by 'hopperfem calibrate') as the rheometer "
                              "calibration")
-    parser.add_argument("--model", choices=("local", "dilatant", "nonlocal"), default=None,
-                        help="continuum model: local mu(I), dilatant mu(I)-Phi(I), nonlocal fluidity "
+    parser.add_argument("--model", choices=MODELS, default=None,
+                        help="continuum model: local mu(I), dilatant mu(I)-Phi(I), nonlocal fluidity on the "
+                             "local or (nonlocal_dilatant) the dilatant law "
                              "(default: dilatant, local with --quick; a dilatant or nonlocal solve that "
                              "does not converge is reported with the local law's results, said so; "
                              "docs/coupling.md)")

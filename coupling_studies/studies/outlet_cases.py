@@ -15,7 +15,7 @@ import numpy as np
 #: The standard case each study geometry starts from (its half-angle, slab depth, mesh).
 BASE_CASES = {"wedge": "wedge30", "cone": "cone30"}
 
-MODELS = ("local", "dilatant", "nonlocal")
+from coupling_studies.fem_side import MODELS  # noqa: F401  (the study's models)
 
 #: Source files whose fingerprint keys the study's case cache (the DEM runs themselves are keyed
 #: by their parameters and `coupling_studies.dem_side.DEM_SETUP_VERSION` in the RunCache).

@@ -37,7 +37,7 @@ class OutletStudy:
     """DEM vs continuum over the outlet size (module docstring).
 
     wedge_outlets, cone_outlets : outlet widths / diameters [m] (either may be empty)
-    models : subset of ("local", "dilatant", "nonlocal")
+    models : subset of `coupling_studies.fem_side.MODELS`
     bin_ratio : bin >= bin_ratio D · wedge_bin_clearance, cone_bin_clearance : bin >= D + this many d
     wedge_bin_height_factor, cone_bin_height_factor : bin height / bin size
     quick : the comparison's quick mode (tiny DEM, coarse mesh, DESIGN.md constants)
@@ -107,8 +107,7 @@ class OutletStudy:
                                     dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed,
                                     calibration_sha=file_sha(self.calibration_file)))
         # the cheap local solves first, the nonlocal ones (tens of outer iterations) last
-        order = {m: i for i, m in enumerate(("local", "dilatant", "nonlocal"))}
-        return sorted(out, key=lambda p: order[p["model"]])
+        return sorted(out, key=lambda p: MODELS.index(p["model"]))
 
     def analyse(self, sweep, out: Path) -> dict:
         out = Path(out)
@@ -255,7 +254,7 @@ def plot_ratio(rows, path: Path) -> None:
     geoms = [g for g in ("wedge", "cone") if any(r["geometry"] == g for r in rows)]
     fig, axes = plt.subplots(1, len(geoms), figsize=(5.2 * len(geoms), 4), squeeze=False)
     for ax, g in zip(axes[0], geoms):
-        for m, mk in zip(MODELS, "osd"):
+        for m, mk in zip(MODELS, "osdv"):
             pts = sorted((r["D_over_d"], r["ratio"], (r["W_dem_err"] or 0) / r["W_dem"] * r["ratio"])
                          for r in rows if r["geometry"] == g and r["model"] == m and r.get("ratio"))
             if pts:

@@ -6,9 +6,10 @@ TOML sections read here (all optional, besides the case's [geometry] and [mesh])
     law = "mu_of_I" # "mu_of_I", "drucker_prager", "bingham", "newtonian" and their parameters
     mu_s = 0.38
     ...
-    nonlocal = {A = 0.5, xi_max = 0.03}  # optional: nonlocal fluidity (hopperfem.fluidity;
-                                         # mu(I) laws only); also relaxation, anderson_depth, rtol, change_rtol,
-                                         # max_iterations, order (FluidityOptions)
+    nonlocal = {A = 0.5, xi_max = 0.03}  # optional: nonlocal fluidity (hopperfem.fluidity; on
+                                         # glass_beads, mu_of_I or mu_phi_of_I); also relaxation,
+                                         # anderson_depth, rtol, change_rtol, max_iterations,
+                                         # step_halvings, momentum_ptc_iterations, order (FluidityOptions)
     [boundary]
     wall = "no_slip"     # "no_slip", "free_slip" or a wall friction coefficient mu_w (number)
     surcharge = 0.0      # Pa, compressive load on the top
@@ -63,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
 
         model, fluidity_options = nonlocal_from_dict(nonlocal_spec)
         fluidity_options = dataclasses.replace(fluidity_options, progress=not args.quiet)
-        if type(material).__name__ != "MuI":
-            raise ValueError(f"[material] nonlocal needs a mu(I) law (glass_beads, mu_of_I), "
+        if type(material).__name__ not in ("MuI", "MuPhiI"):
+            raise ValueError(f"[material] nonlocal needs a mu(I) law (glass_beads, mu_of_I, mu_phi_of_I), "
                              f"not {material.parameters().get('law')!r}")
     boundary = case.section("boundary")
     unknown = set(boundary) - {"wall", "surcharge", "slip_velocity"}
@@ -104,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
     if nonlocal_result is not None:
         summary["nonlocal"] = {**dataclasses.asdict(nonlocal_result.nonlocal_model),
                                "outer_iterations": len(nonlocal_result.history),
-                               "flow_iterations": nonlocal_result.flow_iterations}
+                               "flow_iterations": nonlocal_result.flow_iterations,
+                               "step_halvings": nonlocal_result.step_halvings}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     (out / "history.json").write_text(json.dumps(post.history_table(result), indent=1, default=str))
     extra = None if nonlocal_result is None else nonlocal_result.vertex_fields()
