@@ -284,6 +284,11 @@ class TransientProblem:
                     "flow-dependent density, which the transient solver does not carry (one "
                     "bulk_density, no mass equation for rho); use its mu_law (MuPhiI.mu_law, constant "
                     "density rho_s phi_max) or the steady solver (docs/transient.md)")
+            if getattr(viscous, "correction", None) is not None:
+                raise ValueError(f"viscous = {type(viscous).__name__} carries a frozen nonlocal fluidity "
+                                 "correction of the steady solver's quadrature points; the transient solver "
+                                 "has no fluidity field (docs/transient.md, 'Nonlocal fluidity'): give the "
+                                 "local law")
             if abs(viscous.bulk_density - material.bulk_density) > 1e-6 * material.bulk_density:
                 raise ValueError(f"viscous law bulk_density {viscous.bulk_density!r} kg/m^3 differs from the "
                                  f"material density {material.bulk_density!r} kg/m^3")

@@ -218,3 +218,17 @@ def test_a_dilatant_viscous_law_is_refused_with_a_named_error():
     with pytest.raises(tr.DilatantLawNotSupported, match="mu_phi_of_I"):
         tr.TransientProblem(mesh, material, law, WallContact(0.0))
     tr.TransientProblem(mesh, material, law.mu_law, WallContact(0.0))  # its constant-density part runs
+
+
+def test_a_nonlocal_fluidity_law_is_refused_with_a_named_error():
+    """The frozen-correction law of the steady nonlocal scheme has no meaning in a transient
+    run (no fluidity field there): refused by name; without a correction it is the local law."""
+    from hopperfem.fluidity import NonlocalMuI
+    from hopperfem.material import MuI
+    material = ElastoPlasticMaterial(youngs_modulus=1e6, poisson_ratio=0.3, friction_angle_deg=30.0,
+                                     bulk_density=0.6 * 2500.0)
+    law = MuI(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=3e-3, particle_density=2500.0, solid_fraction=0.6)
+    mesh = _column(0.02, 0.1, 4)
+    with pytest.raises(ValueError, match="nonlocal fluidity correction.*Nonlocal fluidity"):
+        tr.TransientProblem(mesh, material, NonlocalMuI(law, np.zeros((3, 6))), WallContact(0.0))
+    tr.TransientProblem(mesh, material, NonlocalMuI(law), WallContact(0.0))
