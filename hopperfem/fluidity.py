@@ -82,7 +82,7 @@ from skfem import Basis, BilinearForm, ElementTriP1, ElementTriP2, LinearForm, a
 
 from hopperfem import kinematics
 from hopperfem.constants import STANDARD_GRAVITY
-from hopperfem.material import MuI, Regularization, Viscosity, bound_viscosity
+from hopperfem.material import MuI, MuPhiI, Regularization, Viscosity, bound_viscosity
 from hopperfem.nonlinear import IterationRecord, SolveDivergedError
 
 XI_MAX_FACTOR = 10.0
@@ -237,8 +237,38 @@ def friction_of_rate(rate, rate_scale, correction, mu_s: float, mu_2: float, I_0
     return mu, d_rate, d_scale
 
 
+class _FrozenCorrection:
+    """What a law with a frozen fluidity correction takes from the local law it wraps
+    (``self.law``): the grains, the bulk density, the regularization and the yield stress."""
+
+    @property
+    def bulk_density(self) -> float:
+        return self.law.bulk_density
+
+    @property
+    def grain_diameter(self) -> float:
+        return self.law.grain_diameter
+
+    @property
+    def particle_density(self) -> float:
+        return self.law.particle_density
+
+    @property
+    def I_0(self) -> float:
+        return self.law.I_0
+
+    def default_regularization(self, gravity=STANDARD_GRAVITY):
+        return self.law.default_regularization(gravity)
+
+    def yield_stress(self, pressure):
+        return self.law.yield_stress(pressure)
+
+    def parameters(self):
+        return {**self.law.parameters(), "nonlocal_correction": "frozen fluidity correction field"}
+
+
 @dataclass(frozen=True, eq=False)
-class NonlocalMuI:
+class NonlocalMuI(_FrozenCorrection):
     """The mu(I) law with a frozen nonlocal fluidity correction (a :class:`Material`).
 
     law : :class:`MuI`                the local law (constants, grains, bulk density)
@@ -263,22 +293,6 @@ class NonlocalMuI:
                 raise ValueError("correction must be finite")
             object.__setattr__(self, "correction", c)
 
-    @property
-    def bulk_density(self) -> float:
-        return self.law.bulk_density
-
-    @property
-    def grain_diameter(self) -> float:
-        return self.law.grain_diameter
-
-    @property
-    def particle_density(self) -> float:
-        return self.law.particle_density
-
-    @property
-    def I_0(self) -> float:
-        return self.law.I_0
-
     def _correction(self, shape):
         if self.correction is None:
             return np.zeros(shape)
@@ -302,18 +316,10 @@ class NonlocalMuI:
         d_p = np.where(pressure > 0, (mu + 0.5 * d_scale * scale) / rate, 0.0)
         return bound_viscosity(Viscosity(eta, d_g, d_p), reg)
 
-    def default_regularization(self, gravity=STANDARD_GRAVITY):
-        return self.law.default_regularization(gravity)
-
-    def yield_stress(self, pressure):
-        return self.law.yield_stress(pressure)
-
-    def parameters(self):
-        return {**self.law.parameters(), "nonlocal_correction": "frozen fluidity correction field"}
 
 
 @dataclass(frozen=True, eq=False)
-class NonlocalMuPhiI:
+class NonlocalMuPhiI(_FrozenCorrection):
     """The dilatant mu(I)-Phi(I) law with a frozen nonlocal fluidity correction (a dilatant
     :class:`Material`).
 
@@ -328,31 +334,13 @@ class NonlocalMuPhiI:
     is :class:`MuPhiI` exactly.
     """
 
-    law: "MuPhiI"
+    law: MuPhiI
     correction: np.ndarray | None = None
 
     def __post_init__(self):
-        from hopperfem.material import MuPhiI
-
         if not isinstance(self.law, MuPhiI):
             raise ValueError(f"law = {self.law!r} must be a hopperfem.material.MuPhiI")
         object.__setattr__(self, "_friction", NonlocalMuI(self.law.mu_law, self.correction))
-
-    @property
-    def bulk_density(self) -> float:
-        return self.law.bulk_density
-
-    @property
-    def grain_diameter(self) -> float:
-        return self.law.grain_diameter
-
-    @property
-    def particle_density(self) -> float:
-        return self.law.particle_density
-
-    @property
-    def I_0(self) -> float:
-        return self.law.I_0
 
     @property
     def phi_max(self) -> float:
@@ -380,21 +368,11 @@ class NonlocalMuPhiI:
         """The law's :meth:`MuPhiI.dilatancy_path` with the same correction."""
         return NonlocalMuPhiI(self.law.dilatancy_path(fraction), self.correction)
 
-    def default_regularization(self, gravity=STANDARD_GRAVITY):
-        return self.law.default_regularization(gravity)
-
-    def yield_stress(self, pressure):
-        return self.law.yield_stress(pressure)
-
-    def parameters(self):
-        return {**self.law.parameters(), "nonlocal_correction": "frozen fluidity correction field"}
 
 
 def frozen_correction_law(law, correction=None):
     """The law with a frozen fluidity correction: :class:`NonlocalMuI` for a :class:`MuI`,
     :class:`NonlocalMuPhiI` for a :class:`hopperfem.material.MuPhiI`; ValueError otherwise."""
-    from hopperfem.material import MuPhiI
-
     if isinstance(law, MuPhiI):
         return NonlocalMuPhiI(law, correction)
     if isinstance(law, MuI):

@@ -14,13 +14,17 @@ from hopperfem.flow import (CoulombFriction, FlowProblem, NoSlip, ParallelFlow, 
 from hopperfem.fluidity import (FluidityOptions, FluidityProblem, Nonlocal, NonlocalMuI,
                                 cooperativity_length, friction_of_rate, inertial_number_of_mu,
                                 local_fluidity, nonlocal_from_dict, solve_nonlocal)
-from hopperfem.material import MuI, Regularization, mu_of_I
+from hopperfem.material import MuI, MuPhiI, Regularization, mu_of_I
 
 from test_flow_newton import box, random_state, residual_difference
 
 LAW = MuI(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=1e-3, particle_density=2500.0,
           solid_fraction=0.6)
 GRAVITY = 9.81
+DILATANT = MuPhiI(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=1e-3, particle_density=2500.0, phi_max=0.6,
+                  I_phi=0.8)
+"""LAW's friction, grains and static density with Phi = phi_max / (1 + I / 0.8) (the nonlocal model
+on the dilatant law: also tests/test_fluidity_dilatant.py)."""
 
 
 def shear_layer(height, n_layers, top_pressure, top_shear):
@@ -79,19 +83,20 @@ def test_creep_fluidity_decays_at_the_local_rate_one_over_xi_in_a_sheared_layer_
     assert np.allclose(g[top], g_local[top], rtol=0.02)
 
 
-def test_vanishing_A_recovers_the_local_mu_of_I_solution():
+@pytest.mark.parametrize("law", [LAW, DILATANT], ids=["mu_of_I", "mu_phi_of_I"])
+def test_vanishing_A_recovers_the_local_solution(law):
     top_pressure, tau = 2000.0, 0.44 * 2000.0
     height = (tau / 0.36 - top_pressure) / (LAW.bulk_density * GRAVITY)
     mesh, bcs, _ = shear_layer(height, 30, top_pressure, tau)
     options = SolverOptions(inertia=False)
-    local = solve_steady(mesh, LAW, bcs, options)
+    local = solve_steady(mesh, law, bcs, options)
     u_local = local.velocity[0::2]
-    exact_zero = solve_nonlocal(mesh, LAW, Nonlocal(A=0.0), bcs, options)
+    exact_zero = solve_nonlocal(mesh, law, Nonlocal(A=0.0), bcs, options)
     assert np.allclose(exact_zero.flow.velocity, local.velocity, rtol=1e-9, atol=1e-12)
     differences = []
     for A in (0.4, 0.1, 0.025):  # about A^1.4
         # stress-controlled layer: no relaxation needed (two outer iterations)
-        result = solve_nonlocal(mesh, LAW, Nonlocal(A=A), bcs, options,
+        result = solve_nonlocal(mesh, law, Nonlocal(A=A), bcs, options,
                                 FluidityOptions(relaxation=1.0, anderson_depth=0), local_result=local)
         differences.append(np.max(np.abs(result.flow.velocity[0::2] - u_local)) / np.max(u_local))
     assert differences[0] > differences[1] > differences[2], differences

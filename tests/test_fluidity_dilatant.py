@@ -1,7 +1,7 @@
 """The nonlocal fluidity on the dilatant mu(I)-Phi(I) law (fluidity.NonlocalMuPhiI) and the step
 control of the staggered scheme: the law's local limit and derivatives, the Newton Jacobian, the
 creep decay of a sheared dilatant layer with gravity (Kamrin & Koval 2012) with the flowing top at
-the local fluidity of its confinement, the local limit A -> 0, and the halving of a correction
+the local fluidity of its confinement (the local limit A -> 0 on both laws: test_fluidity), and the halving of a correction
 update whose momentum solve fails."""
 
 import numpy as np
@@ -9,18 +9,14 @@ import pytest
 
 from hopperfem import post
 from hopperfem.boundaries import OUTLET, TOP, WALL
-from hopperfem.flow import CoulombFriction, FlowProblem, SolverOptions, Surcharge, TractionFree, solve_steady
+from hopperfem.flow import CoulombFriction, FlowProblem, SolverOptions, Surcharge, TractionFree
 from hopperfem.fluidity import (FluidityOptions, Nonlocal, NonlocalMuI, NonlocalMuPhiI, frozen_correction_law,
                                 local_fluidity, solve_nonlocal)
-from hopperfem.material import MuI, MuPhiI, Regularization
+from hopperfem.material import MuPhiI, Regularization
 from hopperfem.nonlinear import SolveDivergedError
 
-from test_fluidity import GRAVITY, column_profile, shear_layer
+from test_fluidity import DILATANT, GRAVITY, column_profile, shear_layer
 from test_flow_newton import box, random_state, residual_difference
-
-DILATANT = MuPhiI(mu_s=0.38, mu_2=0.64, I_0=0.279, grain_diameter=1e-3, particle_density=2500.0, phi_max=0.6,
-                  I_phi=0.8)
-"""The law of test_fluidity.LAW (same friction, grains, static density) with Phi = phi_max / (1 + I / 0.8)."""
 
 
 # ------------------------------------------------------------------ the law
@@ -125,25 +121,6 @@ def test_creep_fluidity_of_a_dilatant_layer_decays_at_the_local_rate_and_its_top
     top = (z > height - 0.02) & (z < height - 0.008)
     p_eff = DILATANT.confinement(edge_pressure(result.flow, z[top]))[0]
     assert np.allclose(g[top], local_fluidity(tau / p_eff, p_eff, DILATANT), rtol=0.02)
-
-
-def test_vanishing_A_recovers_the_local_dilatant_solution():
-    top_pressure, tau = 2000.0, 0.44 * 2000.0
-    height = (tau / 0.36 - top_pressure) / (DILATANT.bulk_density * GRAVITY)
-    mesh, bcs, _ = shear_layer(height, 30, top_pressure, tau)
-    options = SolverOptions(inertia=False)
-    local = solve_steady(mesh, DILATANT, bcs, options)
-    u_local = local.velocity[0::2]
-    exact_zero = solve_nonlocal(mesh, DILATANT, Nonlocal(A=0.0), bcs, options)
-    assert np.allclose(exact_zero.flow.velocity, local.velocity, rtol=1e-9, atol=1e-12)
-    differences = []
-    for A in (0.4, 0.1, 0.025):
-        result = solve_nonlocal(mesh, DILATANT, Nonlocal(A=A), bcs, options,
-                                FluidityOptions(relaxation=1.0, anderson_depth=0), local_result=local)
-        differences.append(np.max(np.abs(result.flow.velocity[0::2] - u_local)) / np.max(u_local))
-    assert differences[0] > differences[1] > differences[2], differences
-    assert differences[-1] < 0.005, differences
-    assert differences[0] > 0.01, differences
 
 
 # ------------------------------------------------------------------ step control
