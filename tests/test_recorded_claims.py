@@ -33,13 +33,14 @@ def _outlet_readme_bullet(rec):
         return _minus(f"{100 * (r['ratio'] - 1):+.1f} %")
 
     def where(rs):
-        return ", ".join(f"{r['geometry']} D/d {_dd(r['D_over_d'])}" for r in rs) or "none"
+        return ", ".join(f"{r['geometry']} D/d {_dd(r['D_over_d'])} {r['model']}" for r in rs) or "none"
 
     def ci(e, k):
         return f"{e[k]:.2f} [{e[k + '_ci'][0]:.2f}, {e[k + '_ci'][1]:.2f}]"
 
     dil = [r for r in ok if r["model"] == "dilatant"]
     local = [r for r in ok if r["model"] == "local"]
+    nld = [r for r in ok if r["model"] == "nonlocal_dilatant"]
     unsolved = [r for r in rec["rows"] if r["error"] is not None]
     vel = [r for r in ok if r["velocity_met"]]
     n_wall = sum(not r["wall_normal_met"] for r in ok)
@@ -50,12 +51,15 @@ def _outlet_readme_bullet(rec):
     bed = [(r["dem_bed_height"] - r["fem_fill_height"]) / (r["outlet_size"] / r["D_over_d"]) for r in local]
     return ("- outlet-size study (`hopperfem sweep coupling_studies/studies/configs/outlet_study.toml`, issue 17): "
             f"recorded on {rec['date'][:10]} for the 30° wedge at D/d 6.7, 10, 15, 20, 30 and the 30° cone at D/d 6, "
-            "8, 10, 12, local, dilatant and nonlocal laws (`benchmarks/results/outlet_study.md`), the DEM beds held at "
+            "8, 10, 12, local, dilatant, nonlocal and nonlocal-on-dilatant laws (`benchmarks/results/outlet_study.md`), "
+            "the DEM beds held at "
             f"the FEM fill height ({_range_of(bed, '+.1f')} d): the dilatant law's discharge in its {len(dil)} solved "
             "rows " + ", ".join(f"{pct(r)} ({r['geometry']} D/d {_dd(r['D_over_d'])})" for r in dil)
             + f"; no solution: {', '.join(r['model'] + ' ' + r['geometry'] + ' D/d ' + _dd(r['D_over_d']) for r in unsolved)}; "
             f"the local law {_range_of([100 * (r['ratio'] - 1) for r in local], '+.0f')} %, the nonlocal law (A = 0.5, "
-            f"not calibrated) close to it; velocity met in {len(vel)} rows ({where(vel)}); wall normal stress missed in "
+            f"not calibrated) close to it, the nonlocal law on the dilatant law in its {len(nld)} solved rows "
+            + ", ".join(f"{pct(r)} ({r['geometry']} D/d {_dd(r['D_over_d'])})" for r in nld)
+            + f"; velocity met in {len(vel)} rows ({where(vel)}); wall normal stress missed in "
             f"{n_wall} of {len(ok)} solved rows. Beverloo fits (95 %): DEM wedge C = {ci(dw, 'C')}, k = {ci(dw, 'k')}, "
             f"DEM cone C = {ci(dc, 'C')}, k = {ci(dc, 'k')}; inside the DEM's intervals: "
             f"{'; '.join(inside) if inside else 'no model'} (cost per case and what the numbers say: "
@@ -194,7 +198,7 @@ def _outlet_study_section(rec, top, wall):
     by = {(r["geometry"], round(r["D_over_d"], 1), r["model"]): r for r in rows}
     fits = {(e["geometry"], e["source"]): e for e in rec["beverloo"]}
     ok = [r for r in rows if r["error"] is None]
-    order = ("local", "dilatant", "nonlocal")
+    order = ("local", "dilatant", "nonlocal", "nonlocal_dilatant")
 
     def key(r):
         return r["geometry"], round(r["D_over_d"], 1), r["model"]
@@ -227,7 +231,9 @@ def _outlet_study_section(rec, top, wall):
     def hl(g):
         return ", ".join(f"D/d {_dd(k[1])} {n} grains {t:.0f} s" for k, n, t in hop if k[0] == g)
 
-    local, dil, nl = ([r for r in ok if r["model"] == m] for m in order)
+    local, dil, nl, nld = ([r for r in ok if r["model"] == m] for m in order)
+    both = [(r, by[key(r)[:2] + ("dilatant",)]) for r in sorted(nld, key=key)
+            if by[key(r)[:2] + ("dilatant",)]["error"] is None]  # nonlocal_dilatant and dilatant rows
     unsolved = sorted((r for r in rows if r["error"] is not None), key=key)
     small = {("wedge", 6.7), ("cone", 6.0), ("cone", 8.0)}  # the smallest outlets (within 15 %)
     dil_small = [r for r in dil if (r["geometry"], round(r["D_over_d"], 1)) in small]
@@ -276,12 +282,18 @@ def _outlet_study_section(rec, top, wall):
         + ", ".join(f"{name(r, False)} {pct(r)} {_mm(r['discharge_met'])}" for r in sorted(dil_small, key=key))
         + "; not met where it has no solution (" + ", ".join(name(r, False) for r in unsolved if r["model"] == "dilatant")
         + "). The local law: " + ", ".join(f"{name(r, False)} {pct(r)}" for r in sorted(local, key=key))
-        + f"; the nonlocal law (A = 0.5) within {_range_of(gaps, '.1f')} points below the local law's ratio. Velocity "
+        + f"; the nonlocal law (A = 0.5) within {_range_of(gaps, '.1f')} points below the local law's ratio; the "
+        "nonlocal law on the dilatant law (A = 0.5) "
+        + ", ".join(f"{name(r, False)} {pct(r)} {_mm(r['discharge_met'])}" for r in sorted(nld, key=key))
+        + ". Velocity "
         f"relative L2 ≤ 15 % — MET in {len(vel_met)} rows (" + (", ".join(name(r) for r in vel_met) or "none")
         + f"). Wall normal stress ≤ 20 % — missed in {len(wn_miss)} of {len(ok)} solved rows ("
         + ", ".join(f"{name(r)} {r['wall_normal_l2']:.3f}" for r in wn_miss) + "). Beverloo C and k inside the "
         f"DEM's 95 % intervals — wedge: dilatant C {_mm(dilw['C_in_dem_interval'])}, k {_mm(dilw['k_in_dem_interval'])}, "
-        f"local C {_mm(locw['C_in_dem_interval'])}, k {_mm(locw['k_in_dem_interval'])}; cone: dilatant C "
+        f"local C {_mm(locw['C_in_dem_interval'])}, k {_mm(locw['k_in_dem_interval'])}, nonlocal_dilatant C "
+        f"{_mm(fits['wedge', 'FEM nonlocal_dilatant']['C_in_dem_interval'])}, k "
+        f"{_mm(fits['wedge', 'FEM nonlocal_dilatant']['k_in_dem_interval'])} "
+        f"({fits['wedge', 'FEM nonlocal_dilatant']['n_points']} points); cone: dilatant C "
         f"{_mm(dilc['C_in_dem_interval'])}, k {_mm(dilc['k_in_dem_interval'])}, local C {_mm(locc['C_in_dem_interval'])}, "
         f"k {_mm(locc['k_in_dem_interval'])} (DEM wedge C {ci(dw, 'C', '.3f')}, k {ci(dw, 'k', '.2f')}; DEM cone C "
         f"{ci(dc, 'C', '.3f')}, k {ci(dc, 'k', '.2f')}).", "",
@@ -293,7 +305,15 @@ def _outlet_study_section(rec, top, wall):
         + ", ".join(f"{r['dem_solid_fraction_above_outlet']:.2f}" for r in sorted(local, key=key)) + " ("
         + ", ".join(name(r, False) for r in sorted(local, key=key)) + "). (2) The nonlocal law keeps the local law's "
         "constant density and its rates stay close to the local law's: what the local law misses at these outlets is "
-        f"the dilation. (3) The grain-scale offset k: the local law's k is {locw['k']:.2f} on the wedge and "
+        "the dilation. On the dilatant law the fluidity changes the ratio by "
+        + _range_of([100 * (a["ratio"] - b["ratio"]) for a, b in both], "+.1f")
+        + " points where both solve (ratio and velocity L2, nonlocal_dilatant against dilatant: "
+        + ", ".join(f"{name(a, False)} {a['ratio']:.3f} against {b['ratio']:.3f}, {a['velocity_l2']:.3f} against "
+                    f"{b['velocity_l2']:.3f}" for a, b in both)
+        + f"); its outer iteration fails at "
+        + ", ".join(name(r, False) for r in unsolved if r["model"] == "nonlocal_dilatant"
+                    and "nonlocal fluidity" in r["error"])
+        + f". (3) The grain-scale offset k: the local law's k is {locw['k']:.2f} on the wedge and "
         f"{locc['k']:.2f} on the cone against the DEM's {dw['k']:.2f} and {dc['k']:.2f}: the continuum without "
         f"dilation has almost no outlet-edge loss; the dilatant law's k is {dilw['k']:.2f} on the wedge ({side(dilw, dw)} "
         f"the DEM's interval) and {dilc['k']:.2f} on the cone ({side(dilc, dc)} it): the dilation supplies an edge loss "
@@ -481,6 +501,10 @@ def test_results_section_of_docs_coupling_is_the_record():
     claims.append("on the 7.6k-unknown wedge30 and the 3.2k-unknown cone30 of the law-cost benchmark "
                   "(`benchmarks/results/law_cost.json`, A = 0.5) the outer iteration does not reach rtol 1e-4 in 100 "
                   "iterations")
+    w, c = law["wedge30", 0.004, "nonlocal_dilatant"], law["cone30", 0.003, "nonlocal_dilatant"]
+    assert w["converged"] and c["converged"]
+    claims.append(f"on the same two law-cost meshes its outer iteration converges ({w['outer_iterations']:.0f} outer "
+                  f"iterations on the wedge, {c['outer_iterations']:.0f} on the cone)")
     _assert_says(flat, claims, "docs/coupling.md", "the records do")
 
 def test_dem_beverloo_constants_quoted_in_the_readme():
@@ -1510,10 +1534,13 @@ def _law_cost_tables():
     assert {k[:2] for k in t} == {k[:2] for k in ut} == small and {k[:2] for k in at} == {("cone30", 0.001),
                                                                                           ("wedge30", 0.0011)}
     assert {k[2] for k in at} == {k[2] for k in ut} == {"local", "dilatant"}
-    assert all(t[k]["converged"] for k in t if k[2] != "nonlocal") and not any(t[k]["converged"] for k in t
-                                                                               if k[2] == "nonlocal")
+    assert all(t[k]["converged"] for k in t if k[2] in ("local", "dilatant"))
+    assert not any(t[k]["converged"] for k in t if k[2] == "nonlocal")
+    assert [k[:2] for k in t if k[2] == "nonlocal_dilatant" and t[k]["converged"]] == [("cone30", 0.003),
+                                                                                      ("wedge30", 0.004)]
     assert "100 outer iterations" in t["cone30", 0.003, "nonlocal"]["error"] + t["wedge30", 0.004, "nonlocal"]["error"]
-    assert "outer iteration 7 failed" in t["wedge30", 0.002, "nonlocal"]["error"]
+    assert "outer iteration 15 failed" in t["wedge30", 0.002, "nonlocal"]["error"]
+    assert "100 outer iterations" in t["wedge30", 0.002, "nonlocal_dilatant"]["error"]
     assert not at["cone30", 0.001, "dilatant"]["converged"] and not at["wedge30", 0.0011, "dilatant"]["converged"]
     assert ut["cone30", 0.003, "dilatant"]["converged"] and not ut["wedge30", 0.004, "dilatant"]["converged"]
     assert not ut["wedge30", 0.002, "dilatant"]["converged"]
@@ -1536,28 +1563,38 @@ def _law_cost():
     def x(row, fmt=".1f"):
         return f"{row['cpu_vs_local']:{fmt}}×"
 
-    c3 = {law: t["cone30", 0.003, law] for law in ("local", "dilatant", "nonlocal")}
-    w7 = {law: t["wedge30", 0.004, law] for law in ("local", "dilatant", "nonlocal")}
-    w27 = {law: t["wedge30", 0.002, law] for law in ("local", "dilatant", "nonlocal")}
+    laws = ("local", "dilatant", "nonlocal", "nonlocal_dilatant")
+    c3 = {law: t["cone30", 0.003, law] for law in laws}
+    w7 = {law: t["wedge30", 0.004, law] for law in laws}
+    w27 = {law: t["wedge30", 0.002, law] for law in laws}
+
+    def nld(row):
+        assert row["converged"] or "100 outer iterations" in row["error"]
+        return (f"nonlocal on the dilatant law {'converged ' if row['converged'] else ''}{cpu(row, '.0f')} s "
+                f"({x(row, '.0f')})" + ("" if row["converged"] else " fails (100 outer iterations)"))
+
+    nonlocal_x = [r["cpu_vs_local"] for r in (c3, w7, w27) for r in (r["nonlocal"], r["nonlocal_dilatant"])]
     ac, al = at["cone30", 0.001, "dilatant"], at["cone30", 0.001, "local"]
     aw, awl = at["wedge30", 0.0011, "dilatant"], at["wedge30", 0.0011, "local"]
     assert "pseudo-arclength" in ac["error"] and "pseudo-arclength" in aw["error"]
     uc, uw7, uw27 = ut["cone30", 0.003, "dilatant"], ut["wedge30", 0.004, "dilatant"], ut["wedge30", 0.002, "dilatant"]
     load = _law_cost_loads()
     return ["law_cost.json", "law_cost_arclength.json", "law_cost_unstabilized.json"], [
-        f"2026-12-17, a clean clone, 1 thread, load {load['law_cost']}, the dilatant law with the comparison's "
+        f"{_load('law_cost.json')['provenance']['date'][:10]}, a clean clone, 1 thread, load {load['law_cost']}, "
+        "the dilatant law with the comparison's "
         f"pressure-jump stabilization (gamma {_load('law_cost.json')['arguments']['stabilization']:g})",
         f"cone30 {c3['local']['n_unknowns'] / 1e3:.1f}k local {cpu(c3['local'])} s, dilatant **converged "
         f"{cpu(c3['dilatant'])} s ({x(c3['dilatant'])})**, W {c3['dilatant']['discharge_rate']:.4f} vs "
         f"{c3['local']['discharge_rate']:.4f} kg/s, nonlocal {cpu(c3['nonlocal'], '.0f')} s "
-        f"({x(c3['nonlocal'], '.0f')}) fails (100 outer iterations)",
+        f"({x(c3['nonlocal'], '.0f')}) fails (100 outer iterations), {nld(c3['nonlocal_dilatant'])}",
         f"wedge30 {w7['local']['n_unknowns'] / 1e3:.1f}k local {cpu(w7['local'])} s, dilatant **converged "
         f"{cpu(w7['dilatant'])} s ({x(w7['dilatant'])})**, nonlocal {cpu(w7['nonlocal'], '.0f')} s "
-        f"({x(w7['nonlocal'], '.0f')}) fails (100 outer iterations)",
+        f"({x(w7['nonlocal'], '.0f')}) fails (100 outer iterations), {nld(w7['nonlocal_dilatant'])}",
         f"{w27['local']['n_unknowns'] / 1e3:.0f}k local {cpu(w27['local'])} s, dilatant **converged "
         f"{cpu(w27['dilatant'])} s ({x(w27['dilatant'])})**, W {w27['dilatant']['discharge_rate']:.2f} vs "
         f"{w27['local']['discharge_rate']:.2f}, nonlocal {cpu(w27['nonlocal'], '.0f')} s ({x(w27['nonlocal'], '.0f')}) "
-        f"fails (outer iteration 7) (`benchmarks/results/law_cost.*`",
+        f"fails (outer iteration {w27['nonlocal']['outer_iterations']:.0f}), {nld(w27['nonlocal_dilatant'])} "
+        "(`benchmarks/results/law_cost.*`",
         f"stop at folds of the solution branch (docs/flow.md): cone30 {ac['n_unknowns'] / 1e3:.0f}k at "
         f"{_stop(ac)}, {cpu(ac)} s CPU ({x(ac)} local {cpu(al)} s), wedge30 {aw['n_unknowns'] / 1e3:.0f}k at "
         f"{_stop(aw)}, {cpu(aw, '.0f')} s CPU ({x(aw)} local {cpu(awl, '.0f')} s); nonlocal and the ~100k cone not run",
@@ -1565,7 +1602,8 @@ def _law_cost():
         f"{load['law_cost_unstabilized']}, `law_cost_unstabilized.*`) the dilatant law converges on the 3.2k cone only "
         f"({cpu(uc)} s, {x(uc)}, W {uc['discharge_rate']:.4f} kg/s), its path stops at {_stop(uw7, '.2f')} on the 7.6k "
         f"wedge and at {_stop(uw27)} on the 27k",
-        f"MISSED (dilatant {x(w27['dilatant'])} at 27k against ≤ 1.5×; no converged ~100k solve of either new law)"]
+        f"MISSED (dilatant {x(w27['dilatant'])} at 27k against ≤ 1.5×; the nonlocal laws "
+        f"{min(nonlocal_x):.0f}–{max(nonlocal_x):.0f}×; no converged ~100k solve of any new law)"]
 
 
 def _law_cost_loads():
@@ -1862,7 +1900,7 @@ def test_law_cost_table_of_docs_flow_is_the_records():
         case, n, rec = cells[0], int(cells[1]), records[cells[2]]
         (size,) = {k[1] for k, v in rec.items() if k[0] == case and v["n_unknowns"] == n}
         seen.add((case, size))
-        loc, dil, nl = (rec.get((case, size, law)) for law in ("local", "dilatant", "nonlocal"))
+        loc, dil, nl, nld = (rec.get((case, size, law)) for law in ("local", "dilatant", "nonlocal", "nonlocal_dilatant"))
         W = f"{loc['discharge_rate']:.4f}" if case == "cone30" else f"{loc['discharge_rate']:.2f}"
         assert cells[3].startswith(f"{s(loc['cpu_seconds'])} ({W}"), row
         assert cells[4].startswith(f"{s(dil['cpu_seconds'])} ({dil['cpu_vs_local']:.1f}x), "), row
@@ -1871,12 +1909,18 @@ def test_law_cost_table_of_docs_flow_is_the_records():
             assert f"converged: W {Wd}" in cells[4], row
         else:
             assert cells[4].endswith(f"fails at {_stop(dil, '.2f')}"), row
-        if nl is None:
-            assert cells[5] == "not run", row
-        else:
-            assert not nl["converged"] and cells[5].startswith(f"{s(nl['cpu_seconds'])} ({nl['cpu_vs_local']:.0f}x), fails")
-            reason = "100 outer iterations" if "100 outer iterations" in nl["error"] else "outer iteration 7"
-            assert reason in nl["error"] and reason in cells[5], row
+        for cell, r in ((cells[5], nl), (cells[6], nld)):
+            if r is None:
+                assert cell == "not run", row
+            elif r["converged"]:
+                Wn = f"{r['discharge_rate']:.4f}" if case == "cone30" else f"{r['discharge_rate']:.2f}"
+                assert cell.startswith(f"{s(r['cpu_seconds'])} ({r['cpu_vs_local']:.0f}x), converged: W {Wn}"), row
+                assert cell.endswith(f", {r['outer_iterations']:.0f} outer iterations"), row
+            else:
+                assert cell.startswith(f"{s(r['cpu_seconds'])} ({r['cpu_vs_local']:.0f}x), fails"), row
+                reason = ("100 outer iterations" if "100 outer iterations" in r["error"]
+                          else f"outer iteration {r['outer_iterations']:.0f}")
+                assert reason in r["error"] and reason in cell, row
     assert seen == {k[:2] for k in t} | {k[:2] for k in at}
     prof = {(x["case"], x["size"], x["law"]): x["profile"] for x in _load("law_cost.json")["rows"]}
     uprof = {(x["case"], x["size"], x["law"]): x["profile"] for x in _load("law_cost_unstabilized.json")["rows"]}
@@ -1900,7 +1944,12 @@ def test_law_cost_table_of_docs_flow_is_the_records():
         f"{ls(c3 + ('local',))} on the cone ({pc3['path_attempts']} path steps); the nonlocal solve "
         f"{ls(c3 + ('nonlocal',))} and {ls(w7 + ('nonlocal',))} in its 100 outer iterations on the cone and the 7.6k "
         f"wedge, {ls(w27 + ('nonlocal',))} in the {prof[w27 + ('nonlocal',)]['stages']['fluidity']} it reaches on the "
-        f"27k wedge.",
+        f"27k wedge; on the dilatant law {ls(c3 + ('nonlocal_dilatant',))} and {ls(w7 + ('nonlocal_dilatant',))} in "
+        f"{t[c3 + ('nonlocal_dilatant',)]['outer_iterations']:.0f} and {t[w7 + ('nonlocal_dilatant',)]['outer_iterations']:.0f} "
+        f"outer iterations ({t[c3 + ('nonlocal_dilatant',)]['step_halvings']:.0f} and "
+        f"{t[w7 + ('nonlocal_dilatant',)]['step_halvings']:.0f} step halvings) on the cone and the 7.6k wedge, "
+        f"{ls(w27 + ('nonlocal_dilatant',))} in its {t[w27 + ('nonlocal_dilatant',)]['outer_iterations']:.0f} on the "
+        "27k wedge.",
         f"local and dilatant, load {_law_cost_loads()['law_cost_unstabilized']}, wall times "
         f"{min(spread):.1f}–{max(spread):.1f} times the CPU times) only the 3160-unknown cone converges: local "
         f"{ut[c3 + ('local',)]['cpu_seconds']:.1f} s CPU, dilatant {uc['cpu_seconds']:.1f} s ({uc['cpu_vs_local']:.1f}x), "
