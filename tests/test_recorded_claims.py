@@ -2536,7 +2536,7 @@ def test_standard_hoppers_paragraph_of_docs_flow_is_the_records():
     unst = {(x["case"], x["n_unknowns"], x["law"]): x for x in _load("law_cost_unstabilized.json")["summary"]}
     wedge = [cost["wedge30", n, "local"]["discharge_rate"] for n in (7629, 26908, 84113)]
     cone = [cost["cone30", n, "local"]["discharge_rate"] for n in (3160, 23602)]
-    assert all(cost[k]["converged"] for k in cost if k[2] == "local") and len(cost) == 13
+    assert all(cost[k]["converged"] for k in cost if k[2] == "local") and len(cost) == 16
 
     def apart(w):
         return 100 * (max(w) - min(w)) / min(w)
