@@ -748,8 +748,9 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
                     raise SolveDivergedError(
                         f"nonlocal fluidity: the momentum solve of outer iteration {iteration} failed "
                         f"at a step of {step:g} of the correction update ({str(exc).splitlines()[0]}); "
-                        "what to try: a smaller relaxation, anderson_depth = 0, a larger xi_max or "
-                        "a smaller A", history, (iteration, reg.epsilon, 1.0), exc.state) from exc
+                        "what to try: a larger momentum_ptc_iterations, a smaller relaxation, "
+                        "anderson_depth = 0, a larger xi_max or a smaller A", history,
+                        (iteration, reg.epsilon, 1.0), exc.state) from exc
                 # step control: half the update, from the last accepted correction, no mixing
                 step *= 0.5
                 correction = accepted + 0.5 * (correction - accepted)
