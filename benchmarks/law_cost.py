@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 CALIBRATED = dict(mu_s=0.398, mu_2=2.778, I_0=6.153, grain_diameter=3e-3, particle_density=2500.0)
 PHI_MAX, I_PHI, LOCAL_SOLID_FRACTION, WALL_FRICTION = 0.597, 2.92, 0.574, 0.288
 DEFAULT_SIZES = {"wedge30": (0.002, 0.0011), "cone30": (0.001, 0.00055)}
+LAWS = ("local", "dilatant", "nonlocal", "nonlocal_dilatant")
 
 
 def _one(case_name, size, law, A, queue, stabilization=0.0):
@@ -252,8 +253,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", nargs="+", default=None,
                         help="case=size,size,... [m] (default wedge30=0.002,0.0011 cone30=0.001,0.00055)")
-    parser.add_argument("--laws", nargs="+", default=["local", "dilatant", "nonlocal", "nonlocal_dilatant"],
-                        choices=["local", "dilatant", "nonlocal", "nonlocal_dilatant"])
+    parser.add_argument("--laws", nargs="+", default=list(LAWS), choices=LAWS)
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=1800.0, help="[s] per solve")
     parser.add_argument("--A", type=float, default=0.5, help="nonlocal amplitude")

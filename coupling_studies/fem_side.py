@@ -40,8 +40,8 @@ def is_nonlocal(model: str) -> bool:
 
 
 def has_dilatancy(model: str) -> bool:
-    """Whether ``model``'s density is the Φ(I) of the dilatant law."""
-    return model in ("dilatant", "nonlocal_dilatant")
+    """Whether ``model``'s density is the Φ(I) of the dilatant law (itself or as its base law)."""
+    return NONLOCAL_BASE.get(model, model) == "dilatant"
 
 #: Nonlocal amplitude A when none is given and the calibration has no h_stop fit: the middle of
 #: the range DESIGN.md §7 quotes for glass beads (0.4–1, Kamrin & Henann 2015).

@@ -317,7 +317,6 @@ class NonlocalMuI(_FrozenCorrection):
         return bound_viscosity(Viscosity(eta, d_g, d_p), reg)
 
 
-
 @dataclass(frozen=True, eq=False)
 class NonlocalMuPhiI(_FrozenCorrection):
     """The dilatant mu(I)-Phi(I) law with a frozen nonlocal fluidity correction (a dilatant
@@ -367,7 +366,6 @@ class NonlocalMuPhiI(_FrozenCorrection):
     def dilatancy_path(self, fraction: float) -> "NonlocalMuPhiI":
         """The law's :meth:`MuPhiI.dilatancy_path` with the same correction."""
         return NonlocalMuPhiI(self.law.dilatancy_path(fraction), self.correction)
-
 
 
 def frozen_correction_law(law, correction=None):
@@ -465,8 +463,9 @@ class FluidityOptions:
     max_iterations : int >= 1      outer iterations before :class:`SolveDivergedError`
     step_halvings : int >= 0       step control: a momentum solve that fails is retried with the
                                    correction update halved (from the last accepted correction,
-                                   the mixing history cleared), up to this many times in a row;
-                                   each accepted iteration doubles the step again, up to 1
+                                   the mixing history cleared), up to this many times in one
+                                   outer iteration; the next iteration starts from its whole
+                                   update again
     momentum_ptc_iterations : int >= 0  pseudo-time steps a momentum solve of an outer iteration
                                    may take (after its Newton from the previous state fails)
                                    before it counts as failed (the first, local solve keeps the
@@ -514,8 +513,7 @@ class AndersonMixing:
 
     def __init__(self, depth: int, relaxation: float, weight):
         self.depth, self.relaxation, self.weight = depth, relaxation, np.asarray(weight, dtype=float)
-        self._y, self._f, self._norm = None, None, None
-        self._dy, self._df = [], []
+        self.restart()
 
     def restart(self) -> None:
         """Forget the history: the next update is plain relaxation."""
@@ -735,7 +733,7 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
         g_previous = g
         accepted = correction
         correction = mixer.update(correction, target - correction)
-        step, failures = 1.0, 0  # the step control's fraction of the mixed update
+        failures = 0  # the step control: the update tried is 0.5**failures of the mixed one
         while True:
             material = frozen_correction_law(law, correction)
             try:
@@ -747,18 +745,17 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
                 if failures > fo.step_halvings:
                     raise SolveDivergedError(
                         f"nonlocal fluidity: the momentum solve of outer iteration {iteration} failed "
-                        f"at a step of {step:g} of the correction update ({str(exc).splitlines()[0]}); "
+                        f"at a step of {0.5**(failures - 1):g} of the correction update ({str(exc).splitlines()[0]}); "
                         "what to try: a larger momentum_ptc_iterations, a smaller relaxation, "
                         "anderson_depth = 0, a larger xi_max or a smaller A", history,
                         (iteration, reg.epsilon, 1.0), exc.state) from exc
                 # step control: half the update, from the last accepted correction, no mixing
-                step *= 0.5
                 correction = accepted + 0.5 * (correction - accepted)
                 mixer.restart()
                 halvings.append(iteration)
                 if fo.progress:
                     print(f"[fluidity] it {iteration:3d} momentum solve failed: the correction update "
-                          f"halved to a step of {step:g}", flush=True)
+                          f"halved to a step of {0.5**failures:g}", flush=True)
         flow_iterations.append(len(flow.history))
         x = np.concatenate([flow.velocity, flow.pressure])
         mu, pressure = stress_ratio(evaluation, material, x, reg)

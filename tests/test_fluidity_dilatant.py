@@ -94,7 +94,7 @@ def edge_pressure(result, z):
 
 def test_creep_fluidity_of_a_dilatant_layer_decays_at_the_local_rate_and_its_top_flows_at_the_local_fluidity():
     """The sheared layer with gravity of test_fluidity's creep test, with the dilatant law: its
-    flowing top dilates, so the weight and the pressure are no longer the lithostatic ones of
+    flowing top dilates, so the weight and the pressure are not the lithostatic ones of
     phi_max and mu = tau / p is taken from the solved pressure. Below the depth where mu < mu_s
     the fluidity decays as exp(-∫ dz / xi) (Kamrin & Koval 2012, the same WKB window and 3 %
     as there); in the flowing top it is the local fluidity g_loc(tau / p_eff, p_eff) of the

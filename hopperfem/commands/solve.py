@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from hopperfem.conditions import hopper_conditions, wall_keywords
     from hopperfem.flow import SolverOptions, solve_steady
     from hopperfem.linalg import linear_solver_by_name
-    from hopperfem.material import material_from_dict
+    from hopperfem.material import MuI, MuPhiI, material_from_dict
 
     case = load_case(args.case)
     if args.size is not None:
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
         model, fluidity_options = nonlocal_from_dict(nonlocal_spec)
         fluidity_options = dataclasses.replace(fluidity_options, progress=not args.quiet)
-        if type(material).__name__ not in ("MuI", "MuPhiI"):
+        if not isinstance(material, (MuI, MuPhiI)):
             raise ValueError(f"[material] nonlocal needs a mu(I) law (glass_beads, mu_of_I, mu_phi_of_I), "
                              f"not {material.parameters().get('law')!r}")
     boundary = case.section("boundary")
