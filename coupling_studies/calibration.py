@@ -9,10 +9,12 @@
   covariance error and the spread of the per-seed fits / √(seeds). Points that fail the
   rheometer's steady-state check are listed with ``steady: false`` and left out of the fits (the
   note says how many).
-* **Wall friction μ_w**: a layer on a flat wall of the wall material, pressed by the normal part
-  of a tilted body force and driven along x by its tangential part, at several tilts beyond the
-  sliding threshold (driving levels, `wall_friction_levels`): μ_w = Σ F_t / Σ F_n of the wall
-  contacts over the window while the layer slides over the wall.
+* **Wall friction μ_w** (`coupling_studies.wall_cell`): a layer on a flat wall of the wall
+  material, μ_w = Σ F_t / Σ F_n of the wall contacts while it slides over the wall: by default
+  driven by a tilted body force at several tilts beyond the sliding threshold (``wall`` a
+  `WallFrictionOptions`, `wall_friction_levels`), or (``wall`` a `SteadyWallOptions`) at steady
+  sliding under the imposed normal stress, its slip velocity held by a controlled drive
+  (`steady_wall_friction`, over the run's seeds).
 * **h_stop(θ)**: the thinnest inclined layer on the rough base that still flows at θ
   (`h_stop`), from the inclined-layer set-up below.
 
@@ -26,8 +28,8 @@ Fit: μ(I) = μ_s + (μ_2 − μ_s) / (I_0/I + 1) by ``scipy.optimize.curve_fit`
 errors, with one-sigma uncertainties from the covariance with the errors taken as absolute,
 widened by max(1, χ²/dof) (`_chi2_widening`).
 
-Length: about 1900 lines in one module: the three cells (rheometer flow curve, wall-friction
-layer, inclined layers for h_stop) share the material options, the fits and the calibration.json
+Length: about 1900 lines in one module: the rheometer flow curve and the inclined layers (h_stop)
+share the material options, the fits and the calibration.json
 writer, and `hopperfem calibrate` and the comparison read all of them through this one module.
 """
 
@@ -41,6 +43,8 @@ import numpy as np
 
 from coupling_studies.dem_side import GrainOptions
 from coupling_studies.mapping import MuIConstants
+from coupling_studies.wall_cell import (  # noqa: F401  (the wall cells, re-exported for the calibration's callers)
+    SteadyWallOptions, WallFrictionOptions, steady_wall_friction, wall_friction_levels)
 from dem.params import check_range
 from hopperfem.constants import STANDARD_GRAVITY
 from hopperfem.material import mu_of_I, phi_of_I, phi_of_I_linear
@@ -533,33 +537,6 @@ def calibration_protocol():
 
 
 @dataclass(frozen=True)
-class WallFrictionOptions:
-    """The wall-friction cell: a layer of ``layer_height`` d on a flat wall (wall material: the
-    grain material with ``wall_friction`` as its friction; the pair friction is set explicitly),
-    body force of magnitude g tilted beyond the sliding threshold, so the layer slides; one run
-    of ``run_time`` [s] per driving level (tilt) in ``angles_deg``, each from the same settled
-    layer, the last ``average_fraction`` averaged. ``angle_deg`` is the tilt of the single-level
-    `wall_friction`."""
-
-    wall_friction: float = 0.3
-    layer_height: float = 6.0
-    length_x: float = 8.0
-    length_y: float = 5.0
-    angle_deg: float = 35.0
-    run_time: float = 0.25
-    average_fraction: float = 0.5
-    angles_deg: tuple = (25.0, 35.0, 45.0)
-
-    def __post_init__(self):
-        check_range("WallFrictionOptions", "wall_friction", self.wall_friction, 0 <= self.wall_friction < 5, "[0, 5)")
-        check_range("WallFrictionOptions", "angle_deg", self.angle_deg, 0 < self.angle_deg < 80, "(0, 80) deg")
-        check_range("WallFrictionOptions", "angles_deg", self.angles_deg,
-                    len(self.angles_deg) >= 1 and all(0 < a < 80 for a in self.angles_deg),
-                    "non-empty, each in (0, 80) deg")
-        object.__setattr__(self, "angles_deg", tuple(float(a) for a in self.angles_deg))
-
-
-@dataclass(frozen=True)
 class RheometerCalibrationOptions:
     """The calibration of one material: rheometer at ``pressure`` [Pa] and ``inertial_numbers``
     over ``seeds``; Φ(I) line over I ≤ ``dense_I_max``; the wall cell; h_stop: angles [deg]
@@ -574,7 +551,7 @@ class RheometerCalibrationOptions:
     seeds: tuple = (1, 2)
     dense_I_max: float = 0.3
     n_threads: int = 1
-    wall: WallFrictionOptions | None = WallFrictionOptions()
+    wall: WallFrictionOptions | SteadyWallOptions | None = WallFrictionOptions()
     h_stop_angles_deg: tuple = (22.0, 23.0, 24.0, 25.0)
     h_stop_heights: tuple = (3.0, 12.0)
     h_stop_run_time: float = 0.3
@@ -640,108 +617,6 @@ def quick_options(**overrides) -> RheometerCalibrationOptions:
               h_stop_heights=(3.0, 8.0), h_stop_run_time=0.2, h_stop_bisections=0)
     kw.update(overrides)
     return RheometerCalibrationOptions(**kw)
-
-
-def _wall_layer(options: WallFrictionOptions, cell, n_threads: int, seed: int):
-    """The settled layer on the flat wall: (simulation, materials, params, walls, pairs, box)."""
-    from dem.insertion import Box, random_packing
-    from dem.params import PairProperties, SimulationParams
-    from dem.simulation import Simulation
-    from dem.state import ParticleState
-    from dem.walls import WallSet
-
-    d, mat = cell.diameter, cell.material
-    Lx, Ly = options.length_x * d, options.length_y * d
-    n = int(round(0.58 * Lx * Ly * options.layer_height * d / (math.pi / 6 * d**3)))
-    fill_h = n * (math.pi / 6 * d**3) / (0.25 * Lx * Ly)
-    top = fill_h + 6 * d
-    walls = WallSet.box((0.0, 0.0, 0.0), (Lx, Ly, top), open_faces=("x-", "x+", "y-", "y+", "z+"), material=1)
-    x = random_packing(Box((0.0, 0.0, 0.55 * d), (Lx, Ly, fill_h)), np.full(n, 0.5 * d), seed=seed, walls=walls,
-                       periodic=(True, True, False), period=(Lx, Ly, 1.0))
-    import dataclasses
-
-    wall_mat = dataclasses.replace(mat, friction=options.wall_friction)
-    dt = cell.rayleigh_fraction * mat.rayleigh_time(0.5 * d) * 0.999
-    params = SimulationParams(dt=dt, box_lo=(0.0, 0.0, -d), box_hi=(Lx, Ly, top), periodic=(True, True, False),
-                              gravity=(0.0, 0.0, -STANDARD_GRAVITY), rayleigh_fraction=cell.rayleigh_fraction,
-                              n_threads=n_threads, contact_model=cell.contact_model)
-    pairs = [PairProperties(0, 1, friction=options.wall_friction)]
-    sim = Simulation(ParticleState.monodisperse(x, 0.5 * d, mat.density), [mat, wall_mat], params, walls=walls,
-                     pairs=pairs)
-    sim.run(int(round(0.1 / dt)))  # settle under vertical gravity
-    return sim, [mat, wall_mat], params, walls, pairs, (Lx, Ly)
-
-
-def _wall_level(options: WallFrictionOptions, cell, layer, angle_deg: float) -> dict:
-    """One driving level of the wall cell: the settled layer under g tilted by ``angle_deg``."""
-    import dataclasses
-
-    from dem.simulation import Simulation
-
-    sim0, mats, params, walls, pairs, (Lx, Ly) = layer
-    d, g = cell.diameter, STANDARD_GRAVITY
-    t = math.radians(angle_deg)
-    sim = Simulation(sim0.state.copy(), mats, dataclasses.replace(
-        params, gravity=(g * math.sin(t), 0.0, -g * math.cos(t))), walls=walls, pairs=pairs)
-    dt = params.dt
-    n_total = int(round(options.run_time / dt))
-    n_win = int(round(options.average_fraction * n_total))
-    sim.run(n_total - n_win)
-    rows = []
-
-    def grab(s):
-        snap = s.snapshot()
-        f = snap.wall_force
-        low = snap.x[:, 2] < 1.0 * d
-        rows.append((float(f[:, 0].sum()), float(f[:, 2].sum()),
-                     float(np.mean(snap.v[low, 0])) if low.any() else 0.0))
-
-    sim.run(n_win, callback=grab, every=max(1, n_win // 24))
-    r = np.array(rows)
-    ratio = np.abs(r[:, 0]) / np.maximum(r[:, 1], 1e-300)
-    batches = np.array_split(np.arange(len(r)), 6)
-    rb = np.array([np.abs(r[b, 0]).sum() / r[b, 1].sum() for b in batches])
-    slip = float(np.mean(r[:, 2]))
-    sigma_n = float(np.mean(r[:, 1]) / (Lx * Ly))
-    # sliding: the grains touching the wall move along it faster than 0.1 sqrt(g d) at the end
-    sliding = bool(r[-1, 2] > 0.1 * math.sqrt(g * d))
-    return {"mu_w": float(np.abs(r[:, 0]).sum() / r[:, 1].sum()), "mu_w_err": float(np.std(rb, ddof=1) / math.sqrt(len(rb))),
-            "mu_w_spread": float(np.std(ratio)), "slip_velocity": slip,
-            "slip_velocity_range": [float(r[0, 2]), float(r[-1, 2])],
-            "slip_number": slip / math.sqrt(max(sigma_n, 1e-300) / cell.material.density),
-            "sliding": sliding, "normal_stress": sigma_n, "angle_deg": float(angle_deg),
-            "wall_particle_friction": options.wall_friction}
-
-
-def wall_friction(options: WallFrictionOptions, cell, n_threads: int = 1, seed: int = 1) -> dict:
-    """μ_w = Σ F_t / Σ F_n of the wall contacts while the layer slides at one tilt
-    (``options.angle_deg``; see the module doc). Returns {"mu_w", "mu_w_err" (batch means),
-    "slip_velocity" [m/s], "sliding", "normal_stress" [Pa], ...}."""
-    return _wall_level(options, cell, _wall_layer(options, cell, n_threads, seed), options.angle_deg)
-
-
-def wall_friction_levels(options: WallFrictionOptions, cell, n_threads: int = 1, seed: int = 1) -> dict:
-    """μ_w at every driving level of ``options.angles_deg`` (one settled layer, a run per tilt;
-    the layer slides faster the steeper the tilt) and the value the continuum uses: the mean over
-    the sliding levels, its error the larger of the mean's error and the standard deviation of
-    the levels (the continuum's wall law has one μ_w for all slip velocities, so the spread over
-    the driving levels is part of its uncertainty). Returns the summary dict with ``levels``."""
-    layer = _wall_layer(options, cell, n_threads, seed)
-    levels = [_wall_level(options, cell, layer, a) for a in options.angles_deg]
-    use = [lv for lv in levels if lv["sliding"]] or levels
-    m = np.array([lv["mu_w"] for lv in use])
-    e = np.array([lv["mu_w_err"] for lv in use])
-    mean = float(np.mean(m))
-    err = float(math.sqrt(np.sum(e**2)) / len(use))
-    if len(use) > 1:
-        err = max(err, float(np.std(m, ddof=1)))
-    slips = [lv["slip_velocity"] for lv in use]
-    return {"mu_w": mean, "mu_w_err": err, "levels": levels, "n_levels_used": len(use),
-            "slip_velocity": float(np.mean(slips)), "slip_velocity_span": [float(min(slips)), float(max(slips))],
-            "sliding": all(lv["sliding"] for lv in levels),
-            "normal_stress": float(np.mean([lv["normal_stress"] for lv in use])),
-            "wall_particle_friction": options.wall_friction,
-            "value": "mean over the sliding levels; error max(error of the mean, standard deviation of the levels)"}
 
 
 def _h_stop_layer(angle: float, h: float, cell, run_time: float, n_threads: int, seed: int,
@@ -1631,7 +1506,20 @@ def rheometer_calibration(options: RheometerCalibrationOptions | None = None, pr
     out.update(analyse_points(points, o.dense_I_max))
     notes = out["notes"]
     t1, c1 = time.perf_counter(), _cpu_seconds()
-    if o.wall is not None:
+    if isinstance(o.wall, SteadyWallOptions):
+        w = steady_wall_friction(o.wall, o.cell, o.seeds, o.n_threads, progress=say)
+        out.update(wall_friction=w["mu_w"], wall_friction_err=w["mu_w_err"], wall_cell=w)
+        if w["mu_w"] is not None:
+            say(f"wall (steady): mu_w = {w['mu_w']:.3f} ± {w['mu_w_err']:.3f} over {w['n_steady']} steady levels, "
+                f"{100 * w['rolling_share']:.0f} % of them rolling")
+        if w["n_steady"] < len(w["levels"]):
+            notes.append(f"wall cell (steady): {len(w['levels']) - w['n_steady']} of {len(w['levels'])} levels not "
+                         "steady, left out of wall_friction")
+        if w["mu_w_rolling"] is not None and w["mu_w_sliding"] is not None:
+            notes.append(f"wall cell (steady): two states, rolling mu_w = {w['mu_w_rolling']['mu_w']:.3f} "
+                         f"({w['mu_w_rolling']['n']} levels) and sliding {w['mu_w_sliding']['mu_w']:.3f} "
+                         f"({w['mu_w_sliding']['n']}); wall_friction is their mean, its error their spread")
+    elif o.wall is not None:
         w = wall_friction_levels(o.wall, o.cell, o.n_threads)
         out.update(wall_friction=w["mu_w"], wall_friction_err=w["mu_w_err"], wall_cell=w)
         say("wall: " + "; ".join(f"{lv['angle_deg']:g} deg: mu_w = {lv['mu_w']:.3f} ± {lv['mu_w_err']:.3f} at "

@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--case", default="default",
         help="standard case name (its grains are the project's DEM default) or a .toml file whose "
              "optional [dem] table sets " + ", ".join(DEM_KEYS) + " and [calibration] table sets "
-             "pressure [Pa], inertial_numbers, seeds",
+             "pressure [Pa], inertial_numbers, seeds, wall_cell (tilted | steady), wall_slip_numbers",
     )
     parser.add_argument("--quick", action="store_true",
                         help="reduced calibration (one seed, 5 points, short windows; about a minute of CPU)")
@@ -55,18 +55,30 @@ def _case_tables(case: str) -> tuple[dict, dict]:
     unknown = set(dem) - set(DEM_KEYS)
     if unknown:
         raise ValueError(f"{case}: [dem] keys {sorted(unknown)} unknown; allowed: {sorted(DEM_KEYS)}")
-    unknown = set(cal) - {"pressure", "inertial_numbers", "seeds"}
+    unknown = set(cal) - set(CALIBRATION_KEYS)
     if unknown:
         raise ValueError(f"{case}: [calibration] keys {sorted(unknown)} unknown; allowed: "
-                         "pressure, inertial_numbers, seeds")
+                         + ", ".join(CALIBRATION_KEYS))
+    if cal.get("wall_cell", "tilted") not in WALL_CELLS:
+        raise ValueError(f"{case}: [calibration] wall_cell = {cal['wall_cell']!r} must be one of {list(WALL_CELLS)}")
     return dem, cal
+
+
+#: the keys of a case file's [calibration] table
+CALIBRATION_KEYS = ("pressure", "inertial_numbers", "seeds", "wall_cell", "wall_slip_numbers")
+#: ``wall_cell``: "tilted" (driving levels, the default) or "steady" (controlled slip velocity at
+#: the calibration's pressure, over its seeds; coupling_studies.wall_cell)
+WALL_CELLS = ("tilted", "steady")
+#: the steady wall cell's slip numbers with --quick
+QUICK_SLIP_NUMBERS = (0.1, 1.0)
 
 
 def options_for(case: str, quick: bool = False, n_threads: int = 1):
     """The `coupling_studies.calibration.RheometerCalibrationOptions` of a case."""
     import dataclasses
 
-    from coupling_studies.calibration import RheometerCalibrationOptions, WallFrictionOptions, quick_options
+    from coupling_studies.calibration import (RheometerCalibrationOptions, SteadyWallOptions, WallFrictionOptions,
+                                              quick_options)
     from dem.params import Material
     from dem.rheometer import ShearCell
 
@@ -85,6 +97,15 @@ def options_for(case: str, quick: bool = False, n_threads: int = 1):
         if k in cal:
             kw[k] = tuple(cal[k]) if isinstance(cal[k], list) else cal[k]
     base = quick_options(**kw) if quick else RheometerCalibrationOptions(**kw)
+    if cal.get("wall_cell", "tilted") == "steady":
+        steady = {"wall_friction": float(g["wall_friction"]), "pressure": float(base.pressure)}
+        if "wall_slip_numbers" in cal:
+            steady["slip_numbers"] = tuple(cal["wall_slip_numbers"])
+        elif quick:
+            steady["slip_numbers"] = QUICK_SLIP_NUMBERS
+        if quick:
+            steady.update(settle_min=30.0, window_min=50.0, window_slip=10.0, max_window_factor=2.0)
+        return dataclasses.replace(base, wall=SteadyWallOptions(**steady))
     wall = base.wall if base.wall is not None else WallFrictionOptions()
     return dataclasses.replace(base, wall=dataclasses.replace(wall, wall_friction=float(g["wall_friction"])))
 

@@ -1,0 +1,101 @@
+"""The steady wall-friction cell (`coupling_studies.wall_cell.steady_wall_friction`) at a reduced
+size: a 4 x 3 d layer 4 d high, short windows (a few seconds of CPU per level).
+
+What is checked against what: the drive holds the imposed plug velocity and the wall carries the
+imposed normal stress (the controller and the load against their targets); the friction the wall
+contacts carry against the friction the drive needed (two measurements of one force, the second
+from the layer's momentum balance); the Coulomb bound of every contact (a flat wall cannot carry
+more than the particle-wall friction); a frictionless wall carries no tangential force; a level's
+state label against its friction (a first layer that slides without rolling carries the full
+particle-wall friction, a rolling one less).
+"""
+
+import math
+
+import pytest
+
+from coupling_studies.wall_cell import ROLLING_STATE, SteadyWallOptions, steady_wall_friction
+from dem.rheometer import ShearCell
+
+SMALL = dict(layer_height=4.0, length_x=4.0, length_y=3.0, settle_slip=5.0, settle_min=20.0, window_slip=8.0,
+             window_min=40.0, max_window_factor=1.0)
+
+
+@pytest.fixture(scope="module")
+def two_levels():
+    o = SteadyWallOptions(slip_numbers=(0.1, 1.0), **SMALL)
+    return o, steady_wall_friction(o, ShearCell(), seeds=(1,))
+
+
+def test_the_drive_holds_the_plug_velocity_and_the_wall_the_imposed_stress(two_levels):
+    o, res = two_levels
+    rho = ShearCell().material.density
+    for lv in res["levels"]:
+        target = lv["slip_number_target"] * math.sqrt(o.pressure / rho)
+        assert lv["plug_velocity_target"] == pytest.approx(target)
+        assert lv["plug_velocity"] == pytest.approx(target, rel=0.05)
+        # the weight of the layer under g_n = P A / M: the wall's mean normal stress is P (sampled
+        # every half inertial time, so within its sampling error)
+        assert abs(lv["normal_stress"] - o.pressure) <= 3 * lv["normal_stress_err"] + 0.01 * o.pressure, lv
+
+
+def test_the_wall_contacts_carry_the_friction_the_drive_needs(two_levels):
+    _, res = two_levels
+    for lv in res["levels"]:
+        assert abs(lv["mu_w"] - lv["mu_w_drive"]) <= 3 * lv["mu_w_err"] + 0.01, lv
+
+
+def test_coulomb_bound_and_state_labels(two_levels):
+    o, res = two_levels
+    for lv in res["levels"]:
+        assert 0.0 < lv["mu_w"] <= o.wall_friction * (1 + 1e-9)
+        assert lv["state"] == ("rolling" if lv["rolling_fraction"] > ROLLING_STATE else "sliding")
+        if lv["state"] == "sliding":
+            assert lv["mu_w"] > 0.95 * o.wall_friction, lv
+        else:
+            assert lv["mu_w"] < 0.9 * o.wall_friction, lv
+    assert res["mu_w"] == pytest.approx(sum(lv["mu_w"] for lv in res["levels"] if lv["steady"]) / res["n_steady"])
+
+
+def test_a_frictionless_wall_carries_no_tangential_force():
+    o = SteadyWallOptions(wall_friction=0.0, slip_numbers=(0.3,), **SMALL)
+    lv = steady_wall_friction(o, ShearCell(), seeds=(2,))["levels"][0]
+    assert abs(lv["mu_w"]) < 1e-12
+    assert abs(lv["mu_w_drive"]) < 0.01  # the drive ends near zero: nothing brakes the layer
+    assert lv["plug_velocity"] == pytest.approx(lv["plug_velocity_target"], rel=0.05)
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("pressure", 0.0, r"SteadyWallOptions\.pressure = 0\.0 is outside the allowed range \(0, inf\) Pa"),
+    ("pressure", float("nan"), r"SteadyWallOptions\.pressure"),
+    ("slip_numbers", (0.1, -1.0), r"SteadyWallOptions\.slip_numbers .* each in \(0, 10\]"),
+    ("slip_numbers", (), r"SteadyWallOptions\.slip_numbers"),
+    ("wall_friction", -0.1, r"SteadyWallOptions\.wall_friction = -0\.1 .* \[0, 5\)"),
+    ("layer_height", 2.0, r"SteadyWallOptions\.layer_height = 2\.0 .* \[3, inf\) diameters"),
+    ("control_interval", 3.0, r"SteadyWallOptions\.control_interval = 3\.0 .* \[0\.5, 2\.5\] t_i"),
+])
+def test_bad_options_name_the_parameter(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        SteadyWallOptions(**{field: value})
+
+
+def test_seeds_must_be_integers():
+    with pytest.raises(ValueError, match="steady_wall_friction.seeds"):
+        steady_wall_friction(SteadyWallOptions(), ShearCell(), seeds=())
+
+
+def test_a_case_file_chooses_the_steady_cell(tmp_path):
+    from hopperfem.commands.calibrate import QUICK_SLIP_NUMBERS, options_for
+
+    case = tmp_path / "steady.toml"
+    case.write_text('[dem]\nwall_friction = 0.25\n[calibration]\npressure = 800.0\nwall_cell = "steady"\n')
+    o = options_for(str(case))
+    assert isinstance(o.wall, SteadyWallOptions)
+    assert o.wall.wall_friction == 0.25 and o.wall.pressure == 800.0
+    assert o.wall.slip_numbers == SteadyWallOptions().slip_numbers
+    assert options_for(str(case), quick=True).wall.slip_numbers == QUICK_SLIP_NUMBERS
+    case.write_text('[calibration]\nwall_cell = "steady"\nwall_slip_numbers = [0.2, 0.5]\n')
+    assert options_for(str(case)).wall.slip_numbers == (0.2, 0.5)
+    case.write_text('[calibration]\nwall_cell = "rough"\n')
+    with pytest.raises(ValueError, match=r"wall_cell = 'rough' must be one of \['tilted', 'steady'\]"):
+        options_for(str(case))
