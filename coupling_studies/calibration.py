@@ -1821,6 +1821,55 @@ def plot_rheometer_calibration(result: dict, path) -> None:
     plt.close(fig)
 
 
+def recorded_cell(result: dict):
+    """The `dem.rheometer.ShearCell` (with its material) a calibration.json was run with."""
+    from dem.params import Material
+    from dem.rheometer import ShearCell
+
+    cell = dict(result["options"]["cell"])
+    mat = {k: (math.inf if v is None and k == "rolling_viscous" else v) for k, v in cell.pop("material").items()}
+    return ShearCell(material=Material(**mat), **cell)
+
+
+def with_wall_cell(result: dict, wall: SteadyWallOptions | WallFrictionOptions, seeds=(1, 2), n_threads: int = 1,
+                   progress=None) -> dict:
+    """A copy of the calibration ``result`` (a calibration.json dict) with its wall cell measured
+    again by ``wall`` (the steady cell over ``seeds``, or the tilted cell), on the grains and cell
+    of the recorded run: ``wall_friction``, its error, ``wall_cell`` and ``options["wall"]``
+    replaced; everything the rheometer and the inclined layers measured is kept. The copy says so:
+    ``wall_cell_replaced`` = {"commit", "date", "from", "seeds", "previous_wall_friction", ...} and a
+    note. `hopperfem compare` and the studies take it as their ``calibration_file``."""
+    import copy
+
+    from hopperfem.provenance import provenance
+
+    cell = recorded_cell(result)
+    t0, c0 = time.perf_counter(), _cpu_seconds()
+    if isinstance(wall, SteadyWallOptions):
+        w = steady_wall_friction(wall, cell, seeds, n_threads, progress=progress)
+        cell_name = "steady"
+    else:
+        w = wall_friction_levels(wall, cell, n_threads)
+        cell_name = "tilted"
+    if w["mu_w"] is None:
+        raise ValueError(f"with_wall_cell: no steady level of the {cell_name} wall cell ({len(w['levels'])} run); "
+                         "wall_friction left unmeasured")
+    out = copy.deepcopy(result)
+    prov = provenance()
+    out["wall_cell_replaced"] = {
+        "commit": prov["commit"], "date": prov["date"],
+        "cell": cell_name, "seeds": [int(x) for x in seeds] if cell_name == "steady" else None,
+        "from_commit": result.get("commit"), "previous_wall_friction": result.get("wall_friction"),
+        "previous_wall_friction_err": result.get("wall_friction_err"),
+        "cpu_seconds": _cpu_seconds() - c0, "wall_seconds": time.perf_counter() - t0}
+    out.update(wall_friction=w["mu_w"], wall_friction_err=w["mu_w_err"], wall_cell=w)
+    out["options"]["wall"] = asdict(wall)
+    out.setdefault("notes", []).append(
+        f"wall cell replaced at {prov['commit'][:7]} by the {cell_name} cell: mu_w {w['mu_w']:.3f} ± {w['mu_w_err']:.3f} "
+        f"(was {result.get('wall_friction')}); the rheometer and h_stop are those of commit {result.get('commit')}")
+    return out
+
+
 def write_calibration(result: dict, out_dir) -> tuple:
     """Write ``calibration.json`` and ``calibration.png`` into ``out_dir``; returns the paths."""
     import json
@@ -1843,7 +1892,8 @@ def main(argv=None) -> int:
     or with other seeds) and the spread over all realizations to A.json. With ``--shape`` and/or
     ``--floor-errors`` (analysis options, not the default) ``--reproducibility`` prints
     `shape_reproducibility` of the runs and writes nothing; ``--reanalyse`` re-analyses in place
-    with the option."""
+    with the option. ``--wall-cell-of JSON [--wall-seeds ...] --out DIR``: the recorded calibration
+    with its wall cell measured again by the steady cell (`with_wall_cell`)."""
     import argparse
     import json
     from pathlib import Path
@@ -1861,6 +1911,11 @@ def main(argv=None) -> int:
     ap.add_argument("--shape", choices=SHAPES, default=None,
                     help="with --reanalyse / --reproducibility: an analysis option (not the default): 'shared' "
                          "(one mu(I), Phi(I) shape per run, a level per seed), 'dense_slope', or 'per_seed'")
+    ap.add_argument("--wall-cell-of", metavar="JSON", default=None,
+                    help="measure the steady wall cell again for a recorded calibration.json (its grains, "
+                         "pressure and particle-wall friction; --wall-seeds) and write the copy to OUT/calibration.json")
+    ap.add_argument("--wall-seeds", type=int, nargs="+", default=[1, 2, 3, 4],
+                    help="with --wall-cell-of: the steady wall cell's seeds (default 1 2 3 4)")
     ap.add_argument("--floor-errors", action="store_true",
                     help="with --reanalyse / --reproducibility: floor the points' errors at the strain noise "
                          "(STRAIN_NOISE_FLOOR / sqrt(window strain), I < dense_I_max)")
@@ -1883,6 +1938,15 @@ def main(argv=None) -> int:
                   f"(diff {c['difference']:+.3g}, target {c['target']:.3g}, 2 x error of the difference "
                   f"{2 * c['combined_err']:.3g}) {c['verdict']}")
         print("summary:", rep["summary"])
+        return 0
+    if a.wall_cell_of:
+        base = json.loads(Path(a.wall_cell_of).read_text())
+        wall = SteadyWallOptions(wall_friction=float(base["options"]["wall"]["wall_friction"]),
+                                 pressure=float(base["pressure"]))
+        res = with_wall_cell(base, wall, tuple(a.wall_seeds), progress=print)
+        pj, _ = write_calibration(res, a.out)
+        print(f"wrote {pj}: wall_friction {res['wall_friction']:.4f} ± {res['wall_friction_err']:.4f} "
+              f"(was {base.get('wall_friction')})")
         return 0
     if a.reanalyse:
         for f in a.reanalyse:

@@ -99,3 +99,37 @@ def test_a_case_file_chooses_the_steady_cell(tmp_path):
     case.write_text('[calibration]\nwall_cell = "rough"\n')
     with pytest.raises(ValueError, match=r"wall_cell = 'rough' must be one of \['tilted', 'steady'\]"):
         options_for(str(case))
+
+
+def test_a_recorded_calibration_with_its_wall_cell_measured_again(tmp_path):
+    """`with_wall_cell` keeps every rheometer and h_stop result of the recorded calibration,
+    replaces the wall block by the steady cell's, and the comparison reads that μ_w from the file."""
+    import json
+    from pathlib import Path
+
+    from coupling_studies import hopper_comparison as hc
+    from coupling_studies.calibration import recorded_cell, with_wall_cell
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "calibration.json"
+    base = json.loads(path.read_text())
+    assert recorded_cell(base) == ShearCell()  # the recorded run used the default cell
+    # trend tolerances opened: a window this short need not be steady, and this test is about the copy
+    wall = SteadyWallOptions(slip_numbers=(1.0,), **dict(SMALL, mu_tolerance=1.0, slip_tolerance=1.0,
+                                                          rolling_tolerance=1.0, min_independent=0.0))
+    res = with_wall_cell(base, wall, seeds=(1,))
+    lv = res["wall_cell"]["levels"]
+    assert res["wall_friction"] == pytest.approx(sum(x["mu_w"] for x in lv if x["steady"]) / res["wall_cell"]["n_steady"])
+    assert res["options"]["wall"]["slip_numbers"] == (1.0,) and res["options"]["cell"] == base["options"]["cell"]
+    for k in ("mu_s", "mu_2", "I_0", "phi_max", "I_phi", "points", "h_stop", "commit"):
+        assert res[k] == base[k], k
+    rep = res["wall_cell_replaced"]
+    assert rep["previous_wall_friction"] == base["wall_friction"] and rep["cell"] == "steady"
+    assert "wall cell replaced" in res["notes"][-1]
+    assert base["wall_friction"] == json.loads(path.read_text())["wall_friction"]  # the input is not modified
+    (tmp_path / "calibration.json").write_text(json.dumps(res))
+    c = hc.rheometer_calibration(hc.ComparisonOptions(calibration_file=str(tmp_path / "calibration.json"),
+                                                      progress=False), cache=None, progress=False)
+    assert c.wall_friction == res["wall_friction"] and c.mu_I.mu_s == base["mu_s"]
+    # a wall cell that never reaches steady state: a named error, and the command writes nothing
+    with pytest.raises(ValueError, match="with_wall_cell: no steady level"):
+        with_wall_cell(base, SteadyWallOptions(slip_numbers=(1.0,), **dict(SMALL, min_independent=1e9)), seeds=(1,))
