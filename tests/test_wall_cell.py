@@ -50,10 +50,13 @@ def test_coulomb_bound_and_state_labels(two_levels):
     for lv in res["levels"]:
         assert 0.0 < lv["mu_w"] <= o.wall_friction * (1 + 1e-9)
         assert lv["state"] == ("rolling" if lv["rolling_fraction"] > ROLLING_STATE else "sliding")
-        if lv["state"] == "sliding":
+        # a first layer that does not roll slides at every wall contact: the full friction; one
+        # that mostly rolls carries much less (benchmarks/results/wall_cell_steady.md: at most
+        # 0.65 mu_pw above a rolling fraction of 0.5)
+        if lv["rolling_fraction"] < 0.1:
             assert lv["mu_w"] > 0.95 * o.wall_friction, lv
-        else:
-            assert lv["mu_w"] < 0.9 * o.wall_friction, lv
+        if lv["rolling_fraction"] > 0.5:
+            assert lv["mu_w"] < 0.8 * o.wall_friction, lv
     assert res["mu_w"] == pytest.approx(sum(lv["mu_w"] for lv in res["levels"] if lv["steady"]) / res["n_steady"])
 
 
