@@ -3210,3 +3210,81 @@ def test_bin_width_paragraph_of_docs_dem_is_the_record():
     _assert_says(flat, claims, "docs/dem.md", "flat_silo_bin_width.json does")
     assert max(ratio.values()) < 1 + split  # "the wider bins do not raise the rate" beyond a window's split
     assert escaped == [(0.04, 0.16)] and "In the 160 mm bin at D = 40 mm one grain crossed a wall" in flat
+
+
+def test_steady_wall_cell_section_of_docs_calibration_is_the_record():
+    """docs/calibration.md's "The wall friction at steady sliding": its table and the numbers of
+    its bullets, from wall_cell_steady.json (which carries the tilted cell's levels and the
+    hoppers' mobilised friction it was compared with)."""
+    rec = _load("wall_cell_steady.json")
+    text = (ROOT / "docs" / "calibration.md").read_text()
+    fmt = lambda x: "—" if x is None else f"{x:.3f}"  # noqa: E731
+
+    def state(q):
+        return "—" if not q["n"] else f"{q['n']}: {q['mean']:.3f} ({fmt(q['sd'])})"
+
+    rows = [f"| {run['label']} | {s['n_steady']}/{s['n_levels']} | {s['rolling']['n']} | {s['all']['mean']:.3f} "
+            f"({fmt(s['all']['sd'])}) | {state(s['rolling'])} | {state(s['sliding'])} |"
+            for run in rec["runs"] for s in [run["summary"]]]
+    assert _table(text, "| run | steady levels | rolling |") == rows
+    runs = {run["label"]: run for run in rec["runs"]}
+    p500, p2000, h12 = runs["P 500 Pa, 6 d"], runs["P 2000 Pa, 6 d"], runs["P 500 Pa, 12 d"]
+    steady = [lv for run in rec["runs"] for lv in run["levels"] if lv["steady"]]
+    every = [lv for run in rec["runs"] for lv in run["levels"]]
+
+    def span(levels, key="mu_w"):
+        v = [lv[key] for lv in levels]
+        return min(v), max(v)
+
+    slide = [lv for lv in steady if lv["rolling_fraction"] < 0.1]
+    roll = [lv for lv in steady if lv["rolling_fraction"] >= 0.5]
+    mid = [lv for lv in steady if 0.1 <= lv["rolling_fraction"] < 0.5]
+    assert len(slide) + len(roll) + len(mid) == len(steady)
+    f_roll, f_mid = span(roll, "rolling_fraction"), span(mid, "rolling_fraction")
+    m_mid = span(mid)
+    tilted = rec["tilted_cell"]["levels"]
+    t_mu, t_s = span(tilted), span(tilted, "slip_number")
+    hop = [r["upward"] for r in rec["hopper_mobilised"]["rows"]]
+    mean500 = p500["summary"]["all"]["mean"]
+    first = {(lv["seed"]): lv["state"] for lv in p500["levels"] if lv["slip_number_target"] == 0.01}
+    assert first == {1: "rolling", 2: "sliding", 3: "rolling", 4: "sliding"}
+    sliding_S = [(run["label"], lv["seed"], lv["slip_number_target"]) for run in rec["runs"] for lv in run["levels"]
+                 if lv["state"] == "sliding" and lv["slip_number_target"] > 0.1]
+    assert sliding_S == [("P 500 Pa, 12 d", 1, 0.3)]
+    assert p2000["summary"]["sliding"]["n"] == 0 and p2000["summary"]["rolling_share"] == 1.0
+    assert max(abs(lv["mu_w"] - lv["mu_w_drive"]) for lv in every) <= 0.006
+    assert max(hop) < rec["tilted_cell"]["wall_friction"]
+    claims = [
+        f"μ_w {span(slide)[0]:.3f}–{span(slide)[1]:.3f}, the particle–wall friction 0.3",
+        f"rolling fraction {f_roll[0]:.2f}–{f_roll[1]:.2f}: μ_w {span(roll)[0]:.3f}–{span(roll)[1]:.3f}",
+        f"rolling fraction {f_mid[0]:.2f}–{f_mid[1]:.2f}) carry {m_mid[1]:.3f}–{m_mid[0]:.3f}",
+        f"its μ_w ({t_mu[0]:.3f}–{t_mu[1]:.3f} at slip numbers {t_s[0]:.2f}–{t_s[1]:.2f})",
+        f"at 500 Pa, {mean500:.3f}, is {mean500 / rec['tilted_cell']['wall_friction']:.2f} of the tilted cell's "
+        f"{rec['tilted_cell']['wall_friction']:.3f}",
+        f"mobilise {min(hop):.3f}–{max(hop):.3f} along their upward tangent",
+        f"rolling levels' values ({span(roll)[0]:.3f}–{span(roll)[1]:.3f}) and its mean ({mean500:.3f})",
+        f"(μ_w {p2000['summary']['all']['mean']:.3f}, sd {p2000['summary']['all']['sd']:.3f})",
+        f"layer gives {h12['summary']['all']['mean']:.3f} (sd {h12['summary']['all']['sd']:.3f}), the 6 d layer "
+        f"{mean500:.3f} (sd {p500['summary']['all']['sd']:.3f})",
+        f"({p500['summary']['rolling']['n']} of {p500['summary']['n_steady']} at 500 Pa, "
+        f"{p2000['summary']['rolling']['n']} of {p2000['summary']['n_steady']} at 2000 Pa)",
+        f"{p500['cpu_seconds']:.0f} s of CPU for the four seeds at 500 Pa",
+        f"levels at S = 0.01 ({p500['levels'][0]['window_inertial_times']:.0f} t_i windows)",
+    ]
+    _assert_says(_flat(text), [_flat(c) for c in claims], "docs/calibration.md", "wall_cell_steady.json")
+
+
+def test_calibration_with_the_steady_wall_cell_is_the_recorded_calibration_and_the_steady_record():
+    """calibration_steady_wall.json (the outlet_study_steady_wall study's calibration) is the
+    recorded calibration.json but for its wall cell, and that wall cell is the steady record's
+    500 Pa run, level by level."""
+    base, steady = _load("calibration.json"), _load("calibration_steady_wall.json")
+    cell = _load("wall_cell_steady.json")["runs"][0]
+    assert cell["label"] == "P 500 Pa, 6 d"
+    changed = {k for k in set(base) | set(steady) if base.get(k) != steady.get(k)}
+    assert changed == {"notes", "wall_friction", "wall_friction_err", "wall_cell", "options", "wall_cell_replaced"}
+    assert {k for k in base["options"] if base["options"][k] != steady["options"][k]} == {"wall"}
+    assert [lv["mu_w"] for lv in steady["wall_cell"]["levels"]] == [lv["mu_w"] for lv in cell["levels"]]
+    assert steady["wall_friction"] == pytest.approx(cell["summary"]["all"]["mean"], rel=1e-12)
+    assert steady["wall_cell_replaced"]["previous_wall_friction"] == base["wall_friction"]
+    assert steady["wall_cell_replaced"]["from_commit"] == base["commit"]
