@@ -72,3 +72,35 @@ def test_quick_calibration_command_writes_json_and_plot_reduced(tmp_path, monkey
     # Coulomb at each wall contact, |F_t| <= 0.3 F_n (the case's wall_friction): the sum cannot exceed it
     assert 0.0 < res["wall_friction"] <= 0.3 * (1 + 1e-9)
     assert len(res["h_stop"]) == 1 and res["h_stop"][0]["theta_deg"] == pytest.approx(23.0)
+
+
+def test_quick_calibration_command_with_the_steady_wall_cell(tmp_path, monkeypatch):
+    """``[calibration] wall_cell = "steady"``: the command runs the steady wall cell (reduced here
+    to one short level) in place of the tilted one and writes its levels and their mean."""
+    import coupling_studies.calibration as cal
+    from coupling_studies.wall_cell import SteadyWallOptions
+    from hopperfem.cli import main
+    from hopperfem.commands import calibrate as command
+
+    monkeypatch.setattr(cal, "quick_options", tiny_quick_options(cal.quick_options))
+    real_options_for = command.options_for
+
+    def options_for(case, quick=False, n_threads=1):
+        o = real_options_for(case, quick, n_threads)
+        assert isinstance(o.wall, SteadyWallOptions) and o.wall.pressure == o.pressure
+        return dataclasses.replace(o, wall=dataclasses.replace(
+            o.wall, slip_numbers=(1.0,), layer_height=4.0, length_x=4.0, length_y=3.0, settle_slip=5.0, settle_min=20.0,
+            window_slip=8.0, window_min=40.0, max_window_factor=1.0, mu_tolerance=1.0, slip_tolerance=1.0,
+            rolling_tolerance=1.0, min_independent=0.0))
+
+    monkeypatch.setattr(command, "options_for", options_for)
+    case = tmp_path / "steady.toml"
+    case.write_text('[dem]\nwall_friction = 0.3\n[calibration]\ninertial_numbers = [0.01, 0.04, 0.15, 0.6]\n'
+                    'seeds = [1]\nwall_cell = "steady"\n')
+    out = tmp_path / "out"
+    assert main(["calibrate", "--quick", "--case", str(case), "--out", str(out)]) == 0
+    res = json.loads((out / "calibration.json").read_text())
+    (lv,) = res["wall_cell"]["levels"]
+    assert res["options"]["wall"]["slip_numbers"] == [1.0] and lv["seed"] == 1
+    assert res["wall_friction"] == pytest.approx(lv["mu_w"]) and 0.0 < res["wall_friction"] <= 0.3 * (1 + 1e-9)
+    assert abs(lv["mu_w"] - lv["mu_w_drive"]) <= 3 * lv["mu_w_err"] + 0.01

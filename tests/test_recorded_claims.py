@@ -310,7 +310,7 @@ def _outlet_study_section(rec, top, wall):
         + " points where both solve (ratio and velocity L2, nonlocal_dilatant against dilatant: "
         + ", ".join(f"{name(a, False)} {a['ratio']:.3f} against {b['ratio']:.3f}, {a['velocity_l2']:.3f} against "
                     f"{b['velocity_l2']:.3f}" for a, b in both)
-        + f"); its outer iteration fails at "
+        + "); its outer iteration fails at "
         + ", ".join(name(r, False) for r in unsolved if r["model"] == "nonlocal_dilatant"
                     and "nonlocal fluidity" in r["error"])
         + f". (3) The grain-scale offset k: the local law's k is {locw['k']:.2f} on the wedge and "

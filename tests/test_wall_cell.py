@@ -136,3 +136,21 @@ def test_a_recorded_calibration_with_its_wall_cell_measured_again(tmp_path):
     # a wall cell that never reaches steady state: a named error, and the command writes nothing
     with pytest.raises(ValueError, match="with_wall_cell: no steady level"):
         with_wall_cell(base, SteadyWallOptions(slip_numbers=(1.0,), **dict(SMALL, min_independent=1e9)), seeds=(1,))
+
+
+@pytest.mark.slow
+def test_default_steady_cell_one_seed():
+    """The default steady cell (6 d layer, S = 0.01-1, 500 Pa), one seed (about a minute): the
+    levels reach steady state, the two measurements of the friction agree, and a first layer that
+    does not roll carries the particle-wall friction while a rolling one carries much less."""
+    o = SteadyWallOptions()
+    res = steady_wall_friction(o, ShearCell(), seeds=(3,))
+    assert res["n_steady"] >= 4
+    for lv in res["levels"]:
+        assert abs(lv["mu_w"] - lv["mu_w_drive"]) <= 3 * lv["mu_w_err"] + 0.01, lv
+        assert lv["plug_velocity"] == pytest.approx(lv["plug_velocity_target"], rel=0.02)
+        if lv["rolling_fraction"] < 0.1:
+            assert lv["mu_w"] > 0.95 * o.wall_friction, lv
+        if lv["rolling_fraction"] > 0.5:
+            assert lv["mu_w"] < 0.8 * o.wall_friction, lv
+    assert 0.1 < res["mu_w"] < o.wall_friction
