@@ -3270,6 +3270,8 @@ def test_steady_wall_cell_section_of_docs_calibration_is_the_record():
         f"{p2000['summary']['rolling']['n']} of {p2000['summary']['n_steady']} at 2000 Pa)",
         f"{p500['cpu_seconds']:.0f} s of CPU for the four seeds at 500 Pa",
         f"levels at S = 0.01 ({p500['levels'][0]['window_inertial_times']:.0f} t_i windows)",
+        f"at most the particle–wall friction, {rec['options']['wall_friction']:g}) is below the bulk's yield ratio "
+        f"μ_s ({_load('calibration.json')['mu_s']:.3f})",
     ]
     _assert_says(_flat(text), [_flat(c) for c in claims], "docs/calibration.md", "wall_cell_steady.json")
 
