@@ -12,7 +12,11 @@ diameter of the wall profile, as `coupling_studies.dem_side.dem_wall_stress` tak
   direction in a wedge, the azimuth in a cone);
 * ``sliding_load``: the share of sum F_n carried by contacts at the Coulomb limit
   (|F_t| >= 0.95 mu_pw F_n, mu_pw the particle-wall friction), and ``sliding_count`` their share
-  of the contacts.
+  of the contacts;
+* ``rolling_fraction``: 1 - sum (contact-point velocity along the grain's motion) / sum |v_t|
+  over the contacts (`contact_slip`; the steady wall cell's measure of how its first layer moves:
+  0 sliding without rotation, 1 rolling without slip) and ``slip_velocity_median``, the median
+  |v_t| [m/s] of the grains at the wall.
 
 Usage::
 
@@ -39,7 +43,7 @@ def contact_split(snapshots, geometry, diameter: float, mu_pw: float) -> dict:
     """The wall contacts of the hopper section over ``snapshots``: the sums above."""
     from coupling_studies.dem_side import wall_contact_components
 
-    fn_all, ftu_all, fta_all = [], [], []
+    fn_all, ftu_all, fta_all, vt_all, vc_all = [], [], [], [], []
     for s in snapshots:
         contacts = wall_contact_components(s, geometry)
         if contacts is None:
@@ -50,11 +54,36 @@ def contact_split(snapshots, geometry, diameter: float, mu_pw: float) -> dict:
         fn_all.append(fn[keep])
         ftu_all.append(ft[keep])
         fta_all.append(whole[keep])
+        if s.omega is not None:
+            i = s.wall_i[keep]
+            vt, vc = contact_slip(s.x[i], s.v[i], s.omega[i], s.wall_point[keep])
+            vt_all.append(vt)
+            vc_all.append(vc)
     fn, ftu, fta = (np.concatenate(a) for a in (fn_all, ftu_all, fta_all))
     sliding = fta >= SLIDING * mu_pw * fn
-    return {"contacts": int(len(fn)), "upward": float(ftu.sum() / fn.sum()), "magnitude": float(fta.sum() / fn.sum()),
-            "sliding_load": float(fn[sliding].sum() / fn.sum()), "sliding_count": float(sliding.mean()),
-            "downward_share": float(-ftu[ftu < 0].sum() / np.abs(ftu).sum())}
+    out = {"contacts": int(len(fn)), "upward": float(ftu.sum() / fn.sum()), "magnitude": float(fta.sum() / fn.sum()),
+           "sliding_load": float(fn[sliding].sum() / fn.sum()), "sliding_count": float(sliding.mean()),
+           "downward_share": float(-ftu[ftu < 0].sum() / np.abs(ftu).sum())}
+    if vt_all:
+        vt, vc = np.concatenate(vt_all), np.concatenate(vc_all)
+        out.update(rolling_fraction=float(1.0 - vc.sum() / vt.sum()), slip_velocity_median=float(np.median(vt)))
+    return out
+
+
+def contact_slip(x, v, omega, point) -> tuple[np.ndarray, np.ndarray]:
+    """Per wall contact: the speed of the grain along the wall, |v_t|, and the velocity of its
+    contact point along that motion, (v + ω × (c − x))_t · v_t/|v_t| [m/s] (t: the part tangent
+    to the wall, whose normal is c − x); 1 − Σ contact / Σ |v_t| is the rolling fraction of the
+    steady wall cell (`coupling_studies.wall_cell`) for any wall and direction of motion: 0 for
+    grains sliding without rotation, 1 for grains rolling without slip."""
+    arm = point - x
+    n = arm / np.linalg.norm(arm, axis=1)[:, None]
+    vt = v - np.sum(v * n, axis=1)[:, None] * n
+    vc = v + np.cross(omega, arm)
+    vct = vc - np.sum(vc * n, axis=1)[:, None] * n
+    speed = np.linalg.norm(vt, axis=1)
+    along = np.sum(vct * vt, axis=1) / np.maximum(speed, 1e-300)
+    return speed, along
 
 
 def _row(name, geometry, opts, cache, extra):
@@ -99,9 +128,10 @@ def main(argv=None) -> int:
                  f"Wall contacts of the hopper section over the recorded snapshots; particle-wall friction mu_pw; "
                  f"sliding: |F_t| >= {SLIDING} mu_pw F_n.",
                  ["hopper", "contacts", "sum F_t,up / sum F_n", "sum abs(F_t) / sum F_n", "load on sliding contacts",
-                  "sliding contacts", "downward friction share"],
+                  "sliding contacts", "downward friction share", "rolling fraction", "median slip velocity m/s"],
                  [f"| {r['hopper']} | {r['contacts']} | {r['upward']:.3f} | {r['magnitude']:.3f} | "
-                  f"{r['sliding_load']:.3f} | {r['sliding_count']:.3f} | {r['downward_share']:.3f} |" for r in rows])
+                  f"{r['sliding_load']:.3f} | {r['sliding_count']:.3f} | {r['downward_share']:.3f} | "
+                  f"{r['rolling_fraction']:.2f} | {r['slip_velocity_median']:.3f} |" for r in rows])
     return 0
 
 

@@ -154,3 +154,30 @@ def test_default_steady_cell_one_seed():
         if lv["rolling_fraction"] > 0.5:
             assert lv["mu_w"] < 0.8 * o.wall_friction, lv
     assert 0.1 < res["mu_w"] < o.wall_friction
+
+
+def test_contact_slip_of_rolling_and_sliding_grains_on_any_wall():
+    """benchmarks/wall_contacts.py's measure of the hopper walls' first layer: a grain rolling
+    without slip has a contact point at rest (rolling fraction 1), a grain sliding without rotation
+    a contact point moving with it (0), on a wall of any orientation and any direction of motion."""
+    import numpy as np
+
+    from benchmarks.wall_contacts import contact_slip
+
+    rng = np.random.default_rng(3)
+    n = rng.normal(size=(5, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]  # outward wall normals (from the grain to the wall)
+    r = 1.5e-3
+    x = rng.normal(size=(5, 3))
+    point = x + r * n
+    v = rng.normal(size=(5, 3))
+    v -= np.sum(v * n, axis=1)[:, None] * n  # moving along the wall
+    v += 0.3 * n  # and a normal part, which neither measure counts
+    vt = v - np.sum(v * n, axis=1)[:, None] * n
+    rolling = np.cross(vt, n) / r  # omega x (r n) = -vt: the contact point is at rest
+    speed, along = contact_slip(x, v, rolling, point)
+    assert np.allclose(speed, np.linalg.norm(vt, axis=1)) and np.allclose(along, 0.0, atol=1e-12)
+    speed, along = contact_slip(x, v, np.zeros_like(v), point)
+    assert np.allclose(along, speed)
+    speed, along = contact_slip(x, v, 0.5 * rolling, point)  # half the rolling speed: half the slip
+    assert np.allclose(along, 0.5 * speed)
