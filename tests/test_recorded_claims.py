@@ -3290,3 +3290,15 @@ def test_calibration_with_the_steady_wall_cell_is_the_recorded_calibration_and_t
     assert steady["wall_friction"] == pytest.approx(cell["summary"]["all"]["mean"], rel=1e-12)
     assert steady["wall_cell_replaced"]["previous_wall_friction"] == base["wall_friction"]
     assert steady["wall_cell_replaced"]["from_commit"] == base["commit"]
+
+
+def test_steady_wall_cell_sentence_of_docs_coupling_is_the_record():
+    rec = _load("wall_cell_steady.json")
+    p500 = rec["runs"][0]
+    s = p500["summary"]
+    assert p500["label"] == "P 500 Pa, 6 d" and s["rolling"]["n"] + s["sliding"]["n"] == s["n_steady"]
+    claim = (f"{s['rolling']['n']} of its {s['n_steady']} levels at 500 Pa roll and carry {s['rolling']['min']:.3f}–"
+             f"{s['rolling']['max']:.3f}, the others slide at {s['sliding']['min']:.3f}–{s['sliding']['max']:.3f}, "
+             f"their mean {s['all']['mean']:.3f}")
+    _assert_says(_flat((ROOT / "docs" / "coupling.md").read_text()), [_flat(claim)], "docs/coupling.md",
+                 "wall_cell_steady.json")
