@@ -276,11 +276,6 @@ class _Drive:
         s = self.sim.state
         return float(np.dot(s.mass, s.v[:, 0]) / self.mass)
 
-    def slipped(self) -> float:
-        """Slip of the layer so far [m] (V_cm integrated over the samples)."""
-        r = self.rows
-        return float(sum(row[1] for row in r) * self.n_sample * self.dt)
-
     def advance(self, n_samples: int):
         d = self.cell.diameter
         for _ in range(n_samples):
