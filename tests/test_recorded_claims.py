@@ -3302,3 +3302,70 @@ def test_steady_wall_cell_sentence_of_docs_coupling_is_the_record():
              f"their mean {s['all']['mean']:.3f}")
     _assert_says(_flat((ROOT / "docs" / "coupling.md").read_text()), [_flat(claim)], "docs/coupling.md",
                  "wall_cell_steady.json")
+
+
+def _steady_wall_study_rows(new, old):
+    """docs/coupling.md's table of the study with the steady wall cell's μ_w against the recorded
+    study (the tilted cell's): per hopper and model, each metric as "tilted → steady"."""
+    key = lambda r: (r["geometry"], r["D_over_d"], r["model"])  # noqa: E731
+    before = {key(r): r for r in old["rows"]}
+
+    def pair(a, b, k, fmt):
+        x = "—" if a["error"] is not None else format(a[k], fmt)
+        y = "—" if b["error"] is not None else format(b[k], fmt)
+        return f"{x} → {y}"
+
+    rows = []
+    for r in new["rows"]:
+        a = before[key(r)]
+        rows.append(f"| {r['geometry']} | {_dd(r['D_over_d'])} | {r['model']} | {pair(a, r, 'ratio', '.3f')} | "
+                    f"{pair(a, r, 'wall_normal_l2', '.3f')} | {pair(a, r, 'wall_shear_l2', '.3f')} | "
+                    f"{pair(a, r, 'velocity_l2', '.3f')} |")
+    return rows
+
+
+def test_steady_wall_study_section_of_docs_coupling_is_the_records():
+    new, old = _load("outlet_study_steady_wall.json"), _load("outlet_study.json")
+    cal = _load("calibration_steady_wall.json")
+    text = (ROOT / "docs" / "coupling.md").read_text()
+    assert _table(text, "| geometry | D/d | model | W_FEM/W_DEM |") == _steady_wall_study_rows(new, old)
+    key = lambda r: (r["geometry"], r["D_over_d"], r["model"])  # noqa: E731
+    before = {key(r): r for r in old["rows"]}
+    # the same DEM runs (a row without a FEM solution carries no DEM rate)
+    same = [(before[key(r)]["W_dem"], r["W_dem"]) for r in new["rows"]
+            if r["W_dem"] is not None and before[key(r)]["W_dem"] is not None]
+    assert len(same) >= 12 and all(a == b for a, b in same)
+    ms, mo = new["model_summary"], old["model_summary"]
+    both = [r for r in new["rows"] if r["error"] is None and before[key(r)]["error"] is None]
+    up = [r["ratio"] / before[key(r)]["ratio"] - 1 for r in both]
+    lost = [r for r in new["rows"] if r["error"] is not None and before[key(r)]["error"] is None]
+    wn = [(r, before[key(r)]) for r in both if r["model"] == "dilatant"]
+    claims = [
+        f"μ_w = {cal['wall_friction']:.3f} ± {cal['wall_friction_err']:.3f}",
+        f"the tilted cell's {cal['wall_cell_replaced']['previous_wall_friction']:.3f}",
+        f"{new['commit'][:7]}", f"{sum(new['case_seconds'].values()) / 60:.0f} min",
+        f"the local law meets it at {ms['local']['wall_normal_met']} of 9 hoppers (tilted: {mo['local']['wall_normal_met']})",
+        f"the dilatant law at {ms['dilatant']['wall_normal_met']} of its {ms['dilatant']['solved']} solutions "
+        f"(tilted: {mo['dilatant']['wall_normal_met']} of {mo['dilatant']['solved']})",
+        f"falls in all {len(wn)} hoppers where the dilatant law is solved with both",
+        f"rises by {100 * min(up):.1f}–{100 * max(up):.1f} %",
+        "the dilatant law reaches the law at " + f"{ms['dilatant']['solved']} of 9 hoppers (tilted: {mo['dilatant']['solved']})",
+        "lost: " + ", ".join(f"{r['geometry']} D/d {_dd(r['D_over_d'])}" for r in lost),
+    ]
+    assert all(b["wall_normal_l2"] > a["wall_normal_l2"] for a, b in wn)
+    wedge = [(before[key(r)], r) for r in both if r["geometry"] == "wedge"]
+    old_ws = [a["wall_shear_l2"] for a in (before[key(r)] for r in new["rows"] if r["geometry"] == "wedge")
+              if a["error"] is None]
+    assert all(b["wall_shear_l2"] > a["wall_shear_l2"] for a, b in wedge)
+    cones = {(r["D_over_d"] > 7): [] for r in both}
+    for r in both:
+        if r["geometry"] == "cone":
+            cones[r["D_over_d"] > 7].append(r["wall_shear_l2"] - before[key(r)]["wall_shear_l2"])
+    assert all(x > 0 for x in cones[False]) and all(x < 0 for x in cones[True])
+    claims.append(f"rises at every wedge ({min(old_ws):.2f}–{max(old_ws):.2f} to "
+                  f"{min(b['wall_shear_l2'] for _, b in wedge):.2f}–{max(b['wall_shear_l2'] for _, b in wedge):.2f})")
+    # "the same three hoppers the dilatant law loses with the hoppers' own mobilised friction"
+    diag = [r["hopper"] for r in _load("wall_friction_diagnostic.json")["rows"]
+            if (r["error"] or "").startswith("with the mobilised mu_w")]
+    assert diag == [f"study {r['geometry']} D/d {r['D_over_d']:.1f}" for r in lost]
+    _assert_says(_flat(text), [_flat(c) for c in claims], "docs/coupling.md", "outlet_study_steady_wall.json")
