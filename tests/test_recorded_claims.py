@@ -3369,3 +3369,14 @@ def test_steady_wall_study_section_of_docs_coupling_is_the_records():
             if (r["error"] or "").startswith("with the mobilised mu_w")]
     assert diag == [f"study {r['geometry']} D/d {r['D_over_d']:.1f}" for r in lost]
     _assert_says(_flat(text), [_flat(c) for c in claims], "docs/coupling.md", "outlet_study_steady_wall.json")
+
+
+def test_steady_wall_bullet_of_the_readme_is_the_records():
+    cal, new, old = _load("calibration_steady_wall.json"), _load("outlet_study_steady_wall.json"), _load("outlet_study.json")
+    ms, mo = new["model_summary"], old["model_summary"]
+    claims = [f"μ_w = {cal['wall_friction']:.3f} ± {cal['wall_friction_err']:.3f} against the default tilted cell's "
+              f"{cal['wall_cell_replaced']['previous_wall_friction']:.3f}",
+              f"met at {ms['local']['wall_normal_met']} of 9 hoppers with the local law ({mo['local']['wall_normal_met']} "
+              f"with the default) and the dilatant law solves {ms['dilatant']['solved']} of 9 ({mo['dilatant']['solved']})"]
+    _assert_says(_flat((ROOT / "README.md").read_text()), [_flat(c) for c in claims], "README.md",
+                 "calibration_steady_wall.json, outlet_study_steady_wall.json")
