@@ -392,3 +392,18 @@ def steady_wall_friction(options: SteadyWallOptions, cell, seeds=(1, 2), n_threa
                rolling_share=sum(lv["state"] == "rolling" for lv in use) / len(use),
                normal_stress=float(np.mean([lv["normal_stress"] for lv in use])))
     return out
+
+
+def rolling_friction_line(levels) -> dict:
+    """The straight line μ_w = a + b f through the steady ``levels`` of `steady_wall_friction`
+    (least squares, f the first layer's rolling fraction): {"a", "b", "rms", "n"}. With no
+    rolling (f = 0) every wall contact slides, so a is the particle–wall friction if the line
+    describes the levels; the hoppers' walls are compared with it at their own rolling fraction
+    (docs/calibration.md)."""
+    use = [lv for lv in levels if lv["steady"]]
+    if len(use) < 3:
+        raise ValueError(f"rolling_friction_line: {len(use)} steady levels, at least 3 are needed")
+    f = np.array([lv["rolling_fraction"] for lv in use])
+    m = np.array([lv["mu_w"] for lv in use])
+    (a, b), *_ = np.linalg.lstsq(np.column_stack([np.ones_like(f), f]), m, rcond=None)
+    return {"a": float(a), "b": float(b), "rms": float(np.sqrt(np.mean((a + b * f - m) ** 2))), "n": len(use)}

@@ -3262,7 +3262,6 @@ def test_steady_wall_cell_section_of_docs_calibration_is_the_record():
         f"at 500 Pa, {mean500:.3f}, is {mean500 / rec['tilted_cell']['wall_friction']:.2f} of the tilted cell's "
         f"{rec['tilted_cell']['wall_friction']:.3f}",
         f"mobilise {min(hop):.3f}–{max(hop):.3f} along their upward tangent",
-        f"rolling levels' values ({span(roll)[0]:.3f}–{span(roll)[1]:.3f}) and its mean ({mean500:.3f})",
         f"(μ_w {p2000['summary']['all']['mean']:.3f}, sd {p2000['summary']['all']['sd']:.3f})",
         f"layer gives {h12['summary']['all']['mean']:.3f} (sd {h12['summary']['all']['sd']:.3f}), the 6 d layer "
         f"{mean500:.3f} (sd {p500['summary']['all']['sd']:.3f})",
@@ -3380,3 +3379,39 @@ def test_steady_wall_bullet_of_the_readme_is_the_records():
               f"with the default) and the dilatant law solves {ms['dilatant']['solved']} of 9 ({mo['dilatant']['solved']})"]
     _assert_says(_flat((ROOT / "README.md").read_text()), [_flat(c) for c in claims], "README.md",
                  "calibration_steady_wall.json, outlet_study_steady_wall.json")
+
+
+def test_rolling_friction_line_of_docs_calibration_and_coupling_is_the_records():
+    """The steady cell's μ_w against its first layer's rolling fraction, and the hoppers' walls
+    at their own rolling fraction (wall_contacts.json), as docs/calibration.md and docs/coupling.md
+    quote them."""
+    from coupling_studies.wall_cell import rolling_friction_line
+
+    rec = _load("wall_cell_steady.json")
+    line = rolling_friction_line([lv for run in rec["runs"] for lv in run["levels"]])
+    rows = _load("wall_contacts.json")["rows"]
+    at = {r["hopper"]: line["a"] + line["b"] * r["rolling_fraction"] for r in rows}
+    wedges = [r for r in rows if "wedge" in r["hopper"]]
+    cones = {r["hopper"]: at[r["hopper"]] - r["upward"] for r in rows if "cone" in r["hopper"]}
+    f = [r["rolling_fraction"] for r in rows]
+    mob = [r["upward"] for r in rows]
+    for geometry in ("cone", "wedge"):  # "falling with D/d as the mobilised friction rises"
+        by_dd = sorted((r for r in rows if r["hopper"].startswith(f"study {geometry}")), key=lambda r: r["D_over_d"])
+        assert len(by_dd) >= 4 and all(a["rolling_fraction"] >= b["rolling_fraction"] and a["upward"] <= b["upward"]
+                                       for a, b in zip(by_dd, by_dd[1:]))
+    mean = rec["runs"][0]["summary"]["all"]["mean"]
+    main = rows[0]
+    assert main["hopper"] == "main job wedge30"
+    calib = [f"Over the {line['n']} steady levels", f"μ_w = {line['a']:.3f} − {-line['b']:.3f} f with an rms "
+             f"deviation of {line['rms']:.3f}",
+             f"f = {min(f):.2f}–{max(f):.2f}", f"mobilise {min(mob):.3f}–{max(mob):.3f}",
+             f"gives {min(at.values()):.3f}–{max(at.values()):.3f}: within "
+             f"{max(abs(at[r['hopper']] - r['upward']) for r in wedges):.3f} of the mobilised friction",
+             f"{cones['study cone D/d 6.0']:.3f} above it at the cone D/d 6 and {cones['study cone D/d 12.0']:.3f} at D/d 12",
+             f"mean ({mean:.3f}, f ≈ {(mean - line['a']) / line['b']:.2f} on the line)"]
+    _assert_says(_flat((ROOT / "docs" / "calibration.md").read_text()), [_flat(c) for c in calib],
+                 "docs/calibration.md", "wall_cell_steady.json, wall_contacts.json")
+    coupling = [f"fraction {main['rolling_fraction']:.2f} here", f"at that rolling fraction, {at[main['hopper']]:.3f}"]
+    assert abs(at[main["hopper"]] - main["upward"]) < 0.005
+    _assert_says(_flat((ROOT / "docs" / "coupling.md").read_text()), [_flat(c) for c in coupling],
+                 "docs/coupling.md", "wall_cell_steady.json, wall_contacts.json")

@@ -181,3 +181,15 @@ def test_contact_slip_of_rolling_and_sliding_grains_on_any_wall():
     assert np.allclose(along, speed)
     speed, along = contact_slip(x, v, 0.5 * rolling, point)  # half the rolling speed: half the slip
     assert np.allclose(along, 0.5 * speed)
+
+
+def test_rolling_friction_line_recovers_a_line_and_needs_three_levels():
+    from coupling_studies.wall_cell import rolling_friction_line
+
+    levels = [{"steady": True, "rolling_fraction": f, "mu_w": 0.3 - 0.2 * f} for f in (0.0, 0.3, 0.6, 0.9)]
+    levels.append({"steady": False, "rolling_fraction": 0.5, "mu_w": 5.0})  # left out
+    line = rolling_friction_line(levels)
+    assert line["a"] == pytest.approx(0.3) and line["b"] == pytest.approx(-0.2) and line["rms"] < 1e-12
+    assert line["n"] == 4
+    with pytest.raises(ValueError, match="rolling_friction_line: 2 steady levels"):
+        rolling_friction_line(levels[:2])
