@@ -11,8 +11,12 @@ mobilised friction from ``wall_contacts.json`` (nothing of them is re-run).
 Usage::
 
     PYTHONPATH=. python benchmarks/wall_cell_steady.py [--processes 2] [--record STEM]
+    PYTHONPATH=. python benchmarks/wall_cell_steady.py --plot-only [--record STEM]
 
-Writes ``benchmarks/results/wall_cell_steady.json`` and ``.md`` (the default STEM).
+Writes ``benchmarks/results/wall_cell_steady.json``, ``.md`` and ``.png`` (the default STEM; the
+plot: `coupling_studies.wall_cell.plot_steady_wall` of every level, with the hoppers' walls at
+their rolling fraction from ``wall_contacts.json``); ``--plot-only`` re-draws the plot from the
+recorded JSON without running anything.
 """
 
 from __future__ import annotations
@@ -68,7 +72,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--record", default=str(RESULTS / "wall_cell_steady"))
+    ap.add_argument("--plot-only", action="store_true", help="re-draw STEM.png from STEM.json")
     a = ap.parse_args(argv)
+    if a.plot_only:
+        plot(json.loads(Path(a.record + ".json").read_text()), a.record + ".png")
+        return 0
     prov = provenance()
     jobs = [(label, p, h, s) for label, p, h, seeds in RUNS for s in seeds]
     t0 = time.perf_counter()
@@ -93,8 +101,20 @@ def main(argv=None) -> int:
            "hopper_mobilised": {"commit": contacts["provenance"]["commit"], "rows": mobilised}}
     Path(a.record + ".json").write_text(json.dumps(out, indent=1))
     Path(a.record + ".md").write_text(markdown(out, markdown_line(prov)))
+    plot(out, a.record + ".png")
     print(markdown(out, markdown_line(prov)))
     return 0
+
+
+def plot(rec: dict, path: str) -> None:
+    """The record's levels (every run) and the hoppers' walls at their rolling fraction."""
+    from coupling_studies.wall_cell import plot_steady_wall
+
+    contacts = json.loads((RESULTS / "wall_contacts.json").read_text())["rows"]
+    hoppers = [{"label": r["hopper"], "rolling_fraction": r["rolling_fraction"], "mu_w": r["upward"]}
+               for r in contacts if "rolling_fraction" in r]
+    plot_steady_wall([lv for run in rec["runs"] for lv in run["levels"]], path, hoppers,
+                     title="steady wall cell: 500 and 2000 Pa, 6 and 12 d layers; DEM hopper walls")
 
 
 def markdown(rec: dict, prov_line: str) -> str:

@@ -1871,7 +1871,9 @@ def with_wall_cell(result: dict, wall: SteadyWallOptions | WallFrictionOptions, 
 
 
 def write_calibration(result: dict, out_dir) -> tuple:
-    """Write ``calibration.json`` and ``calibration.png`` into ``out_dir``; returns the paths."""
+    """Write ``calibration.json`` and ``calibration.png`` into ``out_dir`` (and, with the steady
+    wall cell, ``calibration_wall.png``: `coupling_studies.wall_cell.plot_steady_wall`); returns
+    the paths of the first two."""
     import json
     from pathlib import Path
 
@@ -1882,6 +1884,13 @@ def write_calibration(result: dict, out_dir) -> tuple:
     pj, pp = out / "calibration.json", out / "calibration.png"
     pj.write_text(json.dumps(to_jsonable(result), indent=1))
     plot_rheometer_calibration(result, pp)
+    wall = result.get("wall_cell") or {}
+    if wall.get("levels") and "rolling_fraction" in wall["levels"][0]:  # the steady wall cell
+        from coupling_studies.wall_cell import plot_steady_wall
+
+        plot_steady_wall(wall["levels"], out / "calibration_wall.png",
+                         title=f"steady wall cell, P = {result['pressure']:g} Pa: "
+                               f"mu_w = {result['wall_friction']:.3f} ± {result['wall_friction_err']:.3f}")
     return pj, pp
 
 

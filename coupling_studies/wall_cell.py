@@ -407,3 +407,45 @@ def rolling_friction_line(levels) -> dict:
     m = np.array([lv["mu_w"] for lv in use])
     (a, b), *_ = np.linalg.lstsq(np.column_stack([np.ones_like(f), f]), m, rcond=None)
     return {"a": float(a), "b": float(b), "rms": float(np.sqrt(np.mean((a + b * f - m) ** 2))), "n": len(use)}
+
+
+def plot_steady_wall(levels, path, hoppers=None, title: str = "steady wall cell") -> None:
+    """Two panels of the steady cell's levels: μ_w against the slip number S (log axis), rolling
+    and sliding levels marked apart, error bars; μ_w against the first layer's rolling fraction
+    with `rolling_friction_line` (three steady levels or more) and, given ``hoppers`` (a list of
+    {"label", "rolling_fraction", "mu_w"}), the hoppers' walls at their own rolling fraction."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    for state, fmt in (("rolling", "o"), ("sliding", "s")):
+        for steady, face in ((True, None), (False, "none")):
+            sel = [lv for lv in levels if lv["state"] == state and lv["steady"] == steady]
+            if not sel:
+                continue
+            lab = f"{state}{'' if steady else ', not steady'}"
+            kw = {"mfc": face} if face else {}
+            a1.errorbar([lv["slip_number"] for lv in sel], [lv["mu_w"] for lv in sel],
+                        yerr=[lv["mu_w_err"] for lv in sel], fmt=fmt, ms=4, label=lab, **kw)
+            a2.errorbar([lv["rolling_fraction"] for lv in sel], [lv["mu_w"] for lv in sel],
+                        xerr=[lv["rolling_fraction_err"] for lv in sel], yerr=[lv["mu_w_err"] for lv in sel],
+                        fmt=fmt, ms=4, label=lab, **kw)
+    if sum(lv["steady"] for lv in levels) >= 3:
+        line = rolling_friction_line(levels)
+        f = np.linspace(0.0, 1.0, 11)
+        a2.plot(f, line["a"] + line["b"] * f, "k-",
+                label=f"μ_w = {line['a']:.3f} {line['b']:+.3f} f (rms {line['rms']:.3f})")
+    if hoppers:
+        a2.plot([h["rolling_fraction"] for h in hoppers], [h["mu_w"] for h in hoppers], "r^", ms=6,
+                label="DEM hopper walls (mobilised)")
+    a1.set_xscale("log")
+    a1.set_xlabel("slip number S = v_slip / √(P/ρ_s)")
+    a2.set_xlabel("rolling fraction of the first layer f")
+    for a in (a1, a2):
+        a.set_ylabel("μ_w = Σ F_t / Σ F_n")
+        a.legend(fontsize=7)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -104,3 +104,4 @@ def test_quick_calibration_command_with_the_steady_wall_cell(tmp_path, monkeypat
     assert res["options"]["wall"]["slip_numbers"] == [1.0] and lv["seed"] == 1
     assert res["wall_friction"] == pytest.approx(lv["mu_w"]) and 0.0 < res["wall_friction"] <= 0.3 * (1 + 1e-9)
     assert abs(lv["mu_w"] - lv["mu_w_drive"]) <= 3 * lv["mu_w_err"] + 0.01
+    assert (out / "calibration_wall.png").stat().st_size > 1000  # the steady cell's levels, plotted
