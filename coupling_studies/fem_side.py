@@ -26,6 +26,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hopperfem.nonlinear import SolveDivergedError
+
 
 #: The continuum models of the comparison.
 MODELS = ("local", "dilatant", "nonlocal", "nonlocal_dilatant")
@@ -57,7 +59,10 @@ class FemOptions:
     """The FEM side: mesh sizes [m] (None = the case's), solver continuation, the model
     (:data:`MODELS`), the nonlocal amplitude A and the tolerances of its outer iteration, and
     the pressure-jump stabilization gamma of the dilatant model's continuity equation
-    (`hopperfem.stabilization`; the other models have none)."""
+    (`hopperfem.stabilization`; the other models have none). ``wall_continuation``: when the
+    dilatant law fails at the wall friction μ_w, solve it at the particle–wall friction μ_pw (the
+    most a flat wall of the material carries) and continue in μ_w down to μ_w (`_wall_continuation`;
+    needs μ_pw from the caller, `solve_fem`'s ``particle_wall_friction``)."""
 
     mesh_size: float | None = None
     outlet_size: float | None = None
@@ -68,6 +73,7 @@ class FemOptions:
     nonlocal_rtol: float = 1e-4
     nonlocal_max_iterations: int = 100
     pressure_jump_stabilization: float = DILATANT_STABILIZATION
+    wall_continuation: bool = True
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -118,14 +124,68 @@ def dilatant_law(cp):
                   particle_density=cp.particle_density, phi_max=cp.phi_max, I_phi=cp.I_phi)
 
 
+#: the wall-friction continuation: first step (of the span from μ_pw to μ_w), the smallest step
+WALL_CONTINUATION_STEPS = (0.25, 1.0 / 64.0)
+
+
+def _wall_continuation(mesh, cp, mu_pw: float, options, geometry, first_error):
+    """The dilatant law at ``cp.wall_friction`` by natural continuation in the wall friction from
+    ``mu_pw``: solve at μ_pw (the law's own dilatancy path), then step μ_w down towards the target,
+    each step Newton from the last converged state (`solve_steady` with ``initial``); a failed
+    step is halved, a converged one doubles the next, down to the smallest step
+    (`WALL_CONTINUATION_STEPS`, fractions of μ_pw − μ_w). Returns ``(flow, steps)``, ``steps`` a
+    list of {"wall_friction", "converged"}; raises `SolveDivergedError` naming the first error,
+    the last converged μ_w and the step that failed."""
+    from hopperfem.flow import hopper_conditions, solve_steady
+
+    target, span = float(cp.wall_friction), float(mu_pw) - float(cp.wall_friction)
+    first, smallest = WALL_CONTINUATION_STEPS
+    steps = []
+    why = str(first_error).splitlines()[0]
+
+    def solve(mu, initial):
+        law = dilatant_law(dataclasses.replace(cp, wall_friction=mu))
+        bcs = hopper_conditions(mu, axisymmetric=geometry.axisymmetric)
+        return solve_steady(mesh, law, bcs, options, geometry=geometry, initial=initial)
+
+    try:
+        flow = solve(float(mu_pw), None)
+    except SolveDivergedError as exc:
+        raise SolveDivergedError(f"{why}; the wall-friction continuation could not start: the law at "
+                                 f"mu_pw = {mu_pw:g} fails too ({str(exc).splitlines()[0]})",
+                                 exc.history, exc.last_step, exc.state) from None
+    steps.append({"wall_friction": float(mu_pw), "converged": True})
+    mu, step = float(mu_pw), first * span
+    while mu > target:
+        trial = max(mu - step, target)
+        try:
+            flow_trial = solve(trial, (flow.velocity, flow.pressure))
+        except SolveDivergedError as exc:
+            steps.append({"wall_friction": trial, "converged": False})
+            step *= 0.5
+            if step < smallest * span * (1 - 1e-12):
+                raise SolveDivergedError(
+                    f"{why}; the wall-friction continuation from mu_pw = {mu_pw:g} converged down to "
+                    f"mu_w = {mu:.4g} and failed at {trial:.4g} with the smallest step ({smallest:g} of "
+                    f"{span:.4g}): no steady solution of this branch at mu_w = {target:.4g}",
+                    exc.history, exc.last_step, exc.state) from None
+            continue
+        steps.append({"wall_friction": trial, "converged": True})
+        flow, mu, step = flow_trial, trial, 2.0 * step
+    return flow, steps
+
+
 def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: FemSolution | None = None,
-              nonlocal_A_source: str | None = None):
+              nonlocal_A_source: str | None = None, particle_wall_friction: float | None = None):
     """Steady flow of the model ``o.model`` with the mapped continuum parameters ``cp``
     (`coupling_studies.mapping.ContinuumParameters`); Coulomb wall friction μ_w, traction-free
     outlet and top. ``local``: a finished solve on the same mesh (a nonlocal model starts from
     it when it is the model's base law, :data:`NONLOCAL_BASE`). The nonlocal model needs ``o.nonlocal_A`` (None here means
-    :data:`DEFAULT_NONLOCAL_A`); ``nonlocal_A_source`` says where it came from. Returns a
-    :class:`FemSolution`; a failed solve raises."""
+    :data:`DEFAULT_NONLOCAL_A`); ``nonlocal_A_source`` says where it came from.
+    ``particle_wall_friction`` (μ_pw of the grains on the wall material): with
+    ``o.wall_continuation``, where the dilatant law fails at μ_w < μ_pw it is reached by
+    continuation in μ_w from μ_pw (`_wall_continuation`; ``info["wall_continuation"]`` lists the
+    steps). Returns a :class:`FemSolution`; a failed solve raises."""
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
 
     bcs = hopper_conditions(cp.wall_friction, axisymmetric=geometry.axisymmetric)
@@ -138,8 +198,15 @@ def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: 
         options = dataclasses.replace(options, pressure_jump_stabilization=o.pressure_jump_stabilization)
     if o.model == "dilatant":
         law = dilatant_law(cp)
-        flow = solve_steady(mesh, law, bcs, options, geometry=geometry)
-        return FemSolution(flow, "dilatant", law.parameters(), info={"phi_floor": law.phi_floor})
+        info = {"phi_floor": law.phi_floor}
+        try:
+            flow = solve_steady(mesh, law, bcs, options, geometry=geometry)
+        except SolveDivergedError as exc:
+            mu_pw = particle_wall_friction
+            if not (o.wall_continuation and mu_pw is not None and mu_pw > cp.wall_friction):
+                raise
+            flow, info["wall_continuation"] = _wall_continuation(mesh, cp, mu_pw, options, geometry, exc)
+        return FemSolution(flow, "dilatant", law.parameters(), info=info)
     from hopperfem.fluidity import FluidityOptions, Nonlocal, solve_nonlocal
 
     law = dilatant_law(cp) if has_dilatancy(o.model) else local_law(cp)

@@ -508,7 +508,7 @@ def model_results(pre: Prepared, model: str, local: FemSolution | None = None, s
     t0 = time.perf_counter()
     A, A_source = nonlocal_amplitude(options.fem, pre.calibration)
     sol = solve_fem(pre.geometry, pre.mesh, pre.cp, dataclasses.replace(options.fem, nonlocal_A=A), progress=False,
-                    local=local, nonlocal_A_source=A_source)
+                    local=local, nonlocal_A_source=A_source, particle_wall_friction=options.dem.wall_friction)
     fem_seconds = time.perf_counter() - t0
     fem_fields = fem_vertex_fields(sol)
     W_fem = fem_discharge_rate(sol)

@@ -4,6 +4,7 @@ of the FEM side and its errors, the nonlocal model's wall stress from the vertex
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -116,3 +117,97 @@ def test_nonlocal_wall_stress_from_vertex_stress_matches_the_facet_stress():
     assert np.mean(n_vertex) == pytest.approx(np.mean(n_facet), rel=0.10)
     assert np.mean(t_vertex) == pytest.approx(np.mean(t_facet), rel=0.10)
     assert np.mean(t_facet) > 0  # upward on the material on both walls (not cancelled)
+
+
+def _continuation_stubs(monkeypatch, fails_below: float, path_fails_below: float = 0.29):
+    """fem_side's dilatant solve with stubs: the law's own dilatancy path (no ``initial``) fails
+    below ``path_fails_below``, a continuation step (Newton from ``initial``) below ``fails_below``."""
+    from coupling_studies import fem_side
+    from hopperfem import flow
+    from hopperfem.nonlinear import SolveDivergedError
+
+    calls = []
+
+    class Flow:
+        def __init__(self, mu):
+            self.velocity, self.pressure, self.mu = np.array([mu]), np.array([0.0]), mu
+
+    def solve_steady(mesh, law, bcs, options, geometry=None, initial=None):
+        mu = law.mu  # the stubbed law carries its wall friction
+        calls.append((mu, initial is not None))
+        if mu < (fails_below if initial is not None else path_fails_below):
+            raise SolveDivergedError(f"stub: no solution at {mu:.4g}", [], (0, 0.0, 0.0))
+        return Flow(mu)
+
+    monkeypatch.setattr(flow, "solve_steady", solve_steady)
+    monkeypatch.setattr(flow, "hopper_conditions", lambda mu, axisymmetric=False: mu)
+    class Law:
+        phi_floor = 0.1
+
+        def __init__(self, cp):
+            self.mu = cp.wall_friction
+
+        def parameters(self):
+            return {"wall_friction": self.mu}
+
+    monkeypatch.setattr(fem_side, "dilatant_law", Law)
+    return calls
+
+
+class _Geometry:
+    axisymmetric = False
+
+
+def test_wall_continuation_reaches_the_wall_friction_from_the_particle_wall_friction(monkeypatch):
+    from coupling_studies.fem_side import WALL_CONTINUATION_STEPS, _wall_continuation
+    from coupling_studies.mapping import continuum_parameters
+
+    calls = _continuation_stubs(monkeypatch, fails_below=0.0)
+    cp = dataclasses.replace(continuum_parameters(DemMaterial(diameter=3e-3, particle_density=2500.0,
+                                                              solid_fraction=0.6, particle_friction=0.5,
+                                                              wall_particle_friction=0.3), GLASS_BEADS),
+                             wall_friction=0.2)
+    flow, steps = _wall_continuation(None, cp, 0.3, None, _Geometry(), RuntimeError("first"))
+    assert flow.mu == pytest.approx(0.2) and steps[0] == {"wall_friction": 0.3, "converged": True}
+    # no failure: steps of 1/4 of the span, then doubled (0.275, then 0.225, then the target)
+    first = WALL_CONTINUATION_STEPS[0]
+    assert [s["wall_friction"] for s in steps] == pytest.approx([0.3, 0.3 - first * 0.1, 0.3 - 3 * first * 0.1, 0.2])
+    assert calls[0] == (0.3, False) and all(c[1] for c in calls[1:])  # Newton from the last state
+
+
+def test_wall_continuation_halves_a_failed_step_and_names_where_it_stops(monkeypatch):
+    from coupling_studies.fem_side import _wall_continuation
+    from coupling_studies.mapping import continuum_parameters
+    from hopperfem.nonlinear import SolveDivergedError
+
+    cp = dataclasses.replace(continuum_parameters(DemMaterial(diameter=3e-3, particle_density=2500.0,
+                                                              solid_fraction=0.6, particle_friction=0.5,
+                                                              wall_particle_friction=0.3), GLASS_BEADS),
+                             wall_friction=0.2)
+    _continuation_stubs(monkeypatch, fails_below=0.24)
+    with pytest.raises(SolveDivergedError, match=r"first; the wall-friction continuation from mu_pw = 0.3 converged "
+                                                 r"down to mu_w = 0.24\d* and failed at 0.2\d+ with the smallest step"):
+        _wall_continuation(None, cp, 0.3, None, _Geometry(), RuntimeError("first"))
+    _continuation_stubs(monkeypatch, fails_below=0.0, path_fails_below=0.31)
+    with pytest.raises(SolveDivergedError, match="could not start: the law at mu_pw = 0.3 fails too"):
+        _wall_continuation(None, cp, 0.3, None, _Geometry(), RuntimeError("first"))
+
+
+def test_solve_fem_continues_in_the_wall_friction_only_where_the_law_fails_and_mu_pw_is_given(monkeypatch):
+    from coupling_studies.mapping import continuum_parameters
+    from hopperfem.nonlinear import SolveDivergedError
+
+    base = continuum_parameters(DemMaterial(diameter=3e-3, particle_density=2500.0, solid_fraction=0.6,
+                                            particle_friction=0.5, wall_particle_friction=0.3), GLASS_BEADS)
+    o = FemOptions(model="dilatant")
+    calls = _continuation_stubs(monkeypatch, fails_below=0.0)
+    sol = solve_fem(_Geometry(), None, dataclasses.replace(base, wall_friction=0.295), o, particle_wall_friction=0.3)
+    assert "wall_continuation" not in sol.info and calls == [(0.295, False)]  # it converged: no continuation
+    sol = solve_fem(_Geometry(), None, dataclasses.replace(base, wall_friction=0.2), o, particle_wall_friction=0.3)
+    assert sol.flow.mu == pytest.approx(0.2) and sol.info["wall_continuation"][0]["wall_friction"] == 0.3
+    for kwargs in ({}, {"particle_wall_friction": 0.15}):  # no mu_pw, or one below mu_w: the law's own error
+        with pytest.raises(SolveDivergedError, match="stub: no solution at 0.2"):
+            solve_fem(_Geometry(), None, dataclasses.replace(base, wall_friction=0.2), o, **kwargs)
+    with pytest.raises(SolveDivergedError, match="stub: no solution at 0.2"):
+        solve_fem(_Geometry(), None, dataclasses.replace(base, wall_friction=0.2),
+                  dataclasses.replace(o, wall_continuation=False), particle_wall_friction=0.3)
