@@ -250,7 +250,7 @@ def _outlet_study_section(rec, top, wall):
     out = [
         "### Recorded study (`benchmarks/results/outlet_study.json`, `.md`, figures in `outlet_study/figures/`)", "",
         f"Run on {rec['date'][:10]} in a clean clone of {rec['commit'][:7]} on the 2026-12-18 machine (AMD EPYC, 2 "
-        "cores), `hopperfem sweep` of the config with two workers, `nice -n 5`, one numba thread a worker, case-cache "
+        "cores), `hopperfem sweep` of the config with two workers, one numba thread a worker, case-cache "
         f"fingerprint {rec['code_fingerprint']} for every case; the calibration.json of c709228 (μs = 0.388, μ2 = "
         "0.986, I0 = 0.838, φ_max = 0.5895, μ_w = 0.278). Every DEM hopper ran with the held recycling (its bed held "
         f"at the FEM fill height, DEM set-up version {DEM_SETUP_VERSION}). DEM hoppers (grains in the domain, the record's DEM wall "
