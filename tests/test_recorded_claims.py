@@ -3363,10 +3363,23 @@ def test_steady_wall_study_section_of_docs_coupling_is_the_records():
     assert all(x > 0 for x in cones[False]) and all(x < 0 for x in cones[True])
     claims.append(f"rises at every wedge ({min(old_ws):.2f}–{max(old_ws):.2f} to "
                   f"{min(b['wall_shear_l2'] for _, b in wedge):.2f}–{max(b['wall_shear_l2'] for _, b in wedge):.2f})")
-    # "the same three hoppers the dilatant law loses with the hoppers' own mobilised friction"
+    # "Two of them ... are lost with the hoppers' own mobilised friction too"; "the continuation ... stops above it"
     diag = [r["hopper"] for r in _load("wall_friction_diagnostic.json")["rows"]
             if (r["error"] or "").startswith("with the mobilised mu_w")]
-    assert diag == [f"study {r['geometry']} D/d {r['D_over_d']:.1f}" for r in lost]
+    names = [f"study {r['geometry']} D/d {r['D_over_d']:.1f}" for r in lost]
+    assert set(diag) < set(names)
+    assert len(diag) == 2
+    claims.append("Two of them, " + " and ".join(f"{h.split()[1]} D/d {_dd(float(h.split()[-1]))}" for h in diag)
+                  + ", are lost")
+    import re
+
+    stops = [re.search(r"the wall-friction continuation from mu_pw = 0.3 converged down to mu_w = ([0-9.]+)", r["error"])
+             for r in lost]
+    wedge_stops = [m.group(1) for m, r in zip(stops, lost) if r["geometry"] == "wedge"]
+    assert all(m is not None for m, r in zip(stops, lost) if r["geometry"] == "wedge") and len(wedge_stops) == 2
+    assert all("the wall-friction continuation could not start: the law at mu_pw = 0.3 fails too" in r["error"]
+               for r in lost if r["geometry"] == "cone")
+    claims.append(f"stops at {wedge_stops[0]} and {wedge_stops[1]} at the wedges, and at the cone the law fails at 0.3")
     _assert_says(_flat(text), [_flat(c) for c in claims], "docs/coupling.md", "outlet_study_steady_wall.json")
 
 
