@@ -13,10 +13,10 @@ Usage::
     PYTHONPATH=. python benchmarks/wall_cell_steady.py [--processes 2] [--record STEM]
     PYTHONPATH=. python benchmarks/wall_cell_steady.py --plot-only [--record STEM]
 
-Writes ``benchmarks/results/wall_cell_steady.json``, ``.md`` and ``.png`` (the default STEM; the
-plot: `coupling_studies.wall_cell.plot_steady_wall` of every level, with the hoppers' walls at
-their rolling fraction from ``wall_contacts.json``); ``--plot-only`` re-draws the plot from the
-recorded JSON without running anything.
+Writes ``benchmarks/results/wall_cell_steady.json`` and ``.md`` (the default STEM) and the plot
+``STEM/figures/levels.png`` (`coupling_studies.wall_cell.plot_steady_wall` of every level, with
+the hoppers' walls at their rolling fraction from ``wall_contacts.json``); ``--plot-only``
+re-draws the plot from the recorded JSON without running anything.
 """
 
 from __future__ import annotations
@@ -72,10 +72,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--record", default=str(RESULTS / "wall_cell_steady"))
-    ap.add_argument("--plot-only", action="store_true", help="re-draw STEM.png from STEM.json")
+    ap.add_argument("--plot-only", action="store_true", help="re-draw STEM/figures/levels.png from STEM.json")
     a = ap.parse_args(argv)
     if a.plot_only:
-        plot(json.loads(Path(a.record + ".json").read_text()), a.record + ".png")
+        plot(json.loads(Path(a.record + ".json").read_text()), a.record)
         return 0
     prov = provenance()
     jobs = [(label, p, h, s) for label, p, h, seeds in RUNS for s in seeds]
@@ -101,15 +101,18 @@ def main(argv=None) -> int:
            "hopper_mobilised": {"commit": contacts["provenance"]["commit"], "rows": mobilised}}
     Path(a.record + ".json").write_text(json.dumps(out, indent=1))
     Path(a.record + ".md").write_text(markdown(out, markdown_line(prov)))
-    plot(out, a.record + ".png")
+    plot(out, a.record)
     print(markdown(out, markdown_line(prov)))
     return 0
 
 
-def plot(rec: dict, path: str) -> None:
-    """The record's levels (every run) and the hoppers' walls at their rolling fraction."""
+def plot(rec: dict, stem: str) -> None:
+    """``stem/figures/levels.png``: the record's levels (every run) and the hoppers' walls at their
+    rolling fraction."""
     from coupling_studies.wall_cell import plot_steady_wall
 
+    path = Path(stem) / "figures" / "levels.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
     contacts = json.loads((RESULTS / "wall_contacts.json").read_text())["rows"]
     hoppers = [{"label": r["hopper"], "rolling_fraction": r["rolling_fraction"], "mu_w": r["upward"]}
                for r in contacts if "rolling_fraction" in r]
