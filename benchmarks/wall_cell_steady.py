@@ -22,13 +22,13 @@ re-draws the plot from the recorded JSON without running anything.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -51,22 +51,8 @@ def _one(job):
     return label, seed, res["levels"], time.perf_counter() - t0, time.process_time() - c0
 
 
-def summarize(levels) -> dict:
-    """Per state and over all of ``levels`` (steady ones only): n, mean μ_w, its standard
-    deviation, min and max; and the rolling share."""
-    use = [lv for lv in levels if lv["steady"]]
-    out = {"n_levels": len(levels), "n_steady": len(use)}
-    for name, sel in (("all", use), ("rolling", [lv for lv in use if lv["state"] == "rolling"]),
-                      ("sliding", [lv for lv in use if lv["state"] == "sliding"])):
-        m = np.array([lv["mu_w"] for lv in sel])
-        out[name] = ({"n": int(m.size), "mean": float(m.mean()), "sd": float(m.std(ddof=1)) if m.size > 1 else None,
-                      "min": float(m.min()), "max": float(m.max())} if m.size else {"n": 0})
-    out["rolling_share"] = out["rolling"]["n"] / len(use) if use else None
-    return out
-
-
 def main(argv=None) -> int:
-    from coupling_studies.wall_cell import ROLLING_STATE, SteadyWallOptions
+    from coupling_studies.wall_cell import ROLLING_STATE, SteadyWallOptions, level_summary
     from hopperfem.provenance import markdown_line, provenance
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -88,14 +74,14 @@ def main(argv=None) -> int:
         mine = [r for r in done if r[0] == label]
         levels = [lv for r in mine for lv in r[2]]
         runs.append({"label": label, "pressure": p, "layer_height": h, "seeds": list(seeds), "levels": levels,
-                     "summary": summarize(levels), "cpu_seconds": float(sum(r[4] for r in mine)),
+                     "summary": level_summary(levels), "cpu_seconds": float(sum(r[4] for r in mine)),
                      "wall_seconds_per_seed": [float(r[3]) for r in mine]})
     cal = json.loads((RESULTS / "calibration.json").read_text())
     contacts = json.loads((RESULTS / "wall_contacts.json").read_text())
     tilted = [{k: lv[k] for k in ("angle_deg", "mu_w", "mu_w_err", "slip_velocity", "slip_number", "normal_stress")}
               for lv in cal["wall_cell"]["levels"]]
     mobilised = [{"hopper": r["hopper"], "upward": r["upward"], "magnitude": r["magnitude"]} for r in contacts["rows"]]
-    out = {"provenance": prov, "options": SteadyWallOptions().__dict__ | {"slip_numbers": list(SteadyWallOptions().slip_numbers)},
+    out = {"provenance": prov, "options": dataclasses.asdict(SteadyWallOptions()),
            "rolling_state_threshold": ROLLING_STATE, "runs": runs, "wall_seconds": wall, "processes": a.processes,
            "tilted_cell": {"commit": cal["commit"], "levels": tilted, "wall_friction": cal["wall_friction"]},
            "hopper_mobilised": {"commit": contacts["provenance"]["commit"], "rows": mobilised}}

@@ -342,6 +342,21 @@ def _steady_level(o: SteadyWallOptions, cell, layer, slip_number: float, seed: i
             "seconds": time.perf_counter() - t0}
 
 
+def level_summary(levels) -> dict:
+    """Per state ("rolling", "sliding") and over "all" of ``levels`` (steady ones only): n, mean
+    μ_w, its standard deviation (None for one level), min and max ({"n": 0} without a level); the
+    counts "n_levels", "n_steady" and "rolling_share" (None without a steady level)."""
+    use = [lv for lv in levels if lv["steady"]]
+    out = {"n_levels": len(levels), "n_steady": len(use)}
+    for name, sel in (("all", use), ("rolling", [lv for lv in use if lv["state"] == "rolling"]),
+                      ("sliding", [lv for lv in use if lv["state"] == "sliding"])):
+        m = np.array([lv["mu_w"] for lv in sel])
+        out[name] = ({"n": int(m.size), "mean": float(m.mean()), "sd": float(m.std(ddof=1)) if m.size > 1 else None,
+                      "min": float(m.min()), "max": float(m.max())} if m.size else {"n": 0})
+    out["rolling_share"] = out["rolling"]["n"] / len(use) if use else None
+    return out
+
+
 def steady_wall_friction(options: SteadyWallOptions, cell, seeds=(1, 2), n_threads: int = 1,
                          progress=None) -> dict:
     """μ_w at steady sliding for every slip number of ``options`` and every seed (one settled
@@ -354,11 +369,11 @@ def steady_wall_friction(options: SteadyWallOptions, cell, seeds=(1, 2), n_threa
     taking a string) is told each level as it finishes."""
     check_range("steady_wall_friction", "seeds", seeds, len(seeds) >= 1 and all(int(s) == s for s in seeds),
                 "a non-empty sequence of integers")
-    pressure_layer = WallFrictionOptions(wall_friction=options.wall_friction, layer_height=options.layer_height,
-                                         length_x=options.length_x, length_y=options.length_y)
+    layer_options = WallFrictionOptions(wall_friction=options.wall_friction, layer_height=options.layer_height,
+                                        length_x=options.length_x, length_y=options.length_y)
     levels = []
     for seed in seeds:
-        layer = _wall_layer(pressure_layer, cell, n_threads, int(seed))
+        layer = _wall_layer(layer_options, cell, n_threads, int(seed))
         for s in options.slip_numbers:
             lv = _steady_level(options, cell, layer, s, int(seed))
             levels.append(lv)
@@ -380,16 +395,14 @@ def steady_wall_friction(options: SteadyWallOptions, cell, seeds=(1, 2), n_threa
     if len(use) > 1:
         err = max(err, float(np.std(m, ddof=1)))
 
+    states = level_summary(levels)
+
     def state_mean(name):
-        vals = [lv["mu_w"] for lv in use if lv["state"] == name]
-        if not vals:
-            return None
-        return {"mu_w": float(np.mean(vals)), "sd": float(np.std(vals, ddof=1)) if len(vals) > 1 else None,
-                "n": len(vals)}
+        q = states[name]
+        return {"mu_w": q["mean"], "sd": q["sd"], "n": q["n"]} if q["n"] else None
 
     out.update(mu_w=float(np.mean(m)), mu_w_err=err, mu_w_rolling=state_mean("rolling"),
-               mu_w_sliding=state_mean("sliding"),
-               rolling_share=sum(lv["state"] == "rolling" for lv in use) / len(use),
+               mu_w_sliding=state_mean("sliding"), rolling_share=states["rolling_share"],
                normal_stress=float(np.mean([lv["normal_stress"] for lv in use])))
     return out
 
