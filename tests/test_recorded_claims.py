@@ -1665,6 +1665,18 @@ def _calibration_row():
         f"μ_s {A['mu_s']:.3f}/{others['threads 2']:.3f}/{others['seeds 3,4']:.3f}"]
 
 
+def _wall_cell_steady():
+    r = _load("wall_cell_steady.json")
+    p500 = r["runs"][0]
+    s = p500["summary"]
+    assert p500["label"] == "P 500 Pa, 6 d" and len(p500["seeds"]) == 4
+    return ["wall_cell_steady.json"], [
+        f"{r['processes']} processes: {r['wall_seconds']:.0f} s wall, "
+        f"{sum(run['cpu_seconds'] for run in r['runs']):.0f} s CPU in all, {p500['cpu_seconds']:.0f} s CPU for the 500 Pa run",
+        f"at 500 Pa μ_w = {s['all']['mean']:.3f} (sd {s['all']['sd']:.3f}), {s['rolling']['n']} of {s['n_steady']} "
+        "levels rolling"]
+
+
 BENCHMARK_ROWS = {
     "python benchmarks/dem_bed.py --threading-layer omp --fixed-threads": _dem_bed,
     "python benchmarks/dem_walls.py": _dem_walls,
@@ -1677,6 +1689,7 @@ BENCHMARK_ROWS = {
     "python benchmarks/sweep_speedup.py": _sweep_speedup,
     "python benchmarks/liggghts_crosscheck.py": _liggghts,
     "hopperfem calibrate --out DIR": _calibration_row,
+    "PYTHONPATH=. python benchmarks/wall_cell_steady.py": _wall_cell_steady,
 }
 
 
