@@ -14,7 +14,7 @@ attempts); ``--repeats`` runs each several times and the tables give medians. Wr
 benchmarks/results/law_cost.json and .md (``--out``) with the commit and date.
 
     python benchmarks/law_cost.py [--sizes wedge30=0.002,0.0011 cone30=0.001,0.00055]
-        [--laws local dilatant nonlocal nonlocal_dilatant] [--repeats 1] [--timeout 1800] [--A 0.5] [--stabilization 0]
+        [--laws local dilatant nonlocal nonlocal_dilatant nonlocal_newton nonlocal_dilatant_newton] [--repeats 1] [--timeout 1800] [--A 0.5] [--stabilization 0]
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ sys.path.insert(0, str(ROOT))
 CALIBRATED = dict(mu_s=0.398, mu_2=2.778, I_0=6.153, grain_diameter=3e-3, particle_density=2500.0)
 PHI_MAX, I_PHI, LOCAL_SOLID_FRACTION, WALL_FRICTION = 0.597, 2.92, 0.574, 0.288
 DEFAULT_SIZES = {"wedge30": (0.002, 0.0011), "cone30": (0.001, 0.00055)}
-LAWS = ("local", "dilatant", "nonlocal", "nonlocal_dilatant")
+LAWS = ("local", "dilatant", "nonlocal", "nonlocal_dilatant", "nonlocal_newton", "nonlocal_dilatant_newton")
+"""``*_newton``: the nonlocal laws with the monolithic Newton (``FluidityOptions(scheme="newton")``)
+instead of the staggered scheme."""
 
 
 def _one(case_name, size, law, A, queue, stabilization=0.0):
@@ -49,7 +51,7 @@ def _one(case_name, size, law, A, queue, stabilization=0.0):
 def _measure(case_name, size, law, A, stabilization=0.0):
     from hopperfem.cases import load_case
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
-    from hopperfem.fluidity import Nonlocal, solve_nonlocal
+    from hopperfem.fluidity import FluidityOptions, Nonlocal, solve_nonlocal
     from hopperfem.material import MuI, MuPhiI
 
     case = load_case(case_name)
@@ -72,13 +74,15 @@ def _measure(case_name, size, law, A, stabilization=0.0):
             options = dataclasses.replace(options, pressure_jump_stabilization=stabilization)
             result = solve_steady(mesh, MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI), bcs, options, solver)
         else:
-            if law == "nonlocal_dilatant":
+            scheme = "newton" if law.endswith("_newton") else "staggered"
+            if law.startswith("nonlocal_dilatant"):
                 options = dataclasses.replace(options, pressure_jump_stabilization=stabilization)
                 local = MuPhiI(**CALIBRATED, phi_max=PHI_MAX, I_phi=I_PHI)
             else:
                 local = MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION)
             try:
-                nonlocal_result = solve_nonlocal(mesh, local, Nonlocal(A=A), bcs, options, linear_solver=solver)
+                nonlocal_result = solve_nonlocal(mesh, local, Nonlocal(A=A), bcs, options,
+                                                 FluidityOptions(scheme=scheme), linear_solver=solver)
             except Exception as exc:
                 row["outer_iterations"] = len(getattr(exc, "history", []))
                 raise
@@ -169,7 +173,7 @@ def run(case_name, size, law, A, timeout, stabilization=0.0):
         row = {"converged": False, "error": f"timeout after {timeout} s"}
     proc.join(10)
     return {"case": case_name, "size": size, "law": law,
-            "stabilization": stabilization if law in ("dilatant", "nonlocal_dilatant") else None, **row}
+            "stabilization": stabilization if "dilatant" in law else None, **row}
 
 
 def _median(rows, key):

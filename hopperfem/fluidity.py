@@ -151,15 +151,31 @@ def local_fluidity(mu, pressure, law: MuI) -> np.ndarray:
     """``g_loc = sqrt(p+ / rho_s) I_c(mu) / (d min(mu, mu_2))`` [1/s], ``I_c`` the local inertial
     number :func:`inertial_number_of_mu` bounded smoothly by ``INERTIAL_NUMBER_CAP``; 0 where
     ``mu <= mu_s`` or ``p <= 0`` (``mu = inf``, as :func:`stress_ratio` gives there, -> the cap)."""
+    return local_fluidity_with_derivatives(mu, pressure, law)[0]
+
+
+def local_fluidity_with_derivatives(mu, pressure, law: MuI):
+    """``(g_loc, d g_loc / d mu, d g_loc / d p)`` of :func:`local_fluidity` (the derivatives 0
+    where ``mu <= mu_s``, ``mu >= mu_2`` or ``p <= 0``)."""
     mu = np.asarray(mu, dtype=float)
     mu = np.where(np.isnan(mu), np.inf, mu)
-    rate_scale = np.sqrt(np.maximum(np.asarray(pressure, dtype=float), 0.0) / law.particle_density)
+    pressure = np.asarray(pressure, dtype=float)
+    rate_scale = np.sqrt(np.maximum(pressure, 0.0) / law.particle_density)
     inertial = inertial_number_of_mu(mu, law.mu_s, law.mu_2, law.I_0)
-    with np.errstate(invalid="ignore", over="ignore"):
-        bounded = np.where(np.isinf(inertial), INERTIAL_NUMBER_CAP,
-                           inertial / (1.0 + (inertial / INERTIAL_NUMBER_CAP) ** 4) ** 0.25)
-    value = rate_scale * bounded / (law.grain_diameter * capped_friction(mu, law))
-    return np.where(mu > law.mu_s, value, 0.0)
+    flowing = (mu > law.mu_s) & (mu < law.mu_2)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        ratio4 = (inertial / INERTIAL_NUMBER_CAP) ** 4
+        bounded = np.where(np.isinf(inertial), INERTIAL_NUMBER_CAP, inertial / (1.0 + ratio4) ** 0.25)
+        # d I_c / d I = (1 + (I / cap)^4)^(-5/4);  d I / d mu = I_0 (mu_2 - mu_s) / (mu_2 - mu)^2
+        d_inertial = np.where(flowing, (1.0 + ratio4) ** -1.25 * law.I_0 * (law.mu_2 - law.mu_s)
+                              / (law.mu_2 - mu) ** 2, 0.0)
+        capped = capped_friction(mu, law)
+        scale = rate_scale / (law.grain_diameter * capped)
+        value = scale * bounded
+        d_mu = np.where(flowing, scale * (d_inertial - bounded / capped), 0.0)
+        d_p = np.where(pressure > 0, 0.5 * value / np.where(pressure > 0, pressure, 1.0), 0.0)
+    above = mu > law.mu_s
+    return np.where(above, value, 0.0), d_mu, np.where(above, d_p, 0.0)
 
 
 def cooperativity_length(mu, mu_s: float, grain_diameter: float, A: float, xi_max: float) -> np.ndarray:
@@ -168,6 +184,19 @@ def cooperativity_length(mu, mu_s: float, grain_diameter: float, A: float, xi_ma
     with np.errstate(divide="ignore"):
         raw = A * grain_diameter / np.sqrt(gap)
     return np.minimum(np.where(gap > 0, raw, np.inf), xi_max)
+
+
+def inverse_xi_squared(mu, law: MuI, A: float, xi_max: float):
+    """``(1 / xi^2, d (1 / xi^2) / d mu)`` [1/m^2, 1/m^2] of :func:`cooperativity_length` at the
+    capped friction (:func:`capped_friction`), the coefficient of the fluidity problem:
+    ``max(|mu - mu_s| / (A d)^2, 1 / xi_max^2)``."""
+    mu = np.asarray(mu, dtype=float)
+    capped = capped_friction(mu, law)
+    value = 1.0 / cooperativity_length(capped, law.mu_s, law.grain_diameter, A, xi_max) ** 2
+    slope = np.sign(capped - law.mu_s) / (A * law.grain_diameter) ** 2
+    raw_wins = np.abs(capped - law.mu_s) / (A * law.grain_diameter) ** 2 > 1.0 / xi_max**2
+    below_cap = np.isfinite(mu) & (mu < law.mu_2)
+    return value, np.where(raw_wins & below_cap, slope, 0.0)
 
 
 def h_stop_over_d(theta_deg, mu_s: float, A: float) -> np.ndarray:
@@ -316,6 +345,18 @@ class NonlocalMuI(_FrozenCorrection):
         d_p = np.where(pressure > 0, (mu + 0.5 * d_scale * scale) / rate, 0.0)
         return bound_viscosity(Viscosity(eta, d_g, d_p), reg)
 
+    def correction_derivative(self, gamma_sq, pressure, reg: Regularization) -> np.ndarray:
+        """``d eta / d delta`` [Pa s^2] of :meth:`viscosity` (bounds included): the friction's
+        ``d mu / d delta = -mu d mu / d rate`` (both from ``rate = s I_loc(mu) + delta mu``)."""
+        law = self.law
+        rate = np.sqrt(np.asarray(gamma_sq, dtype=float) + reg.epsilon**2)
+        p_plus = np.maximum(np.asarray(pressure, dtype=float), 0.0)
+        scale = np.sqrt(p_plus / law.particle_density) / law.grain_diameter
+        mu, d_rate, _ = friction_of_rate(rate, scale, self._correction(rate.shape),
+                                         law.mu_s, law.mu_2, law.I_0)
+        d_eta = -p_plus * mu * d_rate / rate
+        return bound_viscosity(Viscosity(mu * p_plus / rate, d_eta, 0.0 * d_eta), reg).d_gamma_sq
+
 
 @dataclass(frozen=True, eq=False)
 class NonlocalMuPhiI(_FrozenCorrection):
@@ -356,6 +397,11 @@ class NonlocalMuPhiI(_FrozenCorrection):
         p_eff, dp_eff = self.law.confinement(pressure)
         visc = self._friction.viscosity(gamma_sq, p_eff, reg)
         return Viscosity(visc.eta, visc.d_gamma_sq, visc.d_pressure * dp_eff)
+
+    def correction_derivative(self, gamma_sq, pressure, reg: Regularization) -> np.ndarray:
+        """``d eta / d delta`` of :meth:`viscosity` (:meth:`NonlocalMuI.correction_derivative`
+        at the confinement)."""
+        return self._friction.correction_derivative(gamma_sq, self.law.confinement(pressure)[0], reg)
 
     def bulk_viscosity(self, gamma_sq, pressure, reg: Regularization) -> Viscosity:
         return self.law.bulk_viscosity(gamma_sq, pressure, reg)
@@ -471,6 +517,11 @@ class FluidityOptions:
                                    before it counts as failed (the first, local solve keeps the
                                    solver options' own limit)
     order : 1 | 2                  polynomial order of the fluidity field
+    scheme : "staggered" | "newton"  the outer iteration above, or Newton on momentum and
+                                   fluidity together (:mod:`hopperfem.fluidity_newton`; the same
+                                   discrete equations, ``rtol`` for the fluidity residuals, the
+                                   flow's own ``rtol`` for the momentum, ``change_rtol`` for the
+                                   Newton update of ``g``, at most ``max_iterations`` steps)
     progress : bool                one line per outer iteration
     """
 
@@ -482,6 +533,7 @@ class FluidityOptions:
     step_halvings: int = 4
     momentum_ptc_iterations: int = 30
     order: int = 2
+    scheme: str = "staggered"
     progress: bool = False
 
     def __post_init__(self):
@@ -499,6 +551,11 @@ class FluidityOptions:
         _require(isinstance(self.momentum_ptc_iterations, int) and self.momentum_ptc_iterations >= 0,
                  "momentum_ptc_iterations", self.momentum_ptc_iterations, "an integer >= 0")
         _require(self.order in (1, 2), "order", self.order, "1 or 2")
+        _require(self.scheme in SCHEMES, "scheme", self.scheme, " or ".join(repr(k) for k in SCHEMES))
+
+
+SCHEMES = ("staggered", "newton")
+"""The coupled solves of :func:`solve_nonlocal` (:class:`FluidityOptions` ``scheme``)."""
 
 
 class AndersonMixing:
@@ -709,6 +766,9 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
     evaluation.material = local
     r_ref = float(np.linalg.norm(reduce @ evaluation.residual(evaluation.constraints.lift, reg, inertia))) or 1.0
     history: list[IterationRecord] = []
+    if fo.scheme == "newton":
+        return _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_solver, geometry,
+                             evaluation, fluid, reg, inertia, r_ref, x, mu, pressure, flow_iterations, xi_max)
     for iteration in range(1, fo.max_iterations + 1):
         g_loc = local_fluidity(mu, pressure, law)
         xi = cooperativity_length(capped_friction(mu, law), law.mu_s, law.grain_diameter, model.A, xi_max)
@@ -762,6 +822,35 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
     raise SolveDivergedError(f"nonlocal fluidity: the coupled residual did not reach rtol {fo.rtol:g} "
                              f"in {fo.max_iterations} outer iterations", history,
                              (fo.max_iterations, reg.epsilon, 1.0), x)
+
+
+def _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_solver, geometry,
+                  evaluation, fluid, reg, inertia, r_ref, x, mu, pressure, flow_iterations, xi_max):
+    """:func:`solve_nonlocal` with ``scheme = "newton"`` from the local state ``x``."""
+    from hopperfem.flow import solve_steady
+    from hopperfem.fluidity_newton import CoupledFluidity, solve_monolithic
+    from hopperfem.linalg import default_linear_solver
+    from hopperfem.nonlinear import ContinuationDriver
+
+    solver = linear_solver or default_linear_solver()
+    driver = ContinuationDriver(evaluation, solver, options)
+    coupled = CoupledFluidity(driver, fluid, law, model.A, xi_max, reg, inertia)
+    g_loc = local_fluidity(mu, pressure, law)
+    xi = cooperativity_length(capped_friction(mu, law), law.mu_s, law.grain_diameter, model.A, xi_max)
+    g, projected = fluid.solve_with_projection(g_loc, 1.0 / xi**2)
+    z0 = np.concatenate([driver.TT @ (x - evaluation.constraints.lift), g, g - projected])
+    history: list[IterationRecord] = []
+    z, loc, history = solve_monolithic(coupled, z0, solver, fo.rtol, fo.change_rtol, fo.max_iterations,
+                                       r_ref, fo.progress, history, momentum_rtol=options.rtol)
+    y, g, h = coupled.split(z)
+    u, p = evaluation.split(driver.full(y))
+    material = loc["material"]
+    flow = solve_steady(mesh, material, boundary_conditions, options, solver, initial=(u, p),
+                        geometry=geometry)
+    flow_iterations.append(len(flow.history))
+    xi = cooperativity_length(capped_friction(loc["mu"], law), law.mu_s, law.grain_diameter, model.A, xi_max)
+    return NonlocalResult(flow, model, fluid.basis, g, loc["mu"], loc["pressure"], loc["g_loc"], xi, history,
+                          flow_iterations, True, [], [])
 
 
 # ---------------------------------------------------------------------- case files

@@ -218,7 +218,7 @@ def test_case_file_nonlocal_table_is_validated():
     assert FluidityOptions().order == 2
 
 
-def wedge_discharges(A, **mesh_changes):
+def wedge_discharges(A, fluidity_options=FluidityOptions(), **mesh_changes):
     """``(W_local, result)`` on the standard wedge (no-slip walls, glass beads of 3 mm)."""
     from hopperfem.cases import load_case
     from hopperfem.flow import hopper_conditions
@@ -229,7 +229,7 @@ def wedge_discharges(A, **mesh_changes):
         case = case.with_mesh_options(**mesh_changes)
     mesh, bcs, options = case.mesh(), hopper_conditions(), SolverOptions()
     local = solve_steady(mesh, GLASS_BEADS_3MM, bcs, options, geometry=case.geometry)
-    result = solve_nonlocal(mesh, GLASS_BEADS_3MM, Nonlocal(A=A), bcs, options,
+    result = solve_nonlocal(mesh, GLASS_BEADS_3MM, Nonlocal(A=A), bcs, options, fluidity_options,
                             geometry=case.geometry, local_result=local)
     return local.discharge_rate, result
 
