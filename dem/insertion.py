@@ -584,3 +584,20 @@ def first_free_spot(cands, r, px, pr, periodic, box_len, start):
         if free:
             return c
     return -1
+
+
+@njit(cache=True)
+def disc_spots(u, centre, radius):
+    """(n, 2) points uniform over the disc of ``radius`` about ``centre`` (2,) from the uniform
+    numbers ``u`` (n, >= 2): angle ``2 pi u_0``, distance ``radius sqrt(u_1)``. The drop spots of
+    recycling into a disc, in the arithmetic and order of the per-point Python form
+    ``centre + rr * (cos(ang), sin(ang))`` (libm's cos and sin, as ``math``'s)."""
+    n = u.shape[0]
+    xy = np.empty((n, 2))
+    for k in range(n):
+        ang = 2 * np.pi * u[k, 0]
+        rr = radius * math.sqrt(u[k, 1])
+        xy[k, 0] = centre[0] + rr * math.cos(ang)
+        xy[k, 1] = centre[1] + rr * math.sin(ang)
+    return xy
+

@@ -34,7 +34,7 @@ from dem.forces import N_WALL_HIST, candidates_chunk, pair_forces, wall_candidat
 from dem.integrate import (drift_chunk, drift_chunk_le, finish_chunk, finish_chunks, parallel_advance,
                            serial_advance)
 from dem.jit_cache import announce_compilation
-from dem.insertion import check_initial_overlap, first_free_spot
+from dem.insertion import check_initial_overlap, disc_spots, first_free_spot
 from dem.neighbors import NeighborList, min_image
 from dem.params import Discharge, Material, PairProperties, SimulationParams, pair_table
 from dem.snapshot import Snapshot
@@ -711,10 +711,7 @@ class Simulation:
         u = self._rng.random((n, 2 + extra))
         d = self.discharge
         if d.recycle_radius is not None:
-            xy = np.empty((n, 2))
-            for k in range(n):
-                ang, rr = 2 * np.pi * u[k, 0], d.recycle_radius * math.sqrt(u[k, 1])
-                xy[k] = centre + rr * np.array([math.cos(ang), math.sin(ang)])
+            xy = disc_spots(u, np.ascontiguousarray(centre, dtype=np.float64), float(d.recycle_radius))
         else:
             xy = lo + (hi - lo) * u[:, :2]
         return xy, u[:, 2:]
