@@ -1416,7 +1416,7 @@ def _dem_discharge():
     lig_now = _load("dem_bed.json")["results"]["5000"]["runs"]["liggghts_serial_skin0.25d"]["psps_cpu"]
     lig_then = _load("dem_bed_run7_1916.json")["results"]["5000"]["runs"]["liggghts_serial"]["psps_cpu"]
     return ["dem_discharge.json", "dem_discharge_682e71c.json", "dem_discharge_4c18362.json", "dem_discharge_machine2.json"], [
-        f"{m2['provenance']['commit'][:7]}, {m2['provenance']['date'][:10]}, nothing else running, "
+        f"{m2['provenance']['commit'][:7]}, {m2['provenance']['date'][:10]}, a clean clone, the dem_walls benchmark on the other core, "
         f"`benchmarks/results/dem_discharge_machine2.*`): **{r2[20]:.2f} (D = 20 mm), {r2[40]:.2f} (D = 40 mm)**: {verdict}",
         f"**{r[20]:.2f} (D = 20 mm), {r[40]:.2f} (D = 40 mm)**",
         f"{m[0]:.2f} / {m[1]:.2f} at {mid['provenance']['code_commit']} and {o[0]:.2f} / {o[1]:.2f} with a list rebuild "
