@@ -34,11 +34,6 @@ from dem.wall_kernels import (FEATURE_FACE, MESH, closest_point_on_triangle, tri
                               wall_contact_xyz)
 
 
-FEATURE_FAR = 7
-"""Feature code of a listed triangle whose bounding box is beyond the sphere's reach
-(`listed_mesh_contacts` skips its closest point; such a row is never a contact)."""
-
-
 # ---------------------------------------------------------------------------- triangle-mesh grid
 @njit(cache=True)
 def _cell(v, origin, h, n):
@@ -235,34 +230,19 @@ def listed_mesh_contacts(tri, cand, q0, q1, code, x0, x1, x2, radius, skin,
     (rule (a) keeps the lowest triangle). Output buffers and return value as `mesh_contacts`;
     the buffers must hold every listed triangle (-1 otherwise).
 
-    Pass 1 puts every listed triangle's closest point in the buffers, but for a triangle whose
-    bounding box the centre is farther than radius + skin + tol from (`FEATURE_FAR`, delta -inf:
-    no contact within the skin); pass 2 marks the rejected rows (feature set negative); pass 3
-    packs the kept rows to the front. Rule (b) then reads each other triangle's closest point from
-    pass 1 and tests "Q lies on triangle s" only when s could hold Q (delta_s >= delta_a - 2 tol:
-    Q within tol of s puts s within |P - Q| + tol of the centre) and Q is inside s's bounding
-    box. Both skips leave the result that of every row computed."""
+    Pass 1 puts every listed triangle's closest point in the buffers; pass 2 marks the rejected
+    rows (feature set negative); pass 3 packs the kept rows to the front. Rule (b) then reads
+    each other triangle's closest point from pass 1 and tests "Q lies on triangle s" only when
+    Q is inside s's bounding box."""
     m = q1 - q0
     if m > out_tri.shape[0]:
         return -1
     tol = 1e-8 * (radius + skin)
     tol2 = tol * tol
-    reach = radius + skin + tol
     for a in range(m):
         t = cand[q0 + a] - code
-        out_tri[a] = t
-        if (x0 < min(tri[t, 0, 0], tri[t, 1, 0], tri[t, 2, 0]) - reach
-                or x0 > max(tri[t, 0, 0], tri[t, 1, 0], tri[t, 2, 0]) + reach
-                or x1 < min(tri[t, 0, 1], tri[t, 1, 1], tri[t, 2, 1]) - reach
-                or x1 > max(tri[t, 0, 1], tri[t, 1, 1], tri[t, 2, 1]) + reach
-                or x2 < min(tri[t, 0, 2], tri[t, 1, 2], tri[t, 2, 2]) - reach
-                or x2 > max(tri[t, 0, 2], tri[t, 1, 2], tri[t, 2, 2]) + reach):
-            # the centre is farther than radius + skin + tol from the triangle's bounding box:
-            # no contact within the skin, and (pass 2) no say on another row's point
-            out_feature[a] = FEATURE_FAR
-            out_delta[a] = -np.inf
-            continue
         d, vx, vy, vz, qx, qy, qz, feature = triangle_contact(tri, t, x0, x1, x2, radius)
+        out_tri[a] = t
         out_feature[a] = feature
         out_delta[a] = d
         out_normal[a, 0], out_normal[a, 1], out_normal[a, 2] = vx, vy, vz
@@ -275,10 +255,7 @@ def listed_mesh_contacts(tri, cand, q0, q1, code, x0, x1, x2, radius, skin,
         reject = False
         if out_feature[a] != FEATURE_FACE:  # rule (b)
             for b in range(m):
-                if b == a or out_delta[b] < out_delta[a] - 2.0 * tol:
-                    # Q within tol of triangle s puts s within |P - Q| + tol of the centre, i.e.
-                    # delta_s >= delta_a - tol: a row below that (with a rounding margin) cannot
-                    # hold Q
+                if b == a:
                     continue
                 if ((qx - out_point[b, 0]) ** 2 + (qy - out_point[b, 1]) ** 2
                         + (qz - out_point[b, 2]) ** 2) <= tol2:
