@@ -116,28 +116,54 @@ class Nonlocal:
 
     A : float [-] >= 0              nonlocal amplitude (0: the local law; ~0.4-1 for glass beads)
     xi_max : float | None [m] > 0   cap of the cooperativity length (None: XI_MAX_FACTOR d)
+    kink_width : float [-] >= 0     width in mu of the smoothed yield kink of ``I_loc``
+                                    (:func:`inertial_number_of_mu`; 0: the exact kink)
     """
 
     A: float
     xi_max: float | None = None
+    kink_width: float = 0.0
 
     def __post_init__(self):
         _require(_finite_number(self.A) and self.A >= 0, "A", self.A, "[0, inf) [-]")
         _require(self.xi_max is None or (_finite_number(self.xi_max) and self.xi_max > 0),
                  "xi_max", self.xi_max, "(0, inf) [m] or None")
+        _require(_finite_number(self.kink_width) and 0 <= self.kink_width < 0.1, "kink_width",
+                 self.kink_width, "[0, 0.1) [-]")
 
     def length_cap(self, grain_diameter: float) -> float:
         """[m] ``xi_max`` (or its default ``XI_MAX_FACTOR d``)."""
         return self.xi_max if self.xi_max is not None else XI_MAX_FACTOR * grain_diameter
 
 
-def inertial_number_of_mu(mu, mu_s: float, mu_2: float, I_0: float) -> np.ndarray:
+def inertial_number_of_mu(mu, mu_s: float, mu_2: float, I_0: float, kink_width: float = 0.0) -> np.ndarray:
     """The inverse of :func:`hopperfem.material.mu_of_I`: ``I_0 (mu - mu_s) / (mu_2 - mu)`` for
-    ``mu_s < mu < mu_2``, 0 for ``mu <= mu_s``, ``inf`` for ``mu >= mu_2`` [-]."""
+    ``mu_s < mu < mu_2``, 0 for ``mu <= mu_s``, ``inf`` for ``mu >= mu_2`` [-]. With
+    ``kink_width`` k > 0 the yield kink is smoothed: ``(mu - mu_s)`` becomes
+    ``(x + sqrt(x^2 + k^2)) / 2``, ``x = mu - mu_s`` (positive below mu_s, ``x + O(k^2 / x)`` above)."""
+    return _inertial_with_derivative(mu, mu_s, mu_2, I_0, kink_width)[0]
+
+
+def _inertial_with_derivative(mu, mu_s, mu_2, I_0, kink_width):
+    """``(I_loc(mu), d I_loc / d mu)`` of :func:`inertial_number_of_mu` (``inf``, 0 for mu >= mu_2)."""
     mu = np.asarray(mu, dtype=float)
+    x = mu - mu_s
+    if kink_width > 0:
+        with np.errstate(invalid="ignore", over="ignore"):
+            root = np.sqrt(x * x + kink_width * kink_width)
+            excess = 0.5 * (x + root)
+            d_excess = np.where(np.isfinite(x), 0.5 * (1.0 + x / root), 1.0)
+    else:
+        excess, d_excess = np.maximum(x, 0.0), (x > 0).astype(float)
+    below = mu < mu_2
     with np.errstate(divide="ignore", invalid="ignore"):
-        value = I_0 * (mu - mu_s) / (mu_2 - mu)
-    return np.where(mu <= mu_s, 0.0, np.where(mu >= mu_2, np.inf, value))
+        gap = np.where(below, mu_2 - mu, 1.0)
+        value = np.where(np.isnan(mu), np.nan, np.where(below, I_0 * excess / gap, np.inf))
+        if kink_width > 0:
+            slope = np.where(below, I_0 * (d_excess / gap + excess / gap**2), 0.0)
+        else:
+            slope = np.where(below & (x > 0), I_0 * (mu_2 - mu_s) / gap**2, 0.0)
+    return value, slope
 
 
 def capped_friction(mu, law: MuI) -> np.ndarray:
@@ -147,34 +173,39 @@ def capped_friction(mu, law: MuI) -> np.ndarray:
     return np.where(np.isfinite(mu), np.minimum(mu, law.mu_2), law.mu_2)
 
 
-def local_fluidity(mu, pressure, law: MuI) -> np.ndarray:
+def local_fluidity(mu, pressure, law: MuI, kink_width: float = 0.0) -> np.ndarray:
     """``g_loc = sqrt(p+ / rho_s) I_c(mu) / (d min(mu, mu_2))`` [1/s], ``I_c`` the local inertial
     number :func:`inertial_number_of_mu` bounded smoothly by ``INERTIAL_NUMBER_CAP``; 0 where
-    ``mu <= mu_s`` or ``p <= 0`` (``mu = inf``, as :func:`stress_ratio` gives there, -> the cap)."""
-    return local_fluidity_with_derivatives(mu, pressure, law)[0]
+    ``mu <= mu_s`` or ``p <= 0`` (``mu = inf``, as :func:`stress_ratio` gives there, -> the cap);
+    with ``kink_width`` > 0 the smoothed ``I_loc`` (positive below mu_s too)."""
+    return local_fluidity_with_derivatives(mu, pressure, law, kink_width)[0]
 
 
-def local_fluidity_with_derivatives(mu, pressure, law: MuI):
+def local_fluidity_with_derivatives(mu, pressure, law: MuI, kink_width: float = 0.0):
     """``(g_loc, d g_loc / d mu, d g_loc / d p)`` of :func:`local_fluidity` (the derivatives 0
-    where ``mu <= mu_s``, ``mu >= mu_2`` or ``p <= 0``)."""
+    where ``mu <= mu_s`` (exact kink), ``mu >= mu_2`` or ``p <= 0``)."""
     mu = np.asarray(mu, dtype=float)
     mu = np.where(np.isnan(mu), np.inf, mu)
     pressure = np.asarray(pressure, dtype=float)
     rate_scale = np.sqrt(np.maximum(pressure, 0.0) / law.particle_density)
-    inertial = inertial_number_of_mu(mu, law.mu_s, law.mu_2, law.I_0)
-    flowing = (mu > law.mu_s) & (mu < law.mu_2)
+    inertial, d_raw = _inertial_with_derivative(mu, law.mu_s, law.mu_2, law.I_0, kink_width)
+    above = (mu > law.mu_s) if kink_width == 0 else np.isfinite(mu) | (mu > law.mu_s)
+    flowing = above & (mu < law.mu_2)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         ratio4 = (inertial / INERTIAL_NUMBER_CAP) ** 4
         bounded = np.where(np.isinf(inertial), INERTIAL_NUMBER_CAP, inertial / (1.0 + ratio4) ** 0.25)
         # d I_c / d I = (1 + (I / cap)^4)^(-5/4);  d I / d mu = I_0 (mu_2 - mu_s) / (mu_2 - mu)^2
-        d_inertial = np.where(flowing, (1.0 + ratio4) ** -1.25 * law.I_0 * (law.mu_2 - law.mu_s)
-                              / (law.mu_2 - mu) ** 2, 0.0)
+        # for the exact kink (written out), the smoothed one's from _inertial_with_derivative
+        if kink_width == 0:
+            d_inertial = np.where(flowing, (1.0 + ratio4) ** -1.25 * law.I_0 * (law.mu_2 - law.mu_s)
+                                  / (law.mu_2 - mu) ** 2, 0.0)
+        else:
+            d_inertial = np.where(flowing, (1.0 + ratio4) ** -1.25 * d_raw, 0.0)
         capped = capped_friction(mu, law)
         scale = rate_scale / (law.grain_diameter * capped)
         value = scale * bounded
         d_mu = np.where(flowing, scale * (d_inertial - bounded / capped), 0.0)
         d_p = np.where(pressure > 0, 0.5 * value / np.where(pressure > 0, pressure, 1.0), 0.0)
-    above = mu > law.mu_s
     return np.where(above, value, 0.0), d_mu, np.where(above, d_p, 0.0)
 
 
@@ -230,7 +261,8 @@ def nonlocal_amplitude_of_h_stop(h_over_d, theta_deg, mu_s: float) -> np.ndarray
         return np.where(np.isfinite(unit), np.asarray(h_over_d, dtype=float) / unit, np.nan)
 
 
-def friction_of_rate(rate, rate_scale, correction, mu_s: float, mu_2: float, I_0: float):
+def friction_of_rate(rate, rate_scale, correction, mu_s: float, mu_2: float, I_0: float,
+                     kink_width: float = 0.0):
     """The friction of the frozen-correction law and its derivatives.
 
     Solves ``rate = rate_scale I_loc(mu) + correction mu`` for ``mu`` (unique, see the module
@@ -240,8 +272,14 @@ def friction_of_rate(rate, rate_scale, correction, mu_s: float, mu_2: float, I_0
     ``B = rate_scale I_0 + q + correction (mu_2 - mu_s)``. ``rate`` [1/s] > 0 (regularized),
     ``rate_scale = sqrt(p+ / rho_s) / d`` [1/s], ``correction`` [1/s].
 
+    With ``kink_width`` > 0, ``I_loc`` is the smoothed one of :func:`inertial_number_of_mu` and
+    the root in ``[0, mu_2]`` is found by bisection and polished by two Newton steps
+    (:func:`_smoothed_friction`).
+
     Returns ``(mu, d mu / d rate, d mu / d rate_scale)``.
     """
+    if kink_width > 0:
+        return _smoothed_friction(rate, rate_scale, correction, mu_s, mu_2, I_0, kink_width)
     rate = np.asarray(rate, dtype=float)
     s = np.broadcast_to(np.asarray(rate_scale, dtype=float), rate.shape)
     delta = np.broadcast_to(np.asarray(correction, dtype=float), rate.shape)
@@ -263,6 +301,42 @@ def friction_of_rate(rate, rate_scale, correction, mu_s: float, mu_2: float, I_0
     mu = np.where(creep, mu_creep, mu_flow)
     d_rate = np.where(creep, d_rate_creep, d_rate_flow)
     d_scale = np.where(creep, 0.0, d_scale_flow)
+    return mu, d_rate, d_scale
+
+
+_BISECTIONS = 60
+"""Bisection steps of :func:`_smoothed_friction` (2^-60 of mu_2, then Newton)."""
+
+
+def _smoothed_friction(rate, rate_scale, correction, mu_s, mu_2, I_0, kink_width):
+    """:func:`friction_of_rate` with the smoothed ``I_loc``: the root of ``G(mu) = s I_loc(mu) +
+    delta mu - rate`` in ``[0, mu_2]`` (``mu_2`` when G < 0 throughout, as the closed form's clip)
+    and the derivatives ``1 / G'`` and ``-I_loc / G'`` (0 where ``G' <= 0``)."""
+    rate = np.asarray(rate, dtype=float)
+    s = np.broadcast_to(np.asarray(rate_scale, dtype=float), rate.shape)
+    delta = np.broadcast_to(np.asarray(correction, dtype=float), rate.shape)
+
+    def excess(mu):
+        with np.errstate(invalid="ignore"):
+            inertial, slope = _inertial_with_derivative(mu, mu_s, mu_2, I_0, kink_width)
+            return np.where(s > 0, s * inertial, 0.0) + delta * mu - rate, inertial, slope
+
+    lo, hi = np.zeros(rate.shape), np.full(rate.shape, float(mu_2))
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        up = excess(mid)[0] > 0
+        hi, lo = np.where(up, mid, hi), np.where(up, lo, mid)
+    mu = 0.5 * (lo + hi)
+    for _ in range(2):
+        g, inertial, slope = excess(mu)
+        dg = s * slope + delta
+        ok = np.isfinite(g) & np.isfinite(dg) & (dg > 0)
+        mu = np.clip(mu - np.where(ok, g / np.where(ok, dg, 1.0), 0.0), lo, hi)
+    _, inertial, slope = excess(mu)
+    dg = s * slope + delta
+    ok = np.isfinite(dg) & (dg > 0) & (mu < mu_2)
+    d_rate = np.where(ok, 1.0 / np.where(ok, dg, 1.0), 0.0)
+    d_scale = np.where(ok & np.isfinite(inertial), -np.where(ok, inertial, 0.0) * d_rate, 0.0)
     return mu, d_rate, d_scale
 
 
@@ -303,6 +377,8 @@ class NonlocalMuI(_FrozenCorrection):
     law : :class:`MuI`                the local law (constants, grains, bulk density)
     correction : (ne, nq) array | None [1/s]  ``delta`` (``g - P g_loc``) at the cell quadrature points
         of the flow basis (None: 0, the local law)
+    kink_width : float >= 0           the smoothed yield kink of :class:`Nonlocal` (0: exact; with
+        it and no correction the law is the smoothed local law, not ``MuI``)
 
     ``viscosity`` gives ``eta = mu p+ / gamma_r`` with ``mu`` from :func:`friction_of_rate`,
     bounded by the regularization, with its derivatives (Newton). It is defined only at the
@@ -311,6 +387,7 @@ class NonlocalMuI(_FrozenCorrection):
 
     law: MuI
     correction: np.ndarray | None = None
+    kink_width: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.law, MuI):
@@ -339,7 +416,7 @@ class NonlocalMuI(_FrozenCorrection):
         p_plus = np.maximum(pressure, 0.0)
         scale = np.sqrt(p_plus / law.particle_density) / law.grain_diameter
         mu, d_rate, d_scale = friction_of_rate(rate, scale, self._correction(rate.shape),
-                                               law.mu_s, law.mu_2, law.I_0)
+                                               law.mu_s, law.mu_2, law.I_0, self.kink_width)
         eta = mu * p_plus / rate
         d_g = p_plus * (d_rate / rate - mu / rate**2) / (2.0 * rate)
         d_p = np.where(pressure > 0, (mu + 0.5 * d_scale * scale) / rate, 0.0)
@@ -353,7 +430,7 @@ class NonlocalMuI(_FrozenCorrection):
         p_plus = np.maximum(np.asarray(pressure, dtype=float), 0.0)
         scale = np.sqrt(p_plus / law.particle_density) / law.grain_diameter
         mu, d_rate, _ = friction_of_rate(rate, scale, self._correction(rate.shape),
-                                         law.mu_s, law.mu_2, law.I_0)
+                                         law.mu_s, law.mu_2, law.I_0, self.kink_width)
         d_eta = -p_plus * mu * d_rate / rate
         return bound_viscosity(Viscosity(mu * p_plus / rate, d_eta, 0.0 * d_eta), reg).d_gamma_sq
 
@@ -376,11 +453,12 @@ class NonlocalMuPhiI(_FrozenCorrection):
 
     law: MuPhiI
     correction: np.ndarray | None = None
+    kink_width: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.law, MuPhiI):
             raise ValueError(f"law = {self.law!r} must be a hopperfem.material.MuPhiI")
-        object.__setattr__(self, "_friction", NonlocalMuI(self.law.mu_law, self.correction))
+        object.__setattr__(self, "_friction", NonlocalMuI(self.law.mu_law, self.correction, self.kink_width))
 
     @property
     def phi_max(self) -> float:
@@ -411,16 +489,16 @@ class NonlocalMuPhiI(_FrozenCorrection):
 
     def dilatancy_path(self, fraction: float) -> "NonlocalMuPhiI":
         """The law's :meth:`MuPhiI.dilatancy_path` with the same correction."""
-        return NonlocalMuPhiI(self.law.dilatancy_path(fraction), self.correction)
+        return NonlocalMuPhiI(self.law.dilatancy_path(fraction), self.correction, self.kink_width)
 
 
-def frozen_correction_law(law, correction=None):
+def frozen_correction_law(law, correction=None, kink_width: float = 0.0):
     """The law with a frozen fluidity correction: :class:`NonlocalMuI` for a :class:`MuI`,
     :class:`NonlocalMuPhiI` for a :class:`hopperfem.material.MuPhiI`; ValueError otherwise."""
     if isinstance(law, MuPhiI):
-        return NonlocalMuPhiI(law, correction)
+        return NonlocalMuPhiI(law, correction, kink_width)
     if isinstance(law, MuI):
-        return NonlocalMuI(law, correction)
+        return NonlocalMuI(law, correction, kink_width)
     raise ValueError(f"law = {law!r} must be a hopperfem.material.MuI or MuPhiI (the nonlocal model "
                      "inverts the mu(I) law)")
 
@@ -734,13 +812,17 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
     if not isinstance(fluidity_options, FluidityOptions):
         raise ValueError(f"fluidity_options = {fluidity_options!r} must be a FluidityOptions")
     fo = fluidity_options
-    local = frozen_correction_law(law)
+    kink = model.kink_width if model.A > 0 else 0.0  # A = 0: the local law exactly
+    local = frozen_correction_law(law, None, kink)
     if local_result is None:
         flow = solve_steady(mesh, local, boundary_conditions, options, linear_solver, geometry=geometry)
     else:
         flow = local_result
         if flow.mesh is not mesh or flow.velocity.size != 2 * Basis(mesh, ElementTriP2()).N:
             raise ValueError("local_result must be a SteadyResult on the same mesh object")
+        if kink > 0:  # the smoothed local law, from the local law's state
+            flow = solve_steady(mesh, local, boundary_conditions, options, linear_solver,
+                                initial=(flow.velocity, flow.pressure), geometry=geometry)
     reg = regularization_of(local, options)
     evaluation = FlowProblem(mesh, law, boundary_conditions, options)
     x = np.concatenate([flow.velocity, flow.pressure])
@@ -770,7 +852,7 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
         return _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_solver, geometry,
                              evaluation, fluid, reg, inertia, r_ref, x, mu, pressure, flow_iterations, xi_max)
     for iteration in range(1, fo.max_iterations + 1):
-        g_loc = local_fluidity(mu, pressure, law)
+        g_loc = local_fluidity(mu, pressure, law, kink)
         xi = cooperativity_length(capped_friction(mu, law), law.mu_s, law.grain_diameter, model.A, xi_max)
         g, projected = fluid.solve_with_projection(g_loc, 1.0 / xi**2)
         target = fluid.interpolate(g - projected)  # the nonlocal correction g - P g_loc
@@ -780,7 +862,7 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
         norm = fluid.norm(g) or 1.0
         change = math.inf if g_previous is None else fluid.norm(g - g_previous) / norm
         changes.append(change)
-        evaluation.material = frozen_correction_law(law, target)
+        evaluation.material = frozen_correction_law(law, target, kink)
         residual = float(np.linalg.norm(reduce @ evaluation.residual(x, reg, inertia)))
         history.append(IterationRecord(iteration, reg.epsilon, inertia, "fluidity", iteration, residual,
                                        residual / r_ref, math.inf, fo.relaxation, 0.0, 0.0))
@@ -795,7 +877,7 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
         correction = mixer.update(correction, target - correction)
         failures = 0  # the step control: the update tried is 0.5**failures of the mixed one
         while True:
-            material = frozen_correction_law(law, correction)
+            material = frozen_correction_law(law, correction, kink)
             try:
                 flow = solve_steady(mesh, material, boundary_conditions, inner, linear_solver,
                                     initial=(flow.velocity, flow.pressure), geometry=geometry)
@@ -834,8 +916,8 @@ def _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_sol
 
     solver = linear_solver or default_linear_solver()
     driver = ContinuationDriver(evaluation, solver, options)
-    coupled = CoupledFluidity(driver, fluid, law, model.A, xi_max, reg, inertia)
-    g_loc = local_fluidity(mu, pressure, law)
+    coupled = CoupledFluidity(driver, fluid, law, model.A, xi_max, reg, inertia, model.kink_width)
+    g_loc = local_fluidity(mu, pressure, law, model.kink_width)
     xi = cooperativity_length(capped_friction(mu, law), law.mu_s, law.grain_diameter, model.A, xi_max)
     g, projected = fluid.solve_with_projection(g_loc, 1.0 / xi**2)
     z0 = np.concatenate([driver.TT @ (x - evaluation.constraints.lift), g, g - projected])
@@ -856,7 +938,7 @@ def _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_sol
 # ---------------------------------------------------------------------- case files
 
 
-_MODEL_KEYS = ("A", "xi_max")
+_MODEL_KEYS = ("A", "xi_max", "kink_width")
 _OPTION_KEYS = tuple(f.name for f in dataclasses.fields(FluidityOptions) if f.name != "progress")
 
 

@@ -57,12 +57,15 @@ class CoupledFluidity:
     driver : :class:`hopperfem.nonlinear.ContinuationDriver` of a
         :class:`hopperfem.flow.FlowProblem` (``driver.problem``) of the law; fluid :
         :class:`hopperfem.fluidity.FluidityProblem` on the same quadrature points; law : the local
-        law; A, xi_max : the model; reg : the regularization; inertia : the inertia scale.
+        law; A, xi_max, kink_width : the model (:class:`hopperfem.fluidity.Nonlocal`); reg : the
+        regularization; inertia : the inertia scale.
     """
 
-    def __init__(self, driver, fluid, law, A: float, xi_max: float, reg, inertia: float):
+    def __init__(self, driver, fluid, law, A: float, xi_max: float, reg, inertia: float,
+                 kink_width: float = 0.0):
         self.driver, self.problem, self.fluid = driver, driver.problem, fluid
         self.law, self.A, self.xi_max, self.reg, self.inertia = law, float(A), float(xi_max), reg, inertia
+        self.kink_width = float(kink_width)
         self.n_y, self.n_g = driver.T.shape[1], fluid.basis.N
         axi, dilatant = self.problem.options.axisymmetric, self.problem.dilatant
 
@@ -106,7 +109,7 @@ class CoupledFluidity:
         h_q = self.fluid.interpolate(h)
         lam = self.coupling
         delta = lam * h_q
-        material = frozen_correction_law(law, delta)
+        material = frozen_correction_law(law, delta, self.kink_width)
         f = problem.fields(x)
         d_v = problem.viscous_strain_rate(problem.assembler.strain_rate(f))
         gamma_sq = kinematics.shear_rate_squared(d_v)
@@ -128,7 +131,7 @@ class CoupledFluidity:
         mu_g = np.where(active, (visc.d_gamma_sq * gamma + half_rate) / safe, 0.0)
         mu_p = np.where(active, (visc.d_pressure * gamma - np.where(active, mu, 0.0) * d_conf) / safe, 0.0)
         mu_d = np.where(active, lam * d_eta * gamma / safe, 0.0)  # d mu / d h
-        g_loc, gl_mu, gl_p = local_fluidity_with_derivatives(mu, conf, law)
+        g_loc, gl_mu, gl_p = local_fluidity_with_derivatives(mu, conf, law, self.kink_width)
         c, c_mu = inverse_xi_squared(mu, law, self.A, self.xi_max)
         return dict(material=material, d_v=d_v, d_eta=lam * d_eta, mu=mu, mu_g=mu_g, mu_p=mu_p, mu_d=mu_d,
                     g_loc=g_loc, gl_mu=gl_mu, gl_p=gl_p * d_conf, c=c, c_mu=c_mu, pressure=conf, h=h_q)

@@ -8,9 +8,10 @@ import pytest
 
 from hopperfem.boundaries import OUTLET, TOP, WALL
 from hopperfem.flow import CoulombFriction, FlowProblem, SolverOptions, Surcharge, TractionFree
-from hopperfem.fluidity import (FluidityOptions, FluidityProblem, NonlocalMuI, NonlocalMuPhiI,
-                                cooperativity_length, inverse_xi_squared, local_fluidity,
-                                local_fluidity_with_derivatives)
+from hopperfem.fluidity import (FluidityOptions, FluidityProblem, Nonlocal, NonlocalMuI, NonlocalMuPhiI,
+                                cooperativity_length, friction_of_rate, inertial_number_of_mu,
+                                inverse_xi_squared, local_fluidity, local_fluidity_with_derivatives,
+                                nonlocal_from_dict, solve_nonlocal)
 from hopperfem.fluidity_newton import CoupledFluidity
 from hopperfem.linalg import superlu_solver
 from hopperfem.material import Regularization
@@ -59,18 +60,20 @@ def test_the_correction_derivative_of_the_viscosity_matches_differences(law):
     assert np.max(np.abs(fd - exact)) < 1e-5 * np.max(np.abs(exact))
 
 
+@pytest.mark.parametrize("kink_width", [0.0, 0.01], ids=["exact_kink", "smoothed_kink"])
 @pytest.mark.parametrize("axisymmetric", [False, True], ids=["plane", "axisymmetric"])
 @pytest.mark.parametrize("law", [LAW, DILATANT], ids=["local", "dilatant"])
-def test_the_coupled_jacobian_matches_finite_differences_of_the_coupled_residual(law, axisymmetric):
+def test_the_coupled_jacobian_matches_finite_differences_of_the_coupled_residual(law, axisymmetric, kink_width):
     """Every block (flow, fluidity g, correction h) in every direction, on a state with flowing,
-    creeping (mu < mu_s) and negative-correction points, coupling 0.7."""
+    creeping (mu < mu_s) and negative-correction points, coupling 0.7; with the exact and the
+    smoothed yield kink."""
     mesh = box(3)
     bcs = {WALL: CoulombFriction(0.3, slip_velocity=0.01), OUTLET: TractionFree(), TOP: Surcharge(50.0)}
     options = SolverOptions(axisymmetric=axisymmetric)
     problem = FlowProblem(mesh, law, bcs, options)
     driver = ContinuationDriver(problem, superlu_solver, options)
     fluid = FluidityProblem(mesh, axisymmetric, options.intorder, 2)
-    coupled = CoupledFluidity(driver, fluid, law, 0.5, 0.01, Regularization(0.5, 0.1, 1e3), 1.0)
+    coupled = CoupledFluidity(driver, fluid, law, 0.5, 0.01, Regularization(0.5, 0.1, 1e3), 1.0, kink_width)
     coupled.coupling = 0.7
     rng = np.random.default_rng(1)
     flow_state = np.concatenate([rng.normal(scale=0.02, size=problem.n_u), 100 + rng.normal(scale=30, size=problem.n_p)])
@@ -128,3 +131,100 @@ def test_a_monolithic_newton_that_runs_out_of_iterations_says_where_with_its_his
     assert {r.stage for r in err.value.history} == {"fluidity-newton"}
     with pytest.raises(ValueError, match="scheme = 'monolithic'"):
         FluidityOptions(scheme="monolithic")
+
+
+# ------------------------------------------------------------------ the smoothed yield kink
+
+CALIBRATED = dict(mu_s=0.398, mu_2=2.778, I_0=6.153, grain_diameter=3e-3, particle_density=2500.0)
+"""The DEM calibration of benchmarks/law_cost.py (its module docstring)."""
+
+
+def test_the_smoothed_friction_solves_its_equation_tends_to_the_exact_kink_and_has_its_derivatives():
+    rng = np.random.default_rng(5)
+    rate = rng.uniform(0.05, 50.0, 3000)
+    scale = np.where(rng.random(3000) < 0.05, 0.0, rng.uniform(1.0, 300.0, 3000))
+    delta = rng.uniform(-20.0, 40.0, 3000)
+    args = (LAW.mu_s, LAW.mu_2, LAW.I_0)
+    k = 0.01
+    mu, d_rate, d_scale = friction_of_rate(rate, scale, delta, *args, k)
+    inside = mu < LAW.mu_2 - 1e-9
+    inertial = inertial_number_of_mu(np.where(inside, mu, 0.0), *args, k)
+    residual = scale * inertial + delta * mu - rate
+    assert np.all(np.abs(residual[inside]) <= 1e-9 * rate[inside])
+    h = 1e-6
+    for arg, exact in ((0, d_rate), (1, d_scale)):
+        up, down = [rate, scale, delta], [rate, scale, delta]
+        step = h * np.maximum(np.abs([rate, scale, delta][arg]), 1.0)
+        up = [a + step if j == arg else a for j, a in enumerate(up)]
+        down = [a - step if j == arg else a for j, a in enumerate(down)]
+        fd = (friction_of_rate(*up, *args, k)[0] - friction_of_rate(*down, *args, k)[0]) / (2 * step)
+        smooth = inside & (mu > 1e-3) & (scale > 0)  # the rate scale sqrt(p+ / rho_s) / d is >= 0
+        assert np.allclose(exact[smooth], fd[smooth], rtol=1e-5, atol=1e-7 * np.abs(fd[smooth]).max())
+    # a vanishing width gives the closed form of the exact kink (away from the kink itself)
+    exact_mu = friction_of_rate(rate, scale, delta, *args)[0]
+    tiny = friction_of_rate(rate, scale, delta, *args, 1e-7)[0]
+    assert np.max(np.abs(tiny - exact_mu)) < 1e-5
+    # below mu_s the smoothed law flows a little: I_loc > 0 there, the exact one 0
+    assert inertial_number_of_mu(np.array([LAW.mu_s - 0.05]), *args, k)[0] > 0
+    assert inertial_number_of_mu(np.array([LAW.mu_s - 0.05]), *args)[0] == 0
+
+
+def test_smoothed_fluidity_coefficients_and_viscosity_have_their_derivatives():
+    rng = np.random.default_rng(6)
+    mu = rng.uniform(0.2, 0.7, 500)
+    pressure = rng.uniform(1.0, 3000.0, 500)
+    k, h = 0.01, 1e-7
+    g, d_mu, d_p = local_fluidity_with_derivatives(mu, pressure, LAW, k)
+    fd_mu = (local_fluidity(mu + h, pressure, LAW, k) - local_fluidity(mu - h, pressure, LAW, k)) / (2 * h)
+    fd_p = (local_fluidity(mu, pressure * (1 + h), LAW, k) - local_fluidity(mu, pressure * (1 - h), LAW, k)) \
+        / (2 * h * pressure)
+    away = np.abs(mu - LAW.mu_2) > 1e-3
+    assert np.all(g[mu < LAW.mu_s] > 0)  # the smoothed law's creep below mu_s
+    assert np.allclose(d_mu[away], fd_mu[away], rtol=1e-6, atol=1e-6 * np.abs(fd_mu).max())
+    assert np.allclose(d_p, fd_p, rtol=1e-6, atol=1e-9 * np.abs(fd_p).max())
+    gamma_sq = rng.uniform(0, 50, (30, 6)) ** 2
+    p = rng.uniform(-20, 2000, (30, 6))
+    reg = Regularization(0.3, 1e-3, 1e3)
+    correction = rng.uniform(-20, 50, (30, 6))
+    law = NonlocalMuI(LAW, correction, kink_width=k)
+    exact = law.correction_derivative(gamma_sq, p, reg)
+    fd = (NonlocalMuI(LAW, correction + 1e-6, kink_width=k).viscosity(gamma_sq, p, reg).eta
+          - NonlocalMuI(LAW, correction - 1e-6, kink_width=k).viscosity(gamma_sq, p, reg).eta) / 2e-6
+    assert np.max(np.abs(fd - exact)) < 1e-5 * np.max(np.abs(exact))
+    v = law.viscosity(gamma_sq, p, reg)
+    fd_g = (law.viscosity(gamma_sq * (1 + h), p, reg).eta - law.viscosity(gamma_sq * (1 - h), p, reg).eta) \
+        / (2 * h * gamma_sq)
+    assert np.max(np.abs(fd_g - v.d_gamma_sq)) < 1e-5 * np.max(np.abs(v.d_gamma_sq))
+    with pytest.raises(ValueError, match="kink_width = -0.1"):
+        Nonlocal(A=0.5, kink_width=-0.1)
+    assert nonlocal_from_dict({"A": 0.5, "kink_width": 0.01})[0].kink_width == 0.01
+
+
+def calibrated_wedge(kink_width, scheme, size):
+    """The law_cost benchmark's wedge30 (calibrated local law, Coulomb wall 0.288), A = 0.5."""
+    from hopperfem.cases import load_case
+    from hopperfem.flow import hopper_conditions, solve_steady
+    from hopperfem.material import MuI
+
+    case = load_case("wedge30")
+    old = case.mesh_options
+    case = case.with_mesh_options(element_size=size, outlet_element_size=old.outlet_element_size
+                                  / old.element_size * size, refinement_distance=None)
+    mesh = case.geometry.mesh(case.mesh_options)
+    bcs, options = hopper_conditions(0.288), SolverOptions()
+    law = MuI(**CALIBRATED, solid_fraction=0.574)
+    local = solve_steady(mesh, law, bcs, options)
+    return local, solve_nonlocal(mesh, law, Nonlocal(A=0.5, kink_width=kink_width), bcs, options,
+                                 FluidityOptions(scheme=scheme), local_result=local)
+
+
+@pytest.mark.slow
+def test_the_smoothed_kink_lets_newton_solve_the_calibrated_wedge_that_fails_without_it():
+    """About 40 s. The 7.6k-unknown wedge of benchmarks/law_cost.py: without the smoothing the
+    monolithic Newton stops below coupling 1 (law_cost_newton.md); with kink_width 0.01 it
+    converges (measured: 75 iterations, W 17.9918 kg/(s m) against 18.2360 local)."""
+    with pytest.raises(SolveDivergedError, match="continuation in the coupling stopped"):
+        calibrated_wedge(0.0, "newton", 0.004)
+    local, result = calibrated_wedge(0.01, "newton", 0.004)
+    assert result.converged and result.history[-1].relative_residual < 1e-8
+    assert 0.95 < result.discharge_rate / local.discharge_rate < 1.0
