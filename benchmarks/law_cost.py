@@ -14,7 +14,7 @@ attempts); ``--repeats`` runs each several times and the tables give medians. Wr
 benchmarks/results/law_cost.json and .md (``--out``) with the commit and date.
 
     python benchmarks/law_cost.py [--sizes wedge30=0.002,0.0011 cone30=0.001,0.00055]
-        [--laws local dilatant nonlocal nonlocal_dilatant nonlocal_newton nonlocal_dilatant_newton] [--repeats 1] [--timeout 1800] [--A 0.5] [--stabilization 0]
+        [--laws local dilatant nonlocal nonlocal_dilatant nonlocal_newton nonlocal_dilatant_newton] [--repeats 1] [--timeout 1800] [--A 0.5] [--kink-width 0] [--stabilization 0]
 """
 
 from __future__ import annotations
@@ -41,14 +41,14 @@ LAWS = ("local", "dilatant", "nonlocal", "nonlocal_dilatant", "nonlocal_newton",
 instead of the staggered scheme."""
 
 
-def _one(case_name, size, law, A, queue, stabilization=0.0):
+def _one(case_name, size, law, A, queue, stabilization=0.0, kink_width=0.0):
     try:
-        queue.put(_measure(case_name, size, law, A, stabilization))
+        queue.put(_measure(case_name, size, law, A, stabilization, kink_width))
     except Exception as exc:  # report the failure instead of hanging the parent
         queue.put({"error": f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"})
 
 
-def _measure(case_name, size, law, A, stabilization=0.0):
+def _measure(case_name, size, law, A, stabilization=0.0, kink_width=0.0):
     from hopperfem.cases import load_case
     from hopperfem.flow import SolverOptions, hopper_conditions, solve_steady
     from hopperfem.fluidity import FluidityOptions, Nonlocal, solve_nonlocal
@@ -81,7 +81,7 @@ def _measure(case_name, size, law, A, stabilization=0.0):
             else:
                 local = MuI(**CALIBRATED, solid_fraction=LOCAL_SOLID_FRACTION)
             try:
-                nonlocal_result = solve_nonlocal(mesh, local, Nonlocal(A=A), bcs, options,
+                nonlocal_result = solve_nonlocal(mesh, local, Nonlocal(A=A, kink_width=kink_width), bcs, options,
                                                  FluidityOptions(scheme=scheme), linear_solver=solver)
             except Exception as exc:
                 row["outer_iterations"] = len(getattr(exc, "history", []))
@@ -162,9 +162,10 @@ def profile(history, path, timings, solver) -> dict:
     return out
 
 
-def run(case_name, size, law, A, timeout, stabilization=0.0):
+def run(case_name, size, law, A, timeout, stabilization=0.0, kink_width=0.0):
     queue = mp.get_context("spawn").Queue()
-    proc = mp.get_context("spawn").Process(target=_one, args=(case_name, size, law, A, queue, stabilization))
+    proc = mp.get_context("spawn").Process(target=_one, args=(case_name, size, law, A, queue, stabilization,
+                                                              kink_width))
     proc.start()
     try:
         row = queue.get(timeout=timeout)
@@ -209,7 +210,8 @@ def markdown(summary, record, args, rows=None):
 
     out = ["# Cost of each law against the local mu(I)", "", markdown_line(record), "",
            f"Machine: {platform.node()} ({platform.processor() or platform.machine()}), shared; "
-           f"repeats {args.repeats} (medians); nonlocal A = {args.A}; dilatant pressure-jump stabilization gamma = "
+           f"repeats {args.repeats} (medians); nonlocal A = {args.A}, kink width {args.kink_width}; "
+           "dilatant pressure-jump stabilization gamma = "
            f"{args.stabilization}; Coulomb wall mu_w = {WALL_FRICTION}; "
            "calibrated constants (module docstring).", "",
            "| case | element size [m] | unknowns | law | converged | wall [s] | CPU [s] | x local (wall) "
@@ -261,6 +263,8 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--timeout", type=float, default=1800.0, help="[s] per solve")
     parser.add_argument("--A", type=float, default=0.5, help="nonlocal amplitude")
+    parser.add_argument("--kink-width", type=float, default=0.0,
+                        help="the nonlocal laws' smoothed yield kink (hopperfem.fluidity.Nonlocal.kink_width)")
     parser.add_argument("--stabilization", type=float, default=0.0,
                         help="gamma of the dilatant law's pressure-jump stabilization (hopperfem.stabilization; "
                              "the comparison uses 2.5; default 0)")
@@ -282,7 +286,8 @@ def main(argv=None):
         for size in case_sizes:
             for _ in range(args.repeats):
                 for law in args.laws:  # side by side: every law at this size before the next
-                    row = {**run(case_name, size, law, args.A, args.timeout, args.stabilization),
+                    row = {**run(case_name, size, law, args.A, args.timeout, args.stabilization,
+                                 args.kink_width),
                            "provenance": record}
                     print(json.dumps(row), flush=True)
                     rows.append(row)
