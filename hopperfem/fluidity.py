@@ -159,10 +159,7 @@ def _inertial_with_derivative(mu, mu_s, mu_2, I_0, kink_width):
     with np.errstate(divide="ignore", invalid="ignore"):
         gap = np.where(below, mu_2 - mu, 1.0)
         value = np.where(np.isnan(mu), np.nan, np.where(below, I_0 * excess / gap, np.inf))
-        if kink_width > 0:
-            slope = np.where(below, I_0 * (d_excess / gap + excess / gap**2), 0.0)
-        else:
-            slope = np.where(below & (x > 0), I_0 * (mu_2 - mu_s) / gap**2, 0.0)
+        slope = np.where(below, I_0 * (d_excess / gap + excess / gap**2), 0.0)
     return value, slope
 
 
@@ -189,18 +186,13 @@ def local_fluidity_with_derivatives(mu, pressure, law: MuI, kink_width: float = 
     pressure = np.asarray(pressure, dtype=float)
     rate_scale = np.sqrt(np.maximum(pressure, 0.0) / law.particle_density)
     inertial, d_raw = _inertial_with_derivative(mu, law.mu_s, law.mu_2, law.I_0, kink_width)
-    above = (mu > law.mu_s) if kink_width == 0 else np.isfinite(mu) | (mu > law.mu_s)
+    above = (mu > law.mu_s) if kink_width == 0 else np.full(mu.shape, True)  # smoothed: creeps below mu_s
     flowing = above & (mu < law.mu_2)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         ratio4 = (inertial / INERTIAL_NUMBER_CAP) ** 4
         bounded = np.where(np.isinf(inertial), INERTIAL_NUMBER_CAP, inertial / (1.0 + ratio4) ** 0.25)
-        # d I_c / d I = (1 + (I / cap)^4)^(-5/4);  d I / d mu = I_0 (mu_2 - mu_s) / (mu_2 - mu)^2
-        # for the exact kink (written out), the smoothed one's from _inertial_with_derivative
-        if kink_width == 0:
-            d_inertial = np.where(flowing, (1.0 + ratio4) ** -1.25 * law.I_0 * (law.mu_2 - law.mu_s)
-                                  / (law.mu_2 - mu) ** 2, 0.0)
-        else:
-            d_inertial = np.where(flowing, (1.0 + ratio4) ** -1.25 * d_raw, 0.0)
+        # d I_c / d I = (1 + (I / cap)^4)^(-5/4)
+        d_inertial = np.where(flowing, (1.0 + ratio4) ** -1.25 * d_raw, 0.0)
         capped = capped_friction(mu, law)
         scale = rate_scale / (law.grain_diameter * capped)
         value = scale * bounded
@@ -779,11 +771,35 @@ def stress_ratio(problem, material, x, reg) -> tuple[np.ndarray, np.ndarray]:
     f = problem.fields(x)
     gamma_sq = problem.shear_rate_squared(f)
     eta = material.viscosity(gamma_sq, f[3], reg).eta
-    pressure = material.confinement(f[3])[0] if hasattr(material, "confinement") else f[3]
+    pressure = confinement_of(material, f[3])[0]
+    return ratio_of_stress(eta, gamma_sq, pressure, reg), pressure
+
+
+def confinement_of(material, pressure) -> tuple[np.ndarray, np.ndarray]:
+    """``(p, d p / d p_raw)``: the law's confinement (:meth:`hopperfem.material.MuPhiI.confinement`)
+    where it has one, else the pressure itself (derivative 1)."""
+    if hasattr(material, "confinement"):
+        return material.confinement(pressure)
+    pressure = np.asarray(pressure, dtype=float)
+    return pressure, np.ones_like(pressure)
+
+
+def ratio_of_stress(eta, gamma_sq, pressure, reg) -> np.ndarray:
+    """``mu = (eta - eta_min)+ |gamma_dot| / p`` at points (``inf`` where ``p <= 0``): the stress
+    ratio of :func:`stress_ratio` from the viscosity, the rate squared and the confinement."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        mu = np.where(pressure > 0, np.maximum(eta - reg.eta_min, 0.0) * np.sqrt(gamma_sq) / pressure,
-                      np.inf)
-    return mu, pressure
+        return np.where(pressure > 0, np.maximum(eta - reg.eta_min, 0.0) * np.sqrt(gamma_sq) / pressure,
+                        np.inf)
+
+
+def _fluidity_of(fluid, mu, pressure, law, model, xi_max, kink_width):
+    """``(g_loc, xi, g, P g_loc)`` of the state's ``mu`` and ``p``: the local fluidity, the
+    cooperativity length and the fluidity problem's solution with the projection
+    (:meth:`FluidityProblem.solve_with_projection`)."""
+    g_loc = local_fluidity(mu, pressure, law, kink_width)
+    xi = cooperativity_length(capped_friction(mu, law), law.mu_s, law.grain_diameter, model.A, xi_max)
+    g, projected = fluid.solve_with_projection(g_loc, 1.0 / xi**2)
+    return g_loc, xi, g, projected
 
 
 def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None,
@@ -836,6 +852,13 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
     if fluid.quadrature_shape != evaluation.assembler.dx.shape:
         raise RuntimeError("internal error: fluidity and flow quadrature points differ")
     xi_max = model.length_cap(law.grain_diameter)
+    inertia = 1.0 if options.inertia else 0.0
+    reduce = evaluation.constraints.transform.T.tocsr()
+    evaluation.material = local
+    r_ref = float(np.linalg.norm(reduce @ evaluation.residual(evaluation.constraints.lift, reg, inertia))) or 1.0
+    if fo.scheme == "newton":
+        return _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_solver, geometry,
+                             evaluation, fluid, reg, inertia, r_ref, x, mu, pressure, flow_iterations, xi_max)
     correction = np.zeros(fluid.quadrature_shape)
     weight = np.sqrt(fluid.basis.dx * kinematics.weight(evaluation.x_quad, options.axisymmetric))
     mixer = AndersonMixing(fo.anderson_depth, fo.relaxation, weight)
@@ -843,18 +866,9 @@ def solve_nonlocal(mesh, law, model: Nonlocal, boundary_conditions, options=None
     changes, halvings = [], []
     inner = dataclasses.replace(options, max_ptc_iterations=min(options.max_ptc_iterations,
                                                                 fo.momentum_ptc_iterations))
-    inertia = 1.0 if options.inertia else 0.0
-    reduce = evaluation.constraints.transform.T.tocsr()
-    evaluation.material = local
-    r_ref = float(np.linalg.norm(reduce @ evaluation.residual(evaluation.constraints.lift, reg, inertia))) or 1.0
     history: list[IterationRecord] = []
-    if fo.scheme == "newton":
-        return _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_solver, geometry,
-                             evaluation, fluid, reg, inertia, r_ref, x, mu, pressure, flow_iterations, xi_max)
     for iteration in range(1, fo.max_iterations + 1):
-        g_loc = local_fluidity(mu, pressure, law, kink)
-        xi = cooperativity_length(capped_friction(mu, law), law.mu_s, law.grain_diameter, model.A, xi_max)
-        g, projected = fluid.solve_with_projection(g_loc, 1.0 / xi**2)
+        g_loc, xi, g, projected = _fluidity_of(fluid, mu, pressure, law, model, xi_max, kink)
         target = fluid.interpolate(g - projected)  # the nonlocal correction g - P g_loc
         if not np.all(np.isfinite(g)):
             raise SolveDivergedError(f"nonlocal fluidity: non-finite fluidity at outer iteration "
@@ -917,9 +931,7 @@ def _solve_newton(mesh, law, model, boundary_conditions, options, fo, linear_sol
     solver = linear_solver or default_linear_solver()
     driver = ContinuationDriver(evaluation, solver, options)
     coupled = CoupledFluidity(driver, fluid, law, model.A, xi_max, reg, inertia, model.kink_width)
-    g_loc = local_fluidity(mu, pressure, law, model.kink_width)
-    xi = cooperativity_length(capped_friction(mu, law), law.mu_s, law.grain_diameter, model.A, xi_max)
-    g, projected = fluid.solve_with_projection(g_loc, 1.0 / xi**2)
+    _, _, g, projected = _fluidity_of(fluid, mu, pressure, law, model, xi_max, model.kink_width)
     z0 = np.concatenate([driver.TT @ (x - evaluation.constraints.lift), g, g - projected])
     history: list[IterationRecord] = []
     z, loc, history = solve_monolithic(coupled, z0, solver, fo.rtol, fo.change_rtol, fo.max_iterations,

@@ -39,8 +39,8 @@ import scipy.sparse as sp
 from skfem import BilinearForm, LinearForm, asm
 
 from hopperfem import kinematics
-from hopperfem.fluidity import (frozen_correction_law, inverse_xi_squared,
-                                local_fluidity_with_derivatives)
+from hopperfem.fluidity import (confinement_of, frozen_correction_law, inverse_xi_squared,
+                                local_fluidity_with_derivatives, ratio_of_stress)
 from hopperfem.nonlinear import IterationRecord, SolveDivergedError
 
 
@@ -116,17 +116,14 @@ class CoupledFluidity:
         pressure = f[3]
         visc = material.viscosity(gamma_sq, pressure, reg)
         d_eta = material.correction_derivative(gamma_sq, pressure, reg)
-        if hasattr(material, "confinement"):
-            conf, d_conf = material.confinement(pressure)
-        else:
-            conf, d_conf = pressure, np.ones_like(pressure)
+        conf, d_conf = confinement_of(material, pressure)
+        mu = ratio_of_stress(visc.eta, gamma_sq, conf, reg)
         gamma = np.sqrt(gamma_sq)
         positive = conf > 0
         safe = np.where(positive, conf, 1.0)
         excess = visc.eta - reg.eta_min
         active = positive & (excess > 0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            mu = np.where(positive, np.maximum(excess, 0.0) * gamma / safe, np.inf)
             half_rate = np.where(gamma > 0, 0.5 * excess / np.where(gamma > 0, gamma, 1.0), 0.0)
         mu_g = np.where(active, (visc.d_gamma_sq * gamma + half_rate) / safe, 0.0)
         mu_p = np.where(active, (visc.d_pressure * gamma - np.where(active, mu, 0.0) * d_conf) / safe, 0.0)
@@ -145,10 +142,11 @@ class CoupledFluidity:
         loc = self._local(x, h)
         self.problem.material = loc["material"]
         r_m = self.driver._residual(y, self.reg, self.inertia)
-        r_g, r_h = self._fluidity_residual(g, h, loc)
+        r_g, r_h, _ = self._fluidity_residual(g, h, loc)
         return r_m, r_g, r_h, loc
 
     def _fluidity_residual(self, g, h, loc):
+        """``(R_g, R_h, g at the quadrature points)``."""
         t0 = time.perf_counter()
         fluid, src = self.fluid, self._forms["source"]
         kg = fluid.stiffness @ g
@@ -156,7 +154,7 @@ class CoupledFluidity:
         r_g = kg + asm(src, fluid.basis, f=loc["c"] * (g_q - loc["g_loc"]))
         r_h = kg + asm(src, fluid.basis, f=loc["c"] * loc["h"])
         self.assembly_time += time.perf_counter() - t0
-        return r_g, r_h
+        return r_g, r_h, g_q
 
     def linearize(self, z):
         """``(R_m, R_g, R_h, J, local)`` with ``J`` the sparse Jacobian on ``z``."""
@@ -166,10 +164,9 @@ class CoupledFluidity:
         self.problem.material = loc["material"]
         r_m, j_mm, _ = self.driver._linearize(y, self.reg, self.inertia, newton=True)
         t0 = time.perf_counter()
-        r_g, r_h = self._fluidity_residual(g, h, loc)
+        r_g, r_h, g_q = self._fluidity_residual(g, h, loc)
         problem, fluid, forms = self.problem, self.fluid, self._forms
         gb, ub, pb = fluid.basis, problem.ubasis, problem.pbasis
-        g_q = fluid.interpolate(g)
         c, c_mu = loc["c"], loc["c_mu"]
         # R_g's pointwise term s_g = c (g - g_loc), R_h's s_h = c h: their derivatives in mu and p
         sg_mu = c_mu * (g_q - loc["g_loc"]) - c * loc["gl_mu"]
