@@ -3441,3 +3441,69 @@ def test_rolling_friction_line_of_docs_calibration_and_coupling_is_the_records()
     assert abs(at[main["hopper"]] - main["upward"]) < 0.005
     _assert_says(_flat((ROOT / "docs" / "coupling.md").read_text()), [_flat(c) for c in coupling],
                  "docs/coupling.md", "wall_cell_steady.json, wall_contacts.json")
+
+
+# --- the monolithic Newton and the smoothed yield kink: law_cost_newton and law_cost_kink.
+
+def test_law_cost_newton_and_kink_numbers_in_readme_and_docs_fluidity_are_the_records():
+    newton, kink = _load("law_cost_newton.json"), _load("law_cost_kink.json")
+
+    def row(record, case, law):
+        (r,) = [r for r in record["rows"] if r["case"] == case and r["law"] == law]
+        return r
+
+    def ratio(record, case, law):
+        (r,) = [r for r in record["summary"] if r["case"] == case and r["law"] == law]
+        return r["cpu_vs_local"]
+
+    failed = [row(newton, case, law) for case in ("cone30", "wedge30")
+              for law in ("nonlocal_newton", "nonlocal_dilatant_newton")]
+    assert not any(r["converged"] for r in failed)
+    cpu = sorted(r["cpu_seconds"] for r in failed)
+    # law_cost_newton predates the option: the exact kink
+    assert kink["arguments"]["kink_width"] == 0.01 and newton["arguments"].get("kink_width", 0.0) == 0.0
+    cone, wedge = row(kink, "cone30", "nonlocal"), row(kink, "wedge30", "nonlocal")
+    dil, dil_exact = row(kink, "wedge30", "nonlocal_dilatant"), row(newton, "wedge30", "nonlocal_dilatant")
+    n_local, n_dil = row(kink, "wedge30", "nonlocal_newton"), row(kink, "wedge30", "nonlocal_dilatant_newton")
+    assert all(r["converged"] for r in (cone, wedge, dil, n_local, n_dil))
+    assert not row(kink, "cone30", "nonlocal_newton")["converged"]
+    dil_cone = row(kink, "cone30", "nonlocal_dilatant")
+    assert not dil_cone["converged"] and "stopped at 0.9999" in dil_cone["error"]
+    readme = _flat((ROOT / "README.md").read_text())
+    assert (f"`--laws nonlocal_newton nonlocal_dilatant_newton`, {newton['provenance']['commit'][:7]}, "
+            f"{newton['provenance']['date'][:10]}, a clean clone, "
+            f"`law_cost_newton.*`, docs/fluidity.md) fails on the 3.2k cone and the 7.6k wedge, local and "
+            f"dilatant ({cpu[0]:.0f}–{cpu[-1]:.0f} s CPU); with the smoothed yield kink (`--kink-width "
+            f"{kink['arguments']['kink_width']:g}`, {kink['provenance']['commit'][:7]}, `law_cost_kink.*`) the "
+            f"staggered nonlocal law converges on both ({cone['cpu_seconds']:.1f} s, "
+            f"{ratio(kink, 'cone30', 'nonlocal'):.1f}×; {wedge['cpu_seconds']:.1f} s, "
+            f"{ratio(kink, 'wedge30', 'nonlocal'):.1f}×) and Newton on the wedge "
+            f"({n_local['cpu_seconds']:.1f} s)") in readme
+    doc = _flat(_doc("fluidity.md"))
+    for claim in [
+        f"`law_cost_newton.*`, {newton['provenance']['commit'][:7]}) it fails on every case",
+        f"the dilatant law ({cpu[0]:.0f}–{cpu[-1]:.0f} s CPU)",
+        f"(`law_cost_kink.*`, {kink['provenance']['commit'][:7]}, clean clone, κ = {kink['arguments']['kink_width']:g}",
+        f"cone30 3.2k in {cone['outer_iterations']} outer iterations, {cone['cpu_seconds']:.1f} s CPU "
+        f"({ratio(kink, 'cone30', 'nonlocal'):.1f}× local), W {cone['discharge_rate']:.4f} kg/s",
+        f"wedge30 7.6k in {wedge['outer_iterations']}, {wedge['cpu_seconds']:.1f} s "
+        f"({ratio(kink, 'wedge30', 'nonlocal'):.1f}×), W {wedge['discharge_rate']:.2f} kg/(s m)",
+        f"the wedge in {dil['outer_iterations']} ({dil['cpu_seconds']:.1f} s against "
+        f"{dil_exact['cpu_seconds']:.1f} s with the exact kink), W {dil['discharge_rate']:.2f}",
+        f"(local {n_local['outer_iterations']} iterations, {n_local['cpu_seconds']:.1f} s; dilatant "
+        f"{n_dil['outer_iterations']}, {n_dil['cpu_seconds']:.1f} s;",
+    ]:
+        assert claim in doc, claim
+
+
+def test_the_discharge_record_of_the_2026_12_18_machine_in_docs_dem_is_the_record():
+    m2 = _load("dem_discharge_machine2.json")
+    by_d = {round(1e3 * x["outlet_m"]): x for x in m2["results"]}
+    med = {D: x["median"] for D, x in by_d.items()}
+    assert f"{med[20]['rest']['ms_per_step']:.3f}" == f"{med[40]['rest']['ms_per_step']:.3f}"  # "for both"
+    assert (f"(`dem_discharge_machine2.*`, {m2['provenance']['commit'][:7]}, the dem_walls benchmark on the other "
+            f"core) the ratio is **{by_d[20]['ratio_discharge_to_rest']:.2f} at D = 20 mm and "
+            f"{by_d[40]['ratio_discharge_to_rest']:.2f} at D = 40 mm** (rest {med[20]['rest']['ms_per_step']:.3f} "
+            f"ms/step for both, discharge {med[20]['discharge']['ms_per_step']:.3f} and "
+            f"{med[40]['discharge']['ms_per_step']:.3f}; {med[20]['discharge']['rebuilds_per_1000']:.0f} and "
+            f"{med[40]['discharge']['rebuilds_per_1000']:.0f} list builds per 1000 steps)") in _flat(_doc("dem.md"))
