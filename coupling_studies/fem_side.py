@@ -11,7 +11,9 @@ Models (``FemOptions.model``, :data:`MODELS`):
 * ``"nonlocal"``: the nonlocal granular fluidity of `hopperfem.fluidity` on the local law, with
   amplitude ``FemOptions.nonlocal_A`` (None: the comparison takes A from the calibration's h_stop
   fit, `coupling_studies.hopper_comparison.nonlocal_amplitude`), started from the local solution
-  when one is given;
+  when one is given, with the yield kink of its ``I_loc`` smoothed over ``FemOptions.nonlocal_kink_width``
+  (`hopperfem.fluidity.Nonlocal.kink_width`; the staggered scheme stalls on the calibrated hoppers
+  with the exact kink, docs/fluidity.md);
 * ``"nonlocal_dilatant"``: the same fluidity on the dilatant law (``"dilatant"``'s Φ(I) and
   stabilization), started from the dilatant solution when one is given.
 
@@ -53,11 +55,16 @@ DEFAULT_NONLOCAL_A = 0.5
 #: stalls on the standard wedge and cone meshes (docs/flow.md).
 DILATANT_STABILIZATION = 2.5
 
+#: kink width of the nonlocal models' I_loc (`hopperfem.fluidity.Nonlocal.kink_width`): with the
+#: exact kink the staggered scheme stalls on the calibrated cone30 and wedge30, with 0.01 it
+#: converges (benchmarks/results/law_cost_kink).
+NONLOCAL_KINK_WIDTH = 0.01
+
 
 @dataclass(frozen=True)
 class FemOptions:
     """The FEM side: mesh sizes [m] (None = the case's), solver continuation, the model
-    (:data:`MODELS`), the nonlocal amplitude A and the tolerances of its outer iteration, and
+    (:data:`MODELS`), the nonlocal amplitude A, kink width and the tolerances of its outer iteration, and
     the pressure-jump stabilization gamma of the dilatant model's continuity equation
     (`hopperfem.stabilization`; the other models have none). ``wall_continuation``: when the
     dilatant law fails at the wall friction μ_w, solve it at the particle–wall friction μ_pw (the
@@ -72,6 +79,7 @@ class FemOptions:
     nonlocal_A: float | None = None
     nonlocal_rtol: float = 1e-4
     nonlocal_max_iterations: int = 100
+    nonlocal_kink_width: float = NONLOCAL_KINK_WIDTH
     pressure_jump_stabilization: float = DILATANT_STABILIZATION
     wall_continuation: bool = True
 
@@ -82,6 +90,9 @@ class FemOptions:
                                                 and not isinstance(self.nonlocal_A, bool) and self.nonlocal_A >= 0):
             raise ValueError(f"nonlocal_A = {self.nonlocal_A!r} is outside the allowed range [0, inf) or None "
                              "(from the calibration)")
+        k = self.nonlocal_kink_width
+        if not (isinstance(k, (int, float)) and not isinstance(k, bool) and 0 <= k < 0.1):
+            raise ValueError(f"nonlocal_kink_width = {k!r} is outside the allowed range [0, 0.1)")
 
     def to_dict(self):
         return asdict(self)
@@ -214,12 +225,12 @@ def solve_fem(geometry, mesh, cp, o: FemOptions, progress: bool = False, local: 
         A, nonlocal_A_source = DEFAULT_NONLOCAL_A, f"the documented default {DEFAULT_NONLOCAL_A:g} (not calibrated)"
     else:
         A = float(o.nonlocal_A)
-    model = Nonlocal(A=A)
+    model = Nonlocal(A=A, kink_width=o.nonlocal_kink_width)
     fo = FluidityOptions(rtol=o.nonlocal_rtol, change_rtol=o.nonlocal_rtol, max_iterations=o.nonlocal_max_iterations,
                          progress=progress)
     start = local.flow if local is not None and local.model == NONLOCAL_BASE[o.model] else None
     res = solve_nonlocal(mesh, law, model, bcs, options, fo, geometry=geometry, local_result=start)
-    info = {"A": model.A, "xi_max": model.length_cap(cp.grain_diameter), "outer_iterations": len(res.history),
+    info = {"A": model.A, "kink_width": model.kink_width, "xi_max": model.length_cap(cp.grain_diameter), "outer_iterations": len(res.history),
             "fluidity_changes_last": float(res.fluidity_changes[-1]) if res.fluidity_changes else None,
             "step_halvings": len(res.step_halvings),
             "A_source": nonlocal_A_source or "FemOptions.nonlocal_A (given)"}

@@ -490,6 +490,9 @@ def provenance(pre: Prepared, model: str, fem_solution=None) -> dict:
     if is_nonlocal(model):
         A, source = nonlocal_amplitude(pre.options.fem, pre.calibration)
         table["nonlocal_A"] = {"value": A, "source": source}
+        table["nonlocal_kink_width"] = {"value": pre.options.fem.nonlocal_kink_width,
+                                        "source": "FemOptions.nonlocal_kink_width (a numerical smoothing of the "
+                                                  "yield kink of I_loc, not a material constant)"}
     if not has_dilatancy(model):
         table.pop("phi_max")
         table.pop("I_phi")

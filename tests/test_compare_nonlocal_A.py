@@ -41,3 +41,31 @@ def test_without_an_h_stop_fit_the_default_is_used_and_said(tmp_path):
     calib = rheometer_calibration(options, None, False)
     A, source = nonlocal_amplitude(FemOptions(), calib)
     assert A == DEFAULT_NONLOCAL_A and "not calibrated" in source and "no closed bracket" in source
+
+
+@pytest.mark.parametrize("bad", [-0.01, 0.1, float("nan"), "0.01", True])
+def test_a_bad_nonlocal_kink_width_is_named_with_its_range(bad):
+    with pytest.raises(ValueError, match=r"nonlocal_kink_width = .* \[0, 0\.1\)"):
+        FemOptions(nonlocal_kink_width=bad)
+
+
+def test_the_outlet_study_takes_A_from_the_calibration_unless_given_and_passes_the_kink_width():
+    """The recorded study config gives no A (each case's FemOptions.nonlocal_A is None, so the
+    comparison takes the calibration's fit) and the kink width its cases solve with."""
+    import tomllib
+
+    from coupling_studies.studies import study_from_dict
+
+    root = Path(__file__).resolve().parents[1]
+    config = tomllib.loads((root / "coupling_studies" / "studies" / "configs" / "outlet_study.toml").read_text())
+    study = study_from_dict({"study": config["study"], **config["parameters"]})
+    cases = study.cases()
+    assert cases and all(c["nonlocal_A"] is None and c["nonlocal_kink_width"] == 0.01 for c in cases)
+    from coupling_studies.studies.outlet_study import OutletStudy
+
+    given = OutletStudy(wedge_outlets=(0.02,), cone_outlets=(), nonlocal_A=0.7).cases()
+    assert all(c["nonlocal_A"] == 0.7 for c in given)
+    with pytest.raises(ValueError, match="nonlocal_A = -0.1"):
+        OutletStudy(wedge_outlets=(0.02,), nonlocal_A=-0.1)
+    with pytest.raises(ValueError, match="nonlocal_kink_width = 0.2"):
+        OutletStudy(wedge_outlets=(0.02,), nonlocal_kink_width=0.2)

@@ -104,6 +104,8 @@ def test_quick_study_end_to_end(quick_run):
     prov = summary["inputs"]["wedge"]["local"]
     assert prov["wall_friction"]["source"] and prov["fill_height"]["value"] == pytest.approx(0.046, abs=1e-3)
     assert prov["nonlocal_A"]["value"] == 0.5 if "nonlocal_A" in prov else True
+    nl = summary["inputs"]["wedge"]["nonlocal"]
+    assert nl["nonlocal_A"]["value"] == 0.5 and nl["nonlocal_kink_width"]["value"] == 0.01
 
 
 def test_quick_study_rerun_from_the_cache_gives_the_same_numbers(quick_run):

@@ -15,7 +15,7 @@ import numpy as np
 #: The standard case each study geometry starts from (its half-angle, slab depth, mesh).
 BASE_CASES = {"wedge": "wedge30", "cone": "cone30"}
 
-from coupling_studies.fem_side import MODELS  # noqa: F401  (the study's models)
+from coupling_studies.fem_side import MODELS, NONLOCAL_KINK_WIDTH  # noqa: F401  (the study's models)
 
 #: Source files whose fingerprint keys the study's case cache (the DEM runs themselves are keyed
 #: by their parameters and `coupling_studies.dem_side.DEM_SETUP_VERSION` in the RunCache).
@@ -85,7 +85,8 @@ def _row(geometry, D, d, model, res, W_dem, W_dem_err, extra):
 
 def outlet_case(geometry: str, outlet_size: float, model: str, bin_ratio: float, bin_clearance: float,
                 bin_height_factor: float, quick: bool = False, calibration: str = "rheometer",
-                calibration_file: str = "", nonlocal_A: float = 0.5, nonlocal_rtol: float = 1e-4,
+                calibration_file: str = "", nonlocal_A: float | None = None,
+                nonlocal_kink_width: float = NONLOCAL_KINK_WIDTH, nonlocal_rtol: float = 1e-4,
                 dem_cache: str = "", keep_fields: bool = False, seed: int = 1, calibration_sha: str = "") -> dict:
     """One study case: the DEM hopper (RunCache at ``dem_cache``, "" = the comparison's default: the
     first case of a hopper runs it, the others read it) against one ``model``. Returns {"rows":
@@ -106,7 +107,8 @@ def outlet_case(geometry: str, outlet_size: float, model: str, bin_ratio: float,
     kind = "wedge" if geometry == "wedge" else "conical"
     fields = {"outlet_width" if geometry == "wedge" else "outlet_diameter": geom.outlet_size,
               "bin_width" if geometry == "wedge" else "bin_diameter": geom.bin_size, "bin_height": geom.bin_height}
-    fem = dataclasses.replace(opts.fem, nonlocal_A=float(nonlocal_A), nonlocal_rtol=float(nonlocal_rtol))
+    fem = dataclasses.replace(opts.fem, nonlocal_A=None if nonlocal_A is None else float(nonlocal_A),
+                              nonlocal_kink_width=float(nonlocal_kink_width), nonlocal_rtol=float(nonlocal_rtol))
     opts = dataclasses.replace(opts, geometry_overrides={kind: fields}, fem=fem)
     results = compare_models(BASE_CASES[geometry], opts, models=(model,))
     first = next((r for r in results.values() if "error" not in r), None)

@@ -28,7 +28,7 @@ import numpy as np
 from coupling_studies.studies.common import as_subset, as_tuple, register
 
 from coupling_studies.studies.outlet_cases import (  # noqa: F401  (the study's case function and names)
-    BASE_CASES, CODE_MODULES, MODELS, file_sha, outlet_case, study_geometry)
+    BASE_CASES, CODE_MODULES, MODELS, NONLOCAL_KINK_WIDTH, file_sha, outlet_case, study_geometry)
 
 
 @register
@@ -42,7 +42,8 @@ class OutletStudy:
     wedge_bin_height_factor, cone_bin_height_factor : bin height / bin size
     quick : the comparison's quick mode (tiny DEM, coarse mesh, DESIGN.md constants)
     calibration : "rheometer" | "design" ("" = the mode's default); calibration_file : a calibration.json
-    nonlocal_A, nonlocal_rtol : the nonlocal model's amplitude (not calibrated) and outer tolerance
+    nonlocal_A : the nonlocal model's amplitude (None: the calibration's h_stop fit)
+    nonlocal_kink_width, nonlocal_rtol : the nonlocal models' smoothed yield kink and outer tolerance
     dem_cache : RunCache root of the DEM runs ("" = $HOPPERFEM_CACHE or results/cache)
     seed : DEM packing seed
     """
@@ -60,7 +61,8 @@ class OutletStudy:
     quick: bool = False
     calibration: str = ""
     calibration_file: str = ""
-    nonlocal_A: float = 0.5
+    nonlocal_A: float | None = None
+    nonlocal_kink_width: float = NONLOCAL_KINK_WIDTH
     nonlocal_rtol: float = 1e-4
     dem_cache: str = ""
     seed: int = 1
@@ -78,9 +80,13 @@ class OutletStudy:
         for f in ("bin_ratio", "wedge_bin_height_factor", "cone_bin_height_factor", "nonlocal_rtol"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"{f} = {getattr(self, f)!r} must be > 0")
-        for f in ("wedge_bin_clearance", "cone_bin_clearance", "nonlocal_A"):
+        for f in ("wedge_bin_clearance", "cone_bin_clearance"):
             if not getattr(self, f) >= 0:
                 raise ValueError(f"{f} = {getattr(self, f)!r} must be >= 0")
+        if self.nonlocal_A is not None and not self.nonlocal_A >= 0:
+            raise ValueError(f"nonlocal_A = {self.nonlocal_A!r} must be >= 0 or absent (the calibration's fit)")
+        if not 0 <= self.nonlocal_kink_width < 0.1:
+            raise ValueError(f"nonlocal_kink_width = {self.nonlocal_kink_width!r} must lie in [0, 0.1)")
         if self.calibration not in ("", "rheometer", "design"):
             raise ValueError(f"calibration = {self.calibration!r} must be '', 'rheometer' or 'design'")
 
@@ -103,7 +109,8 @@ class OutletStudy:
                     out.append(dict(geometry=geometry, outlet_size=D, model=model, bin_ratio=self.bin_ratio,
                                     bin_clearance=clearance, bin_height_factor=hf, quick=self.quick,
                                     calibration=self.calibration, calibration_file=self.calibration_file,
-                                    nonlocal_A=self.nonlocal_A, nonlocal_rtol=self.nonlocal_rtol,
+                                    nonlocal_A=self.nonlocal_A, nonlocal_kink_width=self.nonlocal_kink_width,
+                                    nonlocal_rtol=self.nonlocal_rtol,
                                     dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed,
                                     calibration_sha=file_sha(self.calibration_file)))
         # the cheap local solves first, the nonlocal ones (tens of outer iterations) last
@@ -121,8 +128,8 @@ class OutletStudy:
             rows += r.value["rows"]
             if "fields" in r.value:
                 fields.setdefault(p["geometry"], (p["outlet_size"], {}))[1].update(r.value["fields"])
-            if "inputs" in r.value and p["geometry"] not in inputs:
-                inputs[p["geometry"]] = r.value["inputs"]
+            for model, prov in r.value.get("inputs", {}).items():  # each model's inputs, from its first case
+                inputs.setdefault(p["geometry"], {}).setdefault(model, prov)
         for row in rows:
             row.update(targets(row))
         rows.sort(key=lambda q: (q["geometry"], q["D_over_d"], MODELS.index(q["model"])))
