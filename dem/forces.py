@@ -12,9 +12,11 @@ but never on thread scheduling, and ``n_chunks = 1`` is the single-thread mode.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
+from numba.extending import overload
 
 from dem.contact import contact_force, rolling_torque
 from dem.params import HERTZ_MINDLIN, ROLL_OFF
@@ -150,25 +152,72 @@ def _pair_chunk_any(x, v, omega, radius, mass, inertia, material, pair_table, mo
                      row_lo, row_hi, fb, tb)
 
 
-@njit(cache=True)
-def pair_chunk(x, v, omega, radius, mass, inertia, material, pair_table, model, rolling, dt,
-               box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
-    """Rows [row_lo, row_hi) of the half list into fb, tb (`pair_loop`); returns the number of
-    touching pairs. The default model (hertz_mindlin, no rolling resistance) runs a variant
-    compiled for it, plain or Lees–Edwards (`dem.space.lees_edwards`): measured on the settled
-    5,000-grain bed, the loop with run-time model branches costs ~1.7x as much. Every other
-    combination runs the one run-time variant, so no combination compiles its own kernels."""
+class PlainPairs(NamedTuple):
+    """`pair_chunk` variant: hertz_mindlin without rolling resistance in a plain box."""
+    code: int = 0
+
+
+class SlidingPairs(NamedTuple):
+    """`pair_chunk` variant: hertz_mindlin without rolling resistance, Lees–Edwards images."""
+    code: int = 1
+
+
+class AnyPairs(NamedTuple):
+    """`pair_chunk` variant: any contact and rolling codes (run-time branches)."""
+    code: int = 2
+
+
+def pair_variant(model: int, rolling: int, sliding: bool):
+    """The `pair_chunk` variant of a run: `PlainPairs` or `SlidingPairs` (``sliding``:
+    `dem.space.lees_edwards` of the box) for the default model (hertz_mindlin, no rolling
+    resistance), `AnyPairs` for every other combination. Measured on the settled 5,000-grain
+    bed, the loop with run-time model branches costs ~1.7x the constant-code one.
+
+    The variant is passed to the compiled step loops as a value whose numba *type* names it, so
+    that a loop compiles (and caches) the one pair kernel it runs, not all three: each costs
+    seconds of a cold start (benchmarks/results/compile_time.md). An integer would need
+    ``numba.literally``, which retypes the loop on every call from Python."""
     if model == HERTZ_MINDLIN and rolling == ROLL_OFF:
-        if lees_edwards(box_len):
-            return _pair_chunk_hertz_le(x, v, omega, radius, mass, inertia, material, pair_table,
-                                        dt, box_len, periodic, start, j_index, hist, touch,
-                                        row_lo, row_hi, fb, tb)
-        return _pair_chunk_hertz(x, v, omega, radius, mass, inertia, material, pair_table, dt,
-                                 box_len, periodic, start, j_index, hist, touch, row_lo, row_hi,
-                                 fb, tb)
-    return _pair_chunk_any(x, v, omega, radius, mass, inertia, material, pair_table, model,
-                           rolling, dt, box_len, periodic, start, j_index, hist, touch, row_lo,
-                           row_hi, fb, tb)
+        return SlidingPairs() if sliding else PlainPairs()
+    return AnyPairs()
+
+
+#: The compiled kernel of each variant (`pair_forces` calls them from Python).
+PAIR_KERNELS = {PlainPairs: _pair_chunk_hertz, SlidingPairs: _pair_chunk_hertz_le, AnyPairs: _pair_chunk_any}
+
+
+def pair_chunk(variant, x, v, omega, radius, mass, inertia, material, pair_table, model, rolling, dt,
+               box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
+    """Rows [row_lo, row_hi) of the half list into fb, tb (`pair_loop`) by the kernel of
+    ``variant`` (`pair_variant`); returns the number of touching pairs. Compiled code only (its
+    numba implementation is chosen by the type of ``variant``); from Python call
+    ``PAIR_KERNELS[type(variant)]``."""
+    raise TypeError("pair_chunk runs in compiled code only; from Python call PAIR_KERNELS[type(variant)]")
+
+
+@overload(pair_chunk)
+def _pair_chunk_variant(variant, x, v, omega, radius, mass, inertia, material, pair_table, model, rolling,
+                        dt, box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
+    kind = getattr(variant, "instance_class", None)
+    if kind is PlainPairs:
+        def plain(variant, x, v, omega, radius, mass, inertia, material, pair_table, model, rolling, dt,
+                  box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
+            return _pair_chunk_hertz(x, v, omega, radius, mass, inertia, material, pair_table, dt, box_len,
+                                     periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb)
+        return plain
+    if kind is SlidingPairs:
+        def sliding(variant, x, v, omega, radius, mass, inertia, material, pair_table, model, rolling, dt,
+                    box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
+            return _pair_chunk_hertz_le(x, v, omega, radius, mass, inertia, material, pair_table, dt,
+                                        box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb)
+        return sliding
+    if kind is AnyPairs:
+        def any_codes(variant, x, v, omega, radius, mass, inertia, material, pair_table, model, rolling, dt,
+                      box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb):
+            return _pair_chunk_any(x, v, omega, radius, mass, inertia, material, pair_table, model, rolling,
+                                   dt, box_len, periodic, start, j_index, hist, touch, row_lo, row_hi, fb, tb)
+        return any_codes
+    return None  # not a variant: numba reports the failed typing
 
 
 def pair_forces(x, v, omega, radius, mass, inertia, material, pair_table, model, rolling, dt,
@@ -179,11 +228,14 @@ def pair_forces(x, v, omega, radius, mass, inertia, material, pair_table, model,
     its own buffers and its rows' history, so the result is that of the parallel step loop
     (`dem.integrate.parallel_advance`), which is the only place they run in parallel (a
     parallel wrapper for this one call per Simulation would cost its own compilation)."""
+    variant = pair_variant(model, rolling, lees_edwards(box_len))
+    kernel = PAIR_KERNELS[type(variant)]
+    codes = (model, rolling) if isinstance(variant, AnyPairs) else ()
     touching = 0
     for c in range(chunk_bounds.shape[0] - 1):
-        touching += pair_chunk(x, v, omega, radius, mass, inertia, material, pair_table, model,
-                               rolling, dt, box_len, periodic, start, j_index, hist, touch,
-                               chunk_bounds[c], chunk_bounds[c + 1], f_buf[c], t_buf[c])
+        touching += kernel(x, v, omega, radius, mass, inertia, material, pair_table, *codes, dt,
+                           box_len, periodic, start, j_index, hist, touch, chunk_bounds[c],
+                           chunk_bounds[c + 1], f_buf[c], t_buf[c])
     return touching
 
 

@@ -216,7 +216,7 @@ def finish_chunks(f_buf, t_buf, f, t, x, v, omega, radius, mass, inertia, materi
 
 
 @njit(cache=True)
-def serial_advance(n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass, inertia, material,
+def serial_advance(variant, n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass, inertia, material,
                    pair_table, model, rolling, dt, box_lo, box_len, periodic, start, j_index, hist,
                    touch, f_buf, t_buf, f, t, gravity, wcand, wall_kind, wall_params, wall_tri,
                    wall_active, grid_start, grid_items, wall_material, wkey, whist, used, mb_tri,
@@ -228,7 +228,8 @@ def serial_advance(n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass, i
     disp^2, n outside the box); the last step of a full n_max block is not advanced (state
     synchronized), an interrupted block is. Same arithmetic as one `dem.forces.pair_forces`
     and one `finish_chunk` call per step, so a run split into pieces follows the same
-    trajectory."""
+    trajectory. ``variant``: the pair kernel (`dem.forces.pair_variant`; its type selects the
+    compiled kernel)."""
     n = x.shape[0]
     row0 = np.int64(0)  # typed int64 as in calls from Python (a literal 0 compiles a variant)
     le = lees_edwards(box_len)
@@ -236,7 +237,7 @@ def serial_advance(n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass, i
     for k in range(n_max):
         if k > 0 and (n_out > 0 or disp2 > half_skin2):
             break
-        touching = pair_chunk(x, v, omega, radius, mass, inertia, material, pair_table, model,
+        touching = pair_chunk(variant, x, v, omega, radius, mass, inertia, material, pair_table, model,
                               rolling, dt, box_len, periodic, start, j_index, hist, touch, row0,
                               n, f_buf[0], t_buf[0])
         adv = k < n_max - 1
@@ -255,7 +256,7 @@ def serial_advance(n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass, i
 
 
 @njit(cache=True, parallel=True)
-def parallel_advance(n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass, inertia,
+def parallel_advance(variant, n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass, inertia,
                      material, pair_table, model, rolling, dt, box_lo, box_len, periodic, start,
                      j_index, hist, touch, chunk_bounds, f_buf, t_buf, f, t, gravity, wcand,
                      wall_kind, wall_params, wall_tri, wall_active, grid_start, grid_items,
@@ -265,7 +266,8 @@ def parallel_advance(n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass,
     chunks into their buffers; then per particle range the force sum, walls, kicks and
     drift), no Python between steps. Pairs in chunk_bounds ranges, particles in used.shape[0]
     equal ranges; same arithmetic as calling `dem.forces.pair_forces` and `finish_chunks`
-    once per step. Returns (steps, touching, lost, bad, escapes, disp^2, n outside the box)."""
+    once per step. Returns (steps, touching, lost, bad, escapes, disp^2, n outside the box).
+    ``variant``: as in `serial_advance`."""
     n = x.shape[0]
     le = lees_edwards(box_len)
     n_pc = chunk_bounds.shape[0] - 1
@@ -280,7 +282,7 @@ def parallel_advance(n_max, half_skin2, disp2, n_out, x, v, omega, radius, mass,
         if k > 0 and (n_out > 0 or disp2 > half_skin2):
             break
         for c in prange(n_pc):
-            touching_c[c] = pair_chunk(x, v, omega, radius, mass, inertia, material, pair_table,
+            touching_c[c] = pair_chunk(variant, x, v, omega, radius, mass, inertia, material, pair_table,
                                        model, rolling, dt, box_len, periodic, start, j_index,
                                        hist, touch, chunk_bounds[c], chunk_bounds[c + 1],
                                        f_buf[c], t_buf[c])

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from dem._threading import WorkerPace
-from dem.forces import N_WALL_HIST, candidates_chunk, pair_forces, wall_candidates
+from dem.forces import N_WALL_HIST, candidates_chunk, pair_forces, pair_variant, wall_candidates
 from dem.integrate import (drift_chunk, drift_chunk_le, finish_chunk, finish_chunks, parallel_advance,
                            serial_advance)
 from dem.jit_cache import announce_compilation
@@ -38,7 +38,7 @@ from dem.insertion import check_initial_overlap, disc_spots, first_free_spot
 from dem.neighbors import NeighborList, min_image
 from dem.params import Discharge, Material, PairProperties, SimulationParams, pair_table
 from dem.snapshot import Snapshot
-from dem.space import BOX_SHEAR_VELOCITY, BOX_SHIFT, BOX_STRAIN_SINCE_BUILD, advance_shift
+from dem.space import BOX_SHEAR_VELOCITY, BOX_SHIFT, BOX_STRAIN_SINCE_BUILD, advance_shift, lees_edwards
 from dem.state import ParticleState
 from dem.walls import MESH, WallArrays, min_clearance
 
@@ -353,8 +353,9 @@ class Simulation:
             drive, chunks = serial_advance, ()
         else:
             drive, chunks = parallel_advance, (self._chunks,)
+        variant = pair_variant(p.contact_code, p.rolling_code, lees_edwards(self._box))
         steps, touching, lost, bad, n_esc, disp2, n_out = drive(
-            n_max, (0.5 * self.skin) ** 2, disp2, n_out, s.x, s.v, s.omega, s.radius, s.mass,
+            variant, n_max, (0.5 * self.skin) ** 2, disp2, n_out, s.x, s.v, s.omega, s.radius, s.mass,
             s.inertia, s.material, self.table, p.contact_code, p.rolling_code, dt, self._box_lo,
             self._box, self._periodic, self.nlist.start, self.nlist.j_index, self.nlist.hist,
             self.nlist.touch, *chunks, self._f_buf, self._t_buf, self.f, self.t, self._gravity,
