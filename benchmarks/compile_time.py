@@ -16,6 +16,10 @@ Usage::
 
     PYTHONPATH=. python benchmarks/compile_time.py                      # both workloads
     PYTHONPATH=. python benchmarks/compile_time.py --workloads simulation
+    PYTHONPATH=. python benchmarks/compile_time.py --repeats 3 --baseline /path/to/other/checkout
+
+``--baseline``: a checkout of another commit measured alternately with this one (this, baseline,
+this, ...), each workload ``--repeats`` times; each side reports the repeat of median compilation.
 
 Writes ``benchmarks/results/compile_time.json`` and ``compile_time.md`` (with the parameters).
 """
@@ -78,41 +82,81 @@ def timed_child(cmd: list[str], env: dict, cwd: Path) -> dict:
     return {"wall_s": wall, "cpu_s": cpu}
 
 
-def measure(name: str) -> dict:
+def measure(name: str, root: Path = ROOT) -> dict:
     with tempfile.TemporaryDirectory(prefix="numba_cold_") as cache, \
             tempfile.TemporaryDirectory(prefix="compile_run_") as work:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, NUMBA_NUM_THREADS="1",
-                   DEM_COMPILE_NOTICE="0", PYTHONPATH=str(ROOT), HOPPERFEM_CACHE=str(Path(work) / "cache"))
+                   DEM_COMPILE_NOTICE="0", PYTHONPATH=str(root), HOPPERFEM_CACHE=str(Path(work) / "cache"))
         cold = timed_child(WORKLOADS[name], env, Path(work))
-        print(f"{name}: cold {cold['cpu_s']:.1f} s CPU ({cold['wall_s']:.1f} s wall)", flush=True)
+        print(f"{name} ({root}): cold {cold['cpu_s']:.1f} s CPU ({cold['wall_s']:.1f} s wall)", flush=True)
         warm = timed_child(WORKLOADS[name], env, Path(work))
-        print(f"{name}: warm {warm['cpu_s']:.1f} s CPU ({warm['wall_s']:.1f} s wall)", flush=True)
+        print(f"{name} ({root}): warm {warm['cpu_s']:.1f} s CPU ({warm['wall_s']:.1f} s wall)", flush=True)
     return {"workload": name, "command": COMMANDS[name],
             "cold": cold, "warm": warm, "compile_cpu_s": cold["cpu_s"] - warm["cpu_s"]}
+
+
+def median_repeat(runs: list[dict]) -> dict:
+    """The run of median compilation (odd counts; the lower middle one otherwise), with every
+    repeat's compilation beside it."""
+    ordered = sorted(runs, key=lambda r: r["compile_cpu_s"])
+    return dict(ordered[(len(ordered) - 1) // 2], repeats_compile_cpu_s=[r["compile_cpu_s"] for r in runs])
+
+
+def checkout_commit(root: Path) -> str:
+    """The commit of the checkout at ``root`` (with -dirty for uncommitted changes)."""
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                           capture_output=True, text=True, check=True).stdout.strip()
+    return head.stdout.strip() + ("-dirty" if dirty else "")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workloads", nargs="+", choices=sorted(WORKLOADS), default=["simulation", "compare_quick"])
     ap.add_argument("--out", type=Path, default=RESULTS / "compile_time")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--baseline", type=Path, help="another checkout, measured alternately with this one")
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"--repeats = {args.repeats} must be >= 1")
+    if args.baseline is not None and not (args.baseline / "dem" / "simulation.py").is_file():
+        ap.error(f"--baseline = {args.baseline} is not a checkout of this project (no dem/simulation.py)")
 
     from hopperfem.provenance import markdown_line, provenance
 
     prov = provenance()
     load0 = os.getloadavg()
-    results = [measure(name) for name in args.workloads]
+    runs = {name: [] for name in args.workloads}
+    base_runs = {name: [] for name in args.workloads}
+    for _ in range(args.repeats):
+        for name in args.workloads:
+            runs[name].append(measure(name))
+            if args.baseline is not None:
+                base_runs[name].append(measure(name, args.baseline.resolve()))
+    results = [median_repeat(runs[name]) for name in args.workloads]
     meta = {"machine": platform.node(), "python": platform.python_version(), "cpus": os.cpu_count(),
-            "loadavg_start": load0, "loadavg_end": os.getloadavg(), "numba_threads": 1}
-    args.out.with_suffix(".json").write_text(json.dumps({"provenance": prov, "meta": meta, "results": results}, indent=2))
+            "loadavg_start": load0, "loadavg_end": os.getloadavg(), "numba_threads": 1, "repeats": args.repeats}
+    record = {"provenance": prov, "meta": meta, "results": results}
+    if args.baseline is not None:
+        record["baseline"] = {"commit": checkout_commit(args.baseline),
+                              "results": [median_repeat(base_runs[name]) for name in args.workloads]}
+    args.out.with_suffix(".json").write_text(json.dumps(record, indent=2))
     lines = ["# numba compilation on an empty cache (cold start)", "", markdown_line(prov), "",
              f"Machine: {meta['cpus']} cores, load {load0[0]:.1f} at the start, {meta['loadavg_end'][0]:.1f} at the end; "
              "one numba thread. Cold = a fresh process on an empty `NUMBA_CACHE_DIR`; warm = the same "
-             "command again on the cache the cold run wrote. Compilation = cold − warm CPU time.", "",
-             "| workload | command | cold CPU s (wall) | warm CPU s (wall) | compilation, CPU s |", "|---|---|---|---|---|"]
-    for r in results:
-        lines.append(f"| {r['workload']} | `{r['command']}` | {r['cold']['cpu_s']:.1f} ({r['cold']['wall_s']:.1f}) | "
-                     f"{r['warm']['cpu_s']:.1f} ({r['warm']['wall_s']:.1f}) | **{r['compile_cpu_s']:.1f}** |")
+             "command again on the cache the cold run wrote. Compilation = cold − warm CPU time"
+             + (f"; each side the repeat of median compilation of {args.repeats}." if args.repeats > 1 else "."), "",
+             "| code | workload | command | cold CPU s (wall) | warm CPU s (wall) | compilation, CPU s | per repeat |",
+             "|---|---|---|---|---|---|---|"]
+    sides = [(prov["commit"][:7] + ("-dirty" if prov["commit"].endswith("-dirty") else ""), results)]
+    if args.baseline is not None:
+        sides.append((record["baseline"]["commit"][:7] + " (baseline)", record["baseline"]["results"]))
+    for code, rows in sides:
+        for r in rows:
+            per = ", ".join(f"{c:.1f}" for c in r["repeats_compile_cpu_s"])
+            lines.append(f"| {code} | {r['workload']} | `{r['command']}` | {r['cold']['cpu_s']:.1f} "
+                         f"({r['cold']['wall_s']:.1f}) | {r['warm']['cpu_s']:.1f} ({r['warm']['wall_s']:.1f}) | "
+                         f"**{r['compile_cpu_s']:.1f}** | {per} |")
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

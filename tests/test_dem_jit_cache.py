@@ -114,3 +114,49 @@ def test_a_simulation_announces_before_compiling_its_kernels(monkeypatch, caplog
     monkeypatch.setattr(jit_cache, "needs_compile", lambda d: True)
     simulation()
     assert "dem: compiling numba kernels (first run only" in caplog.text
+
+
+def test_the_pair_kernel_variant_is_chosen_by_type():
+    """`dem.forces.pair_chunk`'s overload returns the kernel of the variant's type and none for a
+    plain integer flag (which would need every variant compiled)."""
+    import numba
+
+    from dem import forces
+
+    args = [numba.float64[:, :]] * 21
+    impls = {cls: forces._pair_chunk_variant(numba.typeof(cls()), *args)
+             for cls in (forces.PlainPairs, forces.SlidingPairs, forces.AnyPairs)}
+    assert [f.__name__ for f in impls.values()] == ["plain", "sliding", "any_codes"]
+    assert forces._pair_chunk_variant(numba.int64, *args) is None
+    assert isinstance(forces.pair_variant(forces.HERTZ_MINDLIN, forces.ROLL_OFF, False), forces.PlainPairs)
+    assert isinstance(forces.pair_variant(forces.HERTZ_MINDLIN, forces.ROLL_OFF, True), forces.SlidingPairs)
+    assert isinstance(forces.pair_variant(forces.HERTZ_MINDLIN + 1, forces.ROLL_OFF, False), forces.AnyPairs)
+    with pytest.raises(TypeError, match="compiled code only"):
+        forces.pair_chunk(forces.PlainPairs(), *range(21))
+
+
+def test_a_cold_plain_run_compiles_only_the_plain_pair_kernel(tmp_path):
+    """On an empty numba cache, one plain hertz_mindlin Simulation (single thread, the step loop
+    and the Python pair pass) compiles the plain pair kernel and neither the Lees–Edwards nor the
+    run-time-branch one (~25 s CPU: the kernels of one Simulation)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "benchmarks"))
+    try:
+        from compile_time import SIMULATION_SNIPPET
+    finally:
+        sys.path.remove(str(root / "benchmarks"))
+    probe = SIMULATION_SNIPPET + (
+        "\nfrom dem import forces, integrate\n"
+        "print('compiled', len(forces._pair_chunk_hertz.overloads), len(forces._pair_chunk_hertz_le.overloads),"
+        " len(forces._pair_chunk_any.overloads), len(integrate.serial_advance.overloads))\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), NUMBA_NUM_THREADS="1", DEM_COMPILE_NOTICE="0",
+               PYTHONPATH=str(root))
+    out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=tmp_path, capture_output=True, text=True,
+                         check=True).stdout
+    counts = [int(c) for c in out.split("compiled", 1)[1].split()]
+    assert counts == [1, 0, 0, 1], out
