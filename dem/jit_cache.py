@@ -14,10 +14,10 @@ import sys
 
 log = logging.getLogger("dem")
 
-FIRST_COMPILE_S = 90
-"""Typical cold compilation of the kernels one Simulation needs [s] (CPU time measured for a
-single-thread run with box walls, benchmarks/results/compile_time.md; slower machines take
-longer)."""
+FIRST_COMPILE_S = 60
+"""Typical cold compilation of a first run [s], rounded up: the main job's kernels (DEM hopper,
+averaging, continuum) take under a minute of CPU, one single-thread Simulation with box walls
+about half of it (benchmarks/results/compile_time.md); slower machines take longer."""
 
 _announced = False
 
