@@ -1385,9 +1385,12 @@ def _compile_workloads():
 
 def _compile_time():
     sim, cq = _compile_workloads()
-    rerun = _load("compile_time_4499e29_rerun.json")
-    assert rerun["provenance"]["commit"].startswith("4499e29")
-    rs, rq = ({x["workload"]: x for x in rerun["results"]}[k] for k in ("simulation", "compare_quick"))
+    r = _load("compile_time.json")
+    base = {x["workload"]: x for x in r["baseline"]["results"]}
+    bs, bq = base["simulation"], base["compare_quick"]
+    for x in (sim, cq, bs, bq):
+        assert x["compile_cpu_s"] == sorted(x["repeats_compile_cpu_s"])[1] and len(x["repeats_compile_cpu_s"]) == 3
+    load = r["meta"]["loadavg_start"][0], r["meta"]["loadavg_end"][0]
     old = _flat((RESULTS / "compile_time_73bae7a.md").read_text())
     for token in ("| 213 | 94–100 |", "**all 289: 309 s user CPU**"):
         assert token in old, token
@@ -1396,8 +1399,10 @@ def _compile_time():
         f"against {sim['warm']['cpu_s']:.1f} s warm)",
         f"on a tiny case, **{cq['compile_cpu_s']:.1f} s** ({cq['cold']['cpu_s']:.1f} against {cq['warm']['cpu_s']:.1f}): "
         f"**{'MET' if cq['compile_cpu_s'] <= 60 else 'MISSED'}**",
-        f"4499e29 measured the same way just before it: {rs['compile_cpu_s']:.1f} s and {rq['compile_cpu_s']:.1f} s",
-        "load 4.7–6.1", "from 213 s to 94–100 s and the DEM-heavy test set cold to 309 s user CPU"]
+        f"({r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, AMD EPYC, load {load[0]:.1f}–{load[1]:.1f}",
+        f"the step loops compiled only the pair kernel they run ({r['baseline']['commit'][:7]}): "
+        f"{bs['compile_cpu_s']:.1f} s and {bq['compile_cpu_s']:.1f} s",
+        "from 213 s to 94–100 s and the DEM-heavy test set cold to 309 s user CPU"]
 
 
 def _dem_discharge():
