@@ -56,8 +56,8 @@ def _outlet_readme_bullet(rec):
             f"the FEM fill height ({_range_of(bed, '+.1f')} d): the dilatant law's discharge in its {len(dil)} solved "
             "rows " + ", ".join(f"{pct(r)} ({r['geometry']} D/d {_dd(r['D_over_d'])})" for r in dil)
             + f"; no solution: {', '.join(r['model'] + ' ' + r['geometry'] + ' D/d ' + _dd(r['D_over_d']) for r in unsolved)}; "
-            f"the local law {_range_of([100 * (r['ratio'] - 1) for r in local], '+.0f')} %, the nonlocal law (A = 0.5, "
-            f"not calibrated) close to it, the nonlocal law on the dilatant law in its {len(nld)} solved rows "
+            f"the local law {_range_of([100 * (r['ratio'] - 1) for r in local], '+.0f')} %, the nonlocal law (A = "
+            f"{_study_nonlocal_inputs()[0]:.3f} from the calibration's h_stop fit) close to it, the nonlocal law on the dilatant law in its {len(nld)} solved rows "
             + ", ".join(f"{pct(r)} ({r['geometry']} D/d {_dd(r['D_over_d'])})" for r in nld)
             + f"; velocity met in {len(vel)} rows ({where(vel)}); wall normal stress missed in "
             f"{n_wall} of {len(ok)} solved rows. Beverloo fits (95 %): DEM wedge C = {ci(dw, 'C')}, k = {ci(dw, 'k')}, "
@@ -185,6 +185,17 @@ def _wall_contacts_sentence(contacts, rec):
             f"μ_w close to the particle–wall friction {rows[0]['particle_wall_friction']:g}.")
 
 
+def _study_nonlocal_inputs():
+    """(A, A_err, kink width) of the outlet study's nonlocal models: its config gives no A, so the
+    comparison takes the recorded calibration's h_stop fit, and the config's kink width."""
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "coupling_studies" / "studies" / "configs" / "outlet_study.toml").read_text())["parameters"]
+    assert "nonlocal_A" not in cfg and cfg["calibration_file"] == "benchmarks/results/calibration.json"
+    fit = _load("calibration.json")["nonlocal_A"]
+    return fit["A"], fit["A_err"], cfg["nonlocal_kink_width"]
+
+
 def _outlet_study_section(rec, top, wall):
     """docs/coupling.md's "Recorded study" section as the record ``rec`` gives it, with the load
     on its wedges' bed tops (``top``, outlet_bed_stress.json) and the wall friction its DEM
@@ -247,10 +258,11 @@ def _outlet_study_section(rec, top, wall):
     locw, locc = fits["wedge", "FEM local"], fits["cone", "FEM local"]
     wedge_big = max((r for r in local if r["geometry"] == "wedge"), key=lambda r: r["D_over_d"])
     gaps = [100 * (by[key(r)[:2] + ("local",)]["ratio"] - r["ratio"]) for r in nl]
+    A, A_err, kink = _study_nonlocal_inputs()
     out = [
         "### Recorded study (`benchmarks/results/outlet_study.json`, `.md`, figures in `outlet_study/figures/`)", "",
         f"Run on {rec['date'][:10]} in a clean clone of {rec['commit'][:7]} on the 2026-12-18 machine (AMD EPYC, 2 "
-        "cores), `hopperfem sweep` of the config with two workers, one numba thread a worker, case-cache "
+        "cores), `hopperfem sweep` of the config with one worker and one numba thread, case-cache "
         f"fingerprint {rec['code_fingerprint']} for every case; the calibration.json of c709228 (μs = 0.388, μ2 = "
         "0.986, I0 = 0.838, φ_max = 0.5895, μ_w = 0.278). Every DEM hopper ran with the held recycling (its bed held "
         f"at the FEM fill height, DEM set-up version {DEM_SETUP_VERSION}). DEM hoppers (grains in the domain, the record's DEM wall "
@@ -263,7 +275,8 @@ def _outlet_study_section(rec, top, wall):
         *[_outlet_row(r, rows) for r in rows if r["geometry"] == "cone"], "",
         "No solution: " + "; ".join(f"{name(r)} ({r['error'].splitlines()[0].split(': ', 1)[-1].split(' (')[0]})"
                                     for r in unsolved)
-        + ". The nonlocal law runs with A = 0.5, not calibrated (docs/fluidity.md).", "",
+        + f". The nonlocal laws take A = {A:.3f} ± {A_err:.3f} from the calibration's h_stop fit and smooth the yield "
+        f"kink of I_loc over {kink:g} (`coupling_studies.fem_side.NONLOCAL_KINK_WIDTH`, docs/fluidity.md).", "",
         "**Bed height.** The FEM's fill is the top of the bin (the geometry); the DEM's bed surface (where the central "
         "bin's solid fraction falls to half the bed's), measured in every hopper:", "",
         "| geometry | D/d | grains | DEM bed surface [mm] | FEM fill [mm] | DEM − FEM [d] |", "|---|---|---|---|---|---|",
@@ -282,8 +295,8 @@ def _outlet_study_section(rec, top, wall):
         + ", ".join(f"{name(r, False)} {pct(r)} {_mm(r['discharge_met'])}" for r in sorted(dil_small, key=key))
         + "; not met where it has no solution (" + ", ".join(name(r, False) for r in unsolved if r["model"] == "dilatant")
         + "). The local law: " + ", ".join(f"{name(r, False)} {pct(r)}" for r in sorted(local, key=key))
-        + f"; the nonlocal law (A = 0.5) within {_range_of(gaps, '.1f')} points below the local law's ratio; the "
-        "nonlocal law on the dilatant law (A = 0.5) "
+        + f"; the nonlocal law (A = {A:.3f}) within {_range_of(gaps, '.1f')} points below the local law's ratio; the "
+        f"nonlocal law on the dilatant law (A = {A:.3f}) "
         + ", ".join(f"{name(r, False)} {pct(r)} {_mm(r['discharge_met'])}" for r in sorted(nld, key=key))
         + ". Velocity "
         f"relative L2 ≤ 15 % — MET in {len(vel_met)} rows (" + (", ".join(name(r) for r in vel_met) or "none")
@@ -500,7 +513,11 @@ def test_results_section_of_docs_coupling_is_the_record():
         assert "100 outer iterations" in law[key]["error"] and f"{law[key]['n_unknowns'] / 1e3:.1f}k" == n
     claims.append("on the 7.6k-unknown wedge30 and the 3.2k-unknown cone30 of the law-cost benchmark "
                   "(`benchmarks/results/law_cost.json`, A = 0.5) the outer iteration does not reach rtol 1e-4 in 100 "
-                  "iterations")
+                  "iterations, with the smoothed one it converges (`law_cost_kink.json`")
+    kink = {(x["case"], x["size"], x["law"]): x for x in _load("law_cost_kink.json")["summary"]}
+    assert kink["wedge30", 0.004, "nonlocal"]["converged"] and kink["cone30", 0.003, "nonlocal"]["converged"]
+    from coupling_studies.fem_side import NONLOCAL_KINK_WIDTH
+    assert _load("law_cost_kink.json")["arguments"]["kink_width"] == NONLOCAL_KINK_WIDTH == 0.01
     w, c = law["wedge30", 0.004, "nonlocal_dilatant"], law["cone30", 0.003, "nonlocal_dilatant"]
     assert w["converged"] and c["converged"]
     claims.append(f"on the same two law-cost meshes its outer iteration converges ({w['outer_iterations']:.0f} outer "
