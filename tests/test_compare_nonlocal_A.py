@@ -60,7 +60,9 @@ def test_the_outlet_study_takes_A_from_the_calibration_unless_given_and_passes_t
     config = tomllib.loads((root / "coupling_studies" / "studies" / "configs" / "outlet_study.toml").read_text())
     study = study_from_dict({"study": config["study"], **config["parameters"]})
     cases = study.cases()
-    assert cases and all(c["nonlocal_A"] is None and c["nonlocal_kink_width"] == 0.01 for c in cases)
+    assert cases and all(c["nonlocal_A"] is None for c in cases)
+    assert {c["model"]: c["nonlocal_kink_width"] for c in cases} == {
+        "local": 0.01, "dilatant": 0.01, "nonlocal": 0.01, "nonlocal_dilatant": 0.0}
     from coupling_studies.studies.outlet_study import OutletStudy
 
     given = OutletStudy(wedge_outlets=(0.02,), cone_outlets=(), nonlocal_A=0.7).cases()
@@ -69,3 +71,9 @@ def test_the_outlet_study_takes_A_from_the_calibration_unless_given_and_passes_t
         OutletStudy(wedge_outlets=(0.02,), nonlocal_A=-0.1)
     with pytest.raises(ValueError, match="nonlocal_kink_width = 0.2"):
         OutletStudy(wedge_outlets=(0.02,), nonlocal_kink_width=0.2)
+    with pytest.raises(ValueError, match=r"nonlocal_kink_width = -1 \(nonlocal\)"):
+        OutletStudy(wedge_outlets=(0.02,), nonlocal_kink_width={"nonlocal": -1})
+    with pytest.raises(ValueError, match="'local'.* are not nonlocal models"):
+        OutletStudy(wedge_outlets=(0.02,), nonlocal_kink_width={"local": 0.01})
+    one = OutletStudy(wedge_outlets=(0.02,), cone_outlets=(), nonlocal_kink_width=0.02)
+    assert {c["model"]: c["nonlocal_kink_width"] for c in one.cases()}["nonlocal_dilatant"] == 0.02

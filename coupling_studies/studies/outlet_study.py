@@ -29,6 +29,7 @@ from coupling_studies.studies.common import as_subset, as_tuple, register
 
 from coupling_studies.studies.outlet_cases import (  # noqa: F401  (the study's case function and names)
     BASE_CASES, CODE_MODULES, MODELS, NONLOCAL_KINK_WIDTH, file_sha, outlet_case, study_geometry)
+from coupling_studies.fem_side import NONLOCAL_BASE
 
 
 @register
@@ -43,7 +44,9 @@ class OutletStudy:
     quick : the comparison's quick mode (tiny DEM, coarse mesh, DESIGN.md constants)
     calibration : "rheometer" | "design" ("" = the mode's default); calibration_file : a calibration.json
     nonlocal_A : the nonlocal model's amplitude (None: the calibration's h_stop fit)
-    nonlocal_kink_width, nonlocal_rtol : the nonlocal models' smoothed yield kink and outer tolerance
+    nonlocal_kink_width : the nonlocal models' smoothed yield kink: one value for both, or a table
+        {model: width} (models not in it: `coupling_studies.fem_side.NONLOCAL_KINK_WIDTH`)
+    nonlocal_rtol : the nonlocal models' outer tolerance
     dem_cache : RunCache root of the DEM runs ("" = $HOPPERFEM_CACHE or results/cache)
     seed : DEM packing seed
     """
@@ -62,7 +65,7 @@ class OutletStudy:
     calibration: str = ""
     calibration_file: str = ""
     nonlocal_A: float | None = None
-    nonlocal_kink_width: float = NONLOCAL_KINK_WIDTH
+    nonlocal_kink_width: float | dict = NONLOCAL_KINK_WIDTH
     nonlocal_rtol: float = 1e-4
     dem_cache: str = ""
     seed: int = 1
@@ -85,10 +88,21 @@ class OutletStudy:
                 raise ValueError(f"{f} = {getattr(self, f)!r} must be >= 0")
         if self.nonlocal_A is not None and not self.nonlocal_A >= 0:
             raise ValueError(f"nonlocal_A = {self.nonlocal_A!r} must be >= 0 or absent (the calibration's fit)")
-        if not 0 <= self.nonlocal_kink_width < 0.1:
-            raise ValueError(f"nonlocal_kink_width = {self.nonlocal_kink_width!r} must lie in [0, 0.1)")
+        widths = (self.nonlocal_kink_width if isinstance(self.nonlocal_kink_width, dict)
+                  else {m: self.nonlocal_kink_width for m in NONLOCAL_BASE})
+        unknown = sorted(set(widths) - set(NONLOCAL_BASE))
+        if unknown:
+            raise ValueError(f"nonlocal_kink_width: {unknown} are not nonlocal models ({sorted(NONLOCAL_BASE)})")
+        for m, k in widths.items():
+            if not (isinstance(k, (int, float)) and not isinstance(k, bool) and 0 <= k < 0.1):
+                raise ValueError(f"nonlocal_kink_width = {k!r} ({m}) must lie in [0, 0.1)")
+        object.__setattr__(self, "nonlocal_kink_width", dict(widths))
         if self.calibration not in ("", "rheometer", "design"):
             raise ValueError(f"calibration = {self.calibration!r} must be '', 'rheometer' or 'design'")
+
+    def kink_width_of(self, model: str) -> float:
+        """The kink width a case of ``model`` passes (the other models carry the default, unused)."""
+        return float(self.nonlocal_kink_width.get(model, NONLOCAL_KINK_WIDTH))
 
     @property
     def case_function(self):
@@ -109,7 +123,8 @@ class OutletStudy:
                     out.append(dict(geometry=geometry, outlet_size=D, model=model, bin_ratio=self.bin_ratio,
                                     bin_clearance=clearance, bin_height_factor=hf, quick=self.quick,
                                     calibration=self.calibration, calibration_file=self.calibration_file,
-                                    nonlocal_A=self.nonlocal_A, nonlocal_kink_width=self.nonlocal_kink_width,
+                                    nonlocal_A=self.nonlocal_A,
+                                    nonlocal_kink_width=self.kink_width_of(model),
                                     nonlocal_rtol=self.nonlocal_rtol,
                                     dem_cache=self.dem_cache, keep_fields=(k == 0), seed=self.seed,
                                     calibration_sha=file_sha(self.calibration_file)))
