@@ -186,8 +186,8 @@ def _wall_contacts_sentence(contacts, rec):
 
 
 def _study_nonlocal_inputs():
-    """(A, A_err, kink width) of the outlet study's nonlocal models: its config gives no A, so the
-    comparison takes the recorded calibration's h_stop fit, and the config's kink width."""
+    """(A, A_err, {model: kink width}) of the outlet study's nonlocal models: its config gives no A,
+    so the comparison takes the recorded calibration's h_stop fit, and the config's kink widths."""
     import tomllib
 
     cfg = tomllib.loads((ROOT / "coupling_studies" / "studies" / "configs" / "outlet_study.toml").read_text())["parameters"]
@@ -275,8 +275,9 @@ def _outlet_study_section(rec, top, wall):
         *[_outlet_row(r, rows) for r in rows if r["geometry"] == "cone"], "",
         "No solution: " + "; ".join(f"{name(r)} ({r['error'].splitlines()[0].split(': ', 1)[-1].split(' (')[0]})"
                                     for r in unsolved)
-        + f". The nonlocal laws take A = {A:.3f} ± {A_err:.3f} from the calibration's h_stop fit and smooth the yield "
-        f"kink of I_loc over {kink:g} (`coupling_studies.fem_side.NONLOCAL_KINK_WIDTH`, docs/fluidity.md).", "",
+        + f". The nonlocal laws take A = {A:.3f} ± {A_err:.3f} from the calibration's h_stop fit; the nonlocal law "
+        f"smooths the yield kink of I_loc over {kink['nonlocal']:g} (docs/fluidity.md), the nonlocal law on the "
+        f"dilatant law keeps the exact kink ({kink['nonlocal_dilatant']:g}, the config's `nonlocal_kink_width`).", "",
         "**Bed height.** The FEM's fill is the top of the bin (the geometry); the DEM's bed surface (where the central "
         "bin's solid fraction falls to half the bed's), measured in every hopper:", "",
         "| geometry | D/d | grains | DEM bed surface [mm] | FEM fill [mm] | DEM − FEM [d] |", "|---|---|---|---|---|---|",
