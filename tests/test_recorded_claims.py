@@ -262,7 +262,8 @@ def _outlet_study_section(rec, top, wall):
     out = [
         "### Recorded study (`benchmarks/results/outlet_study.json`, `.md`, figures in `outlet_study/figures/`)", "",
         f"Run on {rec['date'][:10]} in a clean clone of {rec['commit'][:7]} on the 2026-12-18 machine (AMD EPYC, 2 "
-        "cores), `hopperfem sweep` of the config with one worker and one numba thread, case-cache "
+        "cores), `hopperfem sweep` of the config with one worker (its nine nonlocal_dilatant cases with two), one "
+        "numba thread a worker, case-cache "
         f"fingerprint {rec['code_fingerprint']} for every case; the calibration.json of c709228 (μs = 0.388, μ2 = "
         "0.986, I0 = 0.838, φ_max = 0.5895, μ_w = 0.278). Every DEM hopper ran with the held recycling (its bed held "
         f"at the FEM fill height, DEM set-up version {DEM_SETUP_VERSION}). DEM hoppers (grains in the domain, the record's DEM wall "
@@ -3530,3 +3531,17 @@ def test_the_discharge_record_of_the_2026_12_18_machine_in_docs_dem_is_the_recor
             f"ms/step for both, discharge {med[20]['discharge']['ms_per_step']:.3f} and "
             f"{med[40]['discharge']['ms_per_step']:.3f}; {med[20]['discharge']['rebuilds_per_1000']:.0f} and "
             f"{med[40]['discharge']['rebuilds_per_1000']:.0f} list builds per 1000 steps)") in _flat(_doc("dem.md"))
+
+
+def test_outer_iterations_of_the_study_nonlocal_wedges_in_docs_fluidity_are_the_record():
+    """docs/fluidity.md, step control: the study's smoothed-kink nonlocal law on the wedges at D/d 20
+    and 30 converges within the default 30 pseudo-time steps, in the record's outer iterations."""
+    rec = _load("outlet_study.json")
+    by = {(r["geometry"], round(r["D_over_d"]), r["model"]): r for r in rec["rows"]}
+    w20, w30 = by["wedge", 20, "nonlocal"], by["wedge", 30, "nonlocal"]
+    assert w20["error"] is None and w30["error"] is None
+    assert _study_nonlocal_inputs()[2]["nonlocal"] == 0.01
+    _assert_says(_flat(_doc("fluidity.md")), [
+        f"With the smoothed kink (κ = 0.01, the study's nonlocal law) the default limit suffices on both: "
+        f"{w20['nonlocal_iterations']} and {w30['nonlocal_iterations']} outer iterations "
+        "(`benchmarks/results/outlet_study.json`)"], "docs/fluidity.md", "outlet_study.json")
