@@ -102,14 +102,6 @@ def median_repeat(runs: list[dict]) -> dict:
     return dict(ordered[(len(ordered) - 1) // 2], repeats_compile_cpu_s=[r["compile_cpu_s"] for r in runs])
 
 
-def checkout_commit(root: Path) -> str:
-    """The commit of the checkout at ``root`` (with -dirty for uncommitted changes)."""
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                           capture_output=True, text=True, check=True).stdout.strip()
-    return head.stdout.strip() + ("-dirty" if dirty else "")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workloads", nargs="+", choices=sorted(WORKLOADS), default=["simulation", "compare_quick"])
@@ -122,7 +114,7 @@ def main(argv=None) -> int:
     if args.baseline is not None and not (args.baseline / "dem" / "simulation.py").is_file():
         ap.error(f"--baseline = {args.baseline} is not a checkout of this project (no dem/simulation.py)")
 
-    from hopperfem.provenance import markdown_line, provenance
+    from hopperfem.provenance import git_commit, markdown_line, provenance
 
     prov = provenance()
     load0 = os.getloadavg()
@@ -138,7 +130,7 @@ def main(argv=None) -> int:
             "loadavg_start": load0, "loadavg_end": os.getloadavg(), "numba_threads": 1, "repeats": args.repeats}
     record = {"provenance": prov, "meta": meta, "results": results}
     if args.baseline is not None:
-        record["baseline"] = {"commit": checkout_commit(args.baseline),
+        record["baseline"] = {"commit": git_commit(args.baseline),
                               "results": [median_repeat(base_runs[name]) for name in args.workloads]}
     args.out.with_suffix(".json").write_text(json.dumps(record, indent=2))
     lines = ["# numba compilation on an empty cache (cold start)", "", markdown_line(prov), "",

@@ -1419,7 +1419,7 @@ def _compile_time():
         f"on a tiny case, **{cq['compile_cpu_s']:.1f} s** ({cq['cold']['cpu_s']:.1f} against {cq['warm']['cpu_s']:.1f}): "
         f"**{'MET' if cq['compile_cpu_s'] <= 60 else 'MISSED'}**",
         f"({r['provenance']['commit'][:7]}, {r['provenance']['date'][:10]}, AMD EPYC, load {load[0]:.1f}–{load[1]:.1f}",
-        f"the step loops compiled only the pair kernel they run ({r['baseline']['commit'][:7]}): "
+        f"(`--baseline`), {r['baseline']['commit'][:7]}, whose step loops compile all three pair kernels: "
         f"{bs['compile_cpu_s']:.1f} s and {bq['compile_cpu_s']:.1f} s",
         "from 213 s to 94–100 s and the DEM-heavy test set cold to 309 s user CPU"]
 

@@ -29,7 +29,7 @@ from coupling_studies.studies.common import as_subset, as_tuple, register
 
 from coupling_studies.studies.outlet_cases import (  # noqa: F401  (the study's case function and names)
     BASE_CASES, CODE_MODULES, MODELS, NONLOCAL_KINK_WIDTH, file_sha, outlet_case, study_geometry)
-from coupling_studies.fem_side import NONLOCAL_BASE
+from coupling_studies.fem_side import NONLOCAL_BASE, FemOptions
 
 
 @register
@@ -94,8 +94,10 @@ class OutletStudy:
         if unknown:
             raise ValueError(f"nonlocal_kink_width: {unknown} are not nonlocal models ({sorted(NONLOCAL_BASE)})")
         for m, k in widths.items():
-            if not (isinstance(k, (int, float)) and not isinstance(k, bool) and 0 <= k < 0.1):
-                raise ValueError(f"nonlocal_kink_width = {k!r} ({m}) must lie in [0, 0.1)")
+            try:
+                FemOptions(nonlocal_kink_width=k)  # its range check
+            except ValueError as exc:
+                raise ValueError(f"nonlocal_kink_width = {k!r} ({m}): {exc}") from None
         object.__setattr__(self, "nonlocal_kink_width", dict(widths))
         if self.calibration not in ("", "rheometer", "design"):
             raise ValueError(f"calibration = {self.calibration!r} must be '', 'rheometer' or 'design'")
